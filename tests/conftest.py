@@ -1,0 +1,53 @@
+"""Shared fixtures: where the real data lives, and how tests that need it skip (or fail, in CI)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_dir() -> Path:
+    return Path(os.environ.get("KINETEXT_SHARED", REPO.parent / "shared"))
+
+
+def cache_dir() -> Path:
+    p = Path(os.environ.get("KINETEXT_CACHE", Path.home() / ".cache" / "kinetext-data"))
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _missing(what: str) -> None:
+    msg = f"{what} not found (set KINETEXT_SHARED or KINETEXT_BANDAI_DIR)"
+    if os.environ.get("KINETEXT_REQUIRE_DATA"):
+        pytest.fail(msg + " and KINETEXT_REQUIRE_DATA is set", pytrace=False)
+    pytest.skip(msg)
+
+
+@pytest.fixture(scope="session")
+def kitml_dir() -> Path:
+    d = shared_dir() / "data" / "kit-ml"
+    if not (d / "00001_mmm.xml").exists():
+        _missing(f"KIT-ML sample {d}/00001_mmm.xml")
+    return d
+
+
+@pytest.fixture(scope="session")
+def bandai_dir() -> Path:
+    """The unpacked Bandai-Namco data (the folder holding Bandai-Namco-Research-Motiondataset-1 and -2)."""
+    if "KINETEXT_BANDAI_DIR" in os.environ:
+        d = Path(os.environ["KINETEXT_BANDAI_DIR"])
+    else:
+        d = cache_dir()
+        if not (d / "Bandai-Namco-Research-Motiondataset-2").exists():
+            tar = shared_dir() / "data" / "bandai-namco-motion.tar.xz"
+            if not tar.exists():
+                _missing(str(tar))
+            subprocess.run(["tar", "xJf", str(tar), "-C", str(d)], check=True)
+    if not (d / "Bandai-Namco-Research-Motiondataset-2" / "data").exists():
+        _missing(f"Bandai-Namco data under {d}")
+    return d
