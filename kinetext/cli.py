@@ -7,8 +7,8 @@ when their subcommand runs, so `kinetext generate` never pays for the trainer's 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import importlib
+import importlib.util
 import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {

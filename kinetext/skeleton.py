@@ -55,7 +55,16 @@ LOWER_PARTS: tuple[str, ...] = ("left_leg", "right_leg")
 HIPS = (JOINT_INDEX["LH"], JOINT_INDEX["RH"])
 SHOULDERS = (JOINT_INDEX["LS"], JOINT_INDEX["RS"])
 FEET = (JOINT_INDEX["LA"], JOINT_INDEX["LF"], JOINT_INDEX["RA"], JOINT_INDEX["RF"])
-LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = ((5, 8), (6, 9), (7, 10), (11, 16), (12, 17), (13, 18), (14, 19), (15, 20))
+LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = (
+    (5, 8),
+    (6, 9),
+    (7, 10),
+    (11, 16),
+    (12, 17),
+    (13, 18),
+    (14, 19),
+    (15, 20),
+)
 
 # Rows of the paper's appendix tables (APE / AVE), as the joints averaged in each row.
 # "Trajectory" is the root's ground-plane trajectory (x/z), not a joint: handled by the metrics.

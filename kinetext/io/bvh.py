@@ -144,9 +144,8 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
     while pos < len(toks):
         line, tok = need("a joint")
         if tok in ("ROOT", "JOINT"):
-            if tok == "ROOT" and (stack or joints):
-                if stack:
-                    raise MotionFormatError(f"{path}: line {line}: ROOT inside another joint")
+            if tok == "ROOT" and (stack or joints) and stack:
+                raise MotionFormatError(f"{path}: line {line}: ROOT inside another joint")
             _, name = need("joint name")
             joints.append(BVHJoint(name, stack[-1] if stack else -1, np.zeros(3), []))
             pending_parent = len(joints) - 1
@@ -238,7 +237,8 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         for k, row in enumerate(rows[:n_frames]):
             if len(row.split()) != n_ch:
                 raise MotionFormatError(
-                    f"{path}: frame {k}: {len(row.split())} values, the hierarchy declares {n_ch} channels")
+                    f"{path}: frame {k}: {len(row.split())} values, the hierarchy declares {n_ch} channels"
+                )
         raise MotionFormatError(f"{path}: {data.size} values for {n_frames} frames x {n_ch} channels")
     data = data.reshape(n_frames, n_ch)
     if not np.isfinite(data).all():
@@ -282,15 +282,18 @@ class RigMap:
         missing = [n for n in JOINT_NAMES if n not in spec["joints"]]
         if missing:
             raise MotionFormatError(f"{p}: field 'joints' lacks canonical joints {missing}")
-        return RigMap(spec["name"], spec["joints"], float(spec["scale_to_mm"]),
-                      spec.get("up", "+y"), spec.get("forward", "+z"))
+        return RigMap(
+            spec["name"], spec["joints"], float(spec["scale_to_mm"]), spec.get("up", "+y"), spec.get("forward", "+z")
+        )
 
     def axes_matrix(self) -> np.ndarray:
         """Rotation taking file axes to kinetext axes (y-up, +z forward)."""
+
         def vec(s: str) -> np.ndarray:
             v = np.zeros(3)
             v["xyz".index(s[1])] = 1.0 if s[0] == "+" else -1.0
             return v
+
         up, fwd = vec(self.up), vec(self.forward)
         left = np.cross(up, fwd)
         # rows: where each kinetext axis (x=left, y=up, z=forward) lies in file coordinates

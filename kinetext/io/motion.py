@@ -23,8 +23,9 @@ class Motion:
     def __post_init__(self) -> None:
         self.positions = np.asarray(self.positions, dtype=np.float32)
         if self.positions.ndim != 3 or self.positions.shape[1:] != (NUM_JOINTS, 3):
-            raise ValueError(f"motion {self.name!r}: positions must be (frames, {NUM_JOINTS}, 3), "
-                             f"got {self.positions.shape}")
+            raise ValueError(
+                f"motion {self.name!r}: positions must be (frames, {NUM_JOINTS}, 3), got {self.positions.shape}"
+            )
         if not self.fps > 0:
             raise ValueError(f"motion {self.name!r}: fps must be positive, got {self.fps}")
 
