@@ -1,0 +1,147 @@
+"""Default motion length from a sentence: ridge regression from mean-pooled word features to log(frames).
+
+Fitted on the training corpus when a checkpoint is saved and stored in its JSON header (`to_dict`), so
+`kinetext generate` without --seconds/--frames predicts a length. The targets are log frames (lengths are
+positive and their errors multiplicative); predictions are clipped to the training range. The regularisation
+strength is chosen by exact leave-one-out error over a small grid (closed form from the SVD).
+The closed-form ridge is written with numpy because it is a few lines and keeps the model a plain,
+JSON-serialisable list of numbers (no scikit-learn dependency, no pickles in checkpoints).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LENGTH_MODEL_VERSION = 1
+ALPHAS: tuple[float, ...] = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
+
+
+@dataclass
+class LengthModel:
+    """y = log(frames) = ((x - mean) / scale) @ weights + bias, clipped to [min_frames, max_frames]."""
+
+    mean: np.ndarray  # (K,)
+    scale: np.ndarray  # (K,)
+    weights: np.ndarray  # (K,)
+    bias: float
+    min_frames: int
+    max_frames: int
+    alpha: float = 1.0
+    fps: float | None = None  # the frame rate the frame counts refer to (the store's), when known
+    meta: dict = field(default_factory=dict)  # e.g. {"n": N, "loo_rmse_log": ...}
+
+    @property
+    def dim(self) -> int:
+        return int(self.weights.shape[0])
+
+    def predict(self, pooled: np.ndarray) -> np.ndarray:
+        """(M, K) mean-pooled word features -> (M,) int64 frame counts within the training range."""
+        x = np.asarray(pooled, dtype=np.float64)
+        if x.ndim == 1:
+            x = x[None]
+        if x.ndim != 2 or x.shape[1] != self.dim:
+            raise ValueError(f"length model: pooled features must be (M, {self.dim}), got {tuple(x.shape)}")
+        y = ((x - self.mean) / self.scale) @ self.weights + self.bias
+        frames = np.rint(np.exp(y))
+        return np.clip(frames, self.min_frames, self.max_frames).astype(np.int64)
+
+    def predict_words(self, word_features: list[np.ndarray]) -> np.ndarray:
+        """A list of (words, K) arrays (one per sentence) -> (M,) frame counts."""
+        return self.predict(pool_words(word_features))
+
+    def to_dict(self) -> dict:
+        return {
+            "version": LENGTH_MODEL_VERSION,
+            "kind": "ridge-log-frames",
+            "mean": [float(v) for v in self.mean],
+            "scale": [float(v) for v in self.scale],
+            "weights": [float(v) for v in self.weights],
+            "bias": float(self.bias),
+            "min_frames": int(self.min_frames),
+            "max_frames": int(self.max_frames),
+            "alpha": float(self.alpha),
+            "fps": None if self.fps is None else float(self.fps),
+            "meta": dict(self.meta),
+        }
+
+    @staticmethod
+    def from_dict(d: dict) -> LengthModel:
+        for key in ("mean", "scale", "weights", "bias", "min_frames", "max_frames"):
+            if key not in d:
+                raise ValueError(f"length model: field {key!r} missing")
+        if d.get("version", LENGTH_MODEL_VERSION) != LENGTH_MODEL_VERSION:
+            raise ValueError(f"length model: unsupported version {d.get('version')!r}")
+        mean, scale, w = (np.asarray(d[k], dtype=np.float64) for k in ("mean", "scale", "weights"))
+        if not (mean.shape == scale.shape == w.shape and w.ndim == 1):
+            raise ValueError(f"length model: mean/scale/weights shapes differ: {mean.shape}, {scale.shape}, {w.shape}")
+        return LengthModel(
+            mean=mean,
+            scale=scale,
+            weights=w,
+            bias=float(d["bias"]),
+            min_frames=int(d["min_frames"]),
+            max_frames=int(d["max_frames"]),
+            alpha=float(d.get("alpha", 1.0)),
+            fps=None if d.get("fps") is None else float(d["fps"]),
+            meta=dict(d.get("meta", {})),
+        )
+
+
+def pool_words(word_features: list[np.ndarray]) -> np.ndarray:
+    """Mean over words: a list of (words, K) arrays -> (M, K) float64."""
+    if not word_features:
+        raise ValueError("length model: no sentences to pool")
+    pooled = []
+    for i, w in enumerate(word_features):
+        w = np.asarray(w, dtype=np.float64)
+        if w.ndim != 2 or w.shape[0] == 0:
+            raise ValueError(f"length model: word features of sentence {i} must be (words>0, K), got {w.shape}")
+        pooled.append(w.mean(axis=0))
+    return np.stack(pooled)
+
+
+def fit_length_model(
+    pooled_features: np.ndarray, frames: np.ndarray, alphas: tuple[float, ...] = ALPHAS, fps: float | None = None
+) -> LengthModel:
+    """Fit ridge regression (N, K) pooled word features -> log(frames), alpha by leave-one-out error."""
+    x = np.asarray(pooled_features, dtype=np.float64)
+    f = np.asarray(frames, dtype=np.float64).reshape(-1)
+    if x.ndim != 2 or x.shape[0] != f.shape[0] or x.shape[0] == 0:
+        raise ValueError(f"length model: need (N, K) features and (N,) frames, got {x.shape} and {f.shape}")
+    if not (np.isfinite(x).all() and np.isfinite(f).all()) or (f <= 0).any():
+        raise ValueError("length model: features must be finite and frames positive")
+    n, k = x.shape
+    mean = x.mean(axis=0)
+    scale = x.std(axis=0)
+    scale[scale < 1e-8] = 1.0
+    z = (x - mean) / scale
+    y = np.log(f)
+    bias = float(y.mean())
+    yc = y - bias
+    best = (np.inf, alphas[0], np.zeros(k))
+    if n > 1:
+        u, s, vt = np.linalg.svd(z, full_matrices=False)
+        uty = u.T @ yc
+        for alpha in alphas:
+            d = s / (s**2 + alpha)
+            w = vt.T @ (d * uty)
+            # leave-one-out residuals of ridge: r_i / (1 - H_ii), H = U diag(s^2/(s^2+a)) U^T (+ 1/n for the bias)
+            h = (u**2) @ (s**2 / (s**2 + alpha)) + 1.0 / n
+            r = (yc - z @ w) / np.maximum(1.0 - h, 1e-6)
+            loo = float(np.sqrt(np.mean(r**2)))
+            if loo < best[0]:
+                best = (loo, alpha, w)
+    loo, alpha, w = best
+    return LengthModel(
+        mean=mean,
+        scale=scale,
+        weights=w,
+        bias=bias,
+        min_frames=int(np.floor(f.min())),
+        max_frames=int(np.ceil(f.max())),
+        alpha=float(alpha),
+        fps=fps,
+        meta={"n": int(n), "loo_rmse_log": None if not np.isfinite(loo) else loo, "train_std_log": float(y.std())},
+    )
