@@ -1,0 +1,274 @@
+"""The dataset store on disk (docs/design.md section 3): clip arrays concatenated, an index, statistics.
+
+Layout of a store directory:
+  features.npy   (total_frames, 64) float32      positions.npy (total_frames, 21, 3) float32 mm
+  contacts.npy   (total_frames, 4) uint8          index.json    {"version", "fps", "source", "clips": [...]}
+  stats.npz      mean/std per feature channel, from the training split only
+  skipped.json   every clip not kept, with its reason
+Writes are atomic: the whole directory is written beside the target and swapped in with os.replace.
+Opening memory-maps the arrays.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from kinetext.motion.contacts import ContactConfig, foot_contacts
+from kinetext.motion.representation import FEATURE_DIM, to_features
+from kinetext.skeleton import NUM_JOINTS
+
+STORE_VERSION = 1
+VALID_SPLITS = ("train", "val", "test", "test_novel")
+VALID_KINDS = ("single", "sequential", "superimposed")
+MIN_STD = 1e-3  # channels flatter than this (e.g. constant) are normalised with std 1
+
+
+class StoreFormatError(ValueError):
+    """A dataset store is missing, incomplete or inconsistent; the message names the file and field."""
+
+
+@dataclass
+class ClipRecord:
+    """One clip of the store. `start`/`frames` locate its rows in the arrays (filled in by `write`)."""
+
+    id: str
+    source_file: str
+    sentences: list[str]
+    split: str
+    start: int = 0
+    frames: int = 0
+    test_sentences: list[str] = field(default_factory=list)
+    labels: dict = field(default_factory=dict)
+    synthesised: bool = False
+    kind: str = "single"
+    segments: list[dict] = field(default_factory=list)  # {start, end, sentence} in clip frames
+    source_ids: list[str] = field(default_factory=list)  # source clips it is made of (itself if empty)
+
+    @staticmethod
+    def from_dict(d: dict, where: str = "index.json") -> ClipRecord:
+        names = {f.name for f in fields(ClipRecord)}
+        for key in ("id", "source_file", "sentences", "split", "start", "frames"):
+            if key not in d:
+                raise StoreFormatError(f"{where}: clip {d.get('id', '?')!r} lacks field {key!r}")
+        return ClipRecord(**{k: v for k, v in d.items() if k in names})
+
+
+@dataclass
+class Stats:
+    mean: np.ndarray  # (64,) float32
+    std: np.ndarray  # (64,) float32, >= MIN_STD
+    split: str = "train"  # the split they were computed from
+
+
+def compute_stats(features: np.ndarray, rows: np.ndarray | None = None, split: str = "train") -> Stats:
+    """Per-channel mean and std over the given rows (all rows when None)."""
+    f = features if rows is None else features[rows]
+    if len(f) == 0:
+        raise ValueError(f"no frames in split {split!r} to compute normalisation statistics from")
+    f64 = np.asarray(f, dtype=np.float64)
+    mean = f64.mean(axis=0)
+    std = f64.std(axis=0)
+    std = np.where(std < MIN_STD, 1.0, std)
+    return Stats(mean.astype(np.float32), std.astype(np.float32), split)
+
+
+def _save_npy(path: Path, arr: np.ndarray) -> None:
+    with open(path, "wb") as fh:
+        np.save(fh, arr)
+
+
+class DatasetStore:
+    """A store opened for reading: arrays memory-mapped, clips as ClipRecord, statistics loaded."""
+
+    def __init__(self, path: Path, index: dict, features, positions, contacts, stats: Stats, skipped: list):
+        self.path = path
+        self.version = int(index["version"])
+        self.fps = float(index["fps"])
+        self.source = str(index.get("source", ""))
+        self.meta = {k: v for k, v in index.items() if k not in ("clips",)}
+        self.clips: list[ClipRecord] = [ClipRecord.from_dict(c, str(path / "index.json")) for c in index["clips"]]
+        self.features = features
+        self.positions = positions
+        self.contacts = contacts
+        self.stats = stats
+        self.skipped = skipped
+        self._by_id = {c.id: i for i, c in enumerate(self.clips)}
+
+    # ---- reading -------------------------------------------------------------------------------------
+    @staticmethod
+    def open(path: str | Path, mmap: bool = True) -> DatasetStore:
+        p = Path(path)
+        index_file = p / "index.json"
+        if not index_file.exists():
+            raise StoreFormatError(f"{p}: not a dataset store (no index.json; run `kinetext prepare`)")
+        try:
+            index = json.loads(index_file.read_text())
+        except json.JSONDecodeError as e:
+            raise StoreFormatError(f"{index_file}: line {e.lineno}: invalid JSON ({e.msg})") from None
+        for key in ("version", "fps", "clips"):
+            if key not in index:
+                raise StoreFormatError(f"{index_file}: lacks field {key!r}")
+        if int(index["version"]) > STORE_VERSION:
+            raise StoreFormatError(f"{index_file}: store version {index['version']} is newer than {STORE_VERSION}")
+        mode = "r" if mmap else None
+        arrays = {}
+        for name in ("features", "positions", "contacts"):
+            f = p / f"{name}.npy"
+            if not f.exists():
+                raise StoreFormatError(f"{p}: missing {name}.npy")
+            arrays[name] = np.load(f, mmap_mode=mode)
+        try:
+            with np.load(p / "stats.npz") as z:
+                stats = Stats(z["mean"], z["std"], str(z["split"]) if "split" in z else "train")
+        except FileNotFoundError:
+            raise StoreFormatError(f"{p}: missing stats.npz") from None
+        skipped_file = p / "skipped.json"
+        skipped = json.loads(skipped_file.read_text()) if skipped_file.exists() else []
+        store = DatasetStore(p, index, arrays["features"], arrays["positions"], arrays["contacts"], stats, skipped)
+        store._validate()
+        return store
+
+    def _validate(self) -> None:
+        n = self.features.shape[0]
+        if self.features.ndim != 2 or self.features.shape[1] != FEATURE_DIM:
+            raise StoreFormatError(f"{self.path}/features.npy: shape {self.features.shape}, expected (N, 64)")
+        if self.positions.shape != (n, NUM_JOINTS, 3):
+            raise StoreFormatError(f"{self.path}/positions.npy: shape {self.positions.shape}, expected ({n}, 21, 3)")
+        if self.contacts.shape[0] != n:
+            raise StoreFormatError(f"{self.path}/contacts.npy: {self.contacts.shape[0]} rows, features have {n}")
+        for c in self.clips:
+            if c.start < 0 or c.frames < 1 or c.start + c.frames > n:
+                raise StoreFormatError(f"{self.path}/index.json: clip {c.id!r} rows {c.start}+{c.frames} out of {n}")
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def _i(self, clip: int | str) -> int:
+        if isinstance(clip, str):
+            try:
+                return self._by_id[clip]
+            except KeyError:
+                raise KeyError(f"{self.path}: no clip with id {clip!r}") from None
+        return int(clip)
+
+    def record(self, clip: int | str) -> ClipRecord:
+        return self.clips[self._i(clip)]
+
+    def _rows(self, clip: int | str) -> slice:
+        c = self.clips[self._i(clip)]
+        return slice(c.start, c.start + c.frames)
+
+    def clip_features(self, clip: int | str) -> np.ndarray:
+        """(frames, 64) float32 raw (unnormalised) features of a clip (a memory-mapped view)."""
+        return self.features[self._rows(clip)]
+
+    def clip_positions(self, clip: int | str) -> np.ndarray:
+        """(frames, 21, 3) float32 global positions in mm."""
+        return self.positions[self._rows(clip)]
+
+    def clip_contacts(self, clip: int | str) -> np.ndarray:
+        """(frames, 4) uint8 foot contacts (LA, LF, RA, RF)."""
+        return self.contacts[self._rows(clip)]
+
+    def split(self, name: str) -> list[int]:
+        """Indices of the clips in a split (train/val/test/test_novel)."""
+        if name not in VALID_SPLITS:
+            raise ValueError(f"unknown split {name!r} (known: {', '.join(VALID_SPLITS)})")
+        return [i for i, c in enumerate(self.clips) if c.split == name]
+
+    def normalise(self, features: np.ndarray) -> np.ndarray:
+        return ((np.asarray(features, dtype=np.float32) - self.stats.mean) / self.stats.std).astype(np.float32)
+
+    def denormalise(self, features: np.ndarray) -> np.ndarray:
+        return (np.asarray(features, dtype=np.float32) * self.stats.std + self.stats.mean).astype(np.float32)
+
+    # ---- writing -------------------------------------------------------------------------------------
+    @staticmethod
+    def write(
+        path: str | Path,
+        records: Sequence[ClipRecord],
+        positions: Sequence[np.ndarray],
+        fps: float,
+        source: str,
+        skipped: Sequence[dict] = (),
+        features: Sequence[np.ndarray] | None = None,
+        contacts: Sequence[np.ndarray] | None = None,
+        contact_config: ContactConfig | None = None,
+        extra: dict | None = None,
+    ) -> DatasetStore:
+        """Write a store atomically and return it opened. `positions[i]` is clip i at `fps` (mm, floor y = 0).
+
+        Features and contacts are computed when not given. `start`/`frames` of the records are filled in.
+        Statistics come from the 'train' clips; a store without any (e.g. a tiny test set) uses all clips
+        and says so in stats.npz ('split': 'all')."""
+        out = Path(path)
+        if len(records) != len(positions):
+            raise ValueError(f"{len(records)} records but {len(positions)} position arrays")
+        if not records:
+            raise ValueError(f"{out}: no clips to write (every clip was skipped?)")
+        seen: set[str] = set()
+        for r in records:
+            if r.id in seen:
+                raise ValueError(f"duplicate clip id {r.id!r}")
+            seen.add(r.id)
+            if r.split not in VALID_SPLITS:
+                raise ValueError(f"clip {r.id!r}: split must be one of {VALID_SPLITS}, got {r.split!r}")
+            if r.kind not in VALID_KINDS:
+                raise ValueError(f"clip {r.id!r}: kind must be one of {VALID_KINDS}, got {r.kind!r}")
+        pos = [np.asarray(p, dtype=np.float32) for p in positions]
+        feats = [to_features(p) for p in pos] if features is None else [np.asarray(f, np.float32) for f in features]
+        cfg = contact_config or ContactConfig()
+        cons = [foot_contacts(p, fps, cfg) for p in pos] if contacts is None else list(contacts)
+        start = 0
+        recs = []
+        for r, p, f, c in zip(records, pos, feats, cons, strict=True):
+            if p.shape[1:] != (NUM_JOINTS, 3) or f.shape != (len(p), FEATURE_DIM) or len(c) != len(p):
+                raise ValueError(f"clip {r.id!r}: inconsistent shapes {p.shape}, {f.shape}, {np.shape(c)}")
+            d = asdict(r)
+            d["start"], d["frames"] = start, int(len(p))
+            recs.append(d)
+            start += len(p)
+        all_f = np.concatenate(feats, axis=0)
+        train_rows = np.concatenate(
+            [np.arange(d["start"], d["start"] + d["frames"]) for d in recs if d["split"] == "train"] or [[]]
+        ).astype(np.int64)
+        stats = compute_stats(all_f, train_rows, "train") if len(train_rows) else compute_stats(all_f, None, "all")
+        index = {"version": STORE_VERSION, "fps": float(fps), "source": source, **(extra or {}), "clips": recs}
+
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        try:
+            _save_npy(tmp / "features.npy", all_f)
+            _save_npy(tmp / "positions.npy", np.concatenate(pos, axis=0))
+            _save_npy(tmp / "contacts.npy", np.concatenate(cons, axis=0).astype(np.uint8))
+            with open(tmp / "stats.npz", "wb") as fh:
+                np.savez(fh, mean=stats.mean, std=stats.std, split=np.array(stats.split))
+            (tmp / "skipped.json").write_text(json.dumps(list(skipped), indent=1))
+            (tmp / "index.json").write_text(json.dumps(index, indent=1))
+            os.chmod(tmp, 0o755)
+            _swap_in(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return DatasetStore.open(out)
+
+
+def _swap_in(tmp: Path, out: Path) -> None:
+    """Replace directory `out` by `tmp`: the old store stays complete until the new one is in place."""
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    if not (out / "index.json").exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out}: exists and is not a dataset store; refusing to replace it")
+    old = out.parent / f".{out.name}.old-{os.getpid()}"
+    os.replace(out, old)
+    os.replace(tmp, out)
+    shutil.rmtree(old, ignore_errors=True)
