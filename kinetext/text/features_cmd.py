@@ -1,0 +1,77 @@
+"""`kinetext features`: featurise every sentence of a dataset store into the word-feature cache."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from kinetext.text.encoders import DEFAULT_ENCODER
+
+
+def default_cache_dir(store: Path) -> Path:
+    return store / "text-cache"
+
+
+def store_sentences(store: str | Path) -> list[str]:
+    """All distinct sentences of a store (clips' sentences, test_sentences and segment sentences), in store order."""
+    index_file = Path(store) / "index.json"
+    if not index_file.is_file():
+        raise ValueError(f"not a dataset store (no index.json): {store}")
+    try:
+        clips = json.loads(index_file.read_text())["clips"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"{index_file}: unreadable store index ({e})") from None
+    out: dict[str, None] = {}
+    for i, clip in enumerate(clips):
+        for key in ("sentences", "test_sentences"):
+            vals = clip.get(key) or []
+            if not isinstance(vals, list) or not all(isinstance(s, str) for s in vals):
+                raise ValueError(f"{index_file}: clips[{i}].{key} must be a list of strings")
+            out.update(dict.fromkeys(vals))
+        for seg in clip.get("segments") or []:
+            if isinstance(seg, dict) and isinstance(seg.get("sentence"), str):
+                out[seg["sentence"]] = None
+    return list(out)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--store", required=True, type=Path, help="dataset store directory (with index.json)")
+    parser.add_argument(
+        "--encoder", default=DEFAULT_ENCODER, help="minilm[:LAYERS][:first|mean], bert:DIR:LAYERS[:POOLING] or glove"
+    )
+    parser.add_argument("--cache", type=Path, default=None, help="cache root (default: STORE/text-cache)")
+    parser.add_argument("--dtype", default="float32", choices=("float32", "float16"))
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinetext.text.cache import FeatureCache
+    from kinetext.text.encoders import make_encoder
+
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(max(1, args.threads))
+    sentences = store_sentences(args.store)
+    encoder = make_encoder(args.encoder, batch_size=args.batch_size)
+    cache = FeatureCache(args.cache or default_cache_dir(args.store), encoder, dtype=args.dtype)
+    todo = sum(1 for s in sentences if s not in cache)
+    print(f"{len(sentences)} sentences, {todo} to compute, encoder {encoder.identity} (K={encoder.dim})")
+    done = 0
+    t0 = time.perf_counter()
+
+    def progress(n: int) -> None:
+        nonlocal done
+        done += n
+        rate = done / max(time.perf_counter() - t0, 1e-9)
+        print(f"  {done}/{todo} ({rate:.1f} sentences/s)", file=sys.stderr)
+
+    cache.get(sentences, progress=progress)
+    dt = time.perf_counter() - t0
+    rate = f", {todo / dt:.1f} sentences/s" if todo else ""
+    print(f"cache {cache.dir}: {len(cache)} sentences; computed {todo} in {dt:.1f} s{rate}")
+    return 0
