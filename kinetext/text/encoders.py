@@ -64,7 +64,7 @@ class TextEncoder(Protocol):
 class EncoderSpec:
     """What a config names: `minilm[:LAYERS][:POOLING]`, `bert:DIR:LAYERS[:POOLING]` or `glove`.
 
-    LAYERS is a comma list of 1-based transformer layers (0 = embedding output), e.g. `bert:/m/bert-large-cased:12,13,14,15`.
+    LAYERS: comma list of 1-based transformer layers (0 = embedding output), e.g. `bert:/m/bert-large-cased:12,13,14`.
     """
 
     kind: str  # "minilm" | "bert" | "glove"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -11,8 +12,11 @@ from pathlib import Path
 from kinetext.text.encoders import DEFAULT_ENCODER
 
 
-def default_cache_dir(store: Path) -> Path:
-    return store / "text-cache"
+def default_cache_dir() -> Path:
+    """$KINETEXT_TEXT_CACHE, else ~/.cache/kinetext/text-features: keyed by sentence, so shared by all stores
+    (not inside a store, which `prepare` replaces as a whole)."""
+    env = os.environ.get("KINETEXT_TEXT_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "kinetext" / "text-features"
 
 
 def store_sentences(store: str | Path) -> list[str]:
@@ -42,7 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--encoder", default=DEFAULT_ENCODER, help="minilm[:LAYERS][:first|mean], bert:DIR:LAYERS[:POOLING] or glove"
     )
-    parser.add_argument("--cache", type=Path, default=None, help="cache root (default: STORE/text-cache)")
+    parser.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="cache root (default: $KINETEXT_TEXT_CACHE or ~/.cache/kinetext/text-features)",
+    )
     parser.add_argument("--dtype", default="float32", choices=("float32", "float16"))
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
@@ -58,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(max(1, args.threads))
     sentences = store_sentences(args.store)
     encoder = make_encoder(args.encoder, batch_size=args.batch_size)
-    cache = FeatureCache(args.cache or default_cache_dir(args.store), encoder, dtype=args.dtype)
+    cache = FeatureCache(args.cache or default_cache_dir(), encoder, dtype=args.dtype)
     todo = sum(1 for s in sentences if s not in cache)
     print(f"{len(sentences)} sentences, {todo} to compute, encoder {encoder.identity} (K={encoder.dim})")
     done = 0
