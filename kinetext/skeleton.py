@@ -66,19 +66,22 @@ LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = (
     (15, 20),
 )
 
-# Rows of the paper's appendix tables (APE / AVE), as the joints averaged in each row.
-# "Trajectory" is the root's ground-plane trajectory (x/z), not a joint: handled by the metrics.
+# Rows of the paper's appendix tables (APE / AVE), as the joints averaged in each row. The official code computes
+# one value per joint (BP = "pelvis", BT = "torso", BLN/BUN = lower/upper neck, ..., LF/RF = "foot") and the
+# paper reports 10 joint rows; these rows partition all 21 joints (knees and balls of the feet go with the
+# feet). docs/evaluation.md gives the reasoning. "Trajectory" is the root's ground-plane (x/z) trajectory, not a
+# joint: the metrics handle it.
 TABLE_ROWS: dict[str, tuple[int, ...]] = {
     "Root": (0,),
-    "Torso": (1, 2),
-    "Pelvis": (0, 11, 16),
+    "Torso": (2,),
+    "Pelvis": (1,),
     "Neck": (3, 4),
     "Left Arm": (5, 6, 7),
     "Right Arm": (8, 9, 10),
     "Left Hip": (11,),
     "Right Hip": (16,),
-    "Left Foot": (13, 14, 15),
-    "Right Foot": (18, 19, 20),
+    "Left Foot": (12, 13, 14, 15),
+    "Right Foot": (17, 18, 19, 20),
 }
 
 
