@@ -51,14 +51,19 @@ class CorpusConfig:
     # Novel-combination test split: how many (action, action) and (action, style) pairs never occur in training.
     n_novel_action_pairs: int = 4
     n_novel_style_pairs: int = 6
-    n_test_novel_sequential: int = 120  # compositions that use a held-out (action, action) pair
+    n_test_novel_sequential: int = 120  # sequential compositions that use a held-out (action, action) pair
+    n_test_novel_superimposed: int = 60  # superimposed compositions of a held-out (locomotion, hand) pair
+    # Only clips up to this long go into compositions, and a composition is at most this long.
+    max_composition_clip_seconds: float = 10.0
+    max_composed_seconds: float = 24.0
     # Split ratios by source clip (train, val, test), the paper's 0.6 / 0.2 / 0.2.
     ratios: tuple[float, float, float] = (0.6, 0.2, 0.2)
     # Sizes are scaled by the split's share: a split gets round(n * ratio / ratios[0]) compositions (train: n).
     scale_compositions_by_split: bool = True
     # Exclusion thresholds (see docs/data-card.md for the measurements they come from).
     min_seconds: float = 1.0
-    max_seconds_per_segment: float = 20.0
+    # Longer clips (the 63 s dance) are cut into equal consecutive parts no longer than this.
+    max_clip_seconds: float = 20.0
 
     def __post_init__(self) -> None:
         if self.sequential_min_clips < 2 or self.sequential_max_clips < self.sequential_min_clips:
