@@ -1,0 +1,193 @@
+"""Training pairs (motion, its own sentence's word features), padding, masks and a resumable batch sampler.
+
+Two ways to cut clips into items (`DataConfig.mode`):
+- "whole": every (clip, sentence) pair is one item, the whole clip; a clip longer than `max_frames` gets a random
+  crop of `max_frames` frames, drawn anew each epoch from a generator seeded by (seed, epoch, item), so the data
+  order never depends on hidden RNG state and a resumed run sees exactly the same batches;
+- "window": the official code's non-overlapping windows of `window` frames, each paired with its clip's
+  sentence; clips shorter than one window are skipped (as the code does, but here they are counted).
+Padding is zeros; `Batch.mask` marks the valid frames, losses ignore the rest.
+The sampler is written here (not torch's DistributedSampler) because it buckets by length and must restart
+mid-epoch at a given batch for --resume.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from kinetext.training.config import DataConfig
+
+
+@dataclass
+class Batch:
+    features: Tensor  # (B, T, 64) normalised, zero-padded
+    lengths: Tensor  # (B,) int64 valid frames
+    words: Tensor  # (B, W, K) word features, zero-padded
+    word_lengths: Tensor  # (B,) int64 words
+
+    @property
+    def mask(self) -> Tensor:
+        t = self.features.shape[1]
+        return torch.arange(t, device=self.lengths.device)[None] < self.lengths[:, None]
+
+    def __len__(self) -> int:
+        return int(self.features.shape[0])
+
+    def to(self, device: torch.device | str, dtype: torch.dtype | None = None) -> Batch:
+        f = self.features.to(device, dtype) if dtype else self.features.to(device)
+        w = self.words.to(device, dtype) if dtype else self.words.to(device)
+        return Batch(f, self.lengths.to(device), w, self.word_lengths.to(device))
+
+
+def pad_batch(motions: Sequence[np.ndarray], words: Sequence[np.ndarray]) -> Batch:
+    """Lists of (T_i, 64) normalised motions and (W_i, K) word features -> a padded Batch."""
+    if len(motions) != len(words) or not motions:
+        raise ValueError(f"pad_batch needs as many motions as sentences (> 0), got {len(motions)} and {len(words)}")
+    lengths = np.array([len(m) for m in motions], dtype=np.int64)
+    wl = np.array([len(w) for w in words], dtype=np.int64)
+    if (lengths < 1).any() or (wl < 1).any():
+        raise ValueError("pad_batch: every motion needs >= 1 frame and every sentence >= 1 word")
+    c = motions[0].shape[1]
+    k = words[0].shape[1]
+    f = np.zeros((len(motions), lengths.max(), c), dtype=np.float32)
+    w = np.zeros((len(words), wl.max(), k), dtype=np.float32)
+    for i, (m, s) in enumerate(zip(motions, words, strict=True)):
+        f[i, : len(m)] = m
+        w[i, : len(s)] = s
+    return Batch(torch.from_numpy(f), torch.from_numpy(lengths), torch.from_numpy(w), torch.from_numpy(wl))
+
+
+@dataclass(frozen=True)
+class Item:
+    clip: int  # clip index in the store
+    sentence: int  # index into PairDataset.sentences
+    start: int  # first frame (window mode), 0 in whole mode (the crop is drawn per epoch)
+    frames: int  # frames available from start (the clip's frames in whole mode, the window in window mode)
+
+
+class PairDataset:
+    """The (motion, sentence) items of one split of a store, with their word features looked up once."""
+
+    def __init__(self, store, split: str, word_features, config: DataConfig, seed: int = 0):
+        """`word_features(sentences) -> list of (W, K) float32 arrays` (e.g. `FeatureCache.get`)."""
+        self.store = store
+        self.split = split
+        self.config = config
+        self.seed = seed
+        self.mean = np.asarray(store.stats.mean, dtype=np.float32)
+        self.std = np.asarray(store.stats.std, dtype=np.float32)
+        clips = store.split(split)
+        sentences: dict[str, int] = {}
+        items: list[Item] = []
+        self.skipped_short = 0
+        for ci in clips:
+            rec = store.clips[ci]
+            if not rec.sentences:
+                continue
+            if config.mode == "window":
+                n_win = rec.frames // config.window
+                if n_win == 0:
+                    self.skipped_short += 1
+                    continue
+                spans = [(w * config.window, config.window) for w in range(n_win)]
+            else:
+                if rec.frames < config.min_frames:
+                    self.skipped_short += 1
+                    continue
+                spans = [(0, rec.frames)]
+            for s in rec.sentences:
+                si = sentences.setdefault(s, len(sentences))
+                items.extend(Item(ci, si, a, n) for a, n in spans)
+        self.items = items
+        self.sentences = list(sentences)
+        feats = word_features(self.sentences) if self.sentences else []
+        self.words = [np.asarray(f, dtype=np.float32) for f in feats]
+        for s, f in zip(self.sentences, self.words, strict=True):
+            if f.ndim != 2 or len(f) == 0:
+                raise ValueError(f"word features of sentence {s!r} must be (words > 0, K), got {f.shape}")
+        self.text_dim = int(self.words[0].shape[1]) if self.words else 0
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def lengths(self) -> np.ndarray:
+        """Frames each item contributes (after cropping), for bucketing."""
+        cap = self.config.max_frames if self.config.mode == "whole" else self.config.window
+        return np.array([min(it.frames, cap) for it in self.items], dtype=np.int64)
+
+    def motion(self, index: int, epoch: int) -> np.ndarray:
+        """(T, 64) normalised features of item `index` in `epoch` (random crop above max_frames in whole mode)."""
+        it = self.items[index]
+        start, n = it.start, it.frames
+        if self.config.mode == "whole" and n > self.config.max_frames:
+            rng = np.random.default_rng([self.seed, epoch, index])
+            start = int(rng.integers(0, n - self.config.max_frames + 1))
+            n = self.config.max_frames
+        raw = np.asarray(self.store.clip_features(it.clip)[start : start + n], dtype=np.float32)
+        return (raw - self.mean) / self.std
+
+    def batch(self, indices: Sequence[int], epoch: int) -> Batch:
+        return pad_batch(
+            [self.motion(i, epoch) for i in indices], [self.words[self.items[i].sentence] for i in indices]
+        )
+
+    def first_frames(self) -> np.ndarray:
+        """(clips, 64) normalised first frames of the split's clips (for the default initial pose)."""
+        seen = sorted({it.clip for it in self.items})
+        return np.stack([(np.asarray(self.store.clip_features(c)[0]) - self.mean) / self.std for c in seen])
+
+
+class BatchSampler:
+    """Deterministic per-epoch batches from (seed, epoch), bucketed by length, sharded over ranks.
+
+    Every rank gets the same number of batches (the global list is cut to a multiple of world size) and each
+    batch has `batch_size` items when `drop_last` (training); validation keeps every item exactly once."""
+
+    def __init__(
+        self,
+        lengths: np.ndarray,
+        batch_size: int,
+        seed: int = 0,
+        shuffle: bool = True,
+        bucket_batches: int = 0,
+        rank: int = 0,
+        world: int = 1,
+        drop_last: bool = True,
+    ):
+        self.lengths = np.asarray(lengths)
+        self.batch_size = batch_size
+        self.seed = seed
+        self.shuffle = shuffle
+        self.bucket_batches = bucket_batches
+        self.rank = rank
+        self.world = world
+        self.drop_last = drop_last
+
+    def epoch_batches(self, epoch: int) -> list[list[int]]:
+        n = len(self.lengths)
+        rng = np.random.default_rng([self.seed, epoch, 7])
+        order = rng.permutation(n) if self.shuffle else np.arange(n)
+        if self.bucket_batches > 0:
+            chunk = self.batch_size * self.bucket_batches
+            parts = []
+            for a in range(0, n, chunk):
+                c = order[a : a + chunk]
+                parts.append(c[np.argsort(self.lengths[c], kind="stable")])
+            order = np.concatenate(parts) if parts else order
+        batches = [order[a : a + self.batch_size].tolist() for a in range(0, n, self.batch_size)]
+        if self.drop_last and batches and len(batches[-1]) < self.batch_size:
+            batches.pop()
+        if self.shuffle and self.bucket_batches > 0:
+            batches = [batches[i] for i in rng.permutation(len(batches))]
+        if self.drop_last:
+            usable = len(batches) - len(batches) % self.world
+            return batches[self.rank : usable : self.world]
+        return batches[self.rank :: self.world]
+
+    def __len__(self) -> int:
+        return len(self.epoch_batches(0))

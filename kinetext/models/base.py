@@ -1,0 +1,92 @@
+"""The model interface shared by the paper's model, its ablations and the baselines (docs/design.md).
+
+Every model is an `nn.Module` that the one trainer drives through `forward(batch) == training_losses(batch)`
+(so that DistributedDataParallel wraps it unchanged) and that evaluation and generation use through
+`encode_pose`, `encode_text`, `decode` and `generate`. Features are z-normalised (store statistics).
+Codes are a tuple of (B, width) tensors: (Z_ub, Z_lb) for two-stream models, (Z,) for whole-body ones;
+concatenate them for a single vector.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor, nn
+
+if TYPE_CHECKING:
+    from kinetext.data.batches import Batch
+
+Codes = tuple[Tensor, ...]
+STAGES = ("joint", "pose", "text")
+
+
+class MotionTextModel(nn.Module):
+    """Base class: the default initial pose buffer, stage switching, and the generate wrapper."""
+
+    kind: str = "base"
+
+    def __init__(self, feature_dim: int = 64) -> None:
+        super().__init__()
+        self.feature_dim = feature_dim
+        self.stage = "joint"
+        # the documented default start pose (normalised features), filled in by the trainer from training data
+        self.register_buffer("default_initial_pose", torch.zeros(feature_dim))
+
+    # ---- what every model implements ---------------------------------------------------------------------
+    def training_losses(self, batch: Batch) -> dict[str, Tensor]:  # pragma: no cover - abstract
+        """Loss terms of one batch; "total" is minimised over the generator's parameters. A model with a
+        discriminator also returns "disc" (minimised over the discriminator's parameters only; its graph must
+        not reach the generator's parameters, and "total" must not reach the discriminator's)."""
+        raise NotImplementedError
+
+    def encode_pose(self, features: Tensor, mask: Tensor) -> Codes | None:
+        return None
+
+    def encode_text(self, words: Tensor, lengths: Tensor) -> Codes | None:
+        return None
+
+    def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def discriminator_parameters(self) -> list[nn.Parameter]:
+        """Parameters trained on "disc" (empty for models without a discriminator)."""
+        return []
+
+    # ---- shared ------------------------------------------------------------------------------------------
+    def forward(self, batch: Batch) -> dict[str, Tensor]:
+        return self.training_losses(batch)
+
+    def set_stage(self, stage: str) -> None:
+        """ "joint" (end-to-end), or the two stages of the w/o JT ablation: "pose" then "text"."""
+        if stage not in STAGES:
+            raise ValueError(f"unknown training stage {stage!r} (known: {', '.join(STAGES)})")
+        self.stage = stage
+
+    def generator_parameters(self) -> list[nn.Parameter]:
+        d = {id(p) for p in self.discriminator_parameters()}
+        return [p for p in self.parameters() if id(p) not in d]
+
+    @torch.no_grad()
+    def generate(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor | None = None) -> Tensor:
+        """Word features (B, W, K) with lengths (B,) -> normalised features (B, n_frames, 64).
+
+        `initial_pose` is a normalised (B, 64) or (64,) first pose; None uses `default_initial_pose`."""
+        if n_frames < 1:
+            raise ValueError(f"n_frames must be at least 1, got {n_frames}")
+        if words.ndim != 3:
+            raise ValueError(f"word features must be (B, W, K), got {tuple(words.shape)}")
+        b = words.shape[0]
+        if initial_pose is None:
+            initial_pose = self.default_initial_pose
+        initial_pose = initial_pose.to(words.device, words.dtype)
+        if initial_pose.ndim == 1:
+            initial_pose = initial_pose.expand(b, -1)
+        if initial_pose.shape != (b, self.feature_dim):
+            raise ValueError(f"initial_pose must be ({b}, {self.feature_dim}), got {tuple(initial_pose.shape)}")
+        was_training = self.training
+        self.eval()
+        try:
+            return self.generate_from_text(words, lengths.to(words.device), n_frames, initial_pose)
+        finally:
+            self.train(was_training)

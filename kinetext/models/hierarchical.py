@@ -1,0 +1,242 @@
+"""The paper's model (Section 3): hierarchical two-stream pose autoencoder, two-stream sentence encoder, D.
+
+- Pose encoder `pe`: the five body parts (channel sets from `representation.part_channels()`) through five
+  linear layers of width h1; the trunk joined with each limb through four linear layers of width h2; the arm
+  branches into one GRU, the leg branches into another; their outputs at each sequence's last valid frame are
+  Z_ub and Z_lb (width h).
+- Sentence encoder `se`: a 2-layer LSTM over the word features; its top-layer output at the last word (width 2h)
+  is split: the first half is Z^s_ub, the second Z^s_lb. Stream 0 is the upper body everywhere (decoder, L_E, L_M).
+- Decoder `de`: one decoder unit per frame, applied recurrently: two GRU cells (upper: trunk + arm channels of the
+  previous pose; lower: trunk + leg channels), their hidden states initialised with the codes; the hierarchy of
+  linear layers mirrors the encoder (stream -> (limb, trunk) of width h2 -> limb h1 + trunk h1 -> part channels;
+  the trunk's output reads the four trunk pieces together); a residual connection adds the unit's input pose to
+  its output. The first unit reads the initial pose P_0; every later unit reads the previous generated pose.
+- w/o 2-St (`two_stream=False`): one stream holding all four limb branches, one code of width 2h.
+Choices where the paper is silent are listed in docs/model.md.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor, nn
+
+from kinetext.models.base import Codes, MotionTextModel
+from kinetext.models.discriminator import PoseDiscriminator, last_valid
+from kinetext.models.registry import register_model
+from kinetext.motion.representation import part_channels
+from kinetext.training.losses import bce_logits, code_loss, masked_smooth_l1, velocity_loss
+
+if TYPE_CHECKING:
+    from kinetext.data.batches import Batch
+    from kinetext.training.config import LossConfig, ModelConfig, TrainConfig
+
+TRUNK = "trunk"
+UPPER_LIMBS = ("left_arm", "right_arm")
+LOWER_LIMBS = ("left_leg", "right_leg")
+
+
+def stream_layout(two_stream: bool) -> tuple[tuple[str, ...], ...]:
+    """The limbs of each stream, stream 0 first (the upper body when two-stream)."""
+    return (UPPER_LIMBS, LOWER_LIMBS) if two_stream else (UPPER_LIMBS + LOWER_LIMBS,)
+
+
+class HierarchicalPoseEncoder(nn.Module):
+    def __init__(self, parts: dict[str, list[int]], streams, h1: int, h2: int, code_dim: int, slope: float):
+        super().__init__()
+        self.parts = {k: list(v) for k, v in parts.items()}
+        self.streams = streams
+        for name, ch in self.parts.items():
+            self.register_buffer(f"idx_{name}", torch.tensor(ch, dtype=torch.long), persistent=False)
+        self.part = nn.ModuleDict({name: nn.Linear(len(ch), h1) for name, ch in self.parts.items()})
+        limbs = [limb for s in streams for limb in s]
+        self.branch = nn.ModuleDict({limb: nn.Linear(2 * h1, h2) for limb in limbs})
+        self.gru = nn.ModuleList([nn.GRU(len(s) * h2, code_dim, batch_first=True) for s in streams])
+        self.act = nn.LeakyReLU(slope)
+
+    def forward(self, x: Tensor, lengths: Tensor) -> Codes:
+        """(B, T, 64) normalised poses, (B,) lengths -> one (B, code_dim) code per stream."""
+        part = {
+            name: self.act(self.part[name](x.index_select(-1, getattr(self, f"idx_{name}")))) for name in self.parts
+        }
+        codes = []
+        for s, gru in zip(self.streams, self.gru, strict=True):
+            joined = [self.act(self.branch[limb](torch.cat([part[limb], part[TRUNK]], -1))) for limb in s]
+            out, _ = gru(torch.cat(joined, -1))
+            codes.append(last_valid(out, lengths))
+        return tuple(codes)
+
+
+class SentenceEncoder(nn.Module):
+    def __init__(self, text_dim: int, code_dims: tuple[int, ...], layers: int):
+        super().__init__()
+        self.code_dims = code_dims
+        self.lstm = nn.LSTM(text_dim, sum(code_dims), num_layers=layers, batch_first=True)
+
+    def forward(self, words: Tensor, lengths: Tensor) -> Codes:
+        """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state."""
+        out, _ = self.lstm(words)
+        return tuple(torch.split(last_valid(out, lengths), list(self.code_dims), dim=-1))
+
+
+class HierarchicalPoseDecoder(nn.Module):
+    def __init__(self, parts: dict[str, list[int]], streams, h1: int, h2: int, code_dim: int, slope: float):
+        super().__init__()
+        self.streams = streams
+        self.parts = {k: list(v) for k, v in parts.items()}
+        self.feature_dim = sum(len(v) for v in self.parts.values())
+        stream_ch = [sorted(self.parts[TRUNK] + [c for limb in s for c in self.parts[limb]]) for s in streams]
+        for i, ch in enumerate(stream_ch):
+            self.register_buffer(f"in_{i}", torch.tensor(ch, dtype=torch.long), persistent=False)
+        self.cells = nn.ModuleList([nn.GRUCell(len(ch), code_dim) for ch in stream_ch])
+        limbs = [limb for s in streams for limb in s]
+        self.limbs = limbs
+        self.h1 = h1
+        self.branch = nn.ModuleDict(
+            {limb: nn.Sequential(nn.Linear(code_dim, h2), nn.LeakyReLU(slope), nn.Linear(h2, 2 * h1)) for limb in limbs}
+        )
+        self.act = nn.LeakyReLU(slope)
+        self.limb_out = nn.ModuleDict({limb: nn.Linear(h1, len(self.parts[limb])) for limb in limbs})
+        self.trunk_out = nn.Linear(len(limbs) * h1, len(self.parts[TRUNK]))
+        with torch.no_grad():  # small first steps: the residual unit starts close to "hold the pose"
+            for lin in [*self.limb_out.values(), self.trunk_out]:
+                lin.weight.mul_(0.1)
+                lin.bias.zero_()
+        order = self.parts[TRUNK] + [c for limb in limbs for c in self.parts[limb]]
+        inverse = torch.empty(len(order), dtype=torch.long)
+        inverse[torch.tensor(order)] = torch.arange(len(order))
+        self.register_buffer("inverse", inverse, persistent=False)
+
+    def unit(self, pose: Tensor, hidden: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
+        """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states."""
+        hidden = [
+            cell(pose.index_select(-1, getattr(self, f"in_{i}")), h)
+            for i, (cell, h) in enumerate(zip(self.cells, hidden, strict=True))
+        ]
+        trunk_pieces, limb_out = [], []
+        for s, h in zip(self.streams, hidden, strict=True):
+            for limb in s:
+                limb_h, trunk_h = self.act(self.branch[limb](h)).split(self.h1, dim=-1)
+                limb_out.append(self.limb_out[limb](limb_h))
+                trunk_pieces.append(trunk_h)
+        delta = torch.cat([self.trunk_out(torch.cat(trunk_pieces, -1)), *limb_out], -1).index_select(-1, self.inverse)
+        return pose + delta, hidden
+
+    def forward(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        """Codes, (B, 64) initial pose -> (B, n_frames, 64): frame t is the unit's output from frame t - 1
+        (frame 0 from the initial pose); generated poses are fed back (no teacher forcing)."""
+        hidden = list(codes)
+        pose = initial_pose
+        out = []
+        for _ in range(n_frames):
+            pose, hidden = self.unit(pose, hidden)
+            out.append(pose)
+        return torch.stack(out, 1)
+
+
+class HierarchicalTwoStream(MotionTextModel):
+    """The paper's model; `training_losses` implements the objective of 3.3 (and the ablations of 4.4)."""
+
+    kind = "ours"
+
+    def __init__(self, model: ModelConfig, loss: LossConfig):
+        super().__init__(model.feature_dim)
+        if model.text_dim < 1:
+            raise ValueError("model.text_dim (K) must be set from the text encoder before building the model")
+        parts = {k: [int(c) for c in v] for k, v in part_channels().items()}
+        if sum(len(v) for v in parts.values()) != model.feature_dim:
+            raise ValueError(f"part channels cover {sum(len(v) for v in parts.values())} of {model.feature_dim}")
+        self.cfg = model
+        self.loss_cfg = loss
+        streams = stream_layout(model.two_stream)
+        code_dim = model.h if model.two_stream else 2 * model.h
+        self.code_dims = tuple(code_dim for _ in streams)
+        self.pose_encoder = HierarchicalPoseEncoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
+        self.sentence_encoder = SentenceEncoder(model.text_dim, self.code_dims, model.lstm_layers)
+        self.decoder = HierarchicalPoseDecoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
+        self.discriminator = (
+            PoseDiscriminator(model.feature_dim, model.disc_hidden, tuple(model.disc_mlp), model.leaky_slope)
+            if model.adversarial and loss.lambda_g > 0
+            else None
+        )
+
+    # ---- interface -----------------------------------------------------------------------------------------
+    def encode_pose(self, features: Tensor, mask: Tensor) -> Codes:
+        return self.pose_encoder(features, mask.sum(1))
+
+    def encode_text(self, words: Tensor, lengths: Tensor) -> Codes:
+        return self.sentence_encoder(words, lengths)
+
+    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        return self.decoder(codes, initial_pose, n_frames)
+
+    def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
+        return self.decoder(self.sentence_encoder(words, lengths), initial_pose, n_frames)
+
+    def discriminator_parameters(self) -> list[nn.Parameter]:
+        return [] if self.discriminator is None else list(self.discriminator.parameters())
+
+    # ---- objective -----------------------------------------------------------------------------------------
+    def _d_frozen(self, poses: Tensor, lengths: Tensor) -> Tensor:
+        """D applied with its parameters excluded from autograd: L_G's gradient reaches the generator only."""
+        params = list(self.discriminator.parameters())
+        flags = [p.requires_grad for p in params]
+        for p in params:
+            p.requires_grad_(False)
+        try:
+            return self.discriminator(poses, lengths)
+        finally:
+            for p, f in zip(params, flags, strict=True):
+                p.requires_grad_(f)
+
+    def training_losses(self, batch: Batch) -> dict[str, Tensor]:
+        lc = self.loss_cfg
+        x, lengths, mask = batch.features, batch.lengths, batch.mask
+        n_frames = x.shape[1]
+        p0 = x[:, 0]
+        stage = self.stage
+        out: dict[str, Tensor] = {}
+        if stage == "text":  # w/o JT second stage: the pose encoder is frozen, its codes are fixed targets
+            with torch.no_grad():
+                z_p = self.pose_encoder(x, lengths)
+        else:
+            z_p = self.pose_encoder(x, lengths)
+        p_hat_p = self.decoder(z_p, p0, n_frames)
+        rec_p = masked_smooth_l1(p_hat_p, x, mask, lc.smooth_l1_beta)
+        out["rec_pose"] = rec_p
+        total = rec_p
+        if stage != "pose":
+            z_s = self.sentence_encoder(batch.words, batch.word_lengths)
+            p_hat = self.decoder(z_s, p0, n_frames)  # the final output P^ = P^s
+            rec_s = masked_smooth_l1(p_hat, x, mask, lc.smooth_l1_beta)
+            out["rec_text"] = rec_s
+            total = total + rec_s
+            if lc.lambda_e > 0:
+                out["embed"] = code_loss(z_p, z_s, lc.smooth_l1_beta)
+                total = total + lc.lambda_e * out["embed"]
+        else:
+            p_hat = p_hat_p  # no sentence branch in the pose-autoencoder stage: P^ = P^p
+        out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))
+        if stage != "text":
+            if lc.lambda_m > 0:
+                z_hat = self.pose_encoder(p_hat, lengths)
+                out["manifold"] = code_loss(z_hat, tuple(z.detach() for z in z_p), lc.smooth_l1_beta)
+                total = total + lc.lambda_m * out["manifold"]
+            if lc.lambda_v > 0:
+                out["velocity"] = velocity_loss(p_hat, x, mask, lc.smooth_l1_beta)
+                total = total + lc.lambda_v * out["velocity"]
+            if self.discriminator is not None:
+                d_real = self.discriminator(x, lengths)
+                d_fake = self.discriminator(p_hat.detach(), lengths)
+                out["d_loss"] = bce_logits(d_fake, 0.0) + bce_logits(d_real, 1.0)
+                out["disc"] = lc.lambda_g * out["d_loss"]
+                out["g_loss"] = bce_logits(self._d_frozen(p_hat, lengths), 1.0)
+                total = total + lc.lambda_g * out["g_loss"]
+        out["total"] = total
+        return out
+
+
+@register_model("ours")
+def build(config: TrainConfig) -> HierarchicalTwoStream:
+    return HierarchicalTwoStream(config.model, config.loss)

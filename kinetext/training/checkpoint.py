@@ -1,0 +1,218 @@
+"""Checkpoints (docs/design.md section 5): one .safetensors file, weights + a JSON header; no pickle anywhere.
+
+The safetensors `metadata` (string values) holds: the format and its version, the kinetext version, the model
+kind, the full config, the normalisation statistics, the text encoder (spec, identity, K), the default initial
+pose (how it was chosen; its values are also the `default_initial_pose` buffer), the length model, and, in the
+resumable `latest` checkpoint only, the training state (epoch, step, sampler position, early-stopping record,
+optimizer hyper-parameters and scheduler state as JSON; optimizer moments and RNG states as tensors).
+`load_checkpoint(path)` rebuilds the model from the header alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+
+from kinetext import __version__
+from kinetext.models.base import MotionTextModel
+from kinetext.training.config import TrainConfig
+
+FORMAT = "kinetext-checkpoint"
+FORMAT_VERSION = 1
+MODEL_PREFIX = "model."
+OPTIM_PREFIX = "optim."
+RNG_PREFIX = "rng."
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be used: wrong format, version or kind, truncated or inconsistent. Names the file."""
+
+
+@dataclass
+class Checkpoint:
+    model: MotionTextModel
+    config: TrainConfig
+    mean: np.ndarray  # (64,) normalisation statistics of the training split
+    std: np.ndarray
+    text_encoder: dict  # {"spec", "identity", "dim"}
+    initial_pose: dict  # {"method", "values" (normalised 64)}
+    length_model: dict | None
+    kinetext_version: str
+    fps: float | None = None
+    metadata: dict = field(default_factory=dict)  # the whole decoded header
+
+    @property
+    def kind(self) -> str:
+        return self.config.model.kind
+
+
+def _atomic_save(tensors: dict[str, torch.Tensor], metadata: dict[str, str], path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        save_file(tensors, tmp, metadata=metadata)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_checkpoint(
+    path: str | os.PathLike,
+    model: MotionTextModel,
+    config: TrainConfig,
+    mean: np.ndarray,
+    std: np.ndarray,
+    text_encoder: dict,
+    initial_pose_method: str,
+    length_model: dict | None = None,
+    fps: float | None = None,
+    training_state: dict | None = None,
+    optimizer: torch.optim.Optimizer | None = None,
+) -> Path:
+    """Write a checkpoint atomically; with `training_state`/`optimizer` it can also resume training."""
+    path = Path(path)
+    tensors = {MODEL_PREFIX + k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "kinetext_version": __version__,
+        "kind": config.model.kind,
+        "config": config.to_dict(),
+        "stats": {"mean": [float(v) for v in mean], "std": [float(v) for v in std]},
+        "text_encoder": text_encoder,
+        "initial_pose": {
+            "method": initial_pose_method,
+            "values": [float(v) for v in model.default_initial_pose.detach().cpu()],
+        },
+        "length_model": length_model,
+        "fps": fps,
+    }
+    if training_state is not None:
+        state = dict(training_state)
+        if optimizer is not None:
+            sd = optimizer.state_dict()
+            state["optimizer_groups"] = sd["param_groups"]
+            for pid, st in sd["state"].items():
+                for key, value in st.items():
+                    t = value if torch.is_tensor(value) else torch.tensor(value)
+                    tensors[f"{OPTIM_PREFIX}{pid}.{key}"] = t.detach().to("cpu").contiguous().clone()
+        tensors[RNG_PREFIX + "torch"] = torch.get_rng_state()
+        if torch.cuda.is_available():
+            for i, s in enumerate(torch.cuda.get_rng_state_all()):
+                tensors[f"{RNG_PREFIX}cuda{i}"] = s
+        meta["training_state"] = state
+    _atomic_save(tensors, {k: json.dumps(v) for k, v in meta.items()}, path)
+    return path
+
+
+def read_header(path: str | os.PathLike) -> dict:
+    """The decoded JSON header; raises CheckpointError for anything that is not a usable kinetext checkpoint."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            raw = f.metadata() or {}
+    except Exception as e:  # safetensors raises its own error types for truncated or garbled files
+        raise CheckpointError(f"{path}: not a readable safetensors checkpoint (truncated or corrupt?): {e}") from None
+    if raw.get("format") != json.dumps(FORMAT):
+        raise CheckpointError(f"{path}: not a kinetext checkpoint (header field 'format' is {raw.get('format')!r})")
+    try:
+        meta = {k: json.loads(v) for k, v in raw.items()}
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"{path}: header is not valid JSON ({e.msg})") from None
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path}: checkpoint format version {meta.get('format_version')!r} (kinetext "
+            f"{meta.get('kinetext_version')}), this kinetext {__version__} reads version {FORMAT_VERSION} only"
+        )
+    for key in ("kind", "config", "stats", "text_encoder", "initial_pose"):
+        if key not in meta:
+            raise CheckpointError(f"{path}: header lacks field {key!r}")
+    return meta
+
+
+def read_tensors(path: str | os.PathLike, prefix: str = "") -> dict[str, torch.Tensor]:
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            return {k[len(prefix) :]: f.get_tensor(k) for k in f.keys() if k.startswith(prefix)}  # noqa: SIM118
+    except Exception as e:
+        raise CheckpointError(f"{path}: cannot read tensors (truncated or corrupt?): {e}") from None
+
+
+def load_checkpoint(
+    path: str | os.PathLike, device: str | torch.device = "cpu", expected_kind: str | None = None
+) -> Checkpoint:
+    """Rebuild the model (in eval mode) and everything needed to use it from one checkpoint file."""
+    from kinetext.models.registry import build_model
+
+    path = Path(path)
+    meta = read_header(path)
+    kind = meta["kind"]
+    if expected_kind is not None and kind != expected_kind:
+        raise CheckpointError(f"{path}: holds a {kind!r} model, expected {expected_kind!r}")
+    try:
+        config = TrainConfig.from_dict(meta["config"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: config in the header is not understood: {e}") from None
+    if config.model.kind != kind:
+        raise CheckpointError(f"{path}: header kind {kind!r} disagrees with config kind {config.model.kind!r}")
+    try:
+        model = build_model(config)
+    except ValueError as e:
+        raise CheckpointError(f"{path}: {e}") from None
+    weights = read_tensors(path, MODEL_PREFIX)
+    try:
+        model.load_state_dict(weights, strict=True)
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()[0:2]
+        raise CheckpointError(
+            f"{path}: weights do not fit a {kind!r} model of this config: {' '.join(first)}"
+        ) from None
+    model.to(device).eval()
+    return Checkpoint(
+        model=model,
+        config=config,
+        mean=np.asarray(meta["stats"]["mean"], dtype=np.float32),
+        std=np.asarray(meta["stats"]["std"], dtype=np.float32),
+        text_encoder=meta["text_encoder"],
+        initial_pose=meta["initial_pose"],
+        length_model=meta.get("length_model"),
+        kinetext_version=meta.get("kinetext_version", "?"),
+        fps=meta.get("fps"),
+        metadata=meta,
+    )
+
+
+def load_training_state(path: str | os.PathLike, model: MotionTextModel, optimizer: torch.optim.Optimizer) -> dict:
+    """Restore weights, optimizer moments and the torch RNG from a `latest` checkpoint; return its training state."""
+    meta = read_header(path)
+    if "training_state" not in meta:
+        raise CheckpointError(f"{path}: has no training state (only `latest` checkpoints can be resumed)")
+    state = meta["training_state"]
+    model.load_state_dict(read_tensors(path, MODEL_PREFIX), strict=True)
+    optim_t = read_tensors(path, OPTIM_PREFIX)
+    per_param: dict[int, dict[str, torch.Tensor]] = {}
+    for key, t in optim_t.items():
+        pid, name = key.split(".", 1)
+        per_param.setdefault(int(pid), {})[name] = t
+    optimizer.load_state_dict({"state": per_param, "param_groups": state["optimizer_groups"]})
+    rng = read_tensors(path, RNG_PREFIX)
+    torch.set_rng_state(rng["torch"])
+    if torch.cuda.is_available():
+        cuda = [rng[k] for k in sorted(rng) if k.startswith("cuda")]
+        if cuda:
+            torch.cuda.set_rng_state_all(cuda)
+    return state

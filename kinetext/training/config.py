@@ -1,0 +1,164 @@
+"""Training configuration as dataclasses: the `paper` and `cpu` presets and the paper's four ablations (4.4).
+
+An ablation is a change of configuration, never a copy of the model: `apply_ablation(config, name)`.
+Configs round-trip through plain dicts (`to_dict`/`from_dict`) so that every checkpoint carries the full config.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from typing import Any
+
+PRESETS = ("paper", "cpu")
+ABLATIONS = ("wo-jt", "wo-2st", "wo-lo", "wo-bert")
+INITIAL_POSES = ("medoid_first_frame", "mean_first_frame")
+
+
+@dataclass
+class ModelConfig:
+    """Sizes of the hierarchical two-stream model (paper 4.2: h1 = 32, h2 = 128, h = 512)."""
+
+    kind: str = "ours"
+    h1: int = 32  # per-body-part linear layers
+    h2: int = 128  # (limb, trunk) linear layers
+    h: int = 512  # width of one manifold code (Z_ub, Z_lb); the sentence LSTM state is 2h
+    two_stream: bool = True  # False: the w/o 2-St ablation (one whole-body code of width 2h)
+    lstm_layers: int = 2
+    disc_hidden: int = 64  # discriminator GRU width (the official code: GRU(64, 64) + MLP 256-128-64-1)
+    disc_mlp: tuple[int, ...] = (256, 128, 64)
+    adversarial: bool = True  # False drops D, L_G and L_D (the w/o Lo ablation)
+    leaky_slope: float = 0.2
+    feature_dim: int = 64
+    text_dim: int = 0  # K; filled in from the text encoder when training starts
+
+
+@dataclass
+class LossConfig:
+    """Weights of paper 3.3: min L_R + lM L_M + lV L_V + lE L_E + lG L_G over pe, se, de; min lG L_D over D."""
+
+    lambda_m: float = 0.001
+    lambda_v: float = 0.1
+    lambda_e: float = 0.1
+    lambda_g: float = 0.001
+    smooth_l1_beta: float = 1.0  # in units of the z-normalised features
+
+
+@dataclass
+class DataConfig:
+    """How (motion, sentence) training pairs are built (kinetext.data.batches)."""
+
+    mode: str = "whole"  # "whole": each clip whole (random crop above max_frames); "window": official 32-frame windows
+    max_frames: int = 128  # whole mode: longer clips get a random crop of this length each epoch
+    min_frames: int = 4  # whole mode: shorter clips are skipped (logged)
+    window: int = 32  # window mode: non-overlapping windows; clips shorter than one window are skipped (as the code)
+    bucket_batches: int = 20  # whole mode: sort chunks of this many batches by length (less padding); 0 = off
+    text_encoder: str = "minilm"  # kinetext.text.make_encoder spec; "glove" for the w/o BERT ablation
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 1e-3
+    lr_decay: float = 0.99  # exponential decay per epoch (the paper: "exponential decay"; rate from the official code)
+    batch_size: int = 32
+    epochs: int = 350
+    grad_clip: float = 1.0  # max global gradient norm (0 = off); the paper is silent
+    adam_betas: tuple[float, float] = (0.9, 0.999)
+    weight_decay: float = 0.0
+
+
+@dataclass
+class TrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    preset: str = "paper"
+    ablation: str | None = None
+    seed: int = 0
+    patience: int = 20  # early stopping: epochs without a better validation loss
+    min_delta: float = 1e-4  # an improvement must be larger than this
+    pose_stage_epochs: int = 0  # > 0: the w/o JT ablation, pose autoencoder alone for this many epochs first
+    initial_pose: str = "medoid_first_frame"  # the default start pose stored in checkpoints (INITIAL_POSES)
+    save_every_steps: int = 0  # > 0: also write the resumable latest checkpoint every N steps
+    amp: bool = False  # bfloat16 autocast on CUDA
+    max_steps: int | None = None  # stop after this many optimiser steps (smoke runs, timing)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> TrainConfig:
+        return _from_dict(TrainConfig, d)
+
+    def validate(self) -> TrainConfig:
+        if self.data.mode not in ("whole", "window"):
+            raise ValueError(f"config data.mode must be 'whole' or 'window', got {self.data.mode!r}")
+        if self.initial_pose not in INITIAL_POSES:
+            raise ValueError(f"config initial_pose must be one of {INITIAL_POSES}, got {self.initial_pose!r}")
+        for name in ("h1", "h2", "h"):
+            if getattr(self.model, name) < 1:
+                raise ValueError(f"config model.{name} must be positive, got {getattr(self.model, name)}")
+        if self.optim.batch_size < 1:
+            raise ValueError(f"config optim.batch_size must be positive, got {self.optim.batch_size}")
+        if self.data.max_frames < 2 or self.data.window < 2:
+            raise ValueError("config data.max_frames and data.window must be at least 2")
+        return self
+
+
+def _from_dict(cls, d: dict[str, Any]):
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(d) - set(known)
+    if unknown:
+        raise ValueError(f"config {cls.__name__}: unknown field(s) {sorted(unknown)}")
+    kwargs = {}
+    for name, value in d.items():
+        default = getattr(cls(), name) if name in known else None
+        if is_dataclass(default) and isinstance(value, dict):
+            kwargs[name] = _from_dict(type(default), value)
+        elif isinstance(default, tuple) and isinstance(value, list):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def preset(name: str) -> TrainConfig:
+    """`paper`: the sizes of paper 4.2. `cpu`: small enough to converge on the Bandai corpus on 2 cores."""
+    if name == "paper":
+        return TrainConfig(preset="paper").validate()
+    if name == "cpu":
+        cfg = TrainConfig(preset="cpu")
+        cfg.model = ModelConfig(h1=16, h2=64, h=128, disc_hidden=32, disc_mlp=(64, 32))
+        cfg.data = DataConfig(max_frames=96)
+        cfg.optim = OptimConfig(epochs=150, lr_decay=0.98)
+        cfg.patience = 15
+        return cfg.validate()
+    raise ValueError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
+
+
+def apply_ablation(config: TrainConfig, name: str | None) -> TrainConfig:
+    """Return a copy of `config` changed as the paper's ablation `name` (4.4); None returns an unchanged copy."""
+    cfg = copy.deepcopy(config)
+    if name is None:
+        return cfg
+    if name == "wo-jt":
+        # pose autoencoder first (L_R, L_M, L_V, L_G, L_D), then sentence encoder + decoder (L_R, L_E)
+        cfg.pose_stage_epochs = max(1, cfg.optim.epochs // 2)
+    elif name == "wo-2st":
+        cfg.model.two_stream = False
+    elif name == "wo-lo":
+        cfg.loss.lambda_m = cfg.loss.lambda_v = cfg.loss.lambda_e = cfg.loss.lambda_g = 0.0
+        cfg.model.adversarial = False
+    elif name == "wo-bert":
+        cfg.data.text_encoder = "glove"
+    else:
+        raise ValueError(f"unknown ablation {name!r} (known: {', '.join(ABLATIONS)})")
+    cfg.ablation = name
+    return cfg.validate()
+
+
+def make_config(preset_name: str = "paper", ablation: str | None = None, model: str = "ours") -> TrainConfig:
+    cfg = apply_ablation(preset(preset_name), ablation)
+    cfg.model.kind = model
+    return cfg

@@ -1,0 +1,388 @@
+"""The one training loop for every model kind, on 1 or N processes (DistributedDataParallel when N > 1).
+
+Each iteration runs the model once (`forward(batch) -> losses`), then one backward pass of "total" + "disc":
+the model builds "disc" from the *detached* fake, and "total"'s adversarial term through D with D's parameters
+excluded from autograd, so this single backward gives the generator exactly the gradient of its objective and D
+exactly the gradient of lambda_G * L_D; both are stepped in the same iteration (no second generator pass).
+Per epoch: exponential learning-rate decay, validation loss (L_R, i.e. "rec"), early stopping with patience,
+`best.safetensors` when the validation loss improves, `latest.safetensors` (resumable) atomically every epoch.
+Logs: a tqdm bar with running losses, TensorBoard under RUN_DIR/tb, RUN_DIR/metrics.csv.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from kinetext.data.batches import BatchSampler, PairDataset
+from kinetext.models.base import MotionTextModel
+from kinetext.models.registry import build_model
+from kinetext.training import distributed as D
+from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint
+from kinetext.training.config import TrainConfig
+
+LOSS_KEYS = ("total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss")
+CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
+WordFeatures = Callable[[list[str]], list[np.ndarray]]
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    epochs_run: int
+    steps: int
+    best_val: float
+    best_epoch: int
+    stopped_early: bool
+    history: list[dict] = field(default_factory=list)
+
+
+def text_features(spec: str, cache_dir: str | os.PathLike | None) -> tuple[WordFeatures, dict]:
+    """The cached word features of the encoder a spec names, and the encoder's description for checkpoints."""
+    from kinetext.text.cache import FeatureCache
+    from kinetext.text.encoders import make_encoder
+
+    if cache_dir is None:
+        from kinetext.text.features_cmd import default_cache_dir
+
+        cache_dir = default_cache_dir()
+    encoder = make_encoder(spec)
+    cache = FeatureCache(cache_dir, encoder)
+    return cache.get, {"spec": spec, "identity": encoder.identity, "dim": int(encoder.dim)}
+
+
+def choose_initial_pose(first_frames: np.ndarray, method: str) -> np.ndarray:
+    """The documented default start pose (normalised): the medoid first frame of the training clips (a real pose,
+    the one nearest to all others in the mean-squared sense) or their mean."""
+    f = np.asarray(first_frames, dtype=np.float64)
+    if method == "mean_first_frame":
+        return f.mean(0).astype(np.float32)
+    if method == "medoid_first_frame":
+        d = ((f[:, None, :] - f[None, :, :]) ** 2).sum(-1) if len(f) <= 4000 else None
+        if d is None:  # large sets: distance to the mean is a close proxy
+            return f[np.argmin(((f - f.mean(0)) ** 2).sum(-1))].astype(np.float32)
+        return f[np.argmin(d.sum(1))].astype(np.float32)
+    raise ValueError(f"unknown initial pose method {method!r}")
+
+
+def fit_length(train: PairDataset, fps: float | None) -> dict | None:
+    """The length model (kinetext.generation.length) on the training pairs, if that module is present."""
+    try:
+        from kinetext.generation.length import fit_length_model, pool_words
+    except ImportError:
+        return None
+    words = [train.words[it.sentence] for it in train.items]
+    frames = np.array([train.store.clips[it.clip].frames for it in train.items])
+    if not words:
+        return None
+    return fit_length_model(pool_words(words), frames, fps=fps).to_dict()
+
+
+def _stage(config: TrainConfig, epoch: int) -> str:
+    if config.pose_stage_epochs <= 0:
+        return "joint"
+    return "pose" if epoch < config.pose_stage_epochs else "text"
+
+
+class _CsvLog:
+    def __init__(self, path: Path, enabled: bool):
+        self.path, self.enabled = path, enabled
+        if enabled and not path.exists():
+            with open(path, "w", newline="") as fh:
+                csv.DictWriter(fh, CSV_FIELDS).writeheader()
+
+    def write(self, row: dict) -> None:
+        if self.enabled:
+            with open(self.path, "a", newline="") as fh:
+                csv.DictWriter(fh, CSV_FIELDS, extrasaction="ignore").writerow(row)
+
+
+def _clip(params: list[nn.Parameter], max_norm: float) -> None:
+    grads = [p for p in params if p.grad is not None]
+    if max_norm > 0 and grads:
+        torch.nn.utils.clip_grad_norm_(grads, max_norm)
+
+
+class Trainer:
+    def __init__(
+        self,
+        config: TrainConfig,
+        store,
+        out_dir: str | os.PathLike,
+        word_features: WordFeatures,
+        text_encoder: dict,
+        device: str = "cpu",
+        progress: bool = True,
+    ):
+        self.config = config.validate()
+        self.store = store
+        self.out = Path(out_dir)
+        self.device = torch.device(device)
+        self.text_encoder = text_encoder
+        self.progress = progress
+        self.dist = D.init_distributed(device)
+        if self.dist.active and self.device.type == "cuda":
+            self.device = torch.device("cuda", self.dist.local_rank)
+        cfg = self.config
+        self.train_ds = PairDataset(store, "train", word_features, cfg.data, cfg.seed)
+        self.val_ds = PairDataset(store, "val", word_features, cfg.data, cfg.seed)
+        if len(self.train_ds) == 0:
+            raise ValueError(f"{getattr(store, 'path', 'store')}: no training items (split 'train' is empty)")
+        cfg.model.text_dim = self.train_ds.text_dim
+        if text_encoder.get("dim") not in (None, cfg.model.text_dim):
+            raise ValueError(f"text encoder dim {text_encoder['dim']} != cached feature width {cfg.model.text_dim}")
+        torch.manual_seed(cfg.seed)
+        self.model: MotionTextModel = build_model(cfg).to(self.device)
+        pose = choose_initial_pose(self.train_ds.first_frames(), cfg.initial_pose)
+        with torch.no_grad():
+            self.model.default_initial_pose.copy_(torch.from_numpy(pose))
+        disc = self.model.discriminator_parameters()
+        groups = [{"params": self.model.generator_parameters(), "name": "generator"}]
+        if disc:
+            groups.append({"params": disc, "name": "discriminator"})
+        self.optimizer = torch.optim.Adam(
+            groups, lr=cfg.optim.lr, betas=tuple(cfg.optim.adam_betas), weight_decay=cfg.optim.weight_decay
+        )
+        self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, gamma=cfg.optim.lr_decay)
+        self.net: nn.Module = self.model
+        if self.dist.active:
+            self.net = nn.parallel.DistributedDataParallel(
+                self.model,
+                device_ids=[self.device.index] if self.device.type == "cuda" else None,
+                find_unused_parameters=cfg.pose_stage_epochs > 0,
+            )
+        bs = cfg.optim.batch_size
+        self.train_sampler = BatchSampler(
+            self.train_ds.lengths(), bs, cfg.seed, True, cfg.data.bucket_batches if cfg.data.mode == "whole" else 0,
+            self.dist.rank, self.dist.world, drop_last=len(self.train_ds) >= bs * self.dist.world,
+        )  # fmt: skip
+        self.val_sampler = BatchSampler(
+            self.val_ds.lengths(), bs, cfg.seed, False, 0, self.dist.rank, self.dist.world, drop_last=False
+        )
+        self.length_model = fit_length(self.train_ds, getattr(store, "fps", None)) if self.dist.is_main else None
+        self.fps = getattr(store, "fps", None)
+
+    # ---- checkpoints -------------------------------------------------------------------------------------
+    def _save(self, name: str, state: dict | None) -> None:
+        if not self.dist.is_main:
+            return
+        if state is not None:
+            state = {**state, "scheduler": self.scheduler.state_dict()}
+        save_checkpoint(
+            self.out / name,
+            self.model,
+            self.config,
+            self.store.stats.mean,
+            self.store.stats.std,
+            self.text_encoder,
+            self.config.initial_pose,
+            self.length_model,
+            self.fps,
+            training_state=state,
+            optimizer=self.optimizer if state is not None else None,
+        )
+
+    # ---- validation --------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def validate(self, stage: str) -> dict[str, float]:
+        self.model.eval()
+        self.model.set_stage(stage)
+        sums = torch.zeros(len(LOSS_KEYS) + 1, dtype=torch.float64)
+        for idx in self.val_sampler.epoch_batches(0):
+            batch = self.val_ds.batch(idx, 0).to(self.device)
+            with self._autocast():
+                losses = self.model.training_losses(batch)
+            for i, k in enumerate(LOSS_KEYS):
+                if k in losses:
+                    sums[i] += float(losses[k]) * len(batch)
+            sums[-1] += len(batch)
+        sums = D.all_reduce_sum(sums, self.dist)
+        self.model.train()
+        n = float(sums[-1])
+        if n == 0:
+            return {}
+        return {k: float(sums[i]) / n for i, k in enumerate(LOSS_KEYS) if sums[i] != 0 or k == "rec"}
+
+    def _autocast(self):
+        if self.config.amp and self.device.type == "cuda":
+            return torch.autocast("cuda", dtype=torch.bfloat16)
+        return torch.autocast("cpu", enabled=False)
+
+    # ---- the loop ----------------------------------------------------------------------------------------
+    def fit(self, resume: bool = False, max_steps: int | None = None, epochs: int | None = None) -> TrainResult:
+        cfg = self.config
+        max_steps = max_steps if max_steps is not None else cfg.max_steps
+        epochs = epochs if epochs is not None else cfg.optim.epochs
+        self.out.mkdir(parents=True, exist_ok=True)
+        main = self.dist.is_main
+        st = {"epoch": 0, "batch": 0, "step": 0, "best_val": math.inf, "best_epoch": -1, "bad_epochs": 0,
+              "history": [], "stopped_early": False}  # fmt: skip
+        latest = self.out / "latest.safetensors"
+        if resume and latest.exists():
+            if _comparable(read_header(latest)["config"]) != _comparable(cfg.to_dict()):
+                raise ValueError(f"{latest}: was trained with a different config; resume with the same options")
+            st.update(load_training_state(latest, self.model, self.optimizer))
+            self.scheduler.load_state_dict(st.pop("scheduler"))
+            st.pop("optimizer_groups", None)
+        elif main:
+            tmp = self.out / ".config.json.tmp"
+            tmp.write_text(json.dumps(cfg.to_dict(), indent=1))
+            os.replace(tmp, self.out / "config.json")
+        tb = None
+        if main:
+            from torch.utils.tensorboard import SummaryWriter
+
+            tb = SummaryWriter(str(self.out / "tb"))
+        log = _CsvLog(self.out / "metrics.csv", main)
+        self.model.train()
+        stop = st["stopped_early"] or (max_steps is not None and st["step"] >= max_steps)
+        try:
+            while not stop and st["epoch"] < epochs:
+                epoch = st["epoch"]
+                stage = _stage(cfg, epoch)
+                self.model.set_stage(stage)
+                if stage == "text" and epoch == cfg.pose_stage_epochs and st["batch"] == 0:
+                    st.update(best_val=math.inf, best_epoch=-1, bad_epochs=0)  # early stopping restarts per stage
+                batches = self.train_sampler.epoch_batches(epoch)
+                t0 = time.time()
+                run_sum: dict[str, float] = {}
+                run_n = 0
+                bar = None
+                if self.progress and main:
+                    from tqdm.auto import tqdm
+
+                    bar = tqdm(total=len(batches), initial=st["batch"], desc=f"epoch {epoch} [{stage}]", leave=False)
+                for bi in range(st["batch"], len(batches)):
+                    losses = self._step(self.train_ds.batch(batches[bi], epoch).to(self.device))
+                    st["step"] += 1
+                    st["batch"] = bi + 1
+                    run_n += 1
+                    for k, v in losses.items():
+                        run_sum[k] = run_sum.get(k, 0.0) + v
+                    if bar is not None:
+                        bar.update(1)
+                        bar.set_postfix({k: f"{run_sum[k] / run_n:.4f}" for k in ("total", "rec") if k in run_sum})
+                    if tb is not None:
+                        for k, v in losses.items():
+                            tb.add_scalar(f"train/{k}", v, st["step"])
+                    if cfg.save_every_steps and st["step"] % cfg.save_every_steps == 0:
+                        self._save("latest.safetensors", st)
+                    if max_steps is not None and st["step"] >= max_steps:
+                        stop = True
+                        break
+                if bar is not None:
+                    bar.close()
+                lr = self.optimizer.param_groups[0]["lr"]
+                means = {k: v / max(run_n, 1) for k, v in run_sum.items()}
+                row = {"epoch": epoch, "step": st["step"], "phase": "train", "stage": stage, "lr": lr,
+                       "seconds": round(time.time() - t0, 3), **means}  # fmt: skip
+                log.write(row)
+                if stop and st["batch"] < len(batches):  # stopped mid-epoch by --max-steps: resumable from here
+                    self._save("latest.safetensors", st)
+                    break
+                self.scheduler.step()
+                val = self.validate(stage)
+                self.model.set_stage(stage)
+                vrow = {"epoch": epoch, "step": st["step"], "phase": "val", "stage": stage, "lr": lr, **val}
+                log.write(vrow)
+                if tb is not None:
+                    for k, v in val.items():
+                        tb.add_scalar(f"val/{k}", v, epoch)
+                    tb.add_scalar("train/lr", lr, epoch)
+                metric = val.get("rec", math.nan) if val else row.get("rec", math.nan)
+                final_stage = stage != "pose"
+                improved = final_stage and metric < st["best_val"] - cfg.min_delta
+                if improved:
+                    st.update(best_val=metric, best_epoch=epoch, bad_epochs=0)
+                elif final_stage:
+                    st["bad_epochs"] += 1
+                st["history"].append({"epoch": epoch, "train_rec": row.get("rec"), "val_rec": val.get("rec")})
+                st["epoch"] = epoch + 1
+                st["batch"] = 0
+                if improved:
+                    self._save("best.safetensors", None)
+                if final_stage and st["bad_epochs"] >= cfg.patience:
+                    st["stopped_early"] = True
+                st["stopped_early"] = D.broadcast_flag(st["stopped_early"], self.dist)
+                self._save("latest.safetensors", st)
+                if main and bar is not None:
+                    tqdm.write(
+                        f"epoch {epoch} [{stage}] train rec {row.get('rec', math.nan):.4f} val rec {metric:.4f}"
+                        f" best {st['best_val']:.4f} (epoch {st['best_epoch']}) lr {lr:.2e}"
+                    )
+                if st["stopped_early"]:
+                    stop = True
+            if main and not (self.out / "best.safetensors").exists() and (self.out / "latest.safetensors").exists():
+                self._save("best.safetensors", None)  # e.g. a --max-steps smoke run that never validated
+        finally:
+            if tb is not None:
+                tb.close()
+        return TrainResult(self.out, st["epoch"], st["step"], st["best_val"], st["best_epoch"],
+                           st["stopped_early"], st["history"])  # fmt: skip
+
+    def _step(self, batch) -> dict[str, float]:
+        cfg = self.config
+        with self._autocast():
+            losses = self.net(batch)
+        loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        for g in self.optimizer.param_groups:
+            _clip(g["params"], cfg.optim.grad_clip)
+        self.optimizer.step()
+        return {k: float(v.detach()) for k, v in losses.items() if k != "disc"}
+
+    def close(self) -> None:
+        D.shutdown(self.dist)
+
+
+def train(
+    config: TrainConfig,
+    store_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    text_cache: str | os.PathLike | None = None,
+    device: str = "cpu",
+    resume: bool = False,
+    progress: bool = True,
+) -> TrainResult:
+    """Train on a prepared store: what `kinetext train` runs."""
+    from kinetext.data.store import DatasetStore
+
+    store = DatasetStore.open(store_path)
+    info = D.init_distributed(device)
+    if info.is_main:  # compute any missing word features once, before the other ranks read them
+        words, enc = text_features(config.data.text_encoder, text_cache)
+        _prefetch(store, words)
+    D.barrier(info)
+    if not info.is_main:
+        words, enc = text_features(config.data.text_encoder, text_cache)
+    trainer = Trainer(config, store, out_dir, words, enc, device, progress)
+    try:
+        return trainer.fit(resume=resume)
+    finally:
+        trainer.close()
+        D.shutdown(info)
+
+
+def _comparable(config: dict) -> dict:
+    """A config as JSON, without the fields a resumed run may change (how long it runs)."""
+    d = json.loads(json.dumps(config))
+    d.pop("max_steps", None)
+    d["optim"].pop("epochs", None)
+    return d
+
+
+def _prefetch(store, words: WordFeatures) -> None:
+    sentences = sorted({s for split in ("train", "val") for i in store.split(split) for s in store.clips[i].sentences})
+    if sentences:
+        words(sentences)
