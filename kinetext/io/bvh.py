@@ -58,40 +58,117 @@ class BVHData:
                 return i
         raise KeyError(f"{self.path}: no joint named {name!r} (joints: {', '.join(self.names)})")
 
-    def global_transforms(self) -> tuple[np.ndarray, np.ndarray]:
-        """Forward kinematics: (frames, joints, 3, 3) global rotations and (frames, joints, 3) positions,
-        in the file's units and axes. Vectorised over frames; the loop is over joints only."""
+    def local_transforms(self) -> tuple[np.ndarray, Rotation]:
+        """Per frame and joint: local translations (frames, joints, 3) and local rotations as one Rotation of
+        frames * joints elements (frame-major). Joints sharing a rotation order are built in one scipy call."""
         n = self.motion.shape[0]
         nj = len(self.joints)
-        rot = np.empty((n, nj, 3, 3))
-        pos = np.empty((n, nj, 3))
+        local_t = np.empty((n, nj, 3))
+        quat = np.zeros((n, nj, 4))
+        quat[..., 3] = 1.0
+        groups: dict[str, list[tuple[int, list[int]]]] = {}
         col = 0
         for i, joint in enumerate(self.joints):
-            k = len(joint.channels)
-            ch = self.motion[:, col : col + k]
-            col += k
-            local_t = np.broadcast_to(joint.offset, (n, 3)).copy()
+            local_t[:, i] = joint.offset
             rot_axes = ""
             rot_cols = []
             for c, name in enumerate(joint.channels):
                 if name.endswith("position"):
-                    local_t[:, "XYZ".index(name[0])] = ch[:, c]
+                    # position channels replace the offset on their axes
+                    local_t[:, i, "XYZ".index(name[0])] = self.motion[:, col + c]
                 else:
                     rot_axes += name[0]
-                    rot_cols.append(c)
-            # positions replace the offset only when all three are given; partial sets replace their axes
+                    rot_cols.append(col + c)
+            col += len(joint.channels)
             if rot_axes:
-                local_r = Rotation.from_euler(rot_axes, ch[:, rot_cols], degrees=True).as_matrix()
+                groups.setdefault(rot_axes, []).append((i, rot_cols))
+        for axes, members in groups.items():
+            idx = [i for i, _ in members]
+            cols = np.array([c for _, c in members])  # (members, k)
+            angles = self.motion[:, cols]  # (frames, members, k)
+            quat[:, idx] = euler_to_quat(axes, angles)
+        return local_t, Rotation.from_quat(quat.reshape(-1, 4))
+
+    def global_transforms(self, fps: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Forward kinematics: (frames, joints, 3, 3) global rotations and (frames, joints, 3) positions,
+        in the file's units and axes. Vectorised over frames; the loop is over joints only.
+
+        With `fps`, the motion is first resampled to that rate in joint space: every k-th frame when the rate
+        ratio is a whole number, else local rotations slerped and translations interpolated linearly, so that
+        bones stay rigid (interpolating positions would shorten fast-moving bones)."""
+        from kinetext.motion.resample import integer_ratio, sample_points
+
+        local_t, local_rot = self.local_transforms()
+        n, nj = local_t.shape[:2]
+        local_r = local_rot.as_matrix().reshape(n, nj, 3, 3)
+        if fps is not None and abs(fps - self.fps) > 1e-9 * fps:
+            k = integer_ratio(self.fps, fps)
+            if k is not None:
+                local_t, local_r = local_t[::k], local_r[::k]
             else:
-                local_r = np.broadcast_to(np.eye(3), (n, 3, 3))
+                i0, i1, w = sample_points(n, self.fps, fps)
+                local_t = local_t[i0] * (1 - w)[:, None, None] + local_t[i1] * w[:, None, None]
+                q = local_rot.as_quat().reshape(n, nj, 4)
+                local_r = Rotation.from_quat(_slerp(q[i0], q[i1], w).reshape(-1, 4)).as_matrix()
+                local_r = local_r.reshape(len(i0), nj, 3, 3)
+            n = local_t.shape[0]
+        rot = np.empty((n, nj, 3, 3))
+        pos = np.empty((n, nj, 3))
+        for i, joint in enumerate(self.joints):
             if joint.parent < 0:
-                rot[:, i] = local_r
-                pos[:, i] = local_t
+                rot[:, i] = local_r[:, i]
+                pos[:, i] = local_t[:, i]
             else:
                 prot = rot[:, joint.parent]
-                rot[:, i] = prot @ local_r
-                pos[:, i] = pos[:, joint.parent] + np.einsum("nij,nj->ni", prot, local_t)
+                rot[:, i] = prot @ local_r[:, i]
+                pos[:, i] = pos[:, joint.parent] + np.einsum("nij,nj->ni", prot, local_t[:, i])
         return rot, pos
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (..., 4) quaternions in scipy's (x, y, z, w) order."""
+    x1, y1, z1, w1 = np.moveaxis(a, -1, 0)
+    x2, y2, z2, w2 = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        ],
+        axis=-1,
+    )
+
+
+def euler_to_quat(axes: str, degrees: np.ndarray) -> np.ndarray:
+    """Intrinsic rotations about `axes` (e.g. "ZXY", applied in that order: R = R_Z @ R_X @ R_Y) given as
+    (..., len(axes)) angles in degrees -> (..., 4) quaternions (x, y, z, w). Same result as scipy's
+    Rotation.from_euler(axes.upper(), ..., degrees=True), which costs ~2.5 us per rotation in scipy 1.17,
+    about 5x this; the whole Bandai set needs ~10 M of them."""
+    half = np.deg2rad(np.asarray(degrees, dtype=np.float64)) * 0.5
+    q = None
+    for k, ax in enumerate(axes.upper()):
+        e = np.zeros(half.shape[:-1] + (4,))
+        e[..., 3] = np.cos(half[..., k])
+        e[..., "XYZ".index(ax)] = np.sin(half[..., k])
+        q = e if q is None else _qmul(q, e)
+    return q
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Spherical interpolation of unit quaternions (M, J, 4) with weights (M,): scipy's Slerp takes a single
+    key sequence, this does all joints and frames at once."""
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    dot = np.clip(np.abs(dot), -1.0, 1.0)
+    theta = np.arccos(dot)
+    sin = np.sin(theta)
+    w = w[:, None, None]
+    small = sin < 1e-6
+    a = np.where(small, 1 - w, np.sin((1 - w) * theta) / np.where(small, 1.0, sin))
+    b = np.where(small, w, np.sin(w * theta) / np.where(small, 1.0, sin))
+    q = a * q0 + b * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _tokens(path: str, text: str):
@@ -300,9 +377,10 @@ class RigMap:
         return np.stack([left, up, fwd])
 
 
-def bvh_to_motion(data: BVHData, rig: RigMap) -> Motion:
-    """Map a parsed BVH onto the canonical 21-joint skeleton: (frames, 21, 3) mm, y-up."""
-    rot, pos = data.global_transforms()
+def bvh_to_motion(data: BVHData, rig: RigMap, fps: float | None = None) -> Motion:
+    """Map a parsed BVH onto the canonical 21-joint skeleton: (frames, 21, 3) mm, y-up, at `fps` (default: the
+    file's rate; resampled in joint space, see BVHData.global_transforms)."""
+    rot, pos = data.global_transforms(fps)
     out = np.empty((pos.shape[0], len(JOINT_NAMES), 3))
     for k, name in enumerate(JOINT_NAMES):
         spec = rig.joints[name]
@@ -312,14 +390,15 @@ def bvh_to_motion(data: BVHData, rig: RigMap) -> Motion:
             j = data.index(spec["from"])
             out[:, k] = pos[:, j] + np.einsum("nij,j->ni", rot[:, j], np.asarray(spec["offset"], float))
     out = out @ rig.axes_matrix().T * rig.scale_to_mm
-    return Motion(out.astype(np.float32), fps=data.fps, name=Path(data.path).stem, meta={"rig": rig.name})
+    meta = {"rig": rig.name, "source_fps": data.fps}
+    return Motion(out.astype(np.float32), fps=fps or data.fps, name=Path(data.path).stem, meta=meta)
 
 
-def read_bvh(path: str | Path, rig: str | RigMap = "bandai") -> Motion:
-    """Read a BVH file and map it onto the canonical skeleton with the named rig map."""
+def read_bvh(path: str | Path, rig: str | RigMap = "bandai", fps: float | None = None) -> Motion:
+    """Read a BVH file and map it onto the canonical skeleton with the named rig map, optionally at `fps`."""
     rig_map = rig if isinstance(rig, RigMap) else RigMap.load(rig)
     data = parse_bvh(path)
     try:
-        return bvh_to_motion(data, rig_map)
+        return bvh_to_motion(data, rig_map, fps)
     except KeyError as e:
         raise MotionFormatError(str(e.args[0])) from None

@@ -1,0 +1,446 @@
+"""The `prepare` pipeline: motion files -> checked clips at the store fps -> a dataset store (+ summary).
+
+Files are read in parallel (ProcessPoolExecutor over all cores, chunks of files per task); every clip is
+resampled to the store rate, put on the floor (lowest foot joint over the clip at y = 0), and sanity-checked
+(kinetext.motion.checks). Clips that fail a check or cannot be read are listed in skipped.json and in the
+printed summary with their reasons; none is dropped silently.
+
+Sources:
+  bandai     Bandai-Namco Research Motiondataset 1/2 (`*/data/*.bvh` + `*.json` labels + `cfg/*_label.txt`);
+             sentences, splits and compositions come from `kinetext.data.corpus.bandai.build_corpus`.
+  kitml      KIT-ML raw (`NNNNN_mmm.xml` + `NNNNN_annotations.json`), FK on the MMM reference model.
+  kitml-h3d  HumanML3D-processed KIT-ML (`new_joints/`, `texts/`, `train.txt`/`val.txt`/`test.txt`).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import json
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from kinetext.data.splits import assign_splits
+from kinetext.data.store import ClipRecord, DatasetStore
+from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.motion.checks import CheckConfig, check_motion
+from kinetext.motion.representation import put_on_floor
+from kinetext.motion.resample import DEFAULT_FPS, resample
+
+SOURCES = ("bandai", "kitml", "kitml-h3d")
+
+
+@dataclass(frozen=True)
+class PrepareConfig:
+    source: str
+    input: Path
+    out: Path
+    fps: float = DEFAULT_FPS
+    seed: int = 0
+    workers: int | None = None  # None: all cores
+    mmm_model: Path | None = None  # kitml: the MMM reference model (default: INPUT/mmm.xml)
+    checks: CheckConfig = field(default_factory=CheckConfig)
+    progress: bool = True
+    files_per_task: int = 16
+    limit: int | None = None  # only the first N files (sorted), for quick runs
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise ValueError(f"unknown source {self.source!r} (known: {', '.join(SOURCES)})")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+
+
+@dataclass
+class LoadedClip:
+    """A clip read by a worker: positions at the store fps, on the floor, checked."""
+
+    id: str
+    source_file: str
+    positions: np.ndarray
+    sentences: list[str]
+    labels: dict
+    split: str | None  # from the source's split files, else None (assigned by seed)
+    measurements: dict
+
+
+@dataclass
+class Skipped:
+    id: str
+    source_file: str
+    reason: str
+    measurements: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "source_file": self.source_file, "reason": self.reason, **self.measurements}
+
+
+@dataclass
+class PrepareSummary:
+    source: str
+    out: str
+    fps: float
+    clips: int
+    frames: int
+    source_files: int
+    skipped: list[dict]
+    seconds_taken: float
+    workers: int
+    splits: dict[str, int]
+    builder: str = ""
+
+    @property
+    def hours(self) -> float:
+        return self.frames / self.fps / 3600.0
+
+    def to_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "skipped"}
+        d["hours"] = self.hours
+        d["skipped_count"] = len(self.skipped)
+        return d
+
+    def format(self) -> str:
+        lines = [
+            f"kinetext prepare --source {self.source}: {self.source_files} files -> {self.out}",
+            f"  clips {self.clips}, frames {self.frames} at {self.fps:g} fps, {self.hours:.2f} h"
+            f" ({', '.join(f'{k} {v}' for k, v in self.splits.items())})",
+            f"  {self.seconds_taken:.1f} s on {self.workers} worker(s)"
+            + (f"; corpus: {self.builder}" if self.builder else ""),
+            f"  skipped {len(self.skipped)}" + (":" if self.skipped else ""),
+        ]
+        lines += [f"    {s['id']} ({s['source_file']}): {s['reason']}" for s in self.skipped]
+        return "\n".join(lines)
+
+
+# ---- per-file loaders (run in worker processes) ------------------------------------------------------
+
+
+def _finish(motion: Motion, cfg: PrepareConfig) -> tuple[np.ndarray, dict, str | None]:
+    m = resample(motion, cfg.fps)
+    pos = put_on_floor(m.positions)
+    res = check_motion(pos, cfg.fps, cfg.checks)
+    return pos, res.measurements, (None if res.ok else res.reason)
+
+
+@functools.lru_cache(maxsize=16)
+def _label_names(cfg_dir: str, kind: str) -> tuple[str, ...]:
+    f = Path(cfg_dir) / f"{kind}_label.txt"
+    try:
+        return tuple(line.strip() for line in f.read_text().splitlines() if line.strip())
+    except FileNotFoundError:
+        raise MotionFormatError(f"{f}: label list not found") from None
+
+
+def _clean_label(name: str) -> str:
+    """'dataset-1_walk-back' -> 'walk-back' (the dataset prefix is kept in labels['dataset'])."""
+    return name.split("_", 1)[1] if name.startswith("dataset-") and "_" in name else name
+
+
+def bandai_labels(bvh_path: str | Path) -> dict[str, str]:
+    """{"dataset", "content", "style"} label names of a Bandai clip, from its JSON and the cfg/*_label.txt files."""
+    p = Path(bvh_path)
+    jf = p.with_suffix(".json")
+    try:
+        ids = json.loads(jf.read_text())
+    except FileNotFoundError:
+        raise MotionFormatError(f"{jf}: label file not found") from None
+    except json.JSONDecodeError as e:
+        raise MotionFormatError(f"{jf}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    cfg_dir = str(p.parent.parent / "cfg")
+    out = {"dataset": p.parent.parent.name.rsplit("-", 1)[-1]}
+    for kind in ("content", "style"):
+        names = _label_names(cfg_dir, kind)
+        i = ids.get(kind) if isinstance(ids, dict) else None
+        if not isinstance(i, int) or not 0 <= i < len(names):
+            raise MotionFormatError(f"{jf}: field {kind!r} must be an index into {cfg_dir}/{kind}_label.txt, got {i!r}")
+        out[kind] = _clean_label(names[i])
+    return out
+
+
+def _labels_for(path: Path) -> dict[str, str]:
+    if importlib.util.find_spec("kinetext.data.corpus.bandai") is not None:
+        from kinetext.data.corpus import bandai
+
+        if hasattr(bandai, "clip_labels"):
+            return dict(bandai.clip_labels(path))
+    return bandai_labels(path)
+
+
+def _load_bandai(path: str, cfg: PrepareConfig) -> LoadedClip | Skipped:
+    from kinetext.io.bvh import read_bvh
+
+    p = Path(path)
+    try:
+        labels = _labels_for(p)
+        pos, meas, bad = _finish(read_bvh(p, rig="bandai", fps=cfg.fps), cfg)
+    except (MotionFormatError, ValueError) as e:
+        return Skipped(p.stem, path, str(e))
+    if bad:
+        return Skipped(p.stem, path, bad, meas)
+    return LoadedClip(p.stem, path, pos, [], labels, None, meas)
+
+
+def _load_kitml(path: str, cfg: PrepareConfig) -> LoadedClip | Skipped:
+    from kinetext.io.mmm import read_annotations, read_meta, read_mmm
+
+    p = Path(path)
+    mid = p.name.removesuffix("_mmm.xml")
+    try:
+        sentences = read_annotations(p.with_name(f"{mid}_annotations.json"))
+        meta = read_meta(p.with_name(f"{mid}_meta.json"))
+        if not sentences:
+            return Skipped(mid, path, "no annotations (empty annotations file)")
+        motion = read_mmm(p, _mmm_model(str(cfg.mmm_model or Path(cfg.input) / "mmm.xml")))
+        pos, meas, bad = _finish(motion, cfg)
+    except (MotionFormatError, ValueError) as e:
+        return Skipped(mid, path, str(e))
+    if bad:
+        return Skipped(mid, path, bad, meas)
+    labels = {"height_m": motion.meta["height_m"]}
+    for key in ("source", "motion_type"):
+        if isinstance(meta.get(key), str):
+            labels[key] = meta[key]
+    return LoadedClip(mid, path, pos, sentences, labels, None, meas)
+
+
+@functools.lru_cache(maxsize=2)
+def _mmm_model(path: str):
+    from kinetext.io.mmm import MMMModel
+
+    return MMMModel.load(path)
+
+
+def _load_h3d(item: str, cfg: PrepareConfig) -> list[LoadedClip | Skipped]:
+    from kinetext.io.humanml3d import h3d_clips
+
+    mid, split = item.split("\t")
+    root = Path(cfg.input)
+    try:
+        clips = h3d_clips(root, mid, split)
+    except (MotionFormatError, ValueError) as e:
+        return [Skipped(mid, str(root / "new_joints" / f"{mid}.npy"), str(e))]
+    out: list[LoadedClip | Skipped] = []
+    for c in clips:
+        try:
+            pos, meas, bad = _finish(c.motion, cfg)
+        except ValueError as e:
+            out.append(Skipped(c.id, c.source_file, str(e)))
+            continue
+        if bad:
+            out.append(Skipped(c.id, c.source_file, bad, meas))
+        else:
+            labels = {"segment": list(c.segment)} if c.segment else {}
+            out.append(LoadedClip(c.id, c.source_file, pos, c.sentences, labels, c.split, meas))
+    return out
+
+
+def _run_chunk(fn_name: str, items: list[str], cfg: PrepareConfig) -> list[LoadedClip | Skipped]:
+    fn: Callable = {"bandai": _load_bandai, "kitml": _load_kitml, "kitml-h3d": _load_h3d}[fn_name]
+    out: list[LoadedClip | Skipped] = []
+    for it in items:
+        r = fn(it, cfg)
+        out.extend(r if isinstance(r, list) else [r])
+    return out
+
+
+# ---- discovery -----------------------------------------------------------------------------------------
+
+
+def discover(cfg: PrepareConfig) -> list[str]:
+    """The work items of a source, sorted: file paths (bandai, kitml) or 'id<TAB>split' (kitml-h3d)."""
+    root = Path(cfg.input)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: input folder not found")
+    if cfg.source == "bandai":
+        items = sorted(str(p) for p in root.rglob("*.bvh") if (p.parent.parent / "cfg").is_dir())
+        what = "Bandai BVH files (*/data/*.bvh beside a cfg/ folder)"
+    elif cfg.source == "kitml":
+        items = sorted(str(p) for p in root.rglob("*_mmm.xml"))
+        what = "KIT-ML motions (*_mmm.xml)"
+        model = Path(cfg.mmm_model or root / "mmm.xml")
+        if not model.exists():
+            raise FileNotFoundError(f"{model}: MMM reference model not found (pass --mmm-model)")
+    else:
+        from kinetext.io.humanml3d import read_splits
+
+        if not (root / "new_joints").is_dir():
+            raise FileNotFoundError(f"{root}: no new_joints/ folder (a HumanML3D KIT-ML folder is expected)")
+        splits = read_splits(root)
+        items = [f"{mid}\t{s}" for mid, s in sorted(splits.items())]
+        what = "HumanML3D ids in train/val/test.txt"
+    if not items:
+        raise FileNotFoundError(f"{root}: no {what} found")
+    return items[: cfg.limit] if cfg.limit else items
+
+
+def load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], list[Skipped], int]:
+    """Read every item in parallel; results in item order."""
+    workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(items)))
+    chunk = max(1, min(cfg.files_per_task, -(-len(items) // (workers * 4))))
+    chunks = [items[i : i + chunk] for i in range(0, len(items), chunk)]
+    results: list[LoadedClip | Skipped] = []
+    bar = tqdm(total=len(items), desc=f"prepare {cfg.source}", unit="file", disable=not cfg.progress)
+    try:
+        if workers == 1:
+            for c in chunks:
+                results.extend(_run_chunk(cfg.source, c, cfg))
+                bar.update(len(c))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                futures = [ex.submit(_run_chunk, cfg.source, c, cfg) for c in chunks]
+                for c, f in zip(chunks, futures, strict=True):
+                    results.extend(f.result())
+                    bar.update(len(c))
+    finally:
+        bar.close()
+    loaded = [r for r in results if isinstance(r, LoadedClip)]
+    skipped = [r for r in results if isinstance(r, Skipped)]
+    return loaded, skipped, workers
+
+
+# ---- corpus (Bandai) -------------------------------------------------------------------------------------
+
+
+def plain_sentence(labels: dict) -> str:
+    """One plain sentence from a clip's labels (used only when the corpus builder is not installed)."""
+    content = labels.get("content", "move").replace("-", " ")
+    style = labels.get("style", "normal").replace("-", " ")
+    return f"A person performs {content} in a {style} style."
+
+
+def _fallback_corpus(clips: list, seed: int, fps: float):
+    """One plain sentence per clip and a seeded 0.6/0.2/0.2 split by clip id, as corpus.types objects."""
+    from kinetext.data.corpus.types import Corpus, CorpusItem
+
+    splits = assign_splits([c.id for c in clips], seed)
+    items = []
+    for c in clips:
+        s = plain_sentence(c.labels)
+        t = c.motion.frames
+        items.append(
+            CorpusItem(
+                id=c.id,
+                positions=c.motion.positions,
+                sentences=[s],
+                test_sentences=[],
+                labels=dict(c.labels),
+                split=splits[c.id],
+                kind="single",
+                synthesised=False,
+                segments=[{"start": 0, "end": t, "sentence": s}],
+                source_ids=[c.id],
+                source_file=c.source_file,
+            )
+        )
+    split_ids: dict[str, list[str]] = {}
+    for cid, s in sorted(splits.items()):
+        split_ids.setdefault(s, []).append(cid)
+    return Corpus(items=items, excluded=[], seed=seed, fps=fps, split_ids=split_ids)
+
+
+def build_bandai_corpus(clips: list, seed: int, fps: float):
+    """The function boundary to the corpus engineer's builder; returns (corpus, builder name)."""
+    if importlib.util.find_spec("kinetext.data.corpus.bandai") is not None:
+        from kinetext.data.corpus import bandai
+        from kinetext.data.corpus.types import CorpusConfig
+
+        if hasattr(bandai, "build_corpus"):
+            return bandai.build_corpus(clips, seed, CorpusConfig()), "kinetext.data.corpus.bandai.build_corpus"
+    return _fallback_corpus(clips, seed, fps), "fallback: one plain sentence per clip"
+
+
+# ---- the pipeline ----------------------------------------------------------------------------------------
+
+
+def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
+    from kinetext.data.corpus.types import SourceClip
+
+    clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
+    corpus, builder = build_bandai_corpus(clips, cfg.seed, cfg.fps)
+    records, positions = [], []
+    for it in corpus:
+        records.append(
+            ClipRecord(
+                id=it.id,
+                source_file=it.source_file,
+                sentences=list(it.sentences),
+                split=it.split,
+                test_sentences=list(it.test_sentences),
+                labels=dict(it.labels),
+                synthesised=bool(it.synthesised),
+                kind=it.kind,
+                segments=list(it.segments),
+                source_ids=list(it.source_ids),
+            )
+        )
+        positions.append(it.positions)
+    excluded = [Skipped(e.id, e.source_file, e.reason, dict(e.measurements)) for e in getattr(corpus, "excluded", [])]
+    extra = {
+        "builder": builder,
+        "seed": cfg.seed,
+        "split_ids": dict(getattr(corpus, "split_ids", {}) or {}),
+        "novel_pairs": dict(getattr(corpus, "novel_pairs", {}) or {}),
+    }
+    return records, positions, excluded, extra
+
+
+def _records_plain(loaded: list[LoadedClip], cfg: PrepareConfig):
+    missing = [c.id for c in loaded if c.split is None]
+    seeded = assign_splits(missing, cfg.seed) if missing else {}
+    records = [
+        ClipRecord(
+            id=c.id,
+            source_file=c.source_file,
+            sentences=list(c.sentences),
+            split=c.split or seeded[c.id],
+            labels=dict(c.labels),
+            segments=[{"start": 0, "end": len(c.positions), "sentence": s} for s in c.sentences[:1]],
+            source_ids=[c.id],
+        )
+        for c in loaded
+    ]
+    return records, [c.positions for c in loaded], [], {"seed": cfg.seed}
+
+
+def prepare(cfg: PrepareConfig) -> PrepareSummary:
+    """Run the whole pipeline and write the store; returns the summary (also saved in index.json)."""
+    t0 = time.perf_counter()
+    items = discover(cfg)
+    loaded, skipped, workers = load_all(cfg, items)
+    if not loaded:
+        reasons = "; ".join(f"{s.id}: {s.reason}" for s in skipped[:5])
+        raise ValueError(f"{cfg.input}: no clip passed reading and the checks ({len(skipped)} skipped: {reasons})")
+    if cfg.source == "bandai":
+        records, positions, excluded, extra = _records_for_bandai(loaded, cfg)
+    else:
+        records, positions, excluded, extra = _records_plain(loaded, cfg)
+    skipped_all = [s.to_dict() for s in skipped + excluded]
+    frames = int(sum(len(p) for p in positions))
+    splits: dict[str, int] = {}
+    for r in records:
+        splits[r.split] = splits.get(r.split, 0) + 1
+    summary = PrepareSummary(
+        source=cfg.source,
+        out=str(cfg.out),
+        fps=cfg.fps,
+        clips=len(records),
+        frames=frames,
+        source_files=len(items),
+        skipped=skipped_all,
+        seconds_taken=0.0,
+        workers=workers,
+        splits=dict(sorted(splits.items())),
+        builder=str(extra.get("builder", "")),
+    )
+    summary.seconds_taken = time.perf_counter() - t0
+    extra["summary"] = summary.to_dict()
+    DatasetStore.write(cfg.out, records, positions, cfg.fps, cfg.source, skipped_all, extra=extra)
+    summary.seconds_taken = time.perf_counter() - t0
+    return summary

@@ -1,0 +1,43 @@
+"""`kinetext prepare`: motion files -> a dataset store, with a progress bar and a summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from kinetext.data.prepare import SOURCES, PrepareConfig, prepare
+from kinetext.motion.resample import DEFAULT_FPS
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--source", required=True, choices=SOURCES, help="the kind of data in --input")
+    parser.add_argument("--input", required=True, type=Path, help="folder holding the source data")
+    parser.add_argument("--out", required=True, type=Path, help="the dataset store folder to write (replaced)")
+    parser.add_argument("--fps", type=float, default=DEFAULT_FPS, help="store frame rate (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the splits and the corpus (default: 0)")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    parser.add_argument("--mmm-model", type=Path, default=None, help="kitml: MMM reference model (INPUT/mmm.xml)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N files (for a quick look)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = PrepareConfig(
+        source=args.source,
+        input=args.input,
+        out=args.out,
+        fps=args.fps,
+        seed=args.seed,
+        workers=args.workers,
+        mmm_model=args.mmm_model,
+        progress=not args.no_progress,
+        limit=args.limit,
+    )
+    summary = prepare(cfg)
+    if args.json:
+        print(json.dumps({**summary.to_dict(), "skipped": summary.skipped}, indent=1))
+    else:
+        print(summary.format())
+    return 0
