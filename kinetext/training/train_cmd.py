@@ -25,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     parser.add_argument("--amp", action="store_true", help="bfloat16 autocast on CUDA")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--resume", action="store_true", help="continue RUN_DIR/latest.safetensors")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -61,6 +62,10 @@ def run(args: argparse.Namespace) -> int:
 
         if not torch.cuda.is_available():
             raise ValueError(f"--device {args.device}: no CUDA device is available")
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(args.threads)
     from kinetext.training.trainer import train
 
     cfg = build_config(args)
