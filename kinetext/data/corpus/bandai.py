@@ -63,17 +63,18 @@ def clip_labels(bvh_path: str | Path) -> dict[str, str]:
     return out
 
 
-def load_source_clips(root: str | Path, fps: float, limit_per_content: int | None = None) -> list[SourceClip]:
-    """Read (and resample to `fps`) the Bandai BVH files under `root`; optionally at most N per (dataset, content)."""
+def load_source_clips(root: str | Path, fps: float, limit_per_label: int | None = None) -> list[SourceClip]:
+    """Read (and resample to `fps`) the Bandai BVH files under `root`; optionally only the first N files of each
+    (dataset, content, style) label, for a quick subset."""
     from kinetext.io.bvh import read_bvh
     from kinetext.motion.resample import resample
 
-    counts: dict[tuple[str, str], int] = defaultdict(int)
+    counts: dict[tuple[str, str, str], int] = defaultdict(int)
     clips = []
     for f in find_bvh_files(root):
         labels = clip_labels(f)
-        key = (labels["dataset"], labels["content"])
-        if limit_per_content is not None and counts[key] >= limit_per_content:
+        key = (labels["dataset"], labels["content"], labels["style"])
+        if limit_per_label is not None and counts[key] >= limit_per_label:
             continue
         counts[key] += 1
         clips.append(SourceClip(id=f.stem, source_file=str(f), motion=resample(read_bvh(f), fps), labels=labels))
@@ -106,9 +107,11 @@ def _parts(positions: np.ndarray, fps: float, max_seconds: float) -> list[np.nda
     return [positions[a:b] for a, b in itertools.pairwise(edges)]
 
 
-def _choose_novel_style_pairs(kept: list[_Kept], n: int, rng: np.random.Generator) -> list[tuple[str, str]]:
-    """(content, style) pairs held out of training: at most one per content and two per style, each with >= 5
-    clips, and only where the content keeps >= 3 other styles and the style >= 3 other contents in training."""
+def _choose_novel_style_pairs(
+    kept: list[_Kept], n: int, min_clips: int, rng: np.random.Generator
+) -> list[tuple[str, str]]:
+    """(content, style) pairs held out of training: at most one per content and two per style, each with
+    >= min_clips clips, and only where the content keeps >= 3 other styles and the style >= 3 other contents."""
     by_pair: dict[tuple[str, str], int] = defaultdict(int)
     for k in kept:
         by_pair[(k.content, k.style)] += 1
@@ -117,7 +120,7 @@ def _choose_novel_style_pairs(kept: list[_Kept], n: int, rng: np.random.Generato
     for c, s in by_pair:
         styles_of[c].add(s)
         contents_of[s].add(c)
-    candidates = sorted(p for p, cnt in by_pair.items() if cnt >= 5)
+    candidates = sorted(p for p, cnt in by_pair.items() if cnt >= min_clips)
     order = rng.permutation(len(candidates))
     chosen: list[tuple[str, str]] = []
     used_c: set[str] = set()
@@ -423,7 +426,9 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         raise ValueError(f"build_corpus: every one of the {len(clips)} clips was excluded")
 
     # Novel (action, style) pairs: all their clips go to test_novel; the rest is split 0.6/0.2/0.2 by source clip.
-    style_pairs = _choose_novel_style_pairs(kept, config.n_novel_style_pairs, _rng(seed, "novel_style"))
+    style_pairs = _choose_novel_style_pairs(
+        kept, config.n_novel_style_pairs, config.novel_style_min_clips, _rng(seed, "novel_style")
+    )
     held = set(style_pairs)
     split_of: dict[str, str] = {}
     pool_ids = sorted({k.clip.id for k in kept if (k.content, k.style) not in held})

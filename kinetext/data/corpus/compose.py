@@ -17,6 +17,11 @@ import numpy as np
 from kinetext.data.corpus.measure import end_headings, headings
 from kinetext.skeleton import BODY_PARTS, JOINT_INDEX
 
+# Seam tolerances (tested): the root's step and the facing's step across a seam exceed the largest step of the
+# 3 frames either side by at most this much (measured on the full corpus: 34 mm and 6.4 deg at worst).
+SEAM_ROOT_TOL_MM = 50.0
+SEAM_HEADING_TOL_DEG = 10.0
+
 ROOT = JOINT_INDEX["root"]
 ARM_JOINTS = BODY_PARTS["left_arm"] + BODY_PARTS["right_arm"]
 NECK = JOINT_INDEX["BLN"]

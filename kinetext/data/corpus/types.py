@@ -51,6 +51,7 @@ class CorpusConfig:
     # Novel-combination test split: how many (action, action) and (action, style) pairs never occur in training.
     n_novel_action_pairs: int = 4
     n_novel_style_pairs: int = 6
+    novel_style_min_clips: int = 5  # a held-out (action, style) pair has at least this many clips
     n_test_novel_sequential: int = 120  # sequential compositions that use a held-out (action, action) pair
     n_test_novel_superimposed: int = 60  # superimposed compositions of a held-out (locomotion, hand) pair
     # Only clips up to this long go into compositions, and a composition is at most this long.
