@@ -1,0 +1,201 @@
+"""Write a motion to the files people use, the format chosen by each path's extension.
+
+  .npy   (frames, 21, 3) float32, mm, y-up, KIT joint order (no fps inside: it is the generator's, see .json)
+  .json  {"format": "kinetext-motion", "version", "fps", "frames", "units", "up", "forward", "joints",
+          "parents", "sentence", "model_id", "positions": [[[x, y, z] * 21] * frames]} (0.01 mm precision)
+  .bvh   `kinetext.io.bvh_write` (cm, ZXY, read back with rig "kinetext")
+  .mp4 / .gif   stick-figure video (`kinetext.render.stick`; .mp4 falls back to .gif without ffmpeg)
+  .html  interactive 3D view (`kinetext.render.html`)
+  .png   the paper's Fig. 4 top-down trajectory with footsteps (`kinetext.render.trajectory`)
+Every file is written atomically (a temp file in the same folder, then os.replace). `read_motion_file` reads
+.npy / .json / .bvh back (for `kinetext render` and the tests).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+
+JSON_FORMAT = "kinetext-motion"
+JSON_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    sentence: str = ""
+    model_id: str = ""
+    titles: tuple[str, ...] = ()
+    stick: object = None  # a kinetext.render.stick.StickConfig, or None for the default
+    extra: dict = field(default_factory=dict)  # more fields for the .json
+
+
+@contextmanager
+def atomic_path(path: str | Path, mode: int = 0o644) -> Iterator[Path]:
+    """Yield a temp path in `path`'s folder (same suffix); on success it replaces `path`, else it is removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _write_npy(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.save(f, p.astype(np.float32))
+    return path
+
+
+def motion_json(p: np.ndarray, fps: float, opt: ExportOptions) -> dict:
+    return {
+        "format": JSON_FORMAT,
+        "version": JSON_VERSION,
+        "fps": float(fps),
+        "frames": int(len(p)),
+        "units": "mm",
+        "up": "+y",
+        "forward": "+z",
+        "joints": list(JOINT_NAMES),
+        "parents": list(PARENTS),
+        "sentence": opt.sentence,
+        "model_id": opt.model_id,
+        **opt.extra,
+        "positions": np.round(p.astype(np.float64), 2).tolist(),
+    }
+
+
+def _write_json(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
+    text = json.dumps(motion_json(p, fps, opt), separators=(",", ":"))
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+def _write_bvh(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
+    from kinetext.io.bvh_write import write_bvh
+
+    return write_bvh(path, p, fps)
+
+
+def _write_video(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
+    from kinetext.render.stick import StickConfig, render_stick
+
+    return render_stick(p, fps, path, sentence=opt.sentence, titles=opt.titles, config=opt.stick or StickConfig())
+
+
+def _write_html(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
+    from kinetext.render.html import write_html
+
+    return write_html(path, p, fps, opt.sentence)
+
+
+def _write_png(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
+    from kinetext.render.trajectory import render_trajectory
+
+    return render_trajectory(p, fps, path, sentence=opt.sentence, titles=opt.titles)
+
+
+WRITERS: dict[str, Callable[[Path, np.ndarray, float, ExportOptions], Path]] = {
+    ".npy": _write_npy,
+    ".json": _write_json,
+    ".bvh": _write_bvh,
+    ".mp4": _write_video,
+    ".gif": _write_video,
+    ".html": _write_html,
+    ".png": _write_png,
+}
+FORMATS: tuple[str, ...] = tuple(ext[1:] for ext in WRITERS)
+
+
+def check_output_path(path: str | Path) -> Path:
+    """Raise ValueError for an extension no writer knows; return the path."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in WRITERS:
+        known = ", ".join(WRITERS)
+        raise ValueError(f"{path}: unknown output format {ext or '(no extension)'!r} (known: {known})")
+    return path
+
+
+def _check_motion(positions: np.ndarray, fps: float) -> np.ndarray:
+    p = np.asarray(positions)
+    if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3) or len(p) == 0:
+        raise ValueError(f"export: positions must be (frames>0, {NUM_JOINTS}, 3), got {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("export: positions contain NaN or inf")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"export: fps must be positive, got {fps}")
+    return p
+
+
+def write_motion(path: str | Path, positions: np.ndarray, fps: float, options: ExportOptions = ExportOptions()) -> Path:
+    """Write one motion to `path` in the format of its extension. Returns the path written (an .mp4 without
+    ffmpeg becomes a .gif)."""
+    path = check_output_path(path)
+    p = _check_motion(positions, fps)
+    return WRITERS[path.suffix.lower()](path, p, float(fps), options)
+
+
+def write_outputs(
+    paths: Sequence[str | Path], positions: np.ndarray, fps: float, options: ExportOptions = ExportOptions()
+) -> list[Path]:
+    """Write one motion to several files; every extension is checked before anything is written."""
+    checked = [check_output_path(p) for p in paths]
+    p = _check_motion(positions, fps)
+    return [WRITERS[q.suffix.lower()](q, p, float(fps), options) for q in checked]
+
+
+def read_motion_file(path: str | Path, fps: float | None = None, rig: str = "kinetext") -> Motion:
+    """Read .npy (needs `fps`), .json (kinetext-motion) or .bvh (with `rig`) as a Motion."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext == ".bvh":
+        from kinetext.io.bvh import read_bvh
+
+        return read_bvh(path, rig=rig)
+    if ext == ".npy":
+        if fps is None:
+            raise ValueError(f"{path}: a .npy motion has no frame rate inside; give fps")
+        try:
+            arr = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise MotionFormatError(f"{path}: not a readable .npy array ({e})") from None
+        if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
+            raise MotionFormatError(f"{path}: array must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
+        return Motion(arr, fps=fps, name=path.stem)
+    if ext == ".json":
+        try:
+            d = json.loads(path.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as e:
+            raise MotionFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+        if not isinstance(d, dict) or d.get("format") != JSON_FORMAT:
+            raise MotionFormatError(f"{path}: field 'format' must be {JSON_FORMAT!r}")
+        for key in ("fps", "positions"):
+            if key not in d:
+                raise MotionFormatError(f"{path}: field {key!r} missing")
+        if list(d.get("joints", JOINT_NAMES)) != list(JOINT_NAMES):
+            raise MotionFormatError(f"{path}: field 'joints' is not the 21 KIT joints in order")
+        try:
+            arr = np.asarray(d["positions"], dtype=np.float32)
+        except (TypeError, ValueError):
+            raise MotionFormatError(f"{path}: field 'positions' is not a numeric array") from None
+        if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
+            raise MotionFormatError(f"{path}: field 'positions' must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
+        meta = {k: d[k] for k in ("sentence", "model_id") if k in d}
+        return Motion(arr, fps=float(d["fps"]), name=path.stem, meta=meta)
+    raise ValueError(f"{path}: cannot read motions from {ext or '(no extension)'!r} (readable: .npy, .json, .bvh)")
