@@ -31,6 +31,7 @@ class ModelConfig:
     leaky_slope: float = 0.2
     feature_dim: int = 64
     text_dim: int = 0  # K; filled in from the text encoder when training starts
+    curriculum_steps: int = 300  # JL2P only: optimiser steps per curriculum level (docs/baselines.md)
 
 
 @dataclass
@@ -161,4 +162,8 @@ def apply_ablation(config: TrainConfig, name: str | None) -> TrainConfig:
 def make_config(preset_name: str = "paper", ablation: str | None = None, model: str = "ours") -> TrainConfig:
     cfg = apply_ablation(preset(preset_name), ablation)
     cfg.model.kind = model
+    if model in ("jl2p", "lin"):  # the baselines read pretrained word vectors (docs/baselines.md)
+        cfg.data.text_encoder = "glove"
+    if model == "lin":  # Lin et al. 2018: motion autoencoder alone first, then the text encoder (same total epochs)
+        cfg.pose_stage_epochs = max(1, cfg.optim.epochs // 2)
     return cfg
