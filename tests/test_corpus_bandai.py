@@ -106,8 +106,14 @@ def test_splits_are_disjoint_by_source_clip(corpus):
         assert not set(ids[a]) & set(ids[b]), (a, b)
     n = {s: len(v) for s, v in ids.items()}
     pool = n["train"] + n["val"] + n["test"]
-    assert abs(n["train"] / pool - 0.6) < 0.01 and abs(n["val"] / pool - 0.2) < 0.01
+    # stratified by (dataset, content): the ratios hold up to rounding within each small group
+    assert abs(n["train"] / pool - 0.6) < 0.03 and abs(n["val"] / pool - 0.2) < 0.03
     split_of = {cid: s for s, v in ids.items() for cid in v}
+    groups: dict[tuple[str, str], set[str]] = {}
+    for item in corpus:
+        if item.kind == "single" and item.split != "test_novel":
+            groups.setdefault((item.labels["dataset"], item.labels["content"]), set()).add(item.split)
+    assert all("train" in g for g in groups.values())
     for item in corpus:
         sources = {split_of[sid.split("_part")[0]] for sid in item.source_ids}
         assert len(sources) == 1, item.id  # a composition uses clips of a single split only

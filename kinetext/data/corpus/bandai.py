@@ -431,8 +431,14 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
     )
     held = set(style_pairs)
     split_of: dict[str, str] = {}
-    pool_ids = sorted({k.clip.id for k in kept if (k.content, k.style) not in held})
-    split_of.update(assign_splits(pool_ids, seed, config.ratios, SPLIT_NAMES))
+    # Stratified by (dataset, content), so that a label with only a handful of clips still lands in training.
+    groups: dict[tuple[str, str], set[str]] = defaultdict(set)
+    for k in kept:
+        if (k.content, k.style) not in held:
+            groups[(k.clip.labels.get("dataset", ""), k.content)].add(k.clip.id)
+    for key in sorted(groups):
+        group_seed = (int(seed) * 1_000_003 + _stable_hash("/".join(key))) & 0xFFFFFFFF
+        split_of.update(assign_splits(sorted(groups[key]), group_seed, config.ratios, SPLIT_NAMES))
     for k in kept:
         if (k.content, k.style) in held:
             split_of[k.clip.id] = "test_novel"

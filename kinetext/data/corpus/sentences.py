@@ -398,7 +398,7 @@ for _src, _dst in (
 # Sentence frames for one clip. {subj}: plain subject, {asubj}: subject with the style adjective,
 # {vp}: verb phrase, {adv}: style adverb, {phrase}: trailing style phrase.
 FRAMES = {
-    "train": ["{asubj} {vp}", "{subj} {adv} {vp}", "{subj} {vp} {adv}", "{subj} {vp}, {phrase}", "{asubj} {vp} {adv}"],
+    "train": ["{asubj} {vp}", "{subj} {adv} {vp}", "{subj} {vp} {adv}", "{subj} {vp}, {phrase}", "{adv}, {subj} {vp}"],
     "test": ["{phrase}, {subj} {vp}", "{subj} who is {adj} {vp}"],
 }
 SEQ_CONNECTORS = {
@@ -461,6 +461,9 @@ def single_sentences(m: Motif, part: str, n: int, rng: np.random.Generator, max_
         if len(out) >= n:
             break
         frame = frames[rng.integers(len(frames))]
+        adv = sw["adv"][rng.integers(len(sw["adv"]))]
+        if " " in adv and frame == "{subj} {adv} {vp}":
+            frame = "{subj} {vp} {adv}"  # "someone walks forward in a masculine way", not before the verb
         adj = sw["adj"][rng.integers(len(sw["adj"]))]
         noun = nouns[rng.integers(len(nouns))]
         asubj = f"{_article(adj)} {adj} {noun}" if adj else f"{_article(noun)} {noun}"
@@ -468,7 +471,7 @@ def single_sentences(m: Motif, part: str, n: int, rng: np.random.Generator, max_
             subj=subjects[rng.integers(len(subjects))],
             asubj=asubj,
             vp=vps[rng.integers(len(vps))][0],
-            adv=sw["adv"][rng.integers(len(sw["adv"]))],
+            adv=adv,
             phrase=sw["phrase"][rng.integers(len(sw["phrase"]))],
             adj=adj,
         )
@@ -486,7 +489,8 @@ def clause(m: Motif, part: str, rng: np.random.Generator, with_style: bool = Tru
     if not with_style:
         return vp
     a = adv[rng.integers(len(adv))]
-    return _clean(f"{a} {vp}" if rng.random() < 0.5 and not gerund else f"{vp} {a}")
+    before = rng.random() < 0.5 and not gerund and " " not in a  # "happily walks", but "walks in a masculine way"
+    return _clean(f"{a} {vp}" if before else f"{vp} {a}")
 
 
 def subject(part: str, rng: np.random.Generator) -> str:
