@@ -51,3 +51,15 @@ def bandai_dir() -> Path:
     if not (d / "Bandai-Namco-Research-Motiondataset-2" / "data").exists():
         _missing(f"Bandai-Namco data under {d}")
     return d
+
+
+@pytest.fixture(scope="session")
+def bandai_loaded(bandai_dir):
+    """Every Bandai clip read, resampled to 12.5 Hz, put on the floor and checked by the prepare pipeline
+    (once per session, on all cores): (work items, loaded clips, skipped clips)."""
+    from kinetext.data.prepare import PrepareConfig, discover, load_all
+
+    cfg = PrepareConfig(source="bandai", input=bandai_dir, out=bandai_dir / "unused", progress=False)
+    items = discover(cfg)
+    loaded, skipped, _ = load_all(cfg, items)
+    return items, loaded, skipped

@@ -35,7 +35,10 @@ def walking_turning(frames: int = 60) -> np.ndarray:
     out = []
     for t in range(frames):
         p = base.copy()
-        p[JOINT_INDEX["LW"], 1] += 100 * np.sin(t / 5)
+        a = 0.3 * np.sin(t / 5)  # the left arm swings about the shoulder (rigidly)
+        rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        arm = [JOINT_INDEX["LE"], JOINT_INDEX["LW"]]
+        p[arm] = (p[arm] - p[JOINT_INDEX["LS"]]) @ rz.T + p[JOINT_INDEX["LS"]]
         heading = 0.03 * t
         p = yaw(p, heading)
         p[:, 0] += 1000 * np.sin(heading)
