@@ -41,6 +41,17 @@ def store_sentences(store: str | Path) -> list[str]:
     return list(out)
 
 
+def default_threads() -> int:
+    """All cores on an idle machine; 1 when the machine is already busy: on a loaded 2-core box torch with 2 threads
+    ran 3-6x slower than with 1 (threads wait on each other; measured in docs/text-features.md)."""
+    cores = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0] >= cores - 0.5
+    except OSError:
+        busy = False
+    return 1 if busy else cores
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--store", required=True, type=Path, help="dataset store directory (with index.json)")
     parser.add_argument(
@@ -54,22 +65,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--dtype", default="float32", choices=("float32", "float16"))
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="torch CPU threads (default: all cores, 1 if the machine is busy)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from kinetext.text.cache import FeatureCache
     from kinetext.text.encoders import make_encoder
 
-    if args.threads is not None:
-        import torch
+    import torch
 
-        torch.set_num_threads(max(1, args.threads))
+    threads = args.threads if args.threads is not None else default_threads()
+    torch.set_num_threads(max(1, threads))
     sentences = store_sentences(args.store)
     encoder = make_encoder(args.encoder, batch_size=args.batch_size)
     cache = FeatureCache(args.cache or default_cache_dir(), encoder, dtype=args.dtype)
     todo = sum(1 for s in sentences if s not in cache)
-    print(f"{len(sentences)} sentences, {todo} to compute, encoder {encoder.identity} (K={encoder.dim})")
+    print(
+        f"{len(sentences)} sentences, {todo} to compute, encoder {encoder.identity} (K={encoder.dim}), {threads} threads"
+    )
     done = 0
     t0 = time.perf_counter()
 
