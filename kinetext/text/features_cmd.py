@@ -71,10 +71,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from kinetext.text.cache import FeatureCache
     from kinetext.text.encoders import make_encoder
-
-    import torch
 
     threads = args.threads if args.threads is not None else default_threads()
     torch.set_num_threads(max(1, threads))
@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     cache = FeatureCache(args.cache or default_cache_dir(), encoder, dtype=args.dtype)
     todo = sum(1 for s in sentences if s not in cache)
     print(
-        f"{len(sentences)} sentences, {todo} to compute, encoder {encoder.identity} (K={encoder.dim}), {threads} threads"
+        f"{len(sentences)} sentences, {todo} to compute, encoder {encoder.identity} (K={encoder.dim}), "
+        f"{threads} threads"
     )
     done = 0
     t0 = time.perf_counter()
