@@ -42,7 +42,7 @@ class CorpusConfig:
     phrasings_per_clip: int = 6
     test_phrasings_per_clip: int = 3
     # Sequential compositions (2-3 clips one after another); 0 disables them.
-    n_sequential: int = 600
+    n_sequential: int = 400
     sequential_min_clips: int = 2
     sequential_max_clips: int = 3
     transition_frames: int = 5  # local-pose blend at each seam, in store frames (0.4 s at 12.5 Hz)
