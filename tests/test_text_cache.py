@@ -129,3 +129,30 @@ def test_features_command(tmp_path, capsys):
     assert len(FeatureCache(cache_dir, GloveEncoder())) == 4
     assert main(["features", "--store", str(tmp_path / "nope"), "--cache", str(cache_dir)]) == 1
     assert "no index.json" in capsys.readouterr().err
+
+
+def _worker(root, sentences, queue):
+    cache = FeatureCache(root, GloveEncoder(), chunk=3)
+    cache.get(sentences)
+    queue.put(len(sentences))
+
+
+def test_concurrent_writers_merge(tmp_path):
+    import multiprocessing as mp
+
+    words = ["walks", "runs", "jumps", "sits", "waves", "kicks", "bows", "turns", "dances", "stops"]
+    a = [f"a person {w}" for w in words]
+    b = [f"a person {w}" for w in words[5:]] + [f"someone {w}" for w in words]
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(tmp_path, s, q)) for s in (a, b)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+        assert p.exitcode == 0
+    glove = GloveEncoder()
+    cache = FeatureCache(tmp_path, glove)
+    assert len(cache) == len(set(a) | set(b))
+    for s, f in zip(a + b, cache.get(a + b), strict=True):
+        np.testing.assert_array_equal(f, glove.encode([s])[0])
