@@ -31,7 +31,7 @@ class ModelConfig:
     leaky_slope: float = 0.2
     feature_dim: int = 64
     text_dim: int = 0  # K; filled in from the text encoder when training starts
-    curriculum_steps: int = 300  # JL2P only: optimiser steps per curriculum level (docs/baselines.md)
+    curriculum_steps: int = 200  # JL2P only: optimiser steps per curriculum level (docs/baselines.md)
 
 
 @dataclass
