@@ -36,7 +36,8 @@ class SourceClip:
 
 @dataclass(frozen=True)
 class CorpusConfig:
-    """Seed-independent sizes and rules of the corpus. Counts are per split unless named otherwise."""
+    """Seed-independent sizes and rules of the corpus. Composition counts are for train; val and test get their
+    split's share of it (see scale_compositions_by_split); the test_novel counts are absolute."""
 
     # Single clips: sentences per clip (drawn from the training phrasings) and held-out test phrasings per clip.
     phrasings_per_clip: int = 6
