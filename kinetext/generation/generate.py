@@ -1,0 +1,320 @@
+"""Sentences -> global joint positions (mm, y-up) with a trained checkpoint: lengths, clauses, batching.
+
+- Length: `--frames`/`--seconds` when given, else the checkpoint's length model (`generation.length`) on the
+  mean-pooled word features; `DEFAULT_SECONDS` if the checkpoint has none.
+- Multi-action prompts (`generation.clauses`): each sequential segment is decoded from the previous segment's
+  last (normalised) pose; the segments' features are concatenated before the trajectory is integrated once, so
+  positions and heading continue across the joins. A superimposed pair ("A while B") is composed on the two
+  streams: the upper-body code Z_ub from the upper clause and the lower-body code Z_lb from the lower clause,
+  decoded together (paper 3.1: the decoder takes one code per stream). A model without two stream codes falls
+  back to mixing features: arm channels from the upper clause, trunk (with the trajectory) and legs from the
+  lower one. With a total length given, it is shared between segments in proportion to their predicted lengths.
+- Batching: every sentence's k-th segment is generated in one batch (sorted by length, `batch_size` at a time);
+  the recurrent decoder is causal, so generating the batch's longest length and cutting is exact.
+- Seeds: `torch.manual_seed(seed)` before every batch, so the same seed gives the same motions.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
+from kinetext.generation.length import LengthModel, pool_words
+from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cpu.safetensors"
+DEFAULT_FPS = 12.5
+DEFAULT_SECONDS = 4.0
+MAX_SECONDS = 120.0
+
+WordFn = Callable[[list[str]], list[np.ndarray]]
+
+
+@dataclass
+class Generation:
+    """One generated motion and how it was made."""
+
+    sentence: str
+    positions: np.ndarray  # (T, 21, 3) float32, mm, y-up
+    fps: float
+    features: np.ndarray  # (T, 64) float32, de-normalised
+    segments: list[dict] = field(default_factory=list)  # {"start", "end", "upper", "lower"} in frames
+    model_id: str = ""
+    seed: int = 0
+
+    @property
+    def frames(self) -> int:
+        return int(self.positions.shape[0])
+
+
+@dataclass(frozen=True)
+class _Job:
+    key: tuple[int, int]  # (sentence, segment)
+    upper: str
+    lower: str
+    frames: int
+
+
+def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
+    """The checkpoint to use: `path`, or the bundled one; a clear FileNotFoundError when it is missing."""
+    if path is None:
+        if not BUNDLED_CHECKPOINT.exists():
+            raise FileNotFoundError(
+                f"{BUNDLED_CHECKPOINT}: the bundled checkpoint is not installed (it is not shipped yet); "
+                "train one with `kinetext train` and pass --checkpoint PATH"
+            )
+        return BUNDLED_CHECKPOINT
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such checkpoint")
+    return p
+
+
+def _encoder_fn(text_encoder: dict) -> WordFn:
+    from kinetext.text.encoders import make_encoder
+
+    spec = text_encoder.get("spec")
+    if not spec:
+        raise ValueError("checkpoint: header field 'text_encoder' has no 'spec'")
+    enc = make_encoder(spec)
+    want = text_encoder.get("identity")
+    if want and enc.identity != want:
+        raise ValueError(
+            f"checkpoint was trained with text encoder {want!r}, but {spec!r} here is {enc.identity!r}; "
+            "its word features would differ"
+        )
+    return enc.encode
+
+
+class Generator:
+    """A loaded checkpoint and its text encoder; `generate` / `generate_batch` turn sentences into motions."""
+
+    def __init__(
+        self,
+        checkpoint,
+        words: WordFn | None = None,
+        device: str | torch.device = "cpu",
+        model_id: str | None = None,
+    ):
+        self.ckpt = checkpoint
+        self.model = checkpoint.model.to(device).eval()
+        self.device = torch.device(device)
+        self._words_fn = words if words is not None else _encoder_fn(checkpoint.text_encoder)
+        self._word_cache: dict[str, np.ndarray] = {}
+        self.fps = float(checkpoint.fps or DEFAULT_FPS)
+        self.mean = np.asarray(checkpoint.mean, dtype=np.float32)
+        self.std = np.asarray(checkpoint.std, dtype=np.float32)
+        self.length_model = LengthModel.from_dict(checkpoint.length_model) if checkpoint.length_model else None
+        if self.length_model is not None and self.length_model.fps not in (None, self.fps):
+            raise ValueError(f"checkpoint: length model fps {self.length_model.fps} != motion fps {self.fps}")
+        self.model_id = model_id or checkpoint.metadata.get("model_id") or f"{checkpoint.kind}"
+        self._parts = part_channels()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None, device: str = "cpu", words: WordFn | None = None):
+        from kinetext.training.checkpoint import load_checkpoint
+
+        p = resolve_checkpoint(path)
+        ck = load_checkpoint(p, device=device)
+        version = ck.kinetext_version
+        return cls(ck, words=words, device=device, model_id=f"{p.name} ({ck.kind}, kinetext {version})")
+
+    # ---- words and lengths ---------------------------------------------------------------------------------
+    def word_features(self, sentences: Sequence[str]) -> list[np.ndarray]:
+        missing = list(dict.fromkeys(s for s in sentences if s not in self._word_cache))
+        if missing:
+            for s, w in zip(missing, self._words_fn(missing), strict=True):
+                w = np.asarray(w, dtype=np.float32)
+                if w.ndim != 2 or w.shape[0] == 0:
+                    raise ValueError(f"text encoder returned {w.shape} word features for {s!r}")
+                self._word_cache[s] = w
+        return [self._word_cache[s] for s in sentences]
+
+    def predict_frames(self, sentences: Sequence[str]) -> np.ndarray:
+        """Default lengths (frames at self.fps) for whole sentences."""
+        if not sentences:
+            return np.zeros(0, dtype=np.int64)
+        if self.length_model is None:
+            return np.full(len(sentences), max(1, round(DEFAULT_SECONDS * self.fps)), dtype=np.int64)
+        return self.length_model.predict(pool_words(self.word_features(sentences)))
+
+    def _frames_total(self, seconds: float | None, frames: int | None) -> int | None:
+        if seconds is not None and frames is not None:
+            raise ValueError("give seconds or frames, not both")
+        if seconds is not None:
+            if not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
+                raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
+            return max(1, round(seconds * self.fps))
+        if frames is not None:
+            if not 1 <= int(frames) <= MAX_SECONDS * self.fps:
+                raise ValueError(f"frames must be in 1..{int(MAX_SECONDS * self.fps)}, got {frames}")
+            return int(frames)
+        return None
+
+    def _segment_lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
+        texts = [t for s in plan.segments for t in (s.upper, s.lower)]
+        pred = self.predict_frames(texts).reshape(-1, 2).max(axis=1)  # a pair lasts as long as its longer clause
+        if total is None:
+            return [int(n) for n in pred]
+        k = len(pred)
+        if total < k:
+            raise ValueError(f"{total} frames cannot hold {k} clauses; give more or use --no-split")
+        share = total * pred / pred.sum()
+        out = np.maximum(1, np.floor(share)).astype(int)
+        while out.sum() < total:  # largest remainders first
+            out[int(np.argmax(share - out))] += 1
+        while out.sum() > total:
+            out[int(np.argmax(np.where(out > 1, out - share, -np.inf)))] -= 1
+        return [int(n) for n in out]
+
+    # ---- the model -----------------------------------------------------------------------------------------
+    def _pad(self, sentences: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        w = self.word_features(sentences)
+        k = w[0].shape[1]
+        out = np.zeros((len(w), max(len(x) for x in w), k), dtype=np.float32)
+        for i, x in enumerate(w):
+            out[i, : len(x)] = x
+        return torch.from_numpy(out).to(self.device), torch.tensor([len(x) for x in w], device=self.device)
+
+    def _two_stream(self) -> bool:
+        return hasattr(self.model, "decode") and len(getattr(self.model, "code_dims", ())) == 2
+
+    @torch.no_grad()
+    def _run(self, jobs: list[_Job], initial: torch.Tensor) -> torch.Tensor:
+        """One batch: (B, 64) normalised initial poses -> (B, max frames, 64) normalised features."""
+        n = max(j.frames for j in jobs)
+        whole = all(j.upper == j.lower for j in jobs)
+        if whole:
+            words, lengths = self._pad([j.upper for j in jobs])
+            return self.model.generate(words, lengths, n, initial)
+        if self._two_stream():
+            wu, lu = self._pad([j.upper for j in jobs])
+            wl, ll = self._pad([j.lower for j in jobs])
+            upper = self.model.encode_text(wu, lu)
+            lower = self.model.encode_text(wl, ll)
+            return self.model.decode((upper[0], lower[1]), initial, n)
+        wu, lu = self._pad([j.upper for j in jobs])
+        wl, ll = self._pad([j.lower for j in jobs])
+        out = self.model.generate(wl, ll, n, initial).clone()
+        up = self.model.generate(wu, lu, n, initial)
+        arms = np.concatenate([self._parts["left_arm"], self._parts["right_arm"]])
+        idx = torch.as_tensor(arms, device=out.device)
+        out[:, :, idx] = up[:, :, idx]
+        return out
+
+    # ---- public --------------------------------------------------------------------------------------------
+    def generate(
+        self,
+        sentence: str,
+        seconds: float | None = None,
+        frames: int | None = None,
+        seed: int = 0,
+        split: bool = True,
+    ) -> Generation:
+        return self.generate_batch([sentence], seconds=seconds, frames=frames, seed=seed, split=split)[0]
+
+    def generate_batch(
+        self,
+        sentences: Sequence[str],
+        seconds: float | None = None,
+        frames: int | None = None,
+        seed: int = 0,
+        split: bool = True,
+        batch_size: int = 32,
+        progress: bool = False,
+    ) -> list[Generation]:
+        """Generate every sentence; segment k of all sentences is batched on the model."""
+        if isinstance(sentences, str):
+            raise ValueError("generate_batch takes a list of sentences")
+        if not sentences:
+            return []
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        total = self._frames_total(seconds, frames)
+        plans = []
+        for s in sentences:
+            if not isinstance(s, str) or not s.strip():
+                raise ValueError(f"empty sentence: {s!r}")
+            whole = s.strip()
+            plans.append(split_clauses(whole) if split else ClausePlan(whole, (Segment(whole, whole),)))
+        lengths = [self._segment_lengths(p, total) for p in plans]
+        jobs_by_step: list[list[_Job]] = []
+        for k in range(max(len(p.segments) for p in plans)):
+            jobs_by_step.append(
+                [
+                    _Job((i, k), p.segments[k].upper, p.segments[k].lower, lengths[i][k])
+                    for i, p in enumerate(plans)
+                    if k < len(p.segments)
+                ]
+            )
+        n_batches = sum(-(-len(j) // batch_size) for j in jobs_by_step)
+        default = self.model.default_initial_pose.detach().to(self.device, torch.float32)
+        last: dict[int, torch.Tensor] = {}
+        pieces: dict[tuple[int, int], np.ndarray] = {}
+        bar = _progress(n_batches, progress)
+        try:
+            for step in jobs_by_step:
+                step = sorted(step, key=lambda j: j.frames)
+                for b in range(0, len(step), batch_size):
+                    batch = step[b : b + batch_size]
+                    init = torch.stack([last.get(j.key[0], default) for j in batch])
+                    torch.manual_seed(seed)
+                    out = self._run(batch, init)
+                    for row, j in enumerate(batch):
+                        seg = out[row, : j.frames]
+                        last[j.key[0]] = seg[-1]
+                        pieces[j.key] = seg.float().cpu().numpy()
+                    bar.update(1)
+        finally:
+            bar.close()
+        results = []
+        for i, p in enumerate(plans):
+            segs = [pieces[(i, k)] for k in range(len(p.segments))]
+            norm = np.concatenate(segs, axis=0)
+            feats = (norm * self.std + self.mean).astype(np.float32)
+            if feats.shape[1] != FEATURE_DIM:
+                raise ValueError(f"model returned {feats.shape[1]} channels, expected {FEATURE_DIM}")
+            positions = from_features(feats)
+            bounds = np.cumsum([0] + [len(s) for s in segs])
+            meta = [
+                {"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}
+                for k, s in enumerate(p.segments)
+            ]
+            results.append(Generation(p.sentence, positions, self.fps, feats, meta, self.model_id, seed))
+        return results
+
+
+class _NoBar:
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="batch", desc="generate")
+
+
+def generate(
+    sentence: str,
+    checkpoint: str | os.PathLike | None = None,
+    seconds: float | None = None,
+    frames: int | None = None,
+    seed: int = 0,
+    split: bool = True,
+    device: str = "cpu",
+) -> Generation:
+    """One sentence -> a Generation, loading the checkpoint (the bundled one by default)."""
+    return Generator.load(checkpoint, device=device).generate(sentence, seconds, frames, seed, split)

@@ -1,0 +1,179 @@
+"""Generation end to end on a small checkpoint made here (the paper's model at toy size, GloVe words): every
+output format from one generation, BVH round trip, clauses joined, seeds, batch mode, lengths."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from model_fixtures import tiny_config
+from PIL import Image
+from synthetic_motion import walking_turning
+
+from kinetext import cli
+from kinetext.generation import generate as generate_mod
+from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator, resolve_checkpoint
+from kinetext.generation.length import fit_length_model, pool_words
+from kinetext.io.bvh import parse_bvh, read_bvh
+from kinetext.io.export import read_motion_file
+from kinetext.models.registry import build_model
+from kinetext.motion.representation import to_features
+from kinetext.render.stick import find_ffmpeg
+from kinetext.skeleton import PARENTS
+from kinetext.training.checkpoint import save_checkpoint
+
+FPS = 12.5
+SHORT = "a person waves"
+LONG = "a person walks forward slowly then turns around and walks back"
+TWO = "a person walks forward, then waves"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    from kinetext.text.encoders import make_encoder
+
+    enc = make_encoder("glove")
+    cfg = tiny_config()
+    cfg.model.text_dim = enc.dim
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    feats = to_features(walking_turning(80))
+    mean, std = feats.mean(0), feats.std(0) + 1.0
+    with torch.no_grad():
+        model.default_initial_pose.copy_(torch.from_numpy((feats[0] - mean) / std))
+    table = {SHORT: 25, "a man bows": 35, "someone jumps": 30, "a person walks forward": 90, LONG: 250}
+    sentences = [s for s in table for _ in range(3)]
+    length = fit_length_model(pool_words(enc.encode(sentences)), np.array([table[s] for s in sentences]), fps=FPS)
+    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
+    path = tmp_path_factory.mktemp("ckpt") / "toy.safetensors"
+    return save_checkpoint(path, model, cfg, mean, std, info, "medoid_first_frame", length.to_dict(), FPS)
+
+
+@pytest.fixture(scope="module")
+def gen(checkpoint):
+    torch.set_num_threads(1)
+    return Generator.load(checkpoint)
+
+
+def test_every_output_format_from_one_generation(tmp_path, checkpoint, gen):
+    names = ["m.npy", "m.json", "m.bvh", "m.gif", "m.html", "m.png"] + (["m.mp4"] if find_ffmpeg() else [])
+    argv = ["generate", TWO, "--checkpoint", str(checkpoint), "--seconds", "2", "--seed", "3", "--dpi", "30"]
+    for n in names:
+        argv += ["-o", str(tmp_path / n)]
+    assert cli.main(argv) == 0
+    want = gen.generate(TWO, seconds=2, seed=3)
+    assert want.frames == 25
+    npy = np.load(tmp_path / "m.npy")
+    assert npy.shape == (25, 21, 3) and np.array_equal(npy, want.positions)
+    d = json.loads((tmp_path / "m.json").read_text())
+    assert (d["fps"], d["frames"], d["sentence"], d["seed"]) == (FPS, 25, TWO, 3)
+    assert d["model_id"].startswith("toy.safetensors") and len(d["segments"]) == 2
+    assert np.abs(read_motion_file(tmp_path / "m.json").positions - npy).max() < 0.01
+    bvh = parse_bvh(tmp_path / "m.bvh")
+    assert bvh.motion.shape[0] == 25 and bvh.fps == pytest.approx(FPS)
+    gif = Image.open(tmp_path / "m.gif")
+    assert gif.n_frames == 25 and gif.info["duration"] == 80
+    assert '"frames": 25' in (tmp_path / "m.html").read_text() or '"frames":25' in (tmp_path / "m.html").read_text()
+    assert Image.open(tmp_path / "m.png").size[0] > 100
+    if find_ffmpeg():
+        import imageio_ffmpeg
+
+        frames = imageio_ffmpeg.read_frames(str(tmp_path / "m.mp4"))
+        assert next(frames)["fps"] == pytest.approx(FPS) and sum(1 for _ in frames) == 25
+
+
+def test_bvh_round_trip_of_a_generated_motion(tmp_path, gen):
+    from kinetext.io.bvh_write import write_bvh
+
+    p = gen.generate(LONG, frames=40).positions.astype(np.float64)
+    back = read_bvh(write_bvh(tmp_path / "g.bvh", p, FPS), rig="kinetext").positions
+    dev = np.zeros(p.shape[:2])  # what fixed (median) bone lengths must give up: the length change along the chain
+    for j in range(1, 21):
+        length = np.linalg.norm(p[:, j] - p[:, PARENTS[j]], axis=-1)
+        dev[:, j] = dev[:, PARENTS[j]] + np.abs(length - np.median(length))
+    err = np.linalg.norm(back - p, axis=-1)
+    assert np.all(err <= dev + 0.05)
+    assert err[:, 0].max() < 0.01
+
+
+def test_clauses_are_joined_pose_and_position_continuing(gen):
+    r = gen.generate(TWO, frames=30)
+    (a, b) = r.segments
+    assert (a["start"], a["end"], b["start"], b["end"]) == (0, a["end"], a["end"], 30)
+    assert a["upper"] == "a person walks forward" and b["upper"] == "a person waves"
+    # segment 2 is decoded from segment 1's last pose: regenerate it alone from that pose
+    norm = (r.features - gen.mean) / gen.std
+    words, lengths = gen._pad(["a person waves"])
+    with torch.no_grad():
+        alone = gen.model.generate(words, lengths, b["end"] - b["start"], torch.from_numpy(norm[a["end"] - 1])[None])
+    assert np.abs(alone[0].numpy() - norm[b["start"] :]).max() < 1e-3  # float32 de- and re-normalisation
+    # positions continue: the root moves no more at the join than elsewhere
+    step = np.linalg.norm(np.diff(r.positions[:, 0, [0, 2]], axis=0), axis=-1)
+    assert step[a["end"] - 1] <= 3 * np.median(step) + 1.0
+    whole = gen.generate(TWO, frames=30, split=False)
+    assert len(whole.segments) == 1 and not np.allclose(whole.positions, r.positions)
+
+
+def test_while_is_composed_on_the_two_streams(gen):
+    r = gen.generate("a person walks forward while waving both hands", frames=20)
+    (seg,) = r.segments
+    assert seg["upper"] == "a person is waving both hands" and seg["lower"] == "a person walks forward"
+    swapped = gen.generate("a person waves both hands while walking forward", frames=20)
+    (seg2,) = swapped.segments
+    assert seg2["upper"] == "a person waves both hands" and seg2["lower"] == "a person is walking forward"
+    lower_only = gen.generate("a person walks forward", frames=20)
+    assert not np.allclose(r.features, lower_only.features)  # the arms' code changed the motion
+
+
+def test_seeds_reproduce_and_batches_match_single_runs(gen):
+    a = gen.generate(LONG, frames=16, seed=7).positions
+    assert np.array_equal(a, gen.generate(LONG, frames=16, seed=7).positions)
+    batch = gen.generate_batch([SHORT, LONG, TWO], frames=16, seed=7, batch_size=2)
+    assert np.abs(batch[1].positions - a).max() < 0.05
+    assert [g.frames for g in batch] == [16, 16, 16]
+
+
+def test_default_length_from_the_checkpoint(gen):
+    short, long_ = gen.predict_frames([SHORT, LONG])
+    assert 15 <= short <= 45 and 150 <= long_ <= 300
+    assert gen.generate(SHORT).frames == short
+    assert gen.generate(SHORT, seconds=2.0).frames == 25
+    assert gen.generate(SHORT, frames=17).frames == 17
+    two = gen.generate(TWO)
+    assert two.frames == sum(int(n) for n in gen.predict_frames(["a person walks forward", "a person waves"]))
+
+
+def test_batch_mode_cli(tmp_path, checkpoint, gen):
+    src = tmp_path / "s.txt"
+    src.write_text(f"{SHORT}\n\n# a comment\n{TWO}\n")
+    out = tmp_path / "out"
+    argv = ["generate", "--from-file", str(src), "-o", str(out), "--format", "npy,bvh", "--checkpoint", str(checkpoint)]
+    assert cli.main([*argv, "--seed", "5", "--frames", "20", "--quiet"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [m["sentence"] for m in manifest["items"]] == [SHORT, TWO]
+    stem = "0001_a-person-walks-forward-then-waves"
+    assert manifest["items"][1]["files"] == [f"{stem}.npy", f"{stem}.bvh"]
+    got = np.load(out / f"{stem}.npy")
+    assert np.abs(got - gen.generate(TWO, frames=20, seed=5).positions).max() < 0.05
+
+
+def test_errors_are_clear(tmp_path, checkpoint, monkeypatch, capsys):
+    monkeypatch.setattr(generate_mod, "BUNDLED_CHECKPOINT", tmp_path / "none.safetensors")
+    with pytest.raises(FileNotFoundError, match="bundled checkpoint is not installed"):
+        resolve_checkpoint(None)
+    assert BUNDLED_CHECKPOINT.name == "kinetext-bandai-cpu.safetensors"
+    assert cli.main(["generate", SHORT, "--checkpoint", str(checkpoint), "-o", str(tmp_path / "a.avi")]) == 1
+    assert "unknown output format '.avi'" in capsys.readouterr().err
+    assert cli.main(["generate", SHORT, "--checkpoint", str(tmp_path / "missing.safetensors"), "-o", "x.npy"]) == 1
+    assert "no such checkpoint" in capsys.readouterr().err
+
+
+def test_bad_lengths(gen):
+    with pytest.raises(ValueError, match="seconds"):
+        gen.generate(SHORT, seconds=-1)
+    with pytest.raises(ValueError, match="cannot hold 2 clauses"):
+        gen.generate(TWO, frames=1)
+    with pytest.raises(ValueError, match="empty sentence"):
+        gen.generate_batch(["  "])
