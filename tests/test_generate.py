@@ -177,3 +177,22 @@ def test_bad_lengths(gen):
         gen.generate(TWO, frames=1)
     with pytest.raises(ValueError, match="empty sentence"):
         gen.generate_batch(["  "])
+
+
+def test_render_item_beside_its_ground_truth(tmp_path, checkpoint):
+    from kinetext.data.store import ClipRecord, DatasetStore
+
+    truth = walking_turning(18)
+    records = [ClipRecord("walk01", "walk01.bvh", [TWO], "test")]
+    store = DatasetStore.write(tmp_path / "store", records, [truth], FPS, "test")
+    gif, png = tmp_path / "cmp.gif", tmp_path / "cmp.png"
+    argv = ["render", "--item", "walk01", "--store", str(store.path), "--checkpoint", str(checkpoint)]
+    assert cli.main([*argv, "--dpi", "30", "-o", str(gif), "-o", str(png)]) == 0
+    im = Image.open(gif)
+    assert im.n_frames == 18 and im.size[0] > 1.5 * im.size[1]
+    assert Image.open(png).size[0] > Image.open(png).size[1]
+    assert cli.main([*argv[:1], "--item", "0", *argv[3:], "-o", str(tmp_path / "x.npy")]) == 1  # files: generate
+    src = tmp_path / "m.npy"
+    np.save(src, truth)
+    assert cli.main(["render", "--input", str(src), "--fps", "12.5", "-o", str(tmp_path / "m.gif"), "--dpi", "30"]) == 0
+    assert Image.open(tmp_path / "m.gif").n_frames == 18

@@ -1,0 +1,87 @@
+"""`kinetext render`: a dataset item's generation beside its ground truth, or a motion file as a video / plot.
+
+  kinetext render --item ID --store STORE [--checkpoint PATH] [--sentence K] [--seed N] -o OUT.mp4 [-o OUT.png]
+  kinetext render --input motion.{npy,json,bvh} [--fps F] [--rig NAME] [--title TEXT] -o OUT.{mp4,gif,png,html}
+With --item, .mp4/.gif show [generated | ground truth] side by side and .png their two Fig. 4 trajectories; the
+generated motion has the item's length (the ground truth resampled to the checkpoint's fps if the store's differs).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+SIDE_BY_SIDE = (".mp4", ".gif", ".png")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--item", help="a dataset clip id (or its index) in --store")
+    src.add_argument("--input", type=Path, help="a motion file (.npy, .json, .bvh)")
+    p.add_argument("--store", type=Path, help="the dataset store holding --item")
+    p.add_argument("--checkpoint", help="a .safetensors checkpoint (default: the bundled one)")
+    p.add_argument("--sentence", type=int, default=0, help="which of the item's sentences to generate from")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once")
+    p.add_argument("--fps", type=float, help="frame rate of an --input .npy (default 12.5)")
+    p.add_argument("--rig", default="kinetext", help="rig map of an --input .bvh (kinetext, bandai, ...)")
+    p.add_argument("--title", default=None, help="title of an --input render (default: its sentence, if any)")
+    p.add_argument("--dpi", type=int, default=100)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("-o", "--output", action="append", default=[], required=True, help="output file (repeatable)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from kinetext.io.export import ExportOptions, check_output_path, read_motion_file, write_outputs
+    from kinetext.render.stick import StickConfig
+
+    outputs = [check_output_path(o) for o in args.output]
+    stick = StickConfig(dpi=args.dpi)
+    if args.input is not None:
+        m = read_motion_file(args.input, fps=args.fps or 12.5, rig=args.rig)
+        title = args.title if args.title is not None else m.meta.get("sentence", "")
+        for path in write_outputs(outputs, m.positions, m.fps, ExportOptions(sentence=title, stick=stick)):
+            print(f"{path}  ({m.frames} frames at {m.fps:g} fps)")
+        return 0
+
+    bad = [str(o) for o in outputs if o.suffix.lower() not in SIDE_BY_SIDE]
+    if bad:
+        raise ValueError(f"{bad[0]}: --item renders {', '.join(SIDE_BY_SIDE)} (use `kinetext generate` for files)")
+    if args.store is None:
+        raise ValueError("--item needs --store STORE")
+    from kinetext.data.store import DatasetStore
+    from kinetext.generation.generate import Generator
+    from kinetext.motion.resample import resample_positions
+    from kinetext.render.stick import render_stick
+    from kinetext.render.trajectory import render_trajectory
+
+    store = DatasetStore.open(args.store)
+    item: int | str = args.item
+    try:
+        record = store.record(item)
+    except KeyError:
+        if not (args.item.isdigit() and int(args.item) < len(store)):
+            raise ValueError(f"{args.store}: no clip with id or index {args.item!r}") from None
+        item = int(args.item)
+        record = store.record(item)
+    sentences = list(record.sentences) + list(record.test_sentences)
+    if not 0 <= args.sentence < len(sentences):
+        raise ValueError(
+            f"clip {record.id!r} has {len(sentences)} sentences; --sentence {args.sentence} is out of range"
+        )
+    sentence = sentences[args.sentence]
+    gen = Generator.load(args.checkpoint, device=args.device)
+    truth = np.asarray(store.clip_positions(item), dtype=np.float32)
+    if abs(store.fps - gen.fps) > 1e-6:
+        truth = resample_positions(truth, store.fps, gen.fps)
+    result = gen.generate(sentence, frames=len(truth), seed=args.seed, split=not args.no_split)
+    titles = ("generated", f"ground truth ({record.id})")
+    for out in outputs:
+        if out.suffix.lower() == ".png":
+            path = render_trajectory([result.positions, truth], gen.fps, out, sentence=sentence, titles=titles)
+        else:
+            path = render_stick([result.positions, truth], gen.fps, out, sentence=sentence, titles=titles, config=stick)
+        print(f"{path}  ({len(truth)} frames at {gen.fps:g} fps)")
+    return 0
