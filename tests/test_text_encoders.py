@@ -67,6 +67,7 @@ def _direct_hidden(model, ids):
 def test_split_words_punctuation():
     assert split_words("A person walks, then stops.") == ["A", "person", "walks", "then", "stops"]
     assert split_words("turns counter-clockwise ... doesn't stop!") == ["turns", "counter-clockwise", "doesn't", "stop"]
+    assert split_words("a \u200b person\ufeff") == ["a", "person"]
 
 
 @pytest.mark.parametrize("sentence", ["", "   ", " ... !"])

@@ -23,7 +23,7 @@ import numpy as np
 from kinetext.text.words import split_words
 
 # bump when a change here alters the features an encoder produces (it is part of every identity -> cache key)
-ENCODER_CODE_VERSION = 1
+ENCODER_CODE_VERSION = 2  # 2: invisible characters dropped from words
 
 DEFAULT_ENCODER = "minilm"
 # all-MiniLM-L6-v2 layers chosen by the paper's criterion (attention on local syntax, docs/text-features.md):
@@ -264,8 +264,9 @@ class BertLayerEncoder:
             word_ids = enc.word_ids(b)
             tok_idx = torch.tensor([t for t, w in enumerate(word_ids) if w is not None])
             tok_word = torch.tensor([w for w in word_ids if w is not None])
-            if tok_idx.numel() == 0 or int(tok_word.max()) + 1 != len(ws):
-                raise ValueError(f"{self.name}: tokenizer gave no pieces for some word of {' '.join(ws)!r}")
+            lost = sorted(set(range(len(ws))) - set(tok_word.tolist()))
+            if lost:
+                raise ValueError(f"{self.name}: tokenizer gives no pieces for word {ws[lost[0]]!r} of {' '.join(ws)!r}")
             pieces = feats[b, tok_idx]  # (pieces, K)
             if self.pooling == "first":
                 # word ids rise monotonically along the tokens: a word's first piece is where the id changes
