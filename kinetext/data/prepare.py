@@ -95,6 +95,8 @@ class PrepareSummary:
     workers: int
     splits: dict[str, int]
     builder: str = ""
+    source_clips: int = 0  # clips read and checked, before the corpus (compositions, exclusions)
+    source_frames: int = 0
 
     @property
     def hours(self) -> float:
@@ -111,7 +113,8 @@ class PrepareSummary:
             f"kinetext prepare --source {self.source}: {self.source_files} files -> {self.out}",
             f"  clips {self.clips}, frames {self.frames} at {self.fps:g} fps, {self.hours:.2f} h"
             f" ({', '.join(f'{k} {v}' for k, v in self.splits.items())})",
-            f"  {self.seconds_taken:.1f} s on {self.workers} worker(s)"
+            f"  from {self.source_clips} source clips ({self.source_frames / self.fps / 3600:.2f} h);"
+            f" {self.seconds_taken:.1f} s on {self.workers} worker(s)"
             + (f"; corpus: {self.builder}" if self.builder else ""),
             f"  skipped {len(self.skipped)}" + (":" if self.skipped else ""),
         ]
@@ -438,6 +441,8 @@ def prepare(cfg: PrepareConfig) -> PrepareSummary:
         workers=workers,
         splits=dict(sorted(splits.items())),
         builder=str(extra.get("builder", "")),
+        source_clips=len(loaded),
+        source_frames=int(sum(len(c.positions) for c in loaded)),
     )
     summary.seconds_taken = time.perf_counter() - t0
     extra["summary"] = summary.to_dict()

@@ -11,6 +11,7 @@ applied in the listed order (the BVH standard), i.e. R = R_c1 @ R_c2 @ R_c3.
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -300,16 +301,18 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
     rows = [ln for ln in lines[i:] if ln.strip()]
     if len(rows) < n_frames:
         raise MotionFormatError(f"{path}: header says {n_frames} frames but the file has {len(rows)}")
-    try:
-        data = np.array(" ".join(rows[:n_frames]).split(), dtype=np.float64)
-    except ValueError:
+    with warnings.catch_warnings():
+        # numpy's C text parser (10x faster than float() per token) stops at a bad token with a warning;
+        # the count check below then finds the exact frame and token.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        data = np.fromstring(" ".join(rows[:n_frames]), dtype=np.float64, sep=" ")
+    if data.size != n_frames * n_ch:
         for k, row in enumerate(rows[:n_frames]):
             for tok in row.split():
                 try:
                     float(tok)
                 except ValueError:
                     raise MotionFormatError(f"{path}: frame {k}: non-numeric value {tok!r}") from None
-        raise
     if data.size != n_frames * n_ch:
         for k, row in enumerate(rows[:n_frames]):
             if len(row.split()) != n_ch:
