@@ -97,6 +97,8 @@ class PrepareSummary:
     builder: str = ""
     source_clips: int = 0  # clips read and checked, before the corpus (compositions, exclusions)
     source_frames: int = 0
+    cpu_seconds: float = 0.0  # user + system time of this process and its workers
+    load_average: float = 0.0  # 1-minute load average at the end (other jobs slow the wall time down)
 
     @property
     def hours(self) -> float:
@@ -114,8 +116,8 @@ class PrepareSummary:
             f"  clips {self.clips}, frames {self.frames} at {self.fps:g} fps, {self.hours:.2f} h"
             f" ({', '.join(f'{k} {v}' for k, v in self.splits.items())})",
             f"  from {self.source_clips} source clips ({self.source_frames / self.fps / 3600:.2f} h);"
-            f" {self.seconds_taken:.1f} s on {self.workers} worker(s)"
-            + (f"; corpus: {self.builder}" if self.builder else ""),
+            f" {self.seconds_taken:.1f} s on {self.workers} worker(s) ({self.cpu_seconds:.1f} s CPU,"
+            f" load {self.load_average:.1f})" + (f"; corpus: {self.builder}" if self.builder else ""),
             f"  skipped {len(self.skipped)}" + (":" if self.skipped else ""),
         ]
         lines += [f"    {s['id']} ({s['source_file']}): {s['reason']}" for s in self.skipped]
@@ -285,7 +287,8 @@ def discover(cfg: PrepareConfig) -> list[str]:
 
 def load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], list[Skipped], int]:
     """Read every item in parallel; results in item order."""
-    workers = max(1, min(cfg.workers or os.cpu_count() or 1, len(items)))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    workers = max(1, min(cfg.workers or cores, len(items)))
     chunk = max(1, min(cfg.files_per_task, -(-len(items) // (workers * 4))))
     chunks = [items[i : i + chunk] for i in range(0, len(items), chunk)]
     results: list[LoadedClip | Skipped] = []
@@ -415,6 +418,7 @@ def _records_plain(loaded: list[LoadedClip], cfg: PrepareConfig):
 def prepare(cfg: PrepareConfig) -> PrepareSummary:
     """Run the whole pipeline and write the store; returns the summary (also saved in index.json)."""
     t0 = time.perf_counter()
+    cpu0 = _cpu_seconds()
     items = discover(cfg)
     loaded, skipped, workers = load_all(cfg, items)
     if not loaded:
@@ -444,8 +448,25 @@ def prepare(cfg: PrepareConfig) -> PrepareSummary:
         source_clips=len(loaded),
         source_frames=int(sum(len(c.positions) for c in loaded)),
     )
+    DatasetStore.write(cfg.out, records, positions, cfg.fps, cfg.source, skipped_all, extra={**extra, "summary": {}})
     summary.seconds_taken = time.perf_counter() - t0
-    extra["summary"] = summary.to_dict()
-    DatasetStore.write(cfg.out, records, positions, cfg.fps, cfg.source, skipped_all, extra=extra)
-    summary.seconds_taken = time.perf_counter() - t0
+    summary.cpu_seconds = _cpu_seconds() - cpu0
+    summary.load_average = os.getloadavg()[0]
+    _write_summary(Path(cfg.out) / "index.json", summary)
     return summary
+
+
+def _cpu_seconds() -> float:
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _write_summary(index_file: Path, summary: PrepareSummary) -> None:
+    """Put the final summary (with the total time) into index.json, atomically."""
+    index = json.loads(index_file.read_text())
+    index["summary"] = summary.to_dict()
+    tmp = index_file.with_name(f".{index_file.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(index, indent=1))
+    os.replace(tmp, index_file)
