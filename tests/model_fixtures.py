@@ -64,3 +64,28 @@ def tiny_config(ablation: str | None = None, **optim):
     from kinetext.training.config import apply_ablation
 
     return apply_ablation(cfg, ablation)
+
+
+def real_store(bandai_dir: Path, path: Path, n: int = 8, max_frames: int | None = None) -> DatasetStore:
+    """A store of the first `n` Bandai-Namco clips of dataset 1 (different actions), all in the train split,
+    at 12.5 Hz (the first `max_frames` frames), with a sentence built from each clip's labels."""
+    from kinetext.data.corpus.bandai import clip_labels
+    from kinetext.io.bvh import read_bvh
+    from kinetext.motion.representation import put_on_floor
+
+    files = sorted((bandai_dir / "Bandai-Namco-Research-Motiondataset-1" / "data").glob("*.bvh"))
+    seen, chosen = set(), []
+    for f in files:  # one clip per content label
+        lab = clip_labels(f)
+        if lab["content"] not in seen:
+            seen.add(lab["content"])
+            chosen.append((f, lab))
+        if len(chosen) == n:
+            break
+    records, positions = [], []
+    for f, lab in chosen:
+        m = read_bvh(f, fps=12.5)
+        positions.append(put_on_floor(m.positions[:max_frames]))
+        sentence = f"a person performs {lab['content']} in a {lab['style']} style"
+        records.append(ClipRecord(f.stem, f.name, [sentence], "train"))
+    return DatasetStore.write(path, records, positions, 12.5, "bandai-test")

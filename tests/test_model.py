@@ -116,7 +116,9 @@ def test_padding_does_not_change_codes_or_losses():
     model, _ = model_for()
     b = make_batch(b=3, t=10)
     padded = Batch(torch.cat([b.features, torch.randn(3, 5, 64)], 1), b.lengths, b.words, b.word_lengths)
-    for z, zp in zip(model.encode_pose(b.features, b.mask), model.encode_pose(padded.features, padded.mask), strict=True):
+    for z, zp in zip(
+        model.encode_pose(b.features, b.mask), model.encode_pose(padded.features, padded.mask), strict=True
+    ):
         assert torch.allclose(z, zp, atol=1e-6)
     l1 = model.training_losses(b)
     l2 = model.training_losses(padded)

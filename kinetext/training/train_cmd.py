@@ -70,7 +70,12 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     result = train(cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress)
-    stopped = "early stopping" if result.stopped_early else "end of schedule"
+    if result.stopped_early:
+        stopped = "early stopping"
+    elif cfg.max_steps is not None and result.steps >= cfg.max_steps:
+        stopped = "--max-steps"
+    else:
+        stopped = "end of schedule"
     print(
         f"trained {result.steps} steps, {result.epochs_run} epochs ({stopped}); best val L_R {result.best_val:.4f}"
         f" at epoch {result.best_epoch}; checkpoints in {result.out_dir}"

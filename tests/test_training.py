@@ -1,0 +1,153 @@
+"""The trainer: ablations train, early stopping stops, resume reproduces, L_R falls on real clips, the CLI runs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from model_fixtures import ENCODER_INFO, real_store, synthetic_store, tiny_config, word_features
+
+from kinetext.training.checkpoint import load_checkpoint, read_header
+from kinetext.training.config import ABLATIONS, ModelConfig
+from kinetext.training.trainer import Trainer
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    return synthetic_store(tmp_path_factory.mktemp("store") / "s", n_train=12, n_val=4)
+
+
+def _trainer(store, out, cfg):
+    return Trainer(cfg, store, out, word_features(), ENCODER_INFO, progress=False)
+
+
+def _weights(model):
+    return {k: v.clone() for k, v in model.state_dict().items()}
+
+
+@pytest.mark.parametrize("ablation", [None, *ABLATIONS])
+def test_each_configuration_trains_one_step(store, tmp_path, ablation):
+    t = _trainer(store, tmp_path / "run", tiny_config(ablation))
+    before = _weights(t.model)
+    result = t.fit(max_steps=1)
+    assert result.steps == 1
+    changed = [k for k, v in t.model.state_dict().items() if not torch.equal(v, before[k])]
+    assert changed, "one optimiser step changed no weight"
+    if ablation == "wo-jt":  # first stage: the sentence encoder is not trained yet
+        assert not any(k.startswith("sentence_encoder.") for k in changed)
+    ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
+    assert ck.config.ablation == ablation
+    assert (tmp_path / "run" / "config.json").exists() and (tmp_path / "run" / "metrics.csv").exists()
+
+
+def test_two_stage_ablation_switches_stage(store, tmp_path):
+    cfg = tiny_config("wo-jt", epochs=2)
+    assert cfg.pose_stage_epochs == 1
+    t = _trainer(store, tmp_path / "run", cfg)
+    result = t.fit()
+    assert result.epochs_run == 2 and t.model.stage == "text"
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    assert any(",train,pose," in r for r in rows) and any(",train,text," in r for r in rows)
+    assert result.best_epoch == 1  # best checkpoints come from the final (text) stage only
+
+
+def test_early_stopping_really_stops(store, tmp_path):
+    cfg = tiny_config(epochs=50, lr=0.0)  # nothing can improve after the first epoch
+    cfg.patience = 2
+    result = _trainer(store, tmp_path / "run", cfg).fit()
+    assert result.stopped_early
+    assert result.epochs_run == 3 and result.best_epoch == 0
+    state = read_header(tmp_path / "run" / "latest.safetensors")["training_state"]
+    assert state["stopped_early"] and state["epoch"] == 3
+    again = _trainer(store, tmp_path / "run", cfg).fit(resume=True)  # a stopped run stays stopped
+    assert again.epochs_run == 3 and again.steps == result.steps
+
+
+def test_resume_reproduces_an_uninterrupted_run(store, tmp_path):
+    cfg = tiny_config(epochs=3)  # 12 items / batch 4 = 3 steps per epoch
+    full = _trainer(store, tmp_path / "full", cfg)
+    full.fit()
+    # a run "killed" mid-epoch 1 (after step 4, its latest checkpoint written), then resumed in a fresh trainer
+    part = _trainer(store, tmp_path / "part", cfg)
+    r = part.fit(max_steps=4)
+    assert r.steps == 4
+    state = read_header(tmp_path / "part" / "latest.safetensors")["training_state"]
+    assert (state["epoch"], state["batch"], state["step"]) == (1, 1, 4)
+    resumed = _trainer(store, tmp_path / "part", cfg)
+    result = resumed.fit(resume=True)
+    assert result.steps == 9 and result.epochs_run == 3
+    for k, v in full.model.state_dict().items():
+        assert torch.equal(v, resumed.model.state_dict()[k]), k
+    for name in ("latest.safetensors", "best.safetensors"):
+        a = load_checkpoint(tmp_path / "full" / name).model.state_dict()
+        b = load_checkpoint(tmp_path / "part" / name).model.state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_resume_refuses_a_different_config(store, tmp_path):
+    cfg = tiny_config()
+    _trainer(store, tmp_path / "run", cfg).fit(max_steps=1)
+    other = tiny_config()
+    other.loss.lambda_v = 0.5
+    with pytest.raises(ValueError, match="different config"):
+        _trainer(store, tmp_path / "run", other).fit(resume=True)
+
+
+def test_default_initial_pose_is_a_training_first_frame(store, tmp_path):
+    t = _trainer(store, tmp_path / "run", tiny_config())
+    firsts = torch.from_numpy(t.train_ds.first_frames())
+    assert any(torch.equal(t.model.default_initial_pose, f) for f in firsts)
+    cfg = tiny_config()
+    cfg.initial_pose = "mean_first_frame"
+    t2 = _trainer(store, tmp_path / "run2", cfg)
+    assert torch.allclose(t2.model.default_initial_pose, firsts.mean(0), atol=1e-5)
+
+
+def test_length_model_is_stored(store, tmp_path):
+    pytest.importorskip("kinetext.generation.length")
+    _trainer(store, tmp_path / "run", tiny_config()).fit(max_steps=1)
+    ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
+    assert ck.length_model is not None and ck.length_model["kind"] == "ridge-log-frames"
+    assert ck.length_model["fps"] == 12.5
+
+
+def test_short_run_on_real_clips_drives_reconstruction_down(bandai_dir, tmp_path):
+    """8 real Bandai-Namco clips (2 s each): 80 steps cut the reconstruction loss L_R at least 3x (measured 3.9x)."""
+    store = real_store(bandai_dir, tmp_path / "store", n=8, max_frames=24)
+    cfg = tiny_config(epochs=80, lr=1e-2, lr_decay=1.0)
+    cfg.model = ModelConfig(h1=8, h2=32, h=64, disc_hidden=16, disc_mlp=(16,))
+    cfg.optim.batch_size = 8
+    cfg.patience = 1000
+    t = _trainer(store, tmp_path / "run", cfg)
+    batch = t.train_ds.batch(list(range(8)), 0)
+    with torch.no_grad():
+        before = float(t.model.training_losses(batch)["rec"])
+    t.fit()
+    with torch.no_grad():
+        after = float(t.model.training_losses(batch)["rec"])
+    assert after < before / 3, (before, after)
+
+
+def test_train_command(store, tmp_path, monkeypatch, capsys):
+    from kinetext import cli
+    from kinetext.training import trainer
+
+    monkeypatch.setattr(trainer, "text_features", lambda spec, cache: (word_features(), ENCODER_INFO))
+    out = tmp_path / "run"
+    base = ["train", "--data", str(store.path), "--out", str(out), "--preset", "cpu", "--batch-size", "4",
+            "--seed", "5", "--no-progress", "--threads", "1"]  # fmt: skip
+    assert cli.main([*base, "--max-steps", "2"]) == 0
+    assert "trained 2 steps" in capsys.readouterr().out
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["seed"] == 5 and saved["optim"]["batch_size"] == 4 and saved["preset"] == "cpu"
+    assert cli.main([*base, "--resume", "--max-steps", "3"]) == 0
+    assert read_header(out / "latest.safetensors")["training_state"]["step"] == 3
