@@ -1,0 +1,375 @@
+"""Evaluation of checkpoints on a store split: the same seeded test items for every model, generation, tables.
+
+For each test item (a clip and one of its sentences) a model generates as many frames as the ground truth has,
+starting from the ground truth's first pose (as the official code does; `initial_pose="default"` uses the
+model's documented default pose instead) and integrating its trajectory from the ground truth's start position
+and heading, so that APE compares like with like. Pose codes come from the ground-truth motion, sentence codes
+from the sentence (CEE/SEE); the evaluator embeds sentences, ground-truth and generated motions.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+import numpy as np
+import torch
+
+from kinetext.evaluation import evaluator as ev
+from kinetext.evaluation import protocols, report
+from kinetext.evaluation.report import Estimate
+from kinetext.motion.representation import from_features, initial_state
+
+SENTENCE_CHOICES = ("one", "all", "held-out")
+INITIAL_POSES = ("gt", "default")
+DISPLAY_NAMES = {"ours": "Ours", "jl2p": "JL2P", "lin": "Lin et al."}
+ABLATION_NAMES = {"wo-bert": "w/o BERT", "wo-jt": "w/o JT", "wo-2st": "w/o 2-St", "wo-lo": "w/o Lo"}
+GROUND_TRUTH = "Ground truth"
+
+
+@dataclass
+class EvalItem:
+    """One test datum: a clip, one of its sentences, its ground truth."""
+
+    clip: int
+    clip_id: str
+    sentence: str
+    positions: np.ndarray  # (T, 21, 3) mm
+    features: np.ndarray  # (T, 64) raw
+    kind: str
+    segments: list[dict] = field(default_factory=list)
+
+
+def select_items(
+    store, split: str, sentences: str = "one", seed: int = 0, max_items: int | None = None
+) -> list[EvalItem]:
+    """The test items of a split, the same for every model given (store, split, sentences, seed, max_items)."""
+    if sentences not in SENTENCE_CHOICES:
+        raise ValueError(f"sentences must be one of {SENTENCE_CHOICES}, got {sentences!r}")
+    rng = np.random.default_rng(seed)
+    items = []
+    for i in store.split(split):
+        rec = store.record(i)
+        if sentences == "all":
+            chosen = list(rec.sentences)
+        else:
+            pool = rec.test_sentences if sentences == "held-out" else rec.sentences
+            if not pool:
+                raise ValueError(f"{store.path}: clip {rec.id!r} has no {'held-out ' * (sentences != 'one')}sentences")
+            chosen = [pool[int(rng.integers(len(pool)))]]
+        pos = np.asarray(store.clip_positions(i), dtype=np.float32)
+        feats = np.asarray(store.clip_features(i), dtype=np.float32)
+        for s in chosen:
+            items.append(EvalItem(i, rec.id, s, pos, feats, rec.kind, list(rec.segments)))
+    if max_items is not None and len(items) > max_items:
+        keep = np.sort(np.random.default_rng(seed + 1).choice(len(items), max_items, replace=False))
+        items = [items[k] for k in keep]
+    return items
+
+
+def method_name(checkpoint) -> str:
+    """ "Ours", "w/o JT", ..., "JL2P", "Lin et al." from a checkpoint's kind and ablation."""
+    ablation = getattr(checkpoint.config, "ablation", None)
+    if ablation:
+        return ABLATION_NAMES.get(ablation, f"{checkpoint.kind} ({ablation})")
+    return DISPLAY_NAMES.get(checkpoint.kind, checkpoint.kind)
+
+
+def _codes(codes) -> np.ndarray | None:
+    if codes is None:
+        return None
+    if isinstance(codes, torch.Tensor):
+        codes = (codes,)
+    return torch.cat([c.reshape(c.shape[0], -1) for c in codes], dim=-1).double().cpu().numpy()
+
+
+def _by_length(lengths: Sequence[int], batch: int) -> list[list[int]]:
+    groups: dict[int, list[int]] = {}
+    for i, n in enumerate(lengths):
+        groups.setdefault(int(n), []).append(i)
+    return [idx[s : s + batch] for _, idx in sorted(groups.items()) for s in range(0, len(idx), batch)]
+
+
+def generate_items(
+    checkpoint,
+    words: Callable[[list[str]], list[np.ndarray]],
+    sentences: Sequence[str],
+    lengths: Sequence[int],
+    initial_poses: np.ndarray,
+    starts: Sequence[tuple[tuple[float, float], float]],
+    batch: int = 32,
+    tick: Callable[[int], None] | None = None,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features)."""
+    model = checkpoint.model
+    mean, std = checkpoint.mean, checkpoint.std
+    feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
+    out_pos: list[np.ndarray | None] = [None] * len(sentences)
+    out_feat: list[np.ndarray | None] = [None] * len(sentences)
+    for idx in _by_length(lengths, batch):
+        from kinetext.data.batches import pad_batch
+
+        dummy = [np.zeros((1, 1), np.float32)] * len(idx)
+        b = pad_batch(dummy, [feats[i] for i in idx])
+        init = torch.from_numpy(((initial_poses[idx] - mean) / std).astype(np.float32))
+        y = model.generate(b.words, b.word_lengths, int(lengths[idx[0]]), init).double().cpu().numpy()
+        for k, i in enumerate(idx):
+            raw = y[k] * std + mean
+            out_feat[i] = raw.astype(np.float32)
+            xz, heading = starts[i]
+            out_pos[i] = from_features(raw, xz, heading)
+        if tick is not None:
+            tick(len(idx))
+    return out_pos, out_feat  # type: ignore[return-value]
+
+
+@torch.no_grad()
+def encode_codes(checkpoint, words, items: Sequence[EvalItem], batch: int = 32):
+    """(sentence codes, pose codes) as (N, M) arrays, or (None, None) for a model without codes."""
+    from kinetext.data.batches import pad_batch
+
+    model = checkpoint.model
+    zs, zp = [], []
+    for s in range(0, len(items), batch):
+        part = items[s : s + batch]
+        motions = [((it.features - checkpoint.mean) / checkpoint.std).astype(np.float32) for it in part]
+        b = pad_batch(motions, [np.asarray(w, np.float32) for w in words([it.sentence for it in part])])
+        cs = _codes(model.encode_text(b.words, b.word_lengths))
+        cp = _codes(model.encode_pose(b.features, b.mask))
+        if cs is None or cp is None:
+            return None, None
+        zs.append(cs)
+        zp.append(cp)
+    return np.concatenate(zs), np.concatenate(zp)
+
+
+@dataclass
+class SplitResult:
+    """Everything measured on one split."""
+
+    split: str
+    items: int
+    paper: dict[str, protocols.PaperMetrics]
+    modern: dict[str, dict[str, Estimate]] = field(default_factory=dict)
+    compositional: dict[str, dict[str, Estimate]] = field(default_factory=dict)
+    segments: int = 0
+
+    def to_dict(self) -> dict:
+        return {
+            "split": self.split,
+            "items": self.items,
+            "segments": self.segments,
+            "paper": {k: v.to_dict() for k, v in self.paper.items()},
+            "modern": {m: {k: e.to_dict() for k, e in v.items()} for m, v in self.modern.items()},
+            "compositional": {m: {k: e.to_dict() for k, e in v.items()} for m, v in self.compositional.items()},
+        }
+
+
+def _segments(items: Sequence[EvalItem]) -> list[ev.Segment]:
+    segs = []
+    for g, it in enumerate(items):
+        if it.kind != "sequential" or len(it.segments) < 2:
+            continue
+        for seg in it.segments:
+            a, b = int(seg["start"]), int(seg["end"])
+            if b - a >= ev.MIN_MOTION_FRAMES and seg.get("sentence"):
+                segs.append(ev.Segment(g, seg["sentence"], a, b))
+    return segs
+
+
+@dataclass
+class EvaluationConfig:
+    protocol: str = "paper"
+    sentences: str = "one"
+    initial_pose: str = "gt"
+    seed: int = 0
+    max_items: int | None = None
+    replications: int = 20
+    mm_texts: int = 100
+    mm_samples: int = 10
+    batch: int = 32
+
+
+def evaluate_split(
+    store,
+    split: str,
+    checkpoints: dict[str, object],
+    model_words: dict[str, Callable[[list[str]], list[np.ndarray]]],
+    cfg: EvaluationConfig,
+    evaluator: ev.TextMotionEvaluator | None = None,
+    evaluator_words: Callable[[list[str]], list[np.ndarray]] | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> SplitResult:
+    """Evaluate every checkpoint on the same items of one split."""
+    if cfg.protocol not in protocols.PROTOCOLS:
+        raise ValueError(f"unknown protocol {cfg.protocol!r} (known: {', '.join(protocols.PROTOCOLS)})")
+    if cfg.initial_pose not in INITIAL_POSES:
+        raise ValueError(f"initial_pose must be one of {INITIAL_POSES}, got {cfg.initial_pose!r}")
+    items = select_items(store, split, cfg.sentences, cfg.seed, cfg.max_items)
+    if len(items) < 2:
+        raise ValueError(f"{store.path}: split {split!r} has {len(items)} items; need at least 2 to evaluate")
+    gt_pos = [it.positions for it in items]
+    starts = [initial_state(p) for p in gt_pos]
+    lengths = [len(p) for p in gt_pos]
+    sentences = [it.sentence for it in items]
+    segs = _segments(items)
+
+    # MultiModality: the same texts and the same S start poses (first frames of training clips) for every model
+    mrng = np.random.default_rng(cfg.seed + 2)
+    mm_idx = (
+        np.sort(mrng.choice(len(items), min(cfg.mm_texts, len(items)), replace=False)) if cfg.mm_samples > 1 else []
+    )
+    train = store.split("train") or store.split(split)
+    mm_starts = (
+        [int(i) for i in mrng.choice(train, cfg.mm_samples, replace=len(train) < cfg.mm_samples)] if len(mm_idx) else []
+    )
+
+    result = SplitResult(split, len(items), {}, segments=len(segs))
+    emb = seg_text = None
+    groups = np.array([s.group for s in segs])
+    if evaluator is not None and evaluator_words is not None:
+        # the reference row: sentences against their own ground-truth motions
+        emb = (
+            evaluator.embed_text(evaluator_words(sentences)),
+            evaluator.embed_features([it.features for it in items]),
+        )
+        result.modern[GROUND_TRUTH] = ev.modern_metrics(emb[0], emb[1], emb[1], None, cfg.replications, cfg.seed)
+        if len(segs) >= 2:
+            seg_text = evaluator.embed_text(evaluator_words([s.sentence for s in segs]))
+            seg_gt = evaluator.embed_features([items[s.group].features[s.start : s.end] for s in segs])
+            result.compositional[GROUND_TRUTH] = ev.compositional_scores(
+                seg_text, seg_gt, groups, cfg.replications, cfg.seed
+            )
+
+    total = len(checkpoints) * (len(items) + len(mm_idx) * len(mm_starts))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=f"evaluate {split}", unit="motion", file=sys.stderr)
+    tick = bar.update if bar is not None else None
+    try:
+        for name, ckpt in checkpoints.items():
+            torch.manual_seed(cfg.seed)
+            words = model_words[name]
+            init = np.stack([it.features[0] for it in items]) if cfg.initial_pose == "gt" else None
+            if init is None:
+                pos, feats = _generate_default(ckpt, words, sentences, lengths, starts, cfg.batch, tick)
+            else:
+                pos, feats = generate_items(ckpt, words, sentences, lengths, init, starts, cfg.batch, tick)
+            zs, zp = encode_codes(ckpt, words, items, cfg.batch)
+            if cfg.protocol == "paper":
+                result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp)
+            else:
+                gt_n = [store.normalise(it.features) for it in items]
+                gen_n = [store.normalise(f) for f in feats]
+                result.paper[name] = protocols.ghosh2021_code_protocol(gt_n, gen_n, zs, zp)
+            if emb is None:
+                continue
+            gen_emb = evaluator.embed_positions(pos)
+            mm_groups = None
+            if len(mm_idx):
+                mm_emb = []
+                for j in mm_starts:
+                    first = np.asarray(store.clip_features(j)[0], dtype=np.float32)
+                    init_mm = np.repeat(first[None], len(mm_idx), axis=0)
+                    p_mm, _ = generate_items(
+                        ckpt,
+                        words,
+                        [sentences[i] for i in mm_idx],
+                        [lengths[i] for i in mm_idx],
+                        init_mm,
+                        [starts[i] for i in mm_idx],
+                        cfg.batch,
+                        tick,
+                    )
+                    mm_emb.append(evaluator.embed_positions(p_mm))
+                mm_groups = np.stack(mm_emb, axis=1)  # (M, S, D)
+            result.modern[name] = ev.modern_metrics(emb[0], emb[1], gen_emb, mm_groups, cfg.replications, cfg.seed)
+            if seg_text is not None:
+                seg_gen = evaluator.embed_positions([pos[s.group][s.start : s.end] for s in segs])
+                result.compositional[name] = ev.compositional_scores(
+                    seg_text, seg_gen, groups, cfg.replications, cfg.seed
+                )
+    finally:
+        if bar is not None:
+            bar.close()
+    return result
+
+
+def _generate_default(ckpt, words, sentences, lengths, starts, batch, tick):
+    """Generation from the model's own default initial pose (raw pose = denormalised buffer)."""
+    pose = ckpt.model.default_initial_pose.detach().cpu().numpy() * ckpt.std + ckpt.mean
+    init = np.repeat(pose[None].astype(np.float32), len(sentences), axis=0)
+    return generate_items(ckpt, words, sentences, lengths, init, starts, batch, tick)
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            names = [line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")]
+        if names:
+            cpu = names[0]
+    except OSError:
+        pass
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return (
+        f"{platform.node()}: {cpu}, {os.cpu_count()} cores, {gpu}; Python {platform.python_version()}, "
+        f"torch {torch.__version__}, {platform.system()} {platform.release()}"
+    )
+
+
+def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note: str | None) -> list[report.Table]:
+    """Every table of every split, in the order of the report."""
+    tables: list[report.Table] = []
+    for r in results:
+        suffix = "" if r.split == "test" else f" — split {r.split}"
+        for t in report.paper_tables(r.paper):
+            t.name = f"{r.split}_{t.name}"
+            t.title += f"{suffix} ({r.items} items)"
+            tables.append(t)
+        if r.modern:
+            cols = [*ev.MODERN_COLUMNS, "MultiModality"]
+            tables.append(
+                report.estimate_table(
+                    f"{r.split}_modern",
+                    f"Text–motion metrics (mean ± 95 % CI){suffix} ({r.items} items)",
+                    r.modern,
+                    cols,
+                    notes=[ev.NOT_COMPARABLE, *([evaluator_note] if evaluator_note else [])],
+                )
+            )
+        if r.compositional:
+            tables.append(
+                report.estimate_table(
+                    f"{r.split}_compositional",
+                    f"Compositional scores: each segment of a sequential composition against its own sub-sentence"
+                    f"{suffix} ({r.segments} segments)",
+                    r.compositional,
+                    list(ev.COMPOSITIONAL_COLUMNS),
+                    notes=[
+                        "Own-clause acc.: the segment is nearer its own sub-sentence than the composition's others."
+                    ],
+                )
+            )
+    return tables
+
+
+def header_lines(
+    command: str, store_path: str, protocol: str, cfg: EvaluationConfig, extra: Sequence[str]
+) -> list[str]:
+    now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return [
+        f"- command: `{command}`",
+        f"- date: {now}",
+        f"- machine: {machine_description()}",
+        f"- store: {store_path}; protocol: {protocol}; sentences: {cfg.sentences}; initial pose: {cfg.initial_pose}; "
+        f"seed: {cfg.seed}; replications: {cfg.replications}",
+        *extra,
+    ]

@@ -1,0 +1,133 @@
+"""`kinetext evaluate` end to end: a synthetic store, a toy checkpoint (GloVe words), a small evaluator."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from eval_fixtures import ACTIONS, motion
+from model_fixtures import tiny_config
+
+from kinetext import cli
+from kinetext.data.store import ClipRecord, DatasetStore
+from kinetext.evaluation import pipeline
+from kinetext.models.registry import build_model
+from kinetext.training.checkpoint import save_checkpoint
+
+
+def _store(path):
+    rng = np.random.default_rng(0)
+    records, positions = [], []
+    for i in range(48):
+        split = ("train", "train", "test", "test_novel")[i % 4]
+        a, b = ACTIONS[i % len(ACTIONS)], ACTIONS[(i // len(ACTIONS)) % len(ACTIONS)]
+        if i % 3 == 0 and a != b:  # a sequential composition of two actions
+            m1, m2 = motion(a, "slowly", 20, rng), motion(b, "quickly", 24, rng)
+            m2 = m2 + (m1[-1:, :1] - m2[:1, :1]) * np.array([1, 0, 1])  # continue from where the first ended
+            pos = np.concatenate([m1, m2])
+            s1, s2 = f"a person {a} slowly", f"a person {b} quickly"
+            rec = ClipRecord(
+                f"seq{i}",
+                "synthetic",
+                [f"{s1} and then {b} quickly"],
+                split,
+                kind="sequential",
+                segments=[{"start": 0, "end": 20, "sentence": s1}, {"start": 20, "end": 44, "sentence": s2}],
+                test_sentences=[f"first {a}, then {b}"],
+            )
+        else:
+            pos = motion(a, "slowly", int(rng.integers(24, 40)), rng)
+            rec = ClipRecord(f"one{i}", "synthetic", [f"a person {a} slowly", f"someone {a}"], split)
+            rec.test_sentences = [f"somebody {a}"]
+        pos[..., 1] -= pos[..., 1].min()  # on the floor
+        records.append(rec)
+        positions.append(pos)
+    return DatasetStore.write(path, records, positions, 12.5, "synthetic")
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    from kinetext.text.encoders import make_encoder
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("evalcmd")
+    store = _store(root / "store")
+    enc = make_encoder("glove")
+    cfg = tiny_config()
+    cfg.model.text_dim = enc.dim
+    cfg.data.text_encoder = "glove"
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    with torch.no_grad():
+        model.default_initial_pose.copy_(torch.zeros(64))
+    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
+    ckpt = save_checkpoint(
+        root / "toy.safetensors", model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame"
+    )
+    cache = root / "cache"
+    rc = cli.main(
+        ["evaluate", "--train-evaluator", "--data", str(store.path), "--steps", "30", "--text-cache", str(cache)]
+        + ["--no-progress"]
+    )
+    assert rc == 0
+    yield store, ckpt, cache, root
+    torch.set_num_threads(threads)
+
+
+def test_evaluate_writes_every_table_and_figure(setup, capsys):
+    store, ckpt, cache, root = setup
+    out = root / "out"
+    args = ["evaluate", str(ckpt), str(ckpt), "--data", str(store.path), "--out", str(out), "--text-cache", str(cache)]
+    args += ["--names", "Toy", "Toy again", "--replications", "3", "--mm-texts", "4", "--mm-samples", "2"]
+    assert cli.main([*args, "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "Average Positional Error" in printed and "not with published tables" in printed
+    for split in ("test", "test_novel"):
+        for t in ("ape", "ave", "cee_see", "modern", "compositional"):
+            assert (out / f"{split}_{t}.csv").is_file(), f"{split}_{t}.csv"
+        assert (out / f"figure5_{split}.png").read_bytes()[:4] == b"\x89PNG"
+    with open(out / "test_ape.csv") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["", "Toy", "Toy again"]
+    # the same items and the same seed: two copies of a checkpoint get identical numbers
+    assert all(r[1] == r[2] for r in rows[1:])
+    results = json.loads((out / "results.json").read_text())
+    test = results["splits"][0]
+    assert test["split"] == "test" and test["items"] == 12 and test["segments"] > 0
+    assert set(test["modern"]) == {"Ground truth", "Toy", "Toy again"}
+    assert test["paper"]["Toy"]["cee"] != "n/a"  # the paper's model has codes
+    report = (out / "report.md").read_text()
+    assert "- command:" in report and "- machine:" in report and "split test_novel" in report
+
+
+def test_ghosh2021_code_protocol_and_seeded_items(setup):
+    store, ckpt, cache, root = setup
+    out = root / "code"
+    args = ["evaluate", str(ckpt), "--data", str(store.path), "--out", str(out), "--text-cache", str(cache)]
+    args += ["--protocol", "ghosh2021-code", "--novel-split", "none", "--evaluator", str(root / "missing.x")]
+    assert (
+        cli.main([*args, "--no-progress"]) == 1
+    )  # an evaluator that was asked for but is absent is an error, not a silent skip
+    args = args[:-2]
+    assert cli.main([*args, "--no-progress", "--mm-samples", "0", "--replications", "2"]) == 0
+    assert "z-normalised" in (out / "report.md").read_text()
+    assert not (out / "test_novel_ape.csv").exists()
+    a = pipeline.select_items(store, "test", "one", seed=3)
+    b = pipeline.select_items(store, "test", "one", seed=3)
+    assert [x.sentence for x in a] == [x.sentence for x in b]
+    every = pipeline.select_items(store, "test", "all")
+    assert len(every) > len(a)
+    held = pipeline.select_items(store, "test", "held-out")
+    assert all(x.sentence in store.record(x.clip).test_sentences for x in held)
+
+
+def test_bad_arguments_are_clear(setup, capsys):
+    store, ckpt, cache, _ = setup
+    assert cli.main(["evaluate", "--data", str(store.path)]) == 1
+    assert "at least one CHECKPOINT" in capsys.readouterr().err
+    assert cli.main(["evaluate", str(ckpt), "--data", str(store.path), "--split", "nope"]) == 1
+    assert "unknown split 'nope'" in capsys.readouterr().err
