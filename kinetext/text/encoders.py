@@ -167,8 +167,8 @@ class BertLayerEncoder:
             raise ValueError(f"pooling must be one of {POOLINGS}, got {pooling!r}")
         try:
             config = json.loads(config_file.read_text())
-            n_layers = int(config["num_hidden_layers"])
-            hidden = int(config["hidden_size"])
+            n_layers = int(config["num_hidden_layers"] if "num_hidden_layers" in config else config["n_layers"])
+            hidden = int(config["hidden_size"] if "hidden_size" in config else config["dim"])  # DistilBERT names
         except (ValueError, KeyError, TypeError) as e:
             raise ValueError(f"{config_file}: unreadable BERT config ({e})") from None
         layers = tuple(int(i) for i in layers)
@@ -216,6 +216,7 @@ class BertLayerEncoder:
                 return
             os.environ["HF_HUB_OFFLINE"] = "1"
             os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+            import torch
             from transformers import AutoModel, AutoTokenizer
             from transformers.utils import logging as hf_logging
 
@@ -223,7 +224,7 @@ class BertLayerEncoder:
             extra = {"add_prefix_space": True} if self._model_type in ("roberta", "longformer", "deberta") else {}
             try:
                 tok = AutoTokenizer.from_pretrained(str(self.model_dir), local_files_only=True, **extra)
-                model = AutoModel.from_pretrained(str(self.model_dir), local_files_only=True)
+                model = AutoModel.from_pretrained(str(self.model_dir), local_files_only=True, dtype=torch.float32)
             except OSError as e:
                 raise ValueError(f"cannot load model from {self.model_dir}: {str(e).splitlines()[0]}") from None
             if not tok.is_fast:
@@ -252,9 +253,10 @@ class BertLayerEncoder:
         enc = self._tokenizer(batch, is_split_into_words=True, padding=True, return_tensors="pt")
         n_tok = enc["input_ids"].shape[1]
         if n_tok > self.max_positions:
-            longest = max(range(len(batch)), key=lambda i: len(self._tokenizer(batch[i], is_split_into_words=True)[0]))
+            lengths = [len(self._tokenizer(ws, is_split_into_words=True)["input_ids"]) for ws in batch]
+            longest = int(np.argmax(lengths))
             raise ValueError(
-                f"sentence too long for {self.name} ({n_tok} > {self.max_positions} tokens): "
+                f"sentence too long for {self.name} ({lengths[longest]} > {self.max_positions} tokens): "
                 f"{' '.join(batch[longest])[:80]!r}"
             )
         hs = self._model(**enc, output_hidden_states=True).hidden_states
