@@ -23,6 +23,8 @@ import numpy as np
 
 from kinetext.skeleton import BODY_PARTS, PARENTS
 
+TRAIL_COLOUR = "#9467bd"
+GRID_COLOUR = "#bbbbbb"
 PART_COLOURS = {
     "trunk": "#333333",
     "left_arm": "#d62728",
@@ -37,7 +39,7 @@ class StickConfig:
     width_in: float = 6.4
     height_in: float = 4.8
     dpi: int = 100
-    view_radius_mm: float = 1100.0  # half-width of the box the camera keeps around the root
+    view_radius_mm: float = 900.0  # half-width of the box the camera keeps around the root
     height_mm: float = 2000.0  # the vertical extent shown (the floor is at the bottom)
     zoom: float = 1.3
     follow_seconds: float = 1.0  # smoothing window of the camera's root tracking
@@ -84,7 +86,7 @@ def camera_track(positions: np.ndarray, fps: float, config: StickConfig = StickC
 class _Panel:
     """One 3D axes showing one motion; artists made once, updated per frame."""
 
-    def __init__(self, fig, ax, positions: np.ndarray, fps: float, title: str, config: StickConfig):
+    def __init__(self, fig, ax, positions: np.ndarray, fps: float, config: StickConfig):
         self.ax = ax
         self.p = _to_plot(np.asarray(positions, dtype=np.float64))
         self.config = config
@@ -94,18 +96,16 @@ class _Panel:
         ax.view_init(elev=config.elevation, azim=config.azimuth)
         ax.set_axis_off()
         ax.set_zlim(0, config.height_mm)
-        if title:
-            ax.set_title(title, fontsize=9)
         # a floor grid in world coordinates, redrawn around the camera (so it slides past as the body travels)
         self.n_grid = int(np.ceil(2 * r / config.grid_mm)) + 1
-        (self.grid,) = ax.plot([], [], [], color="#bbbbbb", lw=0.6)  # one artist, segments split by NaN
+        (self.grid,) = ax.plot([], [], [], color=GRID_COLOUR, lw=0.6)  # one artist, segments split by NaN
         self.bones = []  # one polyline per body part (parent chain into the part): 5 artists, not 20
         for part, joints in BODY_PARTS.items():
             chain = [PARENTS[joints[0]], *joints] if PARENTS[joints[0]] >= 0 else list(joints)
             (line,) = ax.plot([], [], [], color=PART_COLOURS[part], lw=2.2, solid_capstyle="round")
             self.bones.append((line, chain))
         (self.joints,) = ax.plot([], [], [], "o", color="k", ms=2.0)
-        (self.trail,) = ax.plot([], [], [], color="#9467bd", lw=1.0, alpha=0.8)
+        (self.trail,) = ax.plot([], [], [], color=TRAIL_COLOUR, lw=1.0, alpha=0.8)
 
     def update(self, t: int) -> None:
         p = self.p[t]
@@ -150,10 +150,13 @@ def _figure(motions: list[np.ndarray], fps: float, titles: Sequence[str], senten
     panels = []
     for k, m in enumerate(motions):
         ax = fig.add_subplot(1, n, k + 1, projection="3d")
-        panels.append(_Panel(fig, ax, m, fps, titles[k] if k < len(titles) else "", config))
+        panels.append(_Panel(fig, ax, m, fps, config))
+        if k < len(titles) and titles[k]:  # figure text: the axes' own title would sit above the figure
+            fig.text((k + 0.5) / n, 0.86 if sentence else 0.95, titles[k], ha="center", va="top", fontsize=9)
     if sentence:
         fig.suptitle("\n".join(textwrap.wrap(sentence, width=int(70 * (1 + 0.6 * (n - 1))))), fontsize=10)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.88 if sentence else 0.95, wspace=0.0)
+    # the axes reach above the figure: the projected box's top corners are empty, the body fills the frame
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.03, top=1.25, wspace=0.0)
     return fig, panels
 
 
@@ -265,10 +268,32 @@ def _write_mp4(ffmpeg: str, path: Path, frames, fps: float, config: StickConfig)
         raise OSError(f"{path}: ffmpeg failed ({err.strip().splitlines()[-1] if err.strip() else 'no message'})")
 
 
+def _swatch(width: int) -> np.ndarray:
+    """Rows of every colour the figure draws, blended towards white (the anti-aliased edges), for the palette."""
+    from matplotlib.colors import to_rgb
+
+    colours = [*PART_COLOURS.values(), TRAIL_COLOUR, GRID_COLOUR, "#000000"]
+    rows = []
+    for c in colours:
+        rgb = np.array(to_rgb(c)) * 255
+        ramp = np.linspace(0, 1, width)[:, None]
+        rows.append(np.repeat((rgb * (1 - ramp) + 255 * ramp)[None], 4, axis=0))
+    return np.concatenate(rows).astype(np.uint8)
+
+
 def _write_gif(path: Path, frames, fps: float) -> None:
     from PIL import Image
 
-    images = [Image.fromarray(f[..., :3]).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for f in frames]
+    first = next(frames)[..., :3]
+    # one palette for the whole clip (from the first frame plus every colour drawn): fast, and no flicker
+    palette = Image.fromarray(np.concatenate([first, _swatch(first.shape[1])])).quantize(
+        colors=64, method=Image.Quantize.MEDIANCUT
+    )
+
+    def q(f: np.ndarray):
+        return Image.fromarray(np.ascontiguousarray(f[..., :3])).quantize(palette=palette, dither=Image.Dither.NONE)
+
+    images = [q(first), *(q(f) for f in frames)]
     # GIF delays are whole centiseconds; Pillow takes milliseconds and rounds down to 10 ms
     duration = int(round(100.0 / fps)) * 10
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0)
