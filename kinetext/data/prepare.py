@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import importlib.util
 import json
+import multiprocessing
 import os
 import time
 from collections.abc import Callable
@@ -97,7 +98,7 @@ class PrepareSummary:
     builder: str = ""
     source_clips: int = 0  # clips read and checked, before the corpus (compositions, exclusions)
     source_frames: int = 0
-    cpu_seconds: float = 0.0  # user + system time of this process and its workers
+    cpu_seconds: float = 0.0  # CPU time of this process plus that of the workers' loading
     load_average: float = 0.0  # 1-minute load average at the end (other jobs slow the wall time down)
 
     @property
@@ -246,13 +247,15 @@ def _load_h3d(item: str, cfg: PrepareConfig) -> list[LoadedClip | Skipped]:
     return out
 
 
-def _run_chunk(fn_name: str, items: list[str], cfg: PrepareConfig) -> list[LoadedClip | Skipped]:
+def _run_chunk(fn_name: str, items: list[str], cfg: PrepareConfig) -> tuple[list[LoadedClip | Skipped], float]:
+    """Load a chunk of items; returns the results and the CPU seconds this took."""
+    cpu0 = time.process_time()
     fn: Callable = {"bandai": _load_bandai, "kitml": _load_kitml, "kitml-h3d": _load_h3d}[fn_name]
     out: list[LoadedClip | Skipped] = []
     for it in items:
         r = fn(it, cfg)
         out.extend(r if isinstance(r, list) else [r])
-    return out
+    return out, time.process_time() - cpu0
 
 
 # ---- discovery -----------------------------------------------------------------------------------------
@@ -286,29 +289,41 @@ def discover(cfg: PrepareConfig) -> list[str]:
 
 
 def load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], list[Skipped], int]:
-    """Read every item in parallel; results in item order."""
+    """Read every item in parallel; results in item order. Returns (loaded, skipped, workers)."""
+    loaded, skipped, workers, _ = _load_all(cfg, items)
+    return loaded, skipped, workers
+
+
+def _load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], list[Skipped], int, float]:
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     workers = max(1, min(cfg.workers or cores, len(items)))
     chunk = max(1, min(cfg.files_per_task, -(-len(items) // (workers * 4))))
     chunks = [items[i : i + chunk] for i in range(0, len(items), chunk)]
     results: list[LoadedClip | Skipped] = []
+    worker_cpu = 0.0
     bar = tqdm(total=len(items), desc=f"prepare {cfg.source}", unit="file", disable=not cfg.progress)
     try:
         if workers == 1:
             for c in chunks:
-                results.extend(_run_chunk(cfg.source, c, cfg))
+                results.extend(_run_chunk(cfg.source, c, cfg)[0])
                 bar.update(len(c))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as ex:
+            # forkserver: workers never inherit the threads of a caller that already ran torch/BLAS (fork could hang)
+            ctx = multiprocessing.get_context(
+                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else None
+            )
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
                 futures = [ex.submit(_run_chunk, cfg.source, c, cfg) for c in chunks]
                 for c, f in zip(chunks, futures, strict=True):
-                    results.extend(f.result())
+                    res, cpu = f.result()
+                    results.extend(res)
+                    worker_cpu += cpu
                     bar.update(len(c))
     finally:
         bar.close()
     loaded = [r for r in results if isinstance(r, LoadedClip)]
     skipped = [r for r in results if isinstance(r, Skipped)]
-    return loaded, skipped, workers
+    return loaded, skipped, workers, worker_cpu
 
 
 # ---- corpus (Bandai) -------------------------------------------------------------------------------------
@@ -418,9 +433,9 @@ def _records_plain(loaded: list[LoadedClip], cfg: PrepareConfig):
 def prepare(cfg: PrepareConfig) -> PrepareSummary:
     """Run the whole pipeline and write the store; returns the summary (also saved in index.json)."""
     t0 = time.perf_counter()
-    cpu0 = _cpu_seconds()
+    cpu0 = time.process_time()
     items = discover(cfg)
-    loaded, skipped, workers = load_all(cfg, items)
+    loaded, skipped, workers, worker_cpu = _load_all(cfg, items)
     if not loaded:
         reasons = "; ".join(f"{s.id}: {s.reason}" for s in skipped[:5])
         raise ValueError(f"{cfg.input}: no clip passed reading and the checks ({len(skipped)} skipped: {reasons})")
@@ -450,17 +465,10 @@ def prepare(cfg: PrepareConfig) -> PrepareSummary:
     )
     DatasetStore.write(cfg.out, records, positions, cfg.fps, cfg.source, skipped_all, extra={**extra, "summary": {}})
     summary.seconds_taken = time.perf_counter() - t0
-    summary.cpu_seconds = _cpu_seconds() - cpu0
+    summary.cpu_seconds = time.process_time() - cpu0 + worker_cpu
     summary.load_average = os.getloadavg()[0]
     _write_summary(Path(cfg.out) / "index.json", summary)
     return summary
-
-
-def _cpu_seconds() -> float:
-    import resource
-
-    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _write_summary(index_file: Path, summary: PrepareSummary) -> None:
