@@ -98,24 +98,3 @@ def test_bandai_subset_end_to_end(bandai_dir, tmp_path):
         p = store.clip_positions(c.id)
         np.testing.assert_allclose(from_features(store.clip_features(c.id), *initial_state(p)), p, atol=1.0)
     assert store.meta["summary"]["clips"] == s.clips
-
-
-def test_fallback_corpus_one_plain_sentence_and_seeded_split():
-    from synthetic_motion import walking_turning
-
-    from kinetext.data.corpus.types import SourceClip
-    from kinetext.data.prepare import _fallback_corpus, plain_sentence
-    from kinetext.io.motion import Motion
-
-    clips = [
-        SourceClip(
-            f"c{i}", f"c{i}.bvh", Motion(walking_turning(20), 12.5), {"content": "walk-back", "style": "not-confident"}
-        )
-        for i in range(10)
-    ]
-    corpus = _fallback_corpus(clips, seed=1, fps=12.5)
-    assert plain_sentence(clips[0].labels) == "A person performs walk back in a not confident style."
-    assert [it.sentences for it in corpus][0] == ["A person performs walk back in a not confident style."]
-    assert sorted(len(v) for v in corpus.split_ids.values()) == [2, 2, 6]
-    assert [it.split for it in corpus] == [it.split for it in _fallback_corpus(clips, seed=1, fps=12.5)]
-    assert all(it.kind == "single" and it.source_ids == [it.id] for it in corpus)

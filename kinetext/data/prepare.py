@@ -7,7 +7,7 @@ printed summary with their reasons; none is dropped silently.
 
 Sources:
   bandai     Bandai-Namco Research Motiondataset 1/2 (`*/data/*.bvh` + `*.json` labels + `cfg/*_label.txt`);
-             sentences, splits and compositions come from `kinetext.data.corpus.bandai.build_corpus`.
+             labels, sentences, splits and compositions come from `kinetext.data.corpus.bandai`.
   kitml      KIT-ML raw (`NNNNN_mmm.xml` + `NNNNN_annotations.json`), FK on the MMM reference model.
   kitml-h3d  HumanML3D-processed KIT-ML (`new_joints/`, `texts/`, `train.txt`/`val.txt`/`test.txt`).
 """
@@ -15,7 +15,6 @@ Sources:
 from __future__ import annotations
 
 import functools
-import importlib.util
 import json
 import multiprocessing
 import os
@@ -135,56 +134,13 @@ def _finish(motion: Motion, cfg: PrepareConfig) -> tuple[np.ndarray, dict, str |
     return pos, res.measurements, (None if res.ok else res.reason)
 
 
-@functools.lru_cache(maxsize=16)
-def _label_names(cfg_dir: str, kind: str) -> tuple[str, ...]:
-    f = Path(cfg_dir) / f"{kind}_label.txt"
-    try:
-        return tuple(line.strip() for line in f.read_text().splitlines() if line.strip())
-    except FileNotFoundError:
-        raise MotionFormatError(f"{f}: label list not found") from None
-
-
-def _clean_label(name: str) -> str:
-    """'dataset-1_walk-back' -> 'walk-back' (the dataset prefix is kept in labels['dataset'])."""
-    return name.split("_", 1)[1] if name.startswith("dataset-") and "_" in name else name
-
-
-def bandai_labels(bvh_path: str | Path) -> dict[str, str]:
-    """{"dataset", "content", "style"} label names of a Bandai clip, from its JSON and the cfg/*_label.txt files."""
-    p = Path(bvh_path)
-    jf = p.with_suffix(".json")
-    try:
-        ids = json.loads(jf.read_text())
-    except FileNotFoundError:
-        raise MotionFormatError(f"{jf}: label file not found") from None
-    except json.JSONDecodeError as e:
-        raise MotionFormatError(f"{jf}: line {e.lineno}: invalid JSON ({e.msg})") from None
-    cfg_dir = str(p.parent.parent / "cfg")
-    out = {"dataset": p.parent.parent.name.rsplit("-", 1)[-1]}
-    for kind in ("content", "style"):
-        names = _label_names(cfg_dir, kind)
-        i = ids.get(kind) if isinstance(ids, dict) else None
-        if not isinstance(i, int) or not 0 <= i < len(names):
-            raise MotionFormatError(f"{jf}: field {kind!r} must be an index into {cfg_dir}/{kind}_label.txt, got {i!r}")
-        out[kind] = _clean_label(names[i])
-    return out
-
-
-def _labels_for(path: Path) -> dict[str, str]:
-    if importlib.util.find_spec("kinetext.data.corpus.bandai") is not None:
-        from kinetext.data.corpus import bandai
-
-        if hasattr(bandai, "clip_labels"):
-            return dict(bandai.clip_labels(path))
-    return bandai_labels(path)
-
-
 def _load_bandai(path: str, cfg: PrepareConfig) -> LoadedClip | Skipped:
+    from kinetext.data.corpus.bandai import clip_labels
     from kinetext.io.bvh import read_bvh
 
     p = Path(path)
     try:
-        labels = _labels_for(p)
+        labels = clip_labels(p)
         pos, meas, bad = _finish(read_bvh(p, rig="bandai", fps=cfg.fps), cfg)
     except (MotionFormatError, ValueError) as e:
         return Skipped(p.stem, path, str(e))
@@ -329,52 +285,12 @@ def _load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], l
 # ---- corpus (Bandai) -------------------------------------------------------------------------------------
 
 
-def plain_sentence(labels: dict) -> str:
-    """One plain sentence from a clip's labels (used only when the corpus builder is not installed)."""
-    content = labels.get("content", "move").replace("-", " ")
-    style = labels.get("style", "normal").replace("-", " ")
-    return f"A person performs {content} in a {style} style."
+def build_bandai_corpus(clips: list, seed: int, config=None):
+    """The boundary to the corpus: kinetext.data.corpus.bandai.build_corpus (sentences, splits, compositions)."""
+    from kinetext.data.corpus.bandai import build_corpus
+    from kinetext.data.corpus.types import CorpusConfig
 
-
-def _fallback_corpus(clips: list, seed: int, fps: float):
-    """One plain sentence per clip and a seeded 0.6/0.2/0.2 split by clip id, as corpus.types objects."""
-    from kinetext.data.corpus.types import Corpus, CorpusItem
-
-    splits = assign_splits([c.id for c in clips], seed)
-    items = []
-    for c in clips:
-        s = plain_sentence(c.labels)
-        t = c.motion.frames
-        items.append(
-            CorpusItem(
-                id=c.id,
-                positions=c.motion.positions,
-                sentences=[s],
-                test_sentences=[],
-                labels=dict(c.labels),
-                split=splits[c.id],
-                kind="single",
-                synthesised=False,
-                segments=[{"start": 0, "end": t, "sentence": s}],
-                source_ids=[c.id],
-                source_file=c.source_file,
-            )
-        )
-    split_ids: dict[str, list[str]] = {}
-    for cid, s in sorted(splits.items()):
-        split_ids.setdefault(s, []).append(cid)
-    return Corpus(items=items, excluded=[], seed=seed, fps=fps, split_ids=split_ids)
-
-
-def build_bandai_corpus(clips: list, seed: int, fps: float):
-    """The function boundary to the corpus engineer's builder; returns (corpus, builder name)."""
-    if importlib.util.find_spec("kinetext.data.corpus.bandai") is not None:
-        from kinetext.data.corpus import bandai
-        from kinetext.data.corpus.types import CorpusConfig
-
-        if hasattr(bandai, "build_corpus"):
-            return bandai.build_corpus(clips, seed, CorpusConfig()), "kinetext.data.corpus.bandai.build_corpus"
-    return _fallback_corpus(clips, seed, fps), "fallback: one plain sentence per clip"
+    return build_corpus(clips, seed, config or CorpusConfig())
 
 
 # ---- the pipeline ----------------------------------------------------------------------------------------
@@ -384,7 +300,8 @@ def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
     from kinetext.data.corpus.types import SourceClip
 
     clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
-    corpus, builder = build_bandai_corpus(clips, cfg.seed, cfg.fps)
+    corpus = build_bandai_corpus(clips, cfg.seed)
+    builder = "kinetext.data.corpus.bandai.build_corpus"
     records, positions = [], []
     for it in corpus:
         records.append(
