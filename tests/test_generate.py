@@ -196,3 +196,23 @@ def test_render_item_beside_its_ground_truth(tmp_path, checkpoint):
     np.save(src, truth)
     assert cli.main(["render", "--input", str(src), "--fps", "12.5", "-o", str(tmp_path / "m.gif"), "--dpi", "30"]) == 0
     assert Image.open(tmp_path / "m.gif").n_frames == 18
+
+
+def test_split_against_whole_on_composed_clips(tmp_path, gen):
+    from kinetext.data.store import ClipRecord, DatasetStore
+    from kinetext.generation.compare import compare_split_whole
+
+    segs = [{"start": 0, "end": 10, "sentence": "a person walks forward"}, {"start": 10, "end": 20, "sentence": SHORT}]
+    records = [
+        ClipRecord(f"c{i}", "c.bvh", [TWO], "test", kind="sequential", segments=segs, synthesised=True)
+        for i in range(3)
+    ]
+    records.append(ClipRecord("single", "s.bvh", [SHORT], "test"))
+    motions = [walking_turning(20 + 2 * i) for i in range(4)]
+    store = DatasetStore.write(tmp_path / "store", records, motions, FPS, "test")
+    c = compare_split_whole(gen, store, "test")
+    assert c.items == 3 and c.kinds == {"sequential": 3, "superimposed": 0} and c.split_fraction == 1.0
+    for mode in ("split", "whole"):
+        assert np.isfinite(c.ape[mode]["Mean"]) and np.isfinite(c.ave[mode]["Mean"])
+    assert c.ape["split"]["Mean"] != c.ape["whole"]["Mean"]
+    assert c.ape["split"]["Root"] < 1e4

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,10 +86,11 @@ def _encoder_fn(text_encoder: dict) -> WordFn:
         raise ValueError("checkpoint: header field 'text_encoder' has no 'spec'")
     enc = make_encoder(spec)
     want = text_encoder.get("identity")
-    if want and enc.identity != want:
-        raise ValueError(
+    if want and enc.identity != want:  # e.g. a newer encoder code version: usable, but say so
+        warnings.warn(
             f"checkpoint was trained with text encoder {want!r}, but {spec!r} here is {enc.identity!r}; "
-            "its word features would differ"
+            "its word features may differ",
+            stacklevel=3,
         )
     return enc.encode
 
@@ -229,8 +231,13 @@ class Generator:
         split: bool = True,
         batch_size: int = 32,
         progress: bool = False,
+        initial_poses: np.ndarray | None = None,
+        starts: Sequence[tuple[tuple[float, float], float]] | None = None,
     ) -> list[Generation]:
-        """Generate every sentence; segment k of all sentences is batched on the model."""
+        """Generate every sentence; segment k of all sentences is batched on the model.
+
+        `initial_poses` (N, 64) raw (de-normalised) features start each sentence instead of the model's default
+        pose; `starts` gives each one's ((x, z) mm, heading rad) on the floor (default: origin, facing +z)."""
         if isinstance(sentences, str):
             raise ValueError("generate_batch takes a list of sentences")
         if not sentences:
@@ -257,6 +264,14 @@ class Generator:
         n_batches = sum(-(-len(j) // batch_size) for j in jobs_by_step)
         default = self.model.default_initial_pose.detach().to(self.device, torch.float32)
         last: dict[int, torch.Tensor] = {}
+        if initial_poses is not None:
+            init = np.asarray(initial_poses, dtype=np.float32)
+            if init.shape != (len(plans), FEATURE_DIM):
+                raise ValueError(f"initial_poses must be ({len(plans)}, {FEATURE_DIM}), got {init.shape}")
+            normed = torch.from_numpy((init - self.mean) / self.std).to(self.device)
+            last = {i: normed[i] for i in range(len(plans))}
+        if starts is not None and len(starts) != len(plans):
+            raise ValueError(f"starts must have one ((x, z), heading) per sentence, got {len(starts)}")
         pieces: dict[tuple[int, int], np.ndarray] = {}
         bar = _progress(n_batches, progress)
         try:
@@ -281,7 +296,7 @@ class Generator:
             feats = (norm * self.std + self.mean).astype(np.float32)
             if feats.shape[1] != FEATURE_DIM:
                 raise ValueError(f"model returned {feats.shape[1]} channels, expected {FEATURE_DIM}")
-            positions = from_features(feats)
+            positions = from_features(feats) if starts is None else from_features(feats, *starts[i])
             bounds = np.cumsum([0] + [len(s) for s in segs])
             meta = [
                 {"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}
