@@ -99,6 +99,24 @@ def _evaluator_words(evaluator, cache_root):
     return lambda s: [np.array(x) for x in cache.get(s)]
 
 
+def _command_line(args: argparse.Namespace) -> str:
+    """The command that reproduces this evaluation, every option that changes a number spelled out."""
+    parts = ["kinetext", "evaluate", *args.checkpoints, "--data", args.data, "--split", args.split]
+    parts += ["--novel-split", args.novel_split, "--protocol", args.protocol, "--seed", str(args.seed)]
+    parts += ["--sentences", args.sentences, "--initial-pose", args.initial_pose]
+    parts += ["--replications", str(args.replications), "--mm-texts", str(args.mm_texts)]
+    parts += ["--mm-samples", str(args.mm_samples)]
+    if args.max_items is not None:
+        parts += ["--max-items", str(args.max_items)]
+    if args.evaluator:
+        parts += ["--evaluator", args.evaluator]
+    if args.names:
+        parts += ["--names", *args.names]
+    if args.out:
+        parts += ["--out", args.out]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -187,10 +205,10 @@ def run(args: argparse.Namespace) -> int:
             f"Evaluator: {evaluator_path} ({meta.get('pairs', '?')} training pairs from split "
             f"{meta.get('split', '?')!r}, {meta.get('steps', '?')} steps)."
         )
-    command = "kinetext evaluate " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
+    command = _command_line(args)
     extra = ["- checkpoints: " + ", ".join(f"{n} = {p}" for n, p in zip(checkpoints, args.checkpoints, strict=True))]
     extra.append(f"- evaluation time: {elapsed:.0f} s")
-    header = pipeline.header_lines(command or "kinetext evaluate", str(store.path), args.protocol, cfg, extra)
+    header = pipeline.header_lines(command, str(store.path), args.protocol, cfg, extra)
     tables = pipeline.report_tables(results, args.protocol, ev_note)
     written = report.write_report(out, tables, header)
     for r in results:

@@ -136,7 +136,9 @@ def paper_tables(results: Mapping[str, PaperMetrics]) -> list[Table]:
         f"Content and Style Encoding Errors (CEE, SEE), protocol {protocol}",
         ["Method", *names],
         [["CEE", *[_num(results[n].cee) for n in names]], ["SEE", *[_num(results[n].see) for n in names]]],
-        notes=["n/a: the model has no pose/sentence codes."],
+        notes=["n/a: the model has no pose/sentence codes."]
+        if any(isinstance(v, str) for n in names for v in (results[n].cee, results[n].see))
+        else [],
         bold_min_rows=True,
     )
     return [ape, ave, codes]
