@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from synthetic_motion import t_pose, walking_turning, yaw
 
 from kinetext.io.motion import Motion
@@ -111,3 +113,23 @@ def test_round_trip_real_bandai_clips(bandai_dir):
         q = from_features(to_features(p), *initial_state(p))
         worst = max(worst, float(np.linalg.norm(q - p, axis=-1).max()))
     assert worst < 1.0, f"round trip error {worst:.4f} mm"
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    heading=st.floats(-np.pi, np.pi),
+    turn=st.floats(-0.3, 0.3),
+    speed=st.floats(0, 150),
+    start=st.tuples(st.floats(-5000, 5000), st.floats(-5000, 5000)),
+)
+def test_inverse_property(heading, turn, speed, start):
+    """Any heading, turning rate, speed and start: the inverse reproduces the clip."""
+    base = t_pose()
+    frames, h, xz = [], heading, np.array(start)
+    for _ in range(12):
+        frames.append(yaw(base, h) + np.array([xz[0], 0.0, xz[1]]))
+        xz = xz + speed * np.array([np.sin(h), np.cos(h)])
+        h += turn
+    p = np.array(frames, dtype=np.float32)
+    q = from_features(to_features(p), *initial_state(p))
+    assert np.abs(q - p).max() < 0.05
