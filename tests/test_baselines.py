@@ -174,6 +174,14 @@ def test_lin_two_stages_train_freeze_save_load_generate(tmp_path, store, glove):
     with open(tmp_path / "run" / "metrics.csv") as fh:
         stages = {r["stage"] for r in csv.DictReader(fh)}
     assert stages == {"pose", "text"}
+    # no joint embedding: the shared interface says "no codes" (CEE/SEE n/a); the codes have their own names
+    assert (
+        model.encode_pose(batch.features, batch.mask) is None
+        and model.encode_text(batch.words, batch.word_lengths) is None
+    )
+    zp = model.motion_code(batch.features, batch.mask)[0]
+    zs = model.sentence_code(batch.words, batch.word_lengths)[0]
+    assert zp.shape == zs.shape == (len(batch), 32)
 
 
 def test_cli_trains_each_baseline(tmp_path, store):

@@ -10,8 +10,9 @@ Two stages, driven by the trainer's `pose_stage_epochs` (set for this kind by `m
   the sentence code is decoded by the frozen motion decoder.
 In the text stage "rec" (logged, not trained on) is the error of the motion decoded from the sentence code (the
 test-time path), so early stopping selects on what the model generates.
-The model has no jointly trained pose/sentence embedding (`has_joint_codes = False`): the evaluation reports CEE and
-SEE as "n/a" for it although `encode_pose`/`encode_text` return codes (see docs/baselines.md).
+The model has no jointly trained pose/sentence embedding (`has_joint_codes = False`): `encode_pose`/`encode_text`
+return None, so the evaluation reports CEE and SEE as "n/a" for it; the codes themselves are `motion_code` and
+`sentence_code` (see docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -53,10 +54,20 @@ class Lin2018(MotionTextModel):
         self.sentence_encoder = LSTMSentenceEncoder(model.text_dim, self.code_dim, model.lstm_layers)
 
     # ---- interface -----------------------------------------------------------------------------------------
-    def encode_pose(self, features: Tensor, mask: Tensor) -> Codes:
+    def encode_pose(self, features: Tensor, mask: Tensor) -> None:
+        """None: no joint pose/sentence embedding (CEE/SEE n/a); the motion code is `motion_code`."""
+        return None
+
+    def encode_text(self, words: Tensor, lengths: Tensor) -> None:
+        """None: no joint pose/sentence embedding (CEE/SEE n/a); the regressed code is `sentence_code`."""
+        return None
+
+    def motion_code(self, features: Tensor, mask: Tensor) -> Codes:
+        """The autoencoder's code of a motion (B, T, 64) with its (B, T) mask."""
         return (self.pose_encoder(features, mask.sum(1)),)
 
-    def encode_text(self, words: Tensor, lengths: Tensor) -> Codes:
+    def sentence_code(self, words: Tensor, lengths: Tensor) -> Codes:
+        """The sentence encoder's estimate of the motion code."""
         return (self.sentence_encoder(words, lengths),)
 
     def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
