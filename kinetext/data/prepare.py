@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import functools
 import json
-import multiprocessing
 import os
 import time
 from collections.abc import Callable
@@ -264,11 +263,7 @@ def _load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], l
                 results.extend(_run_chunk(cfg.source, c, cfg)[0])
                 bar.update(len(c))
         else:
-            # forkserver: workers never inherit the threads of a caller that already ran torch/BLAS (fork could hang)
-            ctx = multiprocessing.get_context(
-                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else None
-            )
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
                 futures = [ex.submit(_run_chunk, cfg.source, c, cfg) for c in chunks]
                 for c, f in zip(chunks, futures, strict=True):
                     res, cpu = f.result()
