@@ -197,3 +197,10 @@ def test_cli_trains_each_baseline(tmp_path, store):
         assert ck.text_encoder["spec"] == "glove" and ck.config.model.h == preset("cpu").model.h
         x = ck.model.generate(torch.zeros(1, 3, ck.text_encoder["dim"]), torch.tensor([3]), 5)
         assert x.shape == (1, 5, 64) and np.isfinite(x.numpy()).all()
+        # sentences -> global positions through the same Generator as our model (a two-clause prompt included)
+        from kinetext.generation.generate import Generator
+
+        gen = Generator.load(out / "best.safetensors")
+        for sentence in ("a person walks forward", "a person walks and then waves"):
+            g = gen.generate(sentence, frames=12)
+            assert g.positions.shape == (12, 21, 3) and np.isfinite(g.positions).all()
