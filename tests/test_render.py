@@ -152,3 +152,14 @@ def test_html_plays_in_headless_chromium(tmp_path):
         assert d.execute_script(js + "return g.data[3].x.length") == 13  # the trail has grown to frame 12
     finally:
         d.quit()
+
+
+def test_mp4_with_an_ffmpeg_without_libx264(tmp_path, monkeypatch):
+    import kinetext.render.stick as stick
+
+    if find_ffmpeg() is None:
+        pytest.skip("no ffmpeg")
+    monkeypatch.setattr(stick, "video_codec", lambda ffmpeg: ["-c:v", "mpeg4", "-q:v", "3"])
+    out = render_stick(walking_turning(8), 12.5, tmp_path / "m.mp4", config=FAST)
+    meta, n = _mp4_meta(out)
+    assert meta["codec"] == "mpeg4" and n == 8 and meta["fps"] == pytest.approx(12.5)

@@ -9,6 +9,7 @@ Axes: kinetext is y-up with +x the character's left; the plot shows (-x, z, y) s
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import subprocess
@@ -61,6 +62,18 @@ def find_ffmpeg() -> str | None:
         return imageio_ffmpeg.get_ffmpeg_exe()
     except Exception:  # not installed, or its binary is missing on this platform
         return shutil.which("ffmpeg")
+
+
+@functools.lru_cache(maxsize=4)
+def video_codec(ffmpeg: str) -> list[str]:
+    """libx264 when this ffmpeg has it (imageio-ffmpeg's does), else the built-in mpeg4 encoder."""
+    try:
+        out = subprocess.run([ffmpeg, "-hide_banner", "-encoders"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        out = ""
+    if " libx264 " in out:
+        return ["-c:v", "libx264", "-preset", "veryfast"]
+    return ["-c:v", "mpeg4", "-q:v", "3"]
 
 
 def _to_plot(p: np.ndarray) -> np.ndarray:
@@ -241,12 +254,8 @@ def _write_mp4(ffmpeg: str, path: Path, frames, fps: float, config: StickConfig)
         "-",
         "-vf",
         "pad=ceil(iw/2)*2:ceil(ih/2)*2",
-        "-c:v",
-        "libx264",
-        "-preset",
-        "veryfast",
-        "-crf",
-        str(config.crf),
+        *video_codec(ffmpeg),
+        *(["-crf", str(config.crf)] if "libx264" in video_codec(ffmpeg) else []),
         "-pix_fmt",
         "yuv420p",
         "-r",
