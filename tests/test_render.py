@@ -163,3 +163,12 @@ def test_mp4_with_an_ffmpeg_without_libx264(tmp_path, monkeypatch):
     out = render_stick(walking_turning(8), 12.5, tmp_path / "m.mp4", config=FAST)
     meta, n = _mp4_meta(out)
     assert meta["codec"] == "mpeg4" and n == 8 and meta["fps"] == pytest.approx(12.5)
+
+
+def test_gif_of_a_30_fps_motion_keeps_its_duration(tmp_path):
+    from kinetext.render.stick import gif_fps
+
+    assert (gif_fps(30.0), gif_fps(12.5), gif_fps(10.0), gif_fps(100.0)) == (25.0, 12.5, 10.0, 50.0)
+    p = walking_turning(31)  # 1.0 s at 30 fps
+    im = Image.open(render_stick(p, 30.0, tmp_path / "a.gif", config=FAST))
+    assert im.info["duration"] == 40 and im.n_frames == 26  # 25 fps over the same second

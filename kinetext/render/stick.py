@@ -216,6 +216,8 @@ def render_stick(
     if suffix == ".mp4" and ffmpeg is None:
         warnings.warn(f"{path}: no ffmpeg found (install imageio-ffmpeg); writing a GIF instead", stacklevel=2)
         path, suffix = path.with_suffix(".gif"), ".gif"
+    if suffix == ".gif":
+        motions, fps = _gif_rate(motions, fps)
     fig, panels = _figure(motions, fps, titles, sentence, config)
     n_frames = max(len(m) for m in motions)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -232,6 +234,21 @@ def render_stick(
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def gif_fps(fps: float) -> float:
+    """The frame rate a GIF can play exactly (its delays are whole centiseconds) closest to `fps` from below."""
+    return 100.0 / max(2, int(np.ceil(100.0 / fps - 1e-9)))
+
+
+def _gif_rate(motions: list[np.ndarray], fps: float) -> tuple[list[np.ndarray], float]:
+    """Resample to `gif_fps(fps)` when the delay would not be exact (30 fps -> 25 fps), keeping the duration."""
+    from kinetext.motion.resample import resample_positions
+
+    target = gif_fps(fps)
+    if abs(100.0 / fps - round(100.0 / fps)) < 1e-6 and 100.0 / fps >= 2:
+        return motions, fps
+    return [resample_positions(m, fps, target) for m in motions], target
 
 
 def _write_mp4(ffmpeg: str, path: Path, frames, fps: float, config: StickConfig) -> None:
@@ -303,6 +320,5 @@ def _write_gif(path: Path, frames, fps: float) -> None:
         return Image.fromarray(np.ascontiguousarray(f[..., :3])).quantize(palette=palette, dither=Image.Dither.NONE)
 
     images = [q(first), *(q(f) for f in frames)]
-    # GIF delays are whole centiseconds; Pillow takes milliseconds and rounds down to 10 ms
-    duration = int(round(100.0 / fps)) * 10
+    duration = int(round(100.0 / fps)) * 10  # exact: the motion was resampled to gif_fps first
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0)
