@@ -108,21 +108,22 @@ def _min_rotation(a: np.ndarray, b: np.ndarray) -> Rotation:
     return Rotation.from_rotvec(unit * angle[:, None])
 
 
-def _continuous_euler(rot: Rotation) -> np.ndarray:
-    """(T,) rotations -> (T,3) intrinsic ZXY degrees, continuous in time."""
-    e = rot.as_euler(EULER_ORDER, degrees=False)  # middle angle in [-pi/2, pi/2]
-    alt = np.stack([e[:, 0] + np.pi, np.pi - e[:, 1], e[:, 2] + np.pi], axis=-1)  # the same rotation
+def continuous_euler(matrices: np.ndarray) -> np.ndarray:
+    """(T, J, 3, 3) rotation matrices -> (T, J, 3) intrinsic ZXY degrees, continuous in time.
+
+    Each frame takes, of the two equivalent triples (a, b, c) and (a + pi, pi - b, c + pi), each shifted by whole
+    turns to the nearest of the previous frame's angles, the one closer to the previous frame."""
+    t, j = matrices.shape[:2]
+    e = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_euler(EULER_ORDER).reshape(t, j, 3)
+    alt = np.stack([e[..., 0] + np.pi, np.pi - e[..., 1], e[..., 2] + np.pi], axis=-1)
     out = np.empty_like(e)
     prev = e[0]
-    for t in range(len(e)):
-        cands = []
-        for cand in (e[t], alt[t]):
-            cand = cand.copy()
-            cand = prev + (cand - prev + np.pi) % (2 * np.pi) - np.pi  # nearest 2*pi-equivalent per angle
-            cands.append(cand)
-        d0, d1 = (np.sum((c - prev) ** 2) for c in cands)
-        out[t] = cands[0] if d0 <= d1 else cands[1]
-        prev = out[t]
+    two_pi = 2 * np.pi
+    for k in range(t):  # one short loop over frames, vectorised over joints
+        c0 = prev + (e[k] - prev + np.pi) % two_pi - np.pi
+        c1 = prev + (alt[k] - prev + np.pi) % two_pi - np.pi
+        pick = (np.sum((c1 - prev) ** 2, axis=-1) < np.sum((c0 - prev) ** 2, axis=-1))[:, None]
+        prev = out[k] = np.where(pick, c1, c0)
     return np.degrees(out)
 
 
@@ -227,14 +228,13 @@ def positions_to_bvh(positions: np.ndarray, fps: float) -> str:
             visit(c)
 
     visit(0)
-    channels = []
-    for i in order:
+    local = np.empty((t, len(order), 3, 3))
+    for k, i in enumerate(order):
         s = specs[i]
         parent_rot = glob[:, s.parent] if s.parent >= 0 else np.broadcast_to(np.eye(3), (t, 3, 3))
-        local = np.einsum("tji,tjk->tik", parent_rot, glob[:, i])
-        if s.parent < 0:
-            channels.append(p[:, 0] / MM_PER_UNIT)
-        channels.append(_continuous_euler(Rotation.from_matrix(local)))
+        local[:, k] = np.einsum("tji,tjk->tik", parent_rot, glob[:, i])
+    euler = continuous_euler(local)  # (T, joints in channel order, 3)
+    channels = [p[:, 0] / MM_PER_UNIT, euler.reshape(t, -1)]  # the root's position, then every joint's ZXY
     motion = np.concatenate(channels, axis=1)
 
     lines = ["HIERARCHY"]
