@@ -202,21 +202,26 @@ class HierarchicalTwoStream(MotionTextModel):
                 z_p = self.pose_encoder(x, lengths)
         else:
             z_p = self.pose_encoder(x, lengths)
-        p_hat_p = self.decoder(z_p, p0, n_frames)
+        if stage != "pose":
+            z_s = self.sentence_encoder(batch.words, batch.word_lengths)
+            # the decoder runs "twice in each pass" (3.3) as one batched pass over [pose codes; sentence codes]
+            both = self.decoder(
+                tuple(torch.cat(pair) for pair in zip(z_p, z_s, strict=True)), p0.repeat(2, 1), n_frames
+            )
+            p_hat_p, p_hat = both.split(x.shape[0])  # p_hat is the final output P^ = P^s
+        else:
+            p_hat_p = self.decoder(z_p, p0, n_frames)
+            p_hat = p_hat_p  # no sentence branch in the pose-autoencoder stage: P^ = P^p
         rec_p = masked_smooth_l1(p_hat_p, x, mask, lc.smooth_l1_beta)
         out["rec_pose"] = rec_p
         total = rec_p
         if stage != "pose":
-            z_s = self.sentence_encoder(batch.words, batch.word_lengths)
-            p_hat = self.decoder(z_s, p0, n_frames)  # the final output P^ = P^s
             rec_s = masked_smooth_l1(p_hat, x, mask, lc.smooth_l1_beta)
             out["rec_text"] = rec_s
             total = total + rec_s
             if lc.lambda_e > 0:
                 out["embed"] = code_loss(z_p, z_s, lc.smooth_l1_beta)
                 total = total + lc.lambda_e * out["embed"]
-        else:
-            p_hat = p_hat_p  # no sentence branch in the pose-autoencoder stage: P^ = P^p
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))
         if stage != "text":
             if lc.lambda_m > 0:

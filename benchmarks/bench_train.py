@@ -1,0 +1,200 @@
+"""Time one training step of the paper's model (discriminator + generator, as the trainer runs it).
+
+Random inputs of the given shape (cached text features are just arrays, so this is what training costs once
+features are cached). Reports median / p95 step time after warm-up, peak RSS, the step's floating-point
+operations (torch's FlopCounterMode for the matrix products it sees, plus an analytic count for the cuDNN/oneDNN
+GRU and LSTM kernels it cannot see), the achieved GFLOP/s, a measured float32 matmul peak of this machine and the
+fraction of it reached, and machine information. JSON on stdout (and in --out).
+
+    python benchmarks/bench_train.py --preset paper --threads 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+
+import torch
+from torch import nn
+
+
+def rnn_flops(module: nn.RNNBase, inp: torch.Tensor) -> float:
+    """Forward FLOPs of a GRU/LSTM over a (B, T, I) batch-first input: 2 * gates * (I + H) * H per step and layer."""
+    gates = {"GRU": 3, "LSTM": 4, "RNN_TANH": 1, "RNN_RELU": 1}[module.mode]
+    b, t, width = inp.shape[0], inp.shape[1], inp.shape[2]
+    h = module.hidden_size
+    total = 0.0
+    for _ in range(module.num_layers):
+        total += 2.0 * gates * (width + h) * h * b * t
+        width = h
+    return total
+
+
+def _seen_by_counter(module: nn.RNNBase, shape: tuple[int, ...]) -> bool:
+    """Does FlopCounterMode see this RNN's kernel (native GRU: yes, as matmuls; oneDNN LSTM: no)?"""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    x = torch.randn(*shape, device=next(module.parameters()).device, requires_grad=True)
+    counter = FlopCounterMode(display=False)
+    with counter:
+        module(x)
+    return counter.get_total_flops() > 0.5 * rnn_flops(module, x)
+
+
+def count_flops(step, model: nn.Module) -> dict:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    calls: list[tuple[nn.RNNBase, tuple[int, ...]]] = []
+
+    def hook(mod, args):
+        calls.append((mod, tuple(args[0].shape)))
+
+    handles = [m.register_forward_pre_hook(hook) for m in model.modules() if isinstance(m, nn.RNNBase)]
+    counter = FlopCounterMode(display=False)
+    with counter:
+        step()
+    for h in handles:
+        h.remove()
+    seen = float(counter.get_total_flops())
+    unseen = 0.0
+    for mod, shape in calls:
+        if not _seen_by_counter(mod, (1, *shape[1:])):
+            unseen += 3.0 * rnn_flops(mod, torch.empty(shape))  # forward + backward (input and weight gradients)
+    return {"counted_by_torch": seen, "rnn_kernels_analytic": unseen, "total": seen + unseen}
+
+
+def matmul_peak(n: int = 2048, repeats: int = 5) -> float:
+    a = torch.randn(n, n)
+    b = torch.randn(n, n)
+    a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t)
+    return 2.0 * n**3 / best / 1e9
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "logical_cpus": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+        "load_average_1m": os.getloadavg()[0],
+        "python": sys.version.split()[0],
+        "torch": torch.__version__,
+        "mkldnn": torch.backends.mkldnn.is_available(),
+        "platform": platform.platform(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="paper", choices=("paper", "cpu"))
+    p.add_argument("--ablation", default=None)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--frames", type=int, default=32)
+    p.add_argument("--words", type=int, default=12, help="words per sentence")
+    p.add_argument("--text-dim", type=int, default=None, help="K (default: the default text encoder's)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--warmup", type=int, default=3)
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", default=None, help="also write the JSON here")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+
+    from kinetext.data.batches import Batch
+    from kinetext.models.registry import build_model
+    from kinetext.training.config import make_config
+
+    k = args.text_dim
+    if k is None:
+        from kinetext.text.encoders import DEFAULT_ENCODER, make_encoder
+
+        k = int(make_encoder(DEFAULT_ENCODER).dim)
+    cfg = make_config(args.preset, args.ablation)
+    cfg.model.text_dim = k
+    dev = torch.device(args.device)
+    model = build_model(cfg).to(dev)
+    groups = [{"params": model.generator_parameters()}]
+    if model.discriminator_parameters():
+        groups.append({"params": model.discriminator_parameters()})
+    opt = torch.optim.Adam(groups, lr=cfg.optim.lr)
+    b, t, w = args.batch, args.frames, args.words
+    batch = Batch(
+        torch.randn(b, t, 64), torch.full((b,), t), torch.randn(b, w, k), torch.full((b,), w, dtype=torch.long)
+    ).to(dev)
+
+    def step() -> None:
+        losses = model(batch)
+        loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        for g in opt.param_groups:
+            torch.nn.utils.clip_grad_norm_(g["params"], cfg.optim.grad_clip)
+        opt.step()
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+
+    for _ in range(args.warmup):
+        step()
+    times = []
+    for _ in range(args.steps):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    flops = count_flops(step, model)
+    median = statistics.median(times)
+    p95 = sorted(times)[min(len(times) - 1, int(round(0.95 * (len(times) - 1))))]
+    peak = matmul_peak() if dev.type == "cpu" else None
+    achieved = flops["total"] / median / 1e9
+    out = {
+        "preset": args.preset,
+        "ablation": args.ablation,
+        "device": str(dev),
+        "batch": b,
+        "frames": t,
+        "words": w,
+        "text_dim": k,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "warmup_steps": args.warmup,
+        "timed_steps": args.steps,
+        "step_seconds_median": round(median, 4),
+        "step_seconds_p95": round(p95, 4),
+        "step_seconds_all": [round(x, 4) for x in times],
+        "gflop_per_step": round(flops["total"] / 1e9, 2),
+        "gflop_breakdown": {k2: round(v / 1e9, 2) for k2, v in flops.items()},
+        "achieved_gflops": round(achieved, 1),
+        "matmul_peak_gflops_measured": None if peak is None else round(peak, 1),
+        "fraction_of_measured_peak": None if peak is None else round(achieved / peak, 3),
+        "fraction_of_75_gflops": round(achieved / 75.0, 3),
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "machine": machine(),
+    }
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
