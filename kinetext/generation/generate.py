@@ -144,7 +144,7 @@ class Generator:
         if not sentences:
             return np.zeros(0, dtype=np.int64)
         if self.length_model is None:
-            return np.full(len(sentences), max(1, round(DEFAULT_SECONDS * self.fps)), dtype=np.int64)
+            return np.full(len(sentences), max(1, int(np.floor(DEFAULT_SECONDS * self.fps + 0.5))), dtype=np.int64)
         return self.length_model.predict(pool_words(self.word_features(sentences)))
 
     def _frames_total(self, seconds: float | None, frames: int | None) -> int | None:
@@ -153,7 +153,7 @@ class Generator:
         if seconds is not None:
             if not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
                 raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
-            return max(1, round(seconds * self.fps))
+            return max(1, int(np.floor(seconds * self.fps + 0.5)))
         if frames is not None:
             if not 1 <= int(frames) <= MAX_SECONDS * self.fps:
                 raise ValueError(f"frames must be in 1..{int(MAX_SECONDS * self.fps)}, got {frames}")

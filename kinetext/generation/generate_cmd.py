@@ -11,6 +11,7 @@ import argparse
 import json
 import re
 import sys
+import warnings
 from pathlib import Path
 
 from kinetext.io.export import FORMATS, ExportOptions, atomic_path, check_output_path, write_outputs
@@ -54,6 +55,16 @@ def read_sentences(path: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning
+        return _run(args)
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"kinetext generate: warning: {message}", file=sys.stderr)
+
+
+def _run(args: argparse.Namespace) -> int:
     from kinetext.generation.generate import Generator
     from kinetext.render.stick import StickConfig
 
