@@ -87,11 +87,30 @@ def _codes(codes) -> np.ndarray | None:
     return torch.cat([c.reshape(c.shape[0], -1) for c in codes], dim=-1).double().cpu().numpy()
 
 
-def _by_length(lengths: Sequence[int], batch: int) -> list[list[int]]:
+def _by_length(lengths: Sequence[int], batch: int, causal: bool) -> list[list[int]]:
+    """Batches of item indices: of equal length, or (for a causal model) consecutive in sorted length."""
+    if causal:
+        order = sorted(range(len(lengths)), key=lambda i: int(lengths[i]))
+        return [order[s : s + batch] for s in range(0, len(order), batch)]
     groups: dict[int, list[int]] = {}
     for i, n in enumerate(lengths):
         groups.setdefault(int(n), []).append(i)
     return [idx[s : s + batch] for _, idx in sorted(groups.items()) for s in range(0, len(idx), batch)]
+
+
+@torch.no_grad()
+def is_causal(checkpoint, words: np.ndarray, initial_pose: np.ndarray, frames: int = 24) -> bool:
+    """Whether the model's first frames do not depend on how many frames are asked for (so that a batch can be
+    generated at its longest length and cropped): tried, not assumed."""
+    from kinetext.data.batches import pad_batch
+
+    b = pad_batch([np.zeros((1, 1), np.float32)], [np.asarray(words, np.float32)])
+    init = torch.from_numpy(((initial_pose - checkpoint.mean) / checkpoint.std).astype(np.float32))[None]
+    torch.manual_seed(0)
+    long = checkpoint.model.generate(b.words, b.word_lengths, frames, init)
+    torch.manual_seed(0)
+    short = checkpoint.model.generate(b.words, b.word_lengths, frames // 2, init)
+    return bool(torch.allclose(long[:, : frames // 2], short, atol=1e-5, rtol=1e-4))
 
 
 def generate_items(
@@ -104,21 +123,26 @@ def generate_items(
     batch: int = 32,
     tick: Callable[[int], None] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features)."""
+    """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features).
+
+    A model whose output prefix does not depend on the requested length (`is_causal`) is generated in batches
+    of similar lengths at the batch's longest and cropped; any other model in batches of equal length."""
+    from kinetext.data.batches import pad_batch
+
     model = checkpoint.model
     mean, std = checkpoint.mean, checkpoint.std
     feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
+    causal = is_causal(checkpoint, feats[0], initial_poses[0]) if len(sentences) > 1 else False
     out_pos: list[np.ndarray | None] = [None] * len(sentences)
     out_feat: list[np.ndarray | None] = [None] * len(sentences)
-    for idx in _by_length(lengths, batch):
-        from kinetext.data.batches import pad_batch
-
+    for idx in _by_length(lengths, batch, causal):
         dummy = [np.zeros((1, 1), np.float32)] * len(idx)
         b = pad_batch(dummy, [feats[i] for i in idx])
         init = torch.from_numpy(((initial_poses[idx] - mean) / std).astype(np.float32))
-        y = model.generate(b.words, b.word_lengths, int(lengths[idx[0]]), init).double().cpu().numpy()
+        n = max(int(lengths[i]) for i in idx)
+        y = model.generate(b.words, b.word_lengths, n, init).double().cpu().numpy()
         for k, i in enumerate(idx):
-            raw = y[k] * std + mean
+            raw = y[k, : int(lengths[i])] * std + mean
             out_feat[i] = raw.astype(np.float32)
             xz, heading = starts[i]
             out_pos[i] = from_features(raw, xz, heading)
