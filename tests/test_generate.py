@@ -216,3 +216,29 @@ def test_split_against_whole_on_composed_clips(tmp_path, gen):
         assert np.isfinite(c.ape[mode]["Mean"]) and np.isfinite(c.ave[mode]["Mean"])
     assert c.ape["split"]["Mean"] != c.ape["whole"]["Mean"]
     assert c.ape["split"]["Root"] < 1e4
+
+
+def test_while_on_a_single_stream_model_mixes_body_parts(tmp_path, checkpoint):
+    from kinetext.motion.representation import part_channels
+    from kinetext.training.checkpoint import load_checkpoint
+
+    base = load_checkpoint(checkpoint)
+    cfg = tiny_config("wo-2st")
+    cfg.model.text_dim = base.config.model.text_dim
+    torch.manual_seed(1)
+    model = build_model(cfg)
+    with torch.no_grad():
+        model.default_initial_pose.copy_(base.model.default_initial_pose)
+    path = save_checkpoint(
+        tmp_path / "one.safetensors", model, cfg, base.mean, base.std, base.text_encoder, "medoid_first_frame",
+        base.length_model, FPS,
+    )  # fmt: skip
+    g = Generator.load(path)
+    mixed = g.generate("a person walks forward while waving both hands", frames=15).features
+    upper = g.generate("a person is waving both hands", frames=15).features
+    lower = g.generate("a person walks forward", frames=15).features
+    parts = part_channels()
+    arms = np.concatenate([parts["left_arm"], parts["right_arm"]])
+    rest = np.setdiff1d(np.arange(64), arms)
+    assert np.allclose(mixed[:, arms], upper[:, arms], atol=1e-4)
+    assert np.allclose(mixed[:, rest], lower[:, rest], atol=1e-4)
