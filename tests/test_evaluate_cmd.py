@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from kinetext import cli
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.evaluation import pipeline
 from kinetext.models.registry import build_model
-from kinetext.training.checkpoint import save_checkpoint
+from kinetext.training.checkpoint import load_checkpoint, save_checkpoint
+from kinetext.training.trainer import text_features
 
 
 def _store(path):
@@ -131,3 +133,33 @@ def test_bad_arguments_are_clear(setup, capsys):
     assert "at least one CHECKPOINT" in capsys.readouterr().err
     assert cli.main(["evaluate", str(ckpt), "--data", str(store.path), "--split", "nope"]) == 1
     assert "unknown split 'nope'" in capsys.readouterr().err
+
+
+class _LengthDependent(torch.nn.Module):
+    """A generator whose every frame depends on the number of frames asked for (not causal)."""
+
+    def generate(self, words, lengths, n_frames, initial_pose):
+        return torch.full((words.shape[0], n_frames, 64), n_frames / 100.0)
+
+
+def test_batched_generation_matches_one_at_a_time(setup):
+    store, ckpt_path, cache, _ = setup
+
+    words, _ = text_features("glove", cache)
+    ckpt = load_checkpoint(ckpt_path)
+    items = pipeline.select_items(store, "test", "one")
+    lengths = [len(it.positions) for it in items]
+    assert len(set(lengths)) > 1
+    starts = [((0.0, 0.0), 0.0)] * len(items)
+    init = np.stack([it.features[0] for it in items])
+    sentences = [it.sentence for it in items]
+    assert pipeline.is_causal(ckpt, words(sentences[:1])[0], init[0])
+    pos, _ = pipeline.generate_items(ckpt, words, sentences, lengths, init, starts)
+    for k in (0, len(items) - 1):
+        one, _ = pipeline.generate_items(ckpt, words, sentences[k : k + 1], lengths[k : k + 1], init[k : k + 1], starts)
+        np.testing.assert_allclose(pos[k], one[0], atol=1e-2)
+    fake = SimpleNamespace(model=_LengthDependent(), mean=np.zeros(64, np.float32), std=np.ones(64, np.float32))
+    assert not pipeline.is_causal(fake, words(sentences[:1])[0], init[0])
+    _, feats = pipeline.generate_items(fake, words, sentences, lengths, init, starts)
+    for f, n in zip(feats, lengths, strict=True):
+        assert f.shape == (n, 64) and np.allclose(f, n / 100.0)  # generated at its own length, not cropped
