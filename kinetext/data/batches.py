@@ -6,6 +6,8 @@ Two ways to cut clips into items (`DataConfig.mode`):
   order never depends on hidden RNG state and a resumed run sees exactly the same batches;
 - "window": the official code's non-overlapping windows of `window` frames, each paired with its clip's
   sentence; clips shorter than one window are skipped (as the code does, but here they are counted).
+Sentences (`DataConfig.sentences`): "all" makes one item per (clip, sentence) pair; "one" makes one item per clip
+and pairs it each epoch with one of the clip's own sentences, drawn from (seed, epoch, item).
 Padding is zeros; `Batch.mask` marks the valid frames, losses ignore the rest.
 The sampler is written here (not torch's DistributedSampler) because it buckets by length and must restart
 mid-epoch at a given batch for --resume.
@@ -65,7 +67,7 @@ def pad_batch(motions: Sequence[np.ndarray], words: Sequence[np.ndarray]) -> Bat
 @dataclass(frozen=True)
 class Item:
     clip: int  # clip index in the store
-    sentence: int  # index into PairDataset.sentences
+    sentences: tuple[int, ...]  # indices into PairDataset.sentences: one, or (mode "one") the clip's choices
     start: int  # first frame (window mode), 0 in whole mode (the crop is drawn per epoch)
     frames: int  # frames available from start (the clip's frames in whole mode, the window in window mode)
 
@@ -100,9 +102,11 @@ class PairDataset:
                     self.skipped_short += 1
                     continue
                 spans = [(0, rec.frames)]
-            for s in rec.sentences:
-                si = sentences.setdefault(s, len(sentences))
-                items.extend(Item(ci, si, a, n) for a, n in spans)
+            ids = tuple(sentences.setdefault(s, len(sentences)) for s in rec.sentences)
+            if config.sentences == "one":
+                items.extend(Item(ci, ids, a, n) for a, n in spans)
+            else:
+                items.extend(Item(ci, (si,), a, n) for si in ids for a, n in spans)
         self.items = items
         self.sentences = list(sentences)
         feats = word_features(self.sentences) if self.sentences else []
@@ -131,10 +135,16 @@ class PairDataset:
         raw = np.asarray(self.store.clip_features(it.clip)[start : start + n], dtype=np.float32)
         return (raw - self.mean) / self.std
 
+    def sentence(self, index: int, epoch: int) -> int:
+        """The sentence paired with item `index` in `epoch` (drawn per epoch among the clip's own in mode "one")."""
+        ids = self.items[index].sentences
+        if len(ids) == 1:
+            return ids[0]
+        return ids[int(np.random.default_rng([self.seed, epoch, index, 1]).integers(len(ids)))]
+
     def batch(self, indices: Sequence[int], epoch: int) -> Batch:
-        return pad_batch(
-            [self.motion(i, epoch) for i in indices], [self.words[self.items[i].sentence] for i in indices]
-        )
+        words = [self.words[self.sentence(i, epoch)] for i in indices]
+        return pad_batch([self.motion(i, epoch) for i in indices], words)
 
     def first_frames(self) -> np.ndarray:
         """(clips, 64) normalised first frames of the split's clips (for the default initial pose)."""

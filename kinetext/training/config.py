@@ -53,6 +53,7 @@ class DataConfig:
     max_frames: int = 128  # whole mode: longer clips get a random crop of this length each epoch
     min_frames: int = 4  # whole mode: shorter clips are skipped (logged)
     window: int = 32  # window mode: non-overlapping windows; clips shorter than one window are skipped (as the code)
+    sentences: str = "all"  # "all": an item per (clip, sentence); "one": an item per clip, a sentence drawn per epoch
     bucket_batches: int = 20  # whole mode: sort chunks of this many batches by length (less padding); 0 = off
     text_encoder: str = "minilm"  # kinetext.text.make_encoder spec; "glove" for the w/o BERT ablation
 
@@ -93,6 +94,8 @@ class TrainConfig:
         return _from_dict(TrainConfig, d)
 
     def validate(self) -> TrainConfig:
+        if self.data.sentences not in ("all", "one"):
+            raise ValueError(f"config data.sentences must be 'all' or 'one', got {self.data.sentences!r}")
         if self.data.mode not in ("whole", "window"):
             raise ValueError(f"config data.mode must be 'whole' or 'window', got {self.data.mode!r}")
         if self.initial_pose not in INITIAL_POSES:
@@ -131,7 +134,7 @@ def preset(name: str) -> TrainConfig:
     if name == "cpu":
         cfg = TrainConfig(preset="cpu")
         cfg.model = ModelConfig(h1=16, h2=64, h=128, disc_hidden=32, disc_mlp=(64, 32))
-        cfg.data = DataConfig(max_frames=64)
+        cfg.data = DataConfig(max_frames=128, sentences="one")
         cfg.optim = OptimConfig(epochs=100, lr_decay=0.97)
         cfg.patience = 10
         return cfg.validate()

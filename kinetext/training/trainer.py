@@ -81,8 +81,9 @@ def fit_length(train: PairDataset, fps: float | None) -> dict | None:
         from kinetext.generation.length import fit_length_model, pool_words
     except ImportError:
         return None
-    words = [train.words[it.sentence] for it in train.items]
-    frames = np.array([train.store.clips[it.clip].frames for it in train.items])
+    pairs = [(si, it.clip) for it in train.items for si in it.sentences]
+    words = [train.words[si] for si, _ in pairs]
+    frames = np.array([train.store.clips[c].frames for _, c in pairs])
     if not words:
         return None
     return fit_length_model(pool_words(words), frames, fps=fps).to_dict()
