@@ -242,3 +242,14 @@ def test_while_on_a_single_stream_model_mixes_body_parts(tmp_path, checkpoint):
     rest = np.setdiff1d(np.arange(64), arms)
     assert np.allclose(mixed[:, arms], upper[:, arms], atol=1e-4)
     assert np.allclose(mixed[:, rest], lower[:, rest], atol=1e-4)
+
+
+def test_a_broken_length_model_only_matters_without_a_length(tmp_path, checkpoint):
+    from kinetext.training.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(checkpoint)
+    ck.length_model = {"version": 1, "kind": "ridge-log-frames", "bias": 3.0}  # fields missing
+    g = Generator(ck)
+    assert g.generate(SHORT, frames=9).frames == 9
+    with pytest.raises(ValueError, match="length model is unusable.*'mean' missing"):
+        g.generate(SHORT)

@@ -28,6 +28,7 @@ import torch
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.generation.length import LengthModel, pool_words
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
+from kinetext.text.words import validate_sentence
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cpu.safetensors"
@@ -113,9 +114,15 @@ class Generator:
         self.fps = float(checkpoint.fps or DEFAULT_FPS)
         self.mean = np.asarray(checkpoint.mean, dtype=np.float32)
         self.std = np.asarray(checkpoint.std, dtype=np.float32)
-        self.length_model = LengthModel.from_dict(checkpoint.length_model) if checkpoint.length_model else None
-        if self.length_model is not None and self.length_model.fps not in (None, self.fps):
-            raise ValueError(f"checkpoint: length model fps {self.length_model.fps} != motion fps {self.fps}")
+        self.length_model: LengthModel | None = None
+        self._length_error = ""  # a broken length model only matters when no length is given
+        if checkpoint.length_model:
+            try:
+                self.length_model = LengthModel.from_dict(checkpoint.length_model)
+                if self.length_model.fps not in (None, self.fps):
+                    raise ValueError(f"its fps {self.length_model.fps} != the motion fps {self.fps}")
+            except ValueError as e:
+                self.length_model, self._length_error = None, str(e)
         self.model_id = model_id or checkpoint.metadata.get("model_id") or f"{checkpoint.kind}"
         self._parts = part_channels()
 
@@ -143,6 +150,8 @@ class Generator:
         """Default lengths (frames at self.fps) for whole sentences."""
         if not sentences:
             return np.zeros(0, dtype=np.int64)
+        if self._length_error:
+            raise ValueError(f"checkpoint: its length model is unusable ({self._length_error}); give seconds or frames")
         if self.length_model is None:
             return np.full(len(sentences), max(1, int(np.floor(DEFAULT_SECONDS * self.fps + 0.5))), dtype=np.int64)
         return self.length_model.predict(pool_words(self.word_features(sentences)))
@@ -249,7 +258,7 @@ class Generator:
         for s in sentences:
             if not isinstance(s, str) or not s.strip():
                 raise ValueError(f"empty sentence: {s!r}")
-            whole = s.strip()
+            whole = validate_sentence(s)
             plans.append(split_clauses(whole) if split else ClausePlan(whole, (Segment(whole, whole),)))
         lengths = [self._segment_lengths(p, total) for p in plans]
         jobs_by_step: list[list[_Job]] = []
