@@ -170,11 +170,14 @@ class Generator:
         return None
 
     def _segment_lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
-        texts = [t for s in plan.segments for t in (s.upper, s.lower)]
-        pred = self.predict_frames(texts).reshape(-1, 2).max(axis=1)  # a pair lasts as long as its longer clause
+        k = len(plan.segments)
+        if total is not None and (k == 1 or self._length_error):
+            pred = np.ones(k)  # nothing to share, or no usable predictor: equal shares
+        else:
+            texts = [t for s in plan.segments for t in (s.upper, s.lower)]
+            pred = self.predict_frames(texts).reshape(-1, 2).max(axis=1)  # a pair lasts as long as its longer clause
         if total is None:
             return [int(n) for n in pred]
-        k = len(pred)
         if total < k:
             raise ValueError(f"{total} frames cannot hold {k} clauses; give more or use --no-split")
         share = total * pred / pred.sum()
