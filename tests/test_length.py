@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from kinetext.generation.length import LengthModel, fit_length_model, pool_words
+from kinetext.generation.length import LengthModel, corpus_lengths, fit_length_model, pool_words
 
 # Actions and their typical duration in frames at 12.5 fps; sentences are composed from them by code.
 ACTIONS = {
@@ -89,3 +89,25 @@ def test_bad_input_is_named():
         m.predict(np.zeros((2, 4)))
     with pytest.raises(ValueError, match="'weights' missing"):
         LengthModel.from_dict({"mean": [0], "scale": [1], "bias": 0, "min_frames": 1, "max_frames": 2})
+
+
+def test_corpus_lengths_include_the_segments_of_compositions(tmp_path):
+    from synthetic_motion import walking_turning
+
+    from kinetext.data.store import ClipRecord, DatasetStore
+
+    segs = [{"start": 0, "end": 12, "sentence": "a person walks"}, {"start": 12, "end": 30, "sentence": "a man waves"}]
+    records = [
+        ClipRecord("seq", "a.bvh", ["a person walks, then waves"], "train", kind="sequential", segments=segs),
+        ClipRecord("one", "b.bvh", ["a person jumps", "someone jumps"], "train"),
+        ClipRecord("held", "c.bvh", ["a person bows"], "test"),
+    ]
+    store = DatasetStore.write(tmp_path / "s", records, [walking_turning(n) for n in (30, 20, 10)], 12.5, "test")
+
+    def words(sentences):
+        return [np.full((len(s.split()), 3), float(len(s)), np.float32) for s in sentences]
+
+    x, frames = corpus_lengths(store, words)
+    assert frames.tolist() == [30, 12, 18, 20, 20]
+    assert x.shape == (5, 3) and x[0, 0] == len("a person walks, then waves")
+    assert corpus_lengths(store, words, segments=False)[1].tolist() == [30, 20, 20]

@@ -145,3 +145,26 @@ def fit_length_model(
         fps=fps,
         meta={"n": int(n), "loo_rmse_log": None if not np.isfinite(loo) else loo, "train_std_log": float(y.std())},
     )
+
+
+def corpus_lengths(store, words, split: str = "train", segments: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Training data for `fit_length_model` from a dataset store: every sentence of every clip of `split` with the
+    clip's frames and, with `segments`, every segment sentence of a composed clip with the segment's frames (so
+    that the single clauses a split prompt is generated from are in the model's range).
+    `words(sentences) -> list[(words, K)]` is the checkpoint's word-feature function (e.g. a FeatureCache.get)."""
+    sentences: list[str] = []
+    frames: list[int] = []
+    for i in store.split(split):
+        rec = store.record(i)
+        for s in rec.sentences:
+            sentences.append(s)
+            frames.append(int(rec.frames))
+        if segments and rec.kind == "sequential":
+            for seg in rec.segments:
+                n = int(seg["end"]) - int(seg["start"])
+                if seg.get("sentence") and n > 0:
+                    sentences.append(seg["sentence"])
+                    frames.append(n)
+    if not sentences:
+        raise ValueError(f"{getattr(store, 'path', 'store')}: split {split!r} has no sentences")
+    return pool_words(words(sentences)), np.asarray(frames, dtype=np.float64)
