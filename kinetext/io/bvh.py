@@ -23,6 +23,8 @@ from kinetext.skeleton import JOINT_NAMES
 
 MAX_JOINTS = 1024
 MAX_FRAMES = 2_000_000
+MAX_BYTES = 512 * 2**20  # the largest Bandai file is 0.6 MB; refusing before reading bounds memory
+MIN_FRAME_TIME, MAX_FRAME_TIME = 1e-4, 10.0  # 0.1 .. 10,000 fps
 RIGS_DIR = Path(__file__).parent / "rigs"
 _VALID_CHANNELS = {"Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation"}
 
@@ -172,6 +174,11 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
+def _short(tok: str, n: int = 40) -> str:
+    """repr of a token from a file, cut so that an error message stays one short line."""
+    return repr(tok if len(tok) <= n else tok[:n] + "...")
+
+
 def _tokens(path: str, text: str):
     for lineno, line in enumerate(text.splitlines(), start=1):
         for tok in line.split():
@@ -182,9 +189,12 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
     """Parse a BVH file. Raises MotionFormatError naming the file, line and field on bad input."""
     path = str(path)
     try:
+        size = Path(path).stat().st_size
+        if size > MAX_BYTES:
+            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_BYTES} a BVH file may have")
         raw = Path(path).read_bytes()
     except OSError as e:
-        raise MotionFormatError(f"{path}: cannot read BVH file ({e.strerror})") from None
+        raise MotionFormatError(f"{path}: cannot read BVH file ({e.strerror or e})") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -210,14 +220,14 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         try:
             v = float(tok)
         except ValueError:
-            raise MotionFormatError(f"{path}: line {line}: {what} must be a number, got {tok!r}") from None
+            raise MotionFormatError(f"{path}: line {line}: {what} must be a number, got {_short(tok)}") from None
         if not np.isfinite(v):
-            raise MotionFormatError(f"{path}: line {line}: {what} is not finite ({tok})")
+            raise MotionFormatError(f"{path}: line {line}: {what} is not finite ({_short(tok)})")
         return v
 
     line, tok = need("HIERARCHY")
     if tok != "HIERARCHY":
-        raise MotionFormatError(f"{path}: line {line}: expected HIERARCHY, got {tok!r}")
+        raise MotionFormatError(f"{path}: line {line}: expected HIERARCHY, got {_short(tok)}")
     pending_parent = -1
     while pos < len(toks):
         line, tok = need("a joint")
@@ -230,7 +240,7 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         elif tok == "End":
             _, site = need("Site")
             if site != "Site":
-                raise MotionFormatError(f"{path}: line {line}: expected 'End Site', got 'End {site}'")
+                raise MotionFormatError(f"{path}: line {line}: expected 'End Site', got 'End' {_short(site)}")
             if not stack:
                 raise MotionFormatError(f"{path}: line {line}: End Site outside a joint")
             parent_name = joints[stack[-1]].name
@@ -259,13 +269,13 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
             for _ in range(int(n)):
                 cl, c = need("a channel name")
                 if c not in _VALID_CHANNELS:
-                    raise MotionFormatError(f"{path}: line {cl}: unknown channel {c!r}")
+                    raise MotionFormatError(f"{path}: line {cl}: unknown channel {_short(c)}")
                 chans.append(c)
             if len(set(chans)) != len(chans):
                 raise MotionFormatError(f"{path}: line {line}: repeated channel in {chans}")
             joints[stack[-1]].channels = chans
         else:
-            raise MotionFormatError(f"{path}: line {line}: unexpected token {tok!r} in HIERARCHY")
+            raise MotionFormatError(f"{path}: line {line}: unexpected token {_short(tok)} in HIERARCHY")
         if len(joints) > MAX_JOINTS:
             raise MotionFormatError(f"{path}: line {line}: more than {MAX_JOINTS} joints")
     if stack:
@@ -282,19 +292,25 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         if s:
             key, _, val = s.partition(":")
             if key.strip() not in ("Frames", "Frame Time"):
-                raise MotionFormatError(f"{path}: line {head_lines + i}: expected 'Frames:' and 'Frame Time:'")
+                raise MotionFormatError(
+                    f"{path}: line {head_lines + i}: expected 'Frames:' and 'Frame Time:', got {_short(s)}"
+                )
             meta[key.strip()] = val.strip()
         i += 1
     try:
         n_frames = int(meta.get("Frames", ""))
     except ValueError:
-        raise MotionFormatError(f"{path}: 'Frames' must be an integer, got {meta.get('Frames')!r}") from None
+        raise MotionFormatError(f"{path}: 'Frames' must be an integer, got {_short(meta.get('Frames', ''))}") from None
     try:
         frame_time = float(meta.get("Frame Time", ""))
     except ValueError:
-        raise MotionFormatError(f"{path}: 'Frame Time' must be a number, got {meta.get('Frame Time')!r}") from None
-    if not (np.isfinite(frame_time) and frame_time > 0):
-        raise MotionFormatError(f"{path}: 'Frame Time' must be positive, got {frame_time}")
+        raise MotionFormatError(
+            f"{path}: 'Frame Time' must be a number, got {_short(meta.get('Frame Time', ''))}"
+        ) from None
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        raise MotionFormatError(
+            f"{path}: 'Frame Time' must be {MIN_FRAME_TIME:g}..{MAX_FRAME_TIME:g} s (0.1..10,000 fps), got {frame_time}"
+        )
     if not 0 < n_frames <= max_frames:
         raise MotionFormatError(f"{path}: 'Frames' must be in 1..{max_frames}, got {n_frames}")
     n_ch = sum(len(j.channels) for j in joints)
@@ -312,7 +328,7 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
                 try:
                     float(tok)
                 except ValueError:
-                    raise MotionFormatError(f"{path}: frame {k}: non-numeric value {tok!r}") from None
+                    raise MotionFormatError(f"{path}: frame {k}: non-numeric value {_short(tok)}") from None
     if data.size != n_frames * n_ch:
         for k, row in enumerate(rows[:n_frames]):
             if len(row.split()) != n_ch:
@@ -392,9 +408,12 @@ def bvh_to_motion(data: BVHData, rig: RigMap, fps: float | None = None) -> Motio
         else:
             j = data.index(spec["from"])
             out[:, k] = pos[:, j] + np.einsum("nij,j->ni", rot[:, j], np.asarray(spec["offset"], float))
-    out = out @ rig.axes_matrix().T * rig.scale_to_mm
+    out = (out @ rig.axes_matrix().T * rig.scale_to_mm).astype(np.float32)
+    if not np.isfinite(out).all():
+        k = int(np.argwhere(~np.isfinite(out))[0, 0])
+        raise MotionFormatError(f"{data.path}: frame {k}: joint positions overflow (values too large)")
     meta = {"rig": rig.name, "source_fps": data.fps}
-    return Motion(out.astype(np.float32), fps=fps or data.fps, name=Path(data.path).stem, meta=meta)
+    return Motion(out, fps=fps or data.fps, name=Path(data.path).stem, meta=meta)
 
 
 def read_bvh(path: str | Path, rig: str | RigMap = "bandai", fps: float | None = None) -> Motion:
@@ -402,6 +421,7 @@ def read_bvh(path: str | Path, rig: str | RigMap = "bandai", fps: float | None =
     rig_map = rig if isinstance(rig, RigMap) else RigMap.load(rig)
     data = parse_bvh(path)
     try:
-        return bvh_to_motion(data, rig_map, fps)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow is refused by bvh_to_motion
+            return bvh_to_motion(data, rig_map, fps)
     except KeyError as e:
         raise MotionFormatError(str(e.args[0])) from None

@@ -19,10 +19,16 @@ from pathlib import Path
 
 import defusedxml.ElementTree as ET
 import numpy as np
+from defusedxml import DefusedXmlException
 from scipy.spatial.transform import Rotation
 
 from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.skeleton import JOINT_NAMES
+from kinetext.text.words import EmptySentenceError, validate_sentence
+
+MAX_BYTES = 256 * 2**20  # KIT-ML motions are under 10 MB; refusing larger files before parsing bounds memory
+MAX_JSON_BYTES = 16 * 2**20
+MIN_FPS, MAX_FPS = 1.0, 10_000.0
 
 # canonical joint -> the MMM model node whose origin is that joint
 KIT_TO_MMM: dict[str, str] = {
@@ -68,12 +74,7 @@ class MMMModel:
     @staticmethod
     def load(path: str | Path) -> MMMModel:
         path = str(path)
-        try:
-            root = ET.parse(path).getroot()
-        except FileNotFoundError:
-            raise MotionFormatError(f"{path}: MMM reference model not found") from None
-        except ET.ParseError as e:
-            raise MotionFormatError(f"{path}: invalid XML ({e})") from None
+        root = _parse_xml(path, "MMM reference model")
         nodes: dict[str, MMMNode] = {}
         for el in root.iter("RobotNode"):
             name = el.get("name")
@@ -105,6 +106,22 @@ class MMMModel:
         missing = [v for v in KIT_TO_MMM.values() if v not in nodes]
         if missing:
             raise MotionFormatError(f"{path}: model lacks nodes {missing} needed for the 21 KIT joints")
+        # the nodes must form a tree below the root: no cycles, no node with two parents
+        seen = {root_name}
+        stack = [root_name]
+        while stack:
+            n = stack.pop()
+            for c in nodes[n].children:
+                if c in seen:
+                    raise MotionFormatError(
+                        f"{path}: RobotNode {c!r} is reached twice (child of {n!r}): the hierarchy has a cycle "
+                        "or a node with two parents"
+                    )
+                seen.add(c)
+                stack.append(c)
+        unreachable = [v for v in KIT_TO_MMM.values() if v not in seen]
+        if unreachable:
+            raise MotionFormatError(f"{path}: nodes {unreachable} are not below RootNode {root_name!r}")
         return MMMModel(nodes, root_name, path)
 
     def chain(self, targets: list[str]) -> list[tuple[str, str | None]]:
@@ -127,11 +144,31 @@ class MMMModel:
         return [(n, parent[n]) for n in order if n in needed]
 
 
+def _parse_xml(path: str, what: str):
+    """The root element of an untrusted XML file; entity declarations, external references and files over
+    MAX_BYTES are refused (defusedxml), every failure is one MotionFormatError naming the file."""
+    try:
+        size = Path(path).stat().st_size
+        if size > MAX_BYTES:
+            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_BYTES} an MMM file may have")
+        return ET.parse(path).getroot()
+    except FileNotFoundError:
+        raise MotionFormatError(f"{path}: {what} not found") from None
+    except OSError as e:
+        raise MotionFormatError(f"{path}: cannot read {what} ({e.strerror or e})") from None
+    except ET.ParseError as e:
+        raise MotionFormatError(f"{path}: invalid XML ({e})") from None
+    except DefusedXmlException as e:
+        raise MotionFormatError(
+            f"{path}: refused XML: {e} (entities and external references are not allowed)"
+        ) from None
+
+
 def _num(s: str | None, where: str) -> float:
     try:
         v = float(s)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise MotionFormatError(f"{where}: expected a number, got {s!r}") from None
+        raise MotionFormatError(f"{where}: expected a number, got {_short(s)}") from None
     if not np.isfinite(v):
         raise MotionFormatError(f"{where}: value is not finite ({s})")
     return v
@@ -151,8 +188,12 @@ def _matrix(transform_el, where: str) -> np.ndarray:
     if units == "m":
         out[:3, 3] *= 1000.0
     elif units != "mm":
-        raise MotionFormatError(f"{where}: unknown Matrix4x4 units {units!r} (expected mm or m)")
+        raise MotionFormatError(f"{where}: unknown Matrix4x4 units {_short(units)} (expected mm or m)")
     return out
+
+
+def _short(s: object, n: int = 40) -> str:
+    return repr(s if not isinstance(s, str) or len(s) <= n else s[:n] + "...")
 
 
 def _floats(el, field: str, n: int, where: str) -> np.ndarray:
@@ -193,12 +234,7 @@ class MMMMotion:
 def parse_mmm_motion(path: str | Path) -> MMMMotion:
     """Parse a KIT-ML `*_mmm.xml` motion (the first <Motion>). Errors name the file, frame and field."""
     path = str(path)
-    try:
-        root = ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise MotionFormatError(f"{path}: file not found") from None
-    except ET.ParseError as e:
-        raise MotionFormatError(f"{path}: invalid XML ({e})") from None
+    root = _parse_xml(path, "file")
     motion = root.find("Motion")
     if motion is None:
         raise MotionFormatError(f"{path}: no <Motion> element")
@@ -229,6 +265,10 @@ def parse_mmm_motion(path: str | Path) -> MMMMotion:
     if len(ts) > 1 and not np.all(np.diff(ts) > 0):
         k = int(np.argmax(np.diff(ts) <= 0)) + 1
         raise MotionFormatError(f"{path}: frame {k}: <Timestep> does not increase")
+    if len(ts) > 1:
+        fps = 1.0 / np.median(np.diff(ts))
+        if not MIN_FPS <= fps <= MAX_FPS:
+            raise MotionFormatError(f"{path}: <Timestep>s give {fps:g} fps, expected {MIN_FPS:g}..{MAX_FPS:g}")
     return MMMMotion(order, ts, rp, rr, jp, height, motion.get("name", ""), path)
 
 
@@ -263,22 +303,55 @@ def read_mmm(path: str | Path, model: MMMModel | str | Path) -> Motion:
     """Read a KIT-ML motion onto the canonical skeleton: (T, 21, 3) mm, y-up, at the file's rate (100 Hz)."""
     m = model if isinstance(model, MMMModel) else MMMModel.load(model)
     raw = parse_mmm_motion(path)
-    pos = mmm_forward_kinematics(m, raw) @ MMM_TO_KIT_AXES.T
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is refused just below
+        pos = (mmm_forward_kinematics(m, raw) @ MMM_TO_KIT_AXES.T).astype(np.float32)
+    if not np.isfinite(pos).all():
+        k = int(np.argwhere(~np.isfinite(pos))[0, 0])
+        raise MotionFormatError(f"{path}: frame {k}: joint positions overflow (values too large)")
     name = Path(path).name.removesuffix("_mmm.xml").removesuffix(".xml")
-    return Motion(pos.astype(np.float32), fps=raw.fps, name=name, meta={"height_m": raw.height, "subject": raw.name})
+    return Motion(pos, fps=raw.fps, name=name, meta={"height_m": raw.height, "subject": raw.name})
+
+
+def _read_json(path: Path, what: str):
+    """Parse an untrusted JSON file: every failure (unreadable, not UTF-8, invalid, too deep, too large) is one
+    MotionFormatError naming the file and, where known, the line."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_JSON_BYTES:
+            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_JSON_BYTES} a {what} may have")
+        text = path.read_bytes().decode("utf-8")
+        return json.loads(text)
+    except FileNotFoundError:
+        raise MotionFormatError(f"{path}: {what} not found") from None
+    except OSError as e:
+        raise MotionFormatError(f"{path}: cannot read {what} ({e.strerror or e})") from None
+    except UnicodeDecodeError as e:
+        raise MotionFormatError(f"{path}: not UTF-8 text at byte {e.start}") from None
+    except json.JSONDecodeError as e:
+        raise MotionFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    except RecursionError:
+        raise MotionFormatError(f"{path}: JSON nested too deeply") from None
+    except ValueError as e:  # e.g. an integer of more than 4,300 digits
+        raise MotionFormatError(f"{path}: invalid JSON ({str(e).splitlines()[0]})") from None
 
 
 def read_annotations(path: str | Path) -> list[str]:
-    """`NNNNN_annotations.json`: a JSON list of sentences (possibly empty)."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise MotionFormatError(f"{path}: annotations file not found") from None
-    except json.JSONDecodeError as e:
-        raise MotionFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    """`NNNNN_annotations.json`: a JSON list of sentences (possibly empty), cleaned by
+    `kinetext.text.words.validate_sentence`. Sentences without words (blank, punctuation only) are dropped; any
+    other sentence it refuses (too long, no letters, not text) is a MotionFormatError naming the file and index."""
+    path = Path(path)
+    data = _read_json(path, "annotations file")
     if not isinstance(data, list) or not all(isinstance(s, str) for s in data):
         raise MotionFormatError(f"{path}: expected a JSON list of sentences")
-    return [s.strip() for s in data if s.strip()]
+    out = []
+    for i, s in enumerate(data):
+        try:
+            out.append(validate_sentence(s))
+        except EmptySentenceError:
+            continue
+        except ValueError as e:
+            raise MotionFormatError(f"{path}: sentence {i}: {e}") from None
+    return out
 
 
 def read_meta(path: str | Path) -> dict:
@@ -286,10 +359,7 @@ def read_meta(path: str | Path) -> dict:
     p = Path(path)
     if not p.exists():
         return {}
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise MotionFormatError(f"{p}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    data = _read_json(p, "meta file")
     if not isinstance(data, dict):
         raise MotionFormatError(f"{p}: expected a JSON object")
     return data

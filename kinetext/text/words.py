@@ -1,9 +1,16 @@
-"""Sentence -> words: the unit that gets one feature vector each.
+"""Sentence -> words: the unit that gets one feature vector each, and the one rule for what a sentence may be.
 
-Rule: drop invisible format/control characters, split on whitespace (the official code's rule), then strip
-punctuation from both ends of every word and drop words that are punctuation only. Inner apostrophes and hyphens
-stay ("doesn't", "counter-clockwise" are one word). Case is kept; each encoder decides (MiniLM's tokenizer
-lower-cases, bert-large-cased does not, GloVe lower-cases).
+`validate_sentence(s)` is the rule every entry point shares (the encoders through `split_words`, generation, the
+dataset readers): NFC-normalised; invisible format/control characters (zero-width space, BOM, NUL, ...) are
+dropped, tabs and newlines count as spaces and runs of spaces become one; lone surrogates (not text) are refused;
+the result must hold at least one letter (any script) and at most MAX_SENTENCE_CHARS characters. Other languages
+and emoji are accepted: the words go to the encoder as they are (MiniLM/BERT give unknown pieces `[UNK]`, GloVe its
+zero out-of-vocabulary vector), since the model was trained on English and cannot do better than that.
+
+Words: split on whitespace (the official code's rule), then strip punctuation from both ends of every word and
+drop words that are punctuation only. Inner apostrophes and hyphens stay ("doesn't", "counter-clockwise" are one
+word). Case is kept; each encoder decides (MiniLM's tokenizer lower-cases, bert-large-cased does not, GloVe
+lower-cases).
 """
 
 from __future__ import annotations
@@ -12,17 +19,46 @@ import string
 import unicodedata
 
 _PUNCT = string.punctuation + "\u2018\u2019\u201c\u201d\u2013\u2014\u2026"
+# The longest KIT-ML / Bandai training sentences are well under 300 characters; 1,000 leaves room for
+# multi-clause prompts while staying far below the 512-token limit of the BERT-family encoders.
+MAX_SENTENCE_CHARS = 1000
+
+
+class SentenceError(ValueError):
+    """A sentence cannot be used; the one-line message says why and shows (the start of) the sentence."""
+
+
+class EmptySentenceError(SentenceError):
+    """The sentence has no words: empty, blank, invisible characters or punctuation only."""
+
+
+def _show(sentence: str, n: int = 60) -> str:
+    return repr(sentence if len(sentence) <= n else sentence[:n] + "...")
+
+
+def validate_sentence(sentence: object, max_chars: int = MAX_SENTENCE_CHARS) -> str:
+    """The cleaned sentence (see the module docstring), or SentenceError saying what is wrong with it."""
+    if not isinstance(sentence, str):
+        raise SentenceError(f"sentence must be a str, got {type(sentence).__name__}: {_show(repr(sentence))}")
+    if len(sentence) > 4 * max_chars:  # refuse before normalising a huge input
+        raise SentenceError(f"sentence is {len(sentence)} characters long, at most {max_chars} are allowed")
+    for i, ch in enumerate(sentence):
+        if "\ud800" <= ch <= "\udfff":
+            raise SentenceError(f"sentence is not valid Unicode text (lone surrogate U+{ord(ch):04X} at {i})")
+    text = unicodedata.normalize("NFC", sentence)
+    # invisible format/control characters are no words and no tokenizer keeps them; whitespace ones are spaces
+    text = "".join(ch for ch in text if ch.isspace() or unicodedata.category(ch) not in ("Cf", "Cc"))
+    text = " ".join(text.split())
+    if not any(w.strip(_PUNCT) for w in text.split()):
+        raise EmptySentenceError(f"empty sentence (no words after removing punctuation): {_show(sentence)}")
+    if len(text) > max_chars:
+        raise SentenceError(f"sentence is {len(text)} characters long, at most {max_chars} are allowed")
+    if not any(ch.isalpha() for ch in text):
+        raise SentenceError(f"sentence has no letters (only digits, symbols or emoji): {_show(sentence)}")
+    return text
 
 
 def split_words(sentence: str) -> list[str]:
-    """The words of `sentence`; ValueError if it has none (empty, blank or punctuation only)."""
-    if not isinstance(sentence, str):
-        raise ValueError(f"sentence must be a str, got {type(sentence).__name__}: {sentence!r}")
-    text = unicodedata.normalize("NFC", sentence)
-    # invisible format/control characters (zero-width space, BOM, ...) are no words and no tokenizer keeps them
-    text = "".join(ch for ch in text if ch.isspace() or unicodedata.category(ch) not in ("Cf", "Cc"))
-    words = [w.strip(_PUNCT) for w in text.split()]
-    words = [w for w in words if w]
-    if not words:
-        raise ValueError(f"empty sentence (no words after removing punctuation): {sentence!r}")
-    return words
+    """The words of `sentence`; SentenceError (a ValueError) if `validate_sentence` refuses it."""
+    words = [w.strip(_PUNCT) for w in validate_sentence(sentence).split()]
+    return [w for w in words if w]
