@@ -1,0 +1,283 @@
+"""The web demo: a Gradio page around `generation.Generator`, `io.export` and `render.html`.
+
+A sentence, a length and a seed go in; an mp4 stick figure, the interactive plotly view (in a sandboxed iframe)
+and downloads (BVH, npy, json) come out. Gradio draws the page and runs the queue; this module only checks the
+inputs, bounds the work, and keeps every request's files in its own folder under one demo folder.
+
+- Inputs: the sentence is at most `max_chars` characters (newlines and tabs become spaces; other control or
+  format characters are refused), must contain a letter; the length is 0 (predicted from the sentence, capped at
+  `max_seconds`) or up to `max_seconds`; the seed is a whole number in 0..2**31-1.
+- Errors in the input or in generation are shown in the page (`gr.Error`); unexpected ones are logged on the
+  server and the page says only that generation failed, never a traceback.
+- Concurrency: Gradio's queue runs `concurrency` requests at a time and holds up to `max_queue` waiting; the
+  model call itself is serialised by a lock (it sets torch's global seed), rendering runs in parallel.
+- Files: `<workdir>/requests/<random id>/kinetext.{mp4,bvh,npy,json,html}`; names are fixed here, never taken
+  from the request, and checked to resolve inside the request folder. Only the newest `keep_requests` folders
+  are kept. Gradio copies what it serves into `<workdir>/gradio-cache` (GRADIO_TEMP_DIR), pruned hourly.
+"""
+
+from __future__ import annotations
+
+import html
+import logging
+import os
+import shutil
+import tempfile
+import threading
+import time
+import unicodedata
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kinetext.render.stick import StickConfig
+
+log = logging.getLogger(__name__)
+
+EXAMPLES = (
+    "a person walks forward, then waves with the right hand",
+    "a person bows politely",
+    "someone runs in a happy style",
+    "a person walks while waving with the left hand",
+    "a person kicks, then jumps",
+)
+MAX_SEED = 2**31 - 1
+DOWNLOADS = (".bvh", ".npy", ".json")
+BASENAME = "kinetext"
+
+
+class DemoInputError(ValueError):
+    """A request the demo refuses (its message is shown in the page)."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    checkpoint: Path | None = None  # None: the bundled checkpoint
+    workdir: Path | None = None  # the demo folder; None: a new temporary folder
+    max_chars: int = 300
+    max_seconds: float = 12.0
+    default_seconds: float = 4.0
+    concurrency: int = 2
+    max_queue: int = 64
+    keep_requests: int = 64
+    device: str = "cpu"
+    # small and low-dpi: a 4 s clip (50 frames at 12.5 Hz) renders in about a second
+    stick: StickConfig = field(default_factory=lambda: StickConfig(width_in=4.8, height_in=3.6, dpi=72))
+
+    def validate(self) -> DemoConfig:
+        if self.max_chars < 1:
+            raise ValueError(f"demo: max_chars must be at least 1, got {self.max_chars}")
+        if not 0 < self.max_seconds <= 120:
+            raise ValueError(f"demo: max_seconds must be in (0, 120], got {self.max_seconds}")
+        if not 0 <= self.default_seconds <= self.max_seconds:
+            raise ValueError(f"demo: default_seconds must be in [0, {self.max_seconds}], got {self.default_seconds}")
+        if self.concurrency < 1 or self.max_queue < 1 or self.keep_requests < 1:
+            raise ValueError("demo: concurrency, max_queue and keep_requests must be at least 1")
+        return self
+
+
+@dataclass
+class DemoResult:
+    video: Path
+    view_html: str  # the self-contained plotly page
+    files: list[Path]  # the downloads: .bvh, .npy, .json
+    status: str
+    folder: Path
+
+
+def clean_sentence(text: object, max_chars: int) -> str:
+    """The sentence to generate from, or DemoInputError saying what is wrong with it."""
+    if not isinstance(text, str):
+        raise DemoInputError("type a sentence")
+    if len(text) > 4 * max_chars:  # refuse before scanning a huge request
+        raise DemoInputError(f"the sentence is {len(text)} characters long; at most {max_chars} are allowed")
+    text = text.replace("\r", " ").replace("\n", " ").replace("\t", " ")
+    bad = sorted({f"U+{ord(c):04X}" for c in text if unicodedata.category(c) in ("Cc", "Cf")})
+    if bad:
+        raise DemoInputError(f"the sentence contains control characters ({', '.join(bad[:5])})")
+    text = " ".join(text.split())
+    if not text:
+        raise DemoInputError("type a sentence")
+    if len(text) > max_chars:
+        raise DemoInputError(f"the sentence is {len(text)} characters long; at most {max_chars} are allowed")
+    if not any(c.isalpha() for c in text):
+        raise DemoInputError("the sentence has no words")
+    return text
+
+
+def clean_seconds(value: object, max_seconds: float) -> float:
+    try:
+        s = float(value) if value is not None else 0.0
+    except (TypeError, ValueError):
+        raise DemoInputError(f"length must be a number of seconds, got {value!r}") from None
+    if not np.isfinite(s) or not 0 <= s <= max_seconds:
+        raise DemoInputError(f"length must be between 0 (automatic) and {max_seconds:g} seconds, got {s:g}")
+    return s
+
+
+def clean_seed(value: object) -> int:
+    try:
+        f = float(value) if value is not None else 0.0
+    except (TypeError, ValueError):
+        raise DemoInputError(f"seed must be a whole number, got {value!r}") from None
+    if not np.isfinite(f) or f != int(f) or not 0 <= f <= MAX_SEED:
+        raise DemoInputError(f"seed must be a whole number in 0..{MAX_SEED}, got {value!r}")
+    return int(f)
+
+
+class DemoBackend:
+    """What a request runs: checked inputs -> a motion -> files in a fresh request folder."""
+
+    def __init__(self, config: DemoConfig = DemoConfig(), generator=None):
+        self.config = config.validate()
+        if generator is None:
+            from kinetext.generation.generate import Generator
+
+            generator = Generator.load(config.checkpoint, device=config.device)
+        self.generator = generator
+        root = Path(config.workdir) if config.workdir else Path(tempfile.mkdtemp(prefix="kinetext-demo-"))
+        self.workdir = root.resolve()
+        self.requests = self.workdir / "requests"
+        self.requests.mkdir(parents=True, exist_ok=True)
+        self._model_lock = threading.Lock()
+        self._prune_lock = threading.Lock()
+
+    # ---- files ---------------------------------------------------------------------------------------------
+    def new_folder(self) -> Path:
+        self._prune()
+        folder = self.requests / uuid.uuid4().hex
+        folder.mkdir()
+        return folder
+
+    @staticmethod
+    def file_in(folder: Path, name: str) -> Path:
+        """`folder/name`, refusing any name that would resolve outside `folder`."""
+        p = (folder / name).resolve()
+        if p.parent != folder.resolve():
+            raise DemoInputError(f"{name!r}: not a file name inside the request folder")
+        return p
+
+    def _prune(self) -> None:
+        with self._prune_lock:
+            folders = sorted((p for p in self.requests.iterdir() if p.is_dir()), key=lambda p: p.stat().st_mtime)
+            for old in folders[: max(0, len(folders) - self.config.keep_requests + 1)]:
+                shutil.rmtree(old, ignore_errors=True)
+
+    # ---- one request ---------------------------------------------------------------------------------------
+    def _generate(self, sentence: str, seconds: float, seed: int):
+        gen = self.generator
+        with self._model_lock:
+            if seconds > 0:
+                return gen.generate(sentence, seconds=seconds, seed=seed)
+            g = gen.generate(sentence, seed=seed)  # the checkpoint's length model
+            if g.frames > self.config.max_seconds * g.fps:
+                g = gen.generate(sentence, seconds=self.config.max_seconds, seed=seed)
+            return g
+
+    def run(self, sentence: object, seconds: object = None, seed: object = 0) -> DemoResult:
+        from kinetext.io.export import ExportOptions, write_outputs
+
+        text = clean_sentence(sentence, self.config.max_chars)
+        secs = clean_seconds(self.config.default_seconds if seconds is None else seconds, self.config.max_seconds)
+        seed_ = clean_seed(seed)
+        t0 = time.perf_counter()
+        g = self._generate(text, secs, seed_)
+        t1 = time.perf_counter()
+        folder = self.new_folder()
+        names = [self.file_in(folder, BASENAME + ext) for ext in (".mp4", ".html", *DOWNLOADS)]
+        opts = ExportOptions(
+            sentence=text, model_id=g.model_id, stick=self.config.stick, extra={"seed": seed_, "segments": g.segments}
+        )
+        written = write_outputs(names, g.positions, g.fps, opts)
+        t2 = time.perf_counter()
+        video, view = written[0], written[1]
+        status = (
+            f"{g.frames} frames ({g.frames / g.fps:.1f} s at {g.fps:g} fps), seed {seed_}, "
+            f"{len(g.segments)} segment(s); generated in {t1 - t0:.2f} s, rendered in {t2 - t1:.2f} s"
+        )
+        return DemoResult(video, view.read_text(encoding="utf-8"), written[2:], status, folder)
+
+
+def view_iframe(page: str, height: int = 520) -> str:
+    """The plotly page inside a sandboxed iframe (scripts only: no access to the demo page)."""
+    return (
+        f'<iframe id="kinetext-view" title="interactive 3D view" sandbox="allow-scripts" '
+        f'style="width:100%;height:{height}px;border:0" srcdoc="{html.escape(page, quote=True)}"></iframe>'
+    )
+
+
+def build_app(backend: DemoBackend):
+    """The Gradio Blocks page for `backend` (queue configured; call `.launch` or use `launch`)."""
+    os.environ["GRADIO_TEMP_DIR"] = str(backend.workdir / "gradio-cache")  # read when components are built
+    os.environ.setdefault("GRADIO_ANALYTICS_ENABLED", "False")
+    import gradio as gr
+
+    cfg = backend.config
+
+    def respond(sentence, seconds, seed):
+        try:
+            r = backend.run(sentence, seconds, seed)
+        except (ValueError, FileNotFoundError) as e:  # input, length or encoder errors: one line, in the page
+            raise gr.Error(str(e).splitlines()[0] if str(e) else type(e).__name__, print_exception=False) from None
+        except Exception:
+            log.exception("demo: generation failed")
+            raise gr.Error("generation failed (an internal error; see the server log)", print_exception=False) from None
+        return str(r.video), view_iframe(r.view_html), [str(p) for p in r.files], r.status
+
+    with gr.Blocks(title="kinetext demo", analytics_enabled=False, delete_cache=(600, 3600)) as demo:
+        gr.Markdown(
+            "# kinetext: sentences to 3D human motion\n"
+            "Type an English sentence describing an action (e.g. *walk*, *bow*, *kick*, *wave* and a style); "
+            "join actions with *then* or *while*. Length 0 lets the model choose it."
+        )
+        with gr.Row():
+            with gr.Column(scale=1):
+                sentence = gr.Textbox(
+                    label="sentence",
+                    lines=2,
+                    max_length=cfg.max_chars,
+                    value=EXAMPLES[0],
+                    placeholder="a person walks forward, then waves",
+                    elem_id="sentence",
+                )
+                gr.Examples(examples=[[e] for e in EXAMPLES], inputs=[sentence], label="examples")
+                seconds = gr.Slider(
+                    0, cfg.max_seconds, value=cfg.default_seconds, step=0.5, label="length (s, 0 = automatic)",
+                    elem_id="seconds",
+                )  # fmt: skip
+                seed = gr.Number(value=0, precision=0, minimum=0, maximum=MAX_SEED, label="seed", elem_id="seed")
+                button = gr.Button("Generate", variant="primary", elem_id="generate")
+                status = gr.Textbox(label="status", interactive=False, elem_id="status")
+                files = gr.File(label="downloads (BVH, npy, json)", file_count="multiple", elem_id="downloads")
+            with gr.Column(scale=2):
+                video = gr.Video(
+                    label="animation", autoplay=True, loop=True, interactive=False, height=400, elem_id="video"
+                )
+                view = gr.HTML(label="interactive 3D view", elem_id="view", js_on_load=None)
+        button.click(respond, [sentence, seconds, seed], [video, view, files, status], api_name="generate")
+        sentence.submit(respond, [sentence, seconds, seed], [video, view, files, status], api_name=False)
+    demo.queue(max_size=cfg.max_queue, default_concurrency_limit=cfg.concurrency)
+    return demo
+
+
+def launch(config: DemoConfig, host: str = "127.0.0.1", port: int | None = 7860, block: bool = True):
+    """Load the model, build the page and serve it on host:port. With block=False returns (demo, url)."""
+    backend = DemoBackend(config)
+    demo = build_app(backend)
+    _, url, _ = demo.launch(
+        server_name=host,
+        server_port=port,
+        share=False,
+        show_error=False,
+        allowed_paths=[str(backend.requests)],
+        prevent_thread_lock=not block,
+        footer_links=[],
+        quiet=not block,
+        ssr_mode=False,
+        mcp_server=False,
+        pwa=False,
+        inbrowser=False,
+    )
+    return demo, url
