@@ -75,13 +75,20 @@ def choose_initial_pose(first_frames: np.ndarray, method: str) -> np.ndarray:
     raise ValueError(f"unknown initial pose method {method!r}")
 
 
-def fit_length(train: PairDataset, fps: float | None) -> dict | None:
-    """The length model (kinetext.generation.length) on the training pairs, if that module is present."""
+LENGTH_FIT_MAX_PAIRS = 1000  # the ridge fit's SVD: ~2 min for 6,700 x 1,536 on 2 busy cores, ~1 min for 2,000
+
+
+def fit_length(train: PairDataset, fps: float | None, seed: int = 0) -> dict | None:
+    """The length model (kinetext.generation.length) on the training (sentence, clip frames) pairs, if that module
+    is present; at most LENGTH_FIT_MAX_PAIRS pairs, a seeded random subset beyond that."""
     try:
         from kinetext.generation.length import fit_length_model, pool_words
     except ImportError:
         return None
-    pairs = [(si, it.clip) for it in train.items for si in it.sentences]
+    pairs = sorted({(si, it.clip) for it in train.items for si in it.sentences})
+    if len(pairs) > LENGTH_FIT_MAX_PAIRS:
+        keep = np.random.default_rng([seed, 11]).choice(len(pairs), LENGTH_FIT_MAX_PAIRS, replace=False)
+        pairs = [pairs[i] for i in sorted(keep)]
     words = [train.words[si] for si, _ in pairs]
     frames = np.array([train.store.clips[c].frames for _, c in pairs])
     if not words:
@@ -170,7 +177,9 @@ class Trainer:
         self.val_sampler = BatchSampler(
             self.val_ds.lengths(), bs, cfg.seed, False, 0, self.dist.rank, self.dist.world, drop_last=False
         )
-        self.length_model = fit_length(self.train_ds, getattr(store, "fps", None)) if self.dist.is_main else None
+        self.length_model = (
+            fit_length(self.train_ds, getattr(store, "fps", None), cfg.seed) if self.dist.is_main else None
+        )
         self.fps = getattr(store, "fps", None)
 
     # ---- checkpoints -------------------------------------------------------------------------------------
