@@ -45,20 +45,10 @@ def tiny_checkpoint(bandai_dir: Path, root: Path) -> Path:
 @contextmanager
 def served_demo(config):
     """Launch the demo on a free loopback port; yield (backend, url); close it afterwards."""
-    from kinetext.demo.app import DemoBackend, build_app
+    from kinetext.demo.app import DemoBackend, serve
 
     backend = DemoBackend(config)
-    demo = build_app(backend)
-    _, url, _ = demo.launch(
-        server_name="127.0.0.1",
-        server_port=None,
-        prevent_thread_lock=True,
-        quiet=True,
-        allowed_paths=[str(backend.requests)],
-        footer_links=[],
-        ssr_mode=False,
-        mcp_server=False,
-    )
+    demo, url = serve(backend, "127.0.0.1", None, block=False)
     try:
         yield backend, url
     finally:

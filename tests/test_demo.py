@@ -167,9 +167,18 @@ def test_twenty_concurrent_requests_over_loopback(checkpoint, tmp_path):
             except urllib.error.HTTPError as e:
                 code = e.code
             assert code in (403, 404), (bad, code)
-        # an error request is answered in-band, and the server keeps serving
+        # an oversized request body is refused before it reaches gradio
+        big = urllib.request.Request(f"{url}gradio_api/queue/join", data=b"x" * 100_000, method="POST",
+                                     headers={"Content-Type": "application/json"})  # fmt: skip
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(big, timeout=10)
+        assert e.value.code == 413
+        # error requests are answered in-band, and the server keeps serving
         with pytest.raises(Exception, match="type a sentence"):
             client.predict("", 1.0, 0, api_name="/generate")
+        with pytest.raises(Exception, match="10000 characters long"):
+            client.predict("a" * 10_000, 1.0, 0, api_name="/generate")
+        assert "seed 5," in client.predict("a person bows", 1.0, 5, api_name="/generate")[3]
         assert threading.active_count() < 200
 
 

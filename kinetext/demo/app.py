@@ -14,6 +14,8 @@ inputs, bounds the work, and keeps every request's files in its own folder under
 - Files: `<workdir>/requests/<random id>/kinetext.{mp4,bvh,npy,json,html}`; names are fixed here, never taken
   from the request, and checked to resolve inside the request folder. Only the newest `keep_requests` folders
   are kept. Gradio copies what it serves into `<workdir>/gradio-cache` (GRADIO_TEMP_DIR), pruned hourly.
+- Request size: an ASGI middleware (`BodyLimit`, hand-written: Starlette has no body-size limit) answers 413 to
+  any HTTP body over `max_body_bytes`.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class DemoConfig:
     concurrency: int = 2
     max_queue: int = 64
     keep_requests: int = 64
+    max_body_bytes: int = 64 * 1024  # any HTTP request body (the page sends a few hundred bytes)
     device: str = "cpu"
     # small and low-dpi: a 4 s clip (50 frames at 12.5 Hz) renders in about a second
     stick: StickConfig = field(default_factory=lambda: StickConfig(width_in=4.8, height_in=3.6, dpi=72))
@@ -73,8 +76,8 @@ class DemoConfig:
             raise ValueError(f"demo: max_seconds must be in (0, 120], got {self.max_seconds}")
         if not 0 <= self.default_seconds <= self.max_seconds:
             raise ValueError(f"demo: default_seconds must be in [0, {self.max_seconds}], got {self.default_seconds}")
-        if self.concurrency < 1 or self.max_queue < 1 or self.keep_requests < 1:
-            raise ValueError("demo: concurrency, max_queue and keep_requests must be at least 1")
+        if min(self.concurrency, self.max_queue, self.keep_requests) < 1 or self.max_body_bytes < 1024:
+            raise ValueError("demo: concurrency, max_queue, keep_requests must be >= 1 and max_body_bytes >= 1024")
         return self
 
 
@@ -203,7 +206,7 @@ class DemoBackend:
 def view_iframe(page: str, height: int = 520) -> str:
     """The plotly page inside a sandboxed iframe (scripts only: no access to the demo page)."""
     return (
-        f'<iframe id="kinetext-view" title="interactive 3D view" sandbox="allow-scripts" '
+        f'<iframe id="kinetext-view" title="interactive 3D view" sandbox="allow-scripts" scrolling="no" '
         f'style="width:100%;height:{height}px;border:0" srcdoc="{html.escape(page, quote=True)}"></iframe>'
     )
 
@@ -262,9 +265,51 @@ def build_app(backend: DemoBackend):
     return demo
 
 
-def launch(config: DemoConfig, host: str = "127.0.0.1", port: int | None = 7860, block: bool = True):
-    """Load the model, build the page and serve it on host:port. With block=False returns (demo, url)."""
-    backend = DemoBackend(config)
+class BodyLimit:
+    """ASGI middleware: refuse request bodies over `max_bytes` with 413 (by Content-Length, and while streaming)."""
+
+    def __init__(self, app, max_bytes: int):
+        self.app, self.max_bytes = app, max_bytes
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > self.max_bytes):
+            return await _refuse(send, self.max_bytes)
+        seen = 0
+
+        async def limited():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise _TooLarge
+            return message
+
+        try:
+            return await self.app(scope, limited, send)
+        except _TooLarge:
+            return await _refuse(send, self.max_bytes)
+
+
+class _TooLarge(Exception):
+    pass
+
+
+async def _refuse(send, max_bytes: int) -> None:
+    body = f"request body over {max_bytes} bytes".encode()
+    headers = [(b"content-type", b"text/plain"), (b"content-length", str(len(body)).encode())]
+    await send({"type": "http.response.start", "status": 413, "headers": headers})
+    await send({"type": "http.response.body", "body": body})
+
+
+def serve(backend: DemoBackend, host: str = "127.0.0.1", port: int | None = 7860, block: bool = True):
+    """Build the page for `backend` and serve it on host:port (port None: a free one from 7860). Returns
+    (demo, url); with block=True only after the server stops (Ctrl-C)."""
+    from starlette.middleware import Middleware
+
     demo = build_app(backend)
     _, url, _ = demo.launch(
         server_name=host,
@@ -279,5 +324,11 @@ def launch(config: DemoConfig, host: str = "127.0.0.1", port: int | None = 7860,
         mcp_server=False,
         pwa=False,
         inbrowser=False,
+        app_kwargs={"middleware": [Middleware(BodyLimit, max_bytes=backend.config.max_body_bytes)]},
     )
     return demo, url
+
+
+def launch(config: DemoConfig, host: str = "127.0.0.1", port: int | None = 7860, block: bool = True):
+    """Load the model, build the page and serve it (see `serve`)."""
+    return serve(DemoBackend(config), host, port, block)
