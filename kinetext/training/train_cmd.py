@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from kinetext.training.config import ABLATIONS, PRESETS
 
@@ -76,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
         stopped = "--max-steps"
     else:
         stopped = "end of schedule"
+    if int(os.environ.get("RANK", "0")) != 0:  # under torchrun only rank 0 reports
+        return 0
     print(
         f"trained {result.steps} steps, {result.epochs_run} epochs ({stopped}); best val L_R {result.best_val:.4f}"
         f" at epoch {result.best_epoch}; checkpoints in {result.out_dir}"
