@@ -321,21 +321,25 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         # numpy's C text parser (10x faster than float() per token) stops at a bad token with a warning;
         # the count check below then finds the exact frame and token.
         warnings.simplefilter("ignore", DeprecationWarning)
-        data = np.fromstring(" ".join(rows[:n_frames]), dtype=np.float64, sep=" ")
-    if data.size != n_frames * n_ch:
+        try:
+            data = np.fromstring(" ".join(rows[:n_frames]), dtype=np.float64, sep=" ")
+        except ValueError:  # raised instead of the warning when the very first token is not a number
+            data = np.empty(0)
+    # a row short of values and another with extra ones would still give the right total: count per row (+6 ms
+    # on the largest Bandai file)
+    widths = [len(row.split()) for row in rows[:n_frames]]
+    if data.size != n_frames * n_ch or any(w != n_ch for w in widths):
         for k, row in enumerate(rows[:n_frames]):
             for tok in row.split():
                 try:
                     float(tok)
                 except ValueError:
                     raise MotionFormatError(f"{path}: frame {k}: non-numeric value {_short(tok)}") from None
-    if data.size != n_frames * n_ch:
-        for k, row in enumerate(rows[:n_frames]):
-            if len(row.split()) != n_ch:
-                raise MotionFormatError(
-                    f"{path}: frame {k}: {len(row.split())} values, the hierarchy declares {n_ch} channels"
-                )
-        raise MotionFormatError(f"{path}: {data.size} values for {n_frames} frames x {n_ch} channels")
+        for k, w in enumerate(widths):
+            if w != n_ch:
+                raise MotionFormatError(f"{path}: frame {k}: {w} values, the hierarchy declares {n_ch} channels")
+        # float() reads a token numpy does not (e.g. "1_0")
+        raise MotionFormatError(f"{path}: {data.size} numbers read for {n_frames} frames x {n_ch} channels")
     data = data.reshape(n_frames, n_ch)
     if not np.isfinite(data).all():
         k = int(np.argwhere(~np.isfinite(data))[0, 0])

@@ -131,7 +131,7 @@ def read_joints(path: str | Path, fps: float = H3D_FPS) -> Motion:
     p = Path(path)
     try:
         a = np.load(p, mmap_mode="r", allow_pickle=False)
-    except (OSError, ValueError, EOFError) as e:
+    except Exception as e:  # numpy raises OSError, ValueError, EOFError, SyntaxError, TokenError... on bad headers
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise MotionFormatError(f"{p}: cannot read as a .npy array ({msg[:200]})") from None
     if not isinstance(a, np.ndarray):  # an .npz archive

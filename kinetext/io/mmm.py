@@ -170,7 +170,7 @@ def _num(s: str | None, where: str) -> float:
     except (TypeError, ValueError):
         raise MotionFormatError(f"{where}: expected a number, got {_short(s)}") from None
     if not np.isfinite(v):
-        raise MotionFormatError(f"{where}: value is not finite ({s})")
+        raise MotionFormatError(f"{where}: value is not finite ({_short(s)})")
     return v
 
 
