@@ -1,0 +1,237 @@
+"""Untrusted checkpoints: `load_checkpoint` refuses truncated and tampered files and files from another model
+kind, format version, preset or text encoder with one clear CheckpointError naming the file, and never unpickles.
+
+The checkpoint is the `cpu` preset's model (2.8 M parameters, 11 MB), saved with `save_checkpoint`.
+Tests marked xfail(strict) are gaps found in kinetext/training/checkpoint.py, left to its owner: they pass (and
+then fail as XPASS, so the mark must go) once load_checkpoint checks what they describe.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+
+from kinetext.models.registry import build_model
+from kinetext.training import checkpoint as ckpt_mod
+from kinetext.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from kinetext.training.config import make_config
+
+ENCODER = {"spec": "minilm", "identity": "minilm-test-identity", "dim": 1536}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _save(path: Path, text_dim: int = 1536, encoder: dict = ENCODER, model: str = "ours") -> Path:
+    cfg = make_config("cpu", model=model)
+    cfg.model.text_dim = text_dim
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    mean, std = np.zeros(64, np.float32), np.ones(64, np.float32)
+    return save_checkpoint(path, model, cfg, mean, std, encoder, cfg.initial_pose, None, 12.5)
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> Path:
+    return _save(tmp_path_factory.mktemp("ck") / "good.safetensors")
+
+
+def _parts(path: Path) -> tuple[dict, bytes]:
+    """(header dict, tensor bytes) of a safetensors file: 8-byte little-endian header length, JSON, data."""
+    raw = path.read_bytes()
+    n = struct.unpack("<Q", raw[:8])[0]
+    return json.loads(raw[8 : 8 + n]), raw[8 + n :]
+
+
+def _write(path: Path, header: dict, data: bytes) -> Path:
+    h = json.dumps(header).encode()
+    h += b" " * (-len(h) % 8)
+    path.write_bytes(struct.pack("<Q", len(h)) + h + data)
+    return path
+
+
+def _with_meta(good: Path, out: Path, **changes) -> Path:
+    header, data = _parts(good)
+    header["__metadata__"].update({k: json.dumps(v) for k, v in changes.items()})
+    return _write(out, header, data)
+
+
+def refused(path: Path, match: str, **kw) -> str:
+    with pytest.raises(CheckpointError, match=match) as e:
+        load_checkpoint(path, **kw)
+    msg = str(e.value)
+    assert str(path) in msg and "\n" not in msg, msg
+    return msg
+
+
+def test_good_file_loads(good):
+    ck = load_checkpoint(good)
+    assert ck.kind == "ours" and ck.config.model.h == 128 and ck.text_encoder == ENCODER
+
+
+def test_truncated_anywhere(good, tmp_path):
+    raw = good.read_bytes()
+    n_header = 8 + struct.unpack("<Q", raw[:8])[0]
+    cuts = [0, 1, 7, 8, 9, n_header // 2, n_header - 1, n_header, n_header + 1, len(raw) // 2, len(raw) - 1]
+    cuts += list(np.linspace(n_header + 4, len(raw) - 4, 12).astype(int))
+    p = tmp_path / "cut.safetensors"
+    for k in cuts:
+        p.write_bytes(raw[:k])
+        refused(p, "not a readable safetensors checkpoint|cannot read tensors")
+
+
+def test_tampered_header_bytes(good, tmp_path):
+    raw = good.read_bytes()
+    n = struct.unpack("<Q", raw[:8])[0]
+    p = tmp_path / "t.safetensors"
+    p.write_bytes(struct.pack("<Q", 2**62) + raw[8:])  # header length far beyond the file
+    refused(p, "not a readable safetensors checkpoint")
+    p.write_bytes(struct.pack("<Q", n + 8) + raw[8:])  # header length pointing into the data
+    refused(p, "not a readable safetensors checkpoint")
+    p.write_bytes(raw[:8] + b"[" + raw[9:])  # the header JSON broken
+    refused(p, "not a readable safetensors checkpoint")
+    header, data = _parts(good)
+    name = next(k for k in header if k != "__metadata__")
+    h = dict(header)
+    h[name] = dict(h[name], dtype="F16")  # the tensor table no longer matches the data
+    refused(_write(p, h, data), "not a readable safetensors checkpoint")
+    h = dict(header)
+    h[name] = dict(h[name], data_offsets=[0, len(data) + 4])
+    refused(_write(p, h, data), "not a readable safetensors checkpoint")
+    h = dict(header)
+    h["__metadata__"] = dict(h["__metadata__"], config="{not json")
+    refused(_write(p, h, data), "header is not valid JSON")
+    h["__metadata__"] = {k: v for k, v in header["__metadata__"].items() if k != "format"}
+    refused(_write(p, h, data), "not a kinetext checkpoint")
+    h["__metadata__"] = {k: v for k, v in header["__metadata__"].items() if k != "stats"}
+    refused(_write(p, h, data), "header lacks field 'stats'")
+
+
+def test_other_kind_version_preset(good, tmp_path):
+    meta = json.loads(_parts(good)[0]["__metadata__"]["config"])
+    refused(good, "holds a 'ours' model, expected 'jl2p'", expected_kind="jl2p")
+    refused(_with_meta(good, tmp_path / "k.safetensors", kind="jl2p"), "header kind 'jl2p' disagrees with config")
+    refused(_with_meta(good, tmp_path / "v.safetensors", format_version=2, kinetext_version="9.9"),
+            r"format version 2 \(kinetext 9.9\), this kinetext .* reads version 1 only")  # fmt: skip
+    paper = make_config("paper")
+    paper.model.text_dim = 1536
+    refused(_with_meta(good, tmp_path / "p.safetensors", config=paper.to_dict()), "weights do not fit a 'ours' model")
+    # the weights of ours under the header of a JL2P checkpoint
+    jl2p = _save(tmp_path / "jl2p.safetensors", model="jl2p")
+    assert load_checkpoint(jl2p).kind == "jl2p"
+    cfg = json.loads(_parts(jl2p)[0]["__metadata__"]["config"])
+    refused(_with_meta(good, tmp_path / "j.safetensors", kind="jl2p", config=cfg), "weights do not fit a 'jl2p' model")
+    bad = dict(meta, model=dict(meta["model"], h=17))
+    refused(_with_meta(good, tmp_path / "c.safetensors", config=bad), "weights do not fit")
+
+
+@pytest.mark.xfail(strict=True, reason="a config field of the wrong type escapes as TypeError from build_model")
+def test_config_field_of_wrong_type_is_refused(good, tmp_path):
+    meta = json.loads(_parts(good)[0]["__metadata__"]["config"])
+    bad = dict(meta, model=dict(meta["model"], h="many"))
+    refused(_with_meta(good, tmp_path / "c.safetensors", config=bad), "config")
+
+
+def test_other_text_encoder_dim(good, tmp_path):
+    # weights made for 51-d GloVe words under a header that says MiniLM: the first layer's shape gives it away
+    glove = _save(tmp_path / "g.safetensors", text_dim=51, encoder={"spec": "glove", "identity": "g", "dim": 51})
+    header = _parts(good)[0]["__metadata__"]
+    fake = _with_meta(glove, tmp_path / "g2.safetensors", config=json.loads(header["config"]), text_encoder=ENCODER)
+    refused(fake, "weights do not fit")
+
+
+@pytest.mark.xfail(strict=True, reason="load_checkpoint does not compare header text_encoder.dim with config text_dim")
+def test_text_encoder_header_disagreeing_with_config_is_refused(good, tmp_path):
+    p = _with_meta(good, tmp_path / "e.safetensors", text_encoder={"spec": "glove", "identity": "glove", "dim": 51})
+    refused(p, "text encoder")
+
+
+@pytest.mark.xfail(strict=True, reason="load_checkpoint does not check the length of the normalisation statistics")
+def test_stats_of_wrong_length_are_refused(good, tmp_path):
+    refused(_with_meta(good, tmp_path / "s.safetensors", stats={"mean": [0.0] * 3, "std": [1.0] * 3}), "stats")
+
+
+@pytest.mark.xfail(strict=True, reason="no checksum: a flipped byte in the weights loads silently")
+def test_tampered_weights_are_refused(good, tmp_path):
+    header, data = _parts(good)
+    data = bytearray(data)
+    data[100:104] = np.array([np.nan], np.float32).tobytes()
+    refused(_write(tmp_path / "w.safetensors", header, bytes(data)), "weights")
+
+
+def test_extra_or_missing_tensors(good, tmp_path):
+    with safe_open(str(good), "pt") as f:
+        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+        meta = f.metadata()
+    p = tmp_path / "x.safetensors"
+    save_file(dict(tensors, **{"model.evil": torch.zeros(3)}), str(p), metadata=meta)
+    refused(p, "weights do not fit .*Unexpected key")
+    save_file({k: v for k, v in tensors.items() if "decoder" not in k}, str(p), metadata=meta)
+    refused(p, "weights do not fit .*Missing key")
+
+
+# ---- no pickle, ever ---------------------------------------------------------------------------------------
+
+
+class _Payload:
+    """Unpickling this creates the marker file."""
+
+    def __reduce__(self):
+        return (Path.touch, (Path(os.environ["KINETEXT_PICKLE_MARKER"]),))
+
+
+@pytest.fixture
+def marker(tmp_path, monkeypatch) -> Path:
+    m = tmp_path / "pickle-was-executed"
+    monkeypatch.setenv("KINETEXT_PICKLE_MARKER", str(m))
+    return m
+
+
+def test_pickle_files_are_not_executed(tmp_path, marker):
+    p = tmp_path / "evil.safetensors"
+    torch.save({"model.x": _Payload()}, p)  # torch's zip+pickle format under a .safetensors name
+    refused(p, "not a readable safetensors checkpoint")
+    p.write_bytes(pickle.dumps(_Payload()))
+    refused(p, "not a readable safetensors checkpoint")
+    assert not marker.exists()
+
+
+def test_pickle_bytes_inside_a_safetensors_file_stay_data(good, tmp_path, marker):
+    payload = torch.frombuffer(bytearray(pickle.dumps(_Payload())), dtype=torch.uint8)
+    with safe_open(str(good), "pt") as f:
+        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+        meta = dict(f.metadata())
+    meta["length_model"] = json.dumps(pickle.dumps(_Payload()).hex())  # a pickle in the header, as text
+    p = tmp_path / "p.safetensors"
+    save_file(dict(tensors, **{"model.payload": payload}), str(p), metadata=meta)
+    refused(p, "Unexpected key")
+    save_file(tensors, str(p), metadata=meta)
+    ck = load_checkpoint(p)
+    assert isinstance(ck.length_model, str)
+    assert not marker.exists()
+
+
+def test_loading_uses_no_pickle(good, monkeypatch):
+    def forbidden(*a, **k):
+        raise AssertionError("pickle used while loading a checkpoint")
+
+    for mod, name in [(pickle, "load"), (pickle, "loads"), (pickle, "Unpickler"), (torch, "load")]:
+        monkeypatch.setattr(mod, name, forbidden)
+    ck = load_checkpoint(good)
+    assert ck.kind == "ours"
+    source = Path(ckpt_mod.__file__).read_text()
+    assert "torch.load" not in source and "import pickle" not in source
