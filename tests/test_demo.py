@@ -71,10 +71,12 @@ def test_automatic_length_is_capped(backend):
         ("", 2, 0, "type a sentence"),
         ("   \n\t ", 2, 0, "type a sentence"),
         (None, 2, 0, "type a sentence"),
-        ("x" * 301, 2, 0, "301 characters long; at most 300"),
-        ("walk " * 2000, 2, 0, "characters long; at most 300"),
-        ("?!... ,;", 2, 0, "no words"),
-        ("a person\x00 walks", 2, 0, "control characters (U+0000)"),
+        ("x" * 301, 2, 0, "301 characters long, at most 300"),
+        ("walk " * 2000, 2, 0, "characters long, at most 300"),
+        ("?!... ,;", 2, 0, "type a sentence with words"),
+        ("\u200b\x00\u200d", 2, 0, "type a sentence with words"),
+        ("12 34 🚶", 2, 0, "no letters"),
+        ("a \ud800 walk", 2, 0, "lone surrogate"),
         ("a person walks", 7, 0, "between 0 (automatic) and 6 seconds"),
         ("a person walks", -1, 0, "between 0"),
         ("a person walks", float("nan"), 0, "between 0"),
@@ -91,6 +93,7 @@ def test_bad_input_is_refused_with_a_message(backend, sentence, seconds, seed, m
 
 def test_sentence_cleaning():
     assert clean_sentence("  a person\n walks\tforward ", 300) == "a person walks forward"
+    assert clean_sentence("a per\u200bson\x00 walks", 300) == "a person walks"
     assert clean_sentence("une personne marche 🚶", 300) == "une personne marche 🚶"
 
 

@@ -4,9 +4,10 @@ A sentence, a length and a seed go in; an mp4 stick figure, the interactive plot
 and downloads (BVH, npy, json) come out. Gradio draws the page and runs the queue; this module only checks the
 inputs, bounds the work, and keeps every request's files in its own folder under one demo folder.
 
-- Inputs: the sentence is at most `max_chars` characters (newlines and tabs become spaces; other control or
-  format characters are refused), must contain a letter; the length is 0 (predicted from the sentence, capped at
-  `max_seconds`) or up to `max_seconds`; the seed is a whole number in 0..2**31-1.
+- Inputs: the sentence follows `kinetext.text.words.validate_sentence` (invisible control/format characters
+  dropped, whitespace collapsed, at least one letter) with at most `max_chars` characters; the length is 0
+  (predicted from the sentence, capped at `max_seconds`) or up to `max_seconds`; the seed is a whole number in
+  0..2**31-1.
 - Errors in the input or in generation are shown in the page (`gr.Error`); unexpected ones are logged on the
   server and the page says only that generation failed, never a traceback.
 - Concurrency: Gradio's queue runs `concurrency` requests at a time and holds up to `max_queue` waiting; the
@@ -27,7 +28,6 @@ import shutil
 import tempfile
 import threading
 import time
-import unicodedata
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,23 +91,18 @@ class DemoResult:
 
 
 def clean_sentence(text: object, max_chars: int) -> str:
-    """The sentence to generate from, or DemoInputError saying what is wrong with it."""
-    if not isinstance(text, str):
+    """The sentence to generate from (`text.words.validate_sentence`, the rule every entry point shares, with the
+    demo's shorter limit), or DemoInputError saying what is wrong with it."""
+    from kinetext.text.words import EmptySentenceError, SentenceError, validate_sentence
+
+    if text is None or (isinstance(text, str) and not text.strip()):
         raise DemoInputError("type a sentence")
-    if len(text) > 4 * max_chars:  # refuse before scanning a huge request
-        raise DemoInputError(f"the sentence is {len(text)} characters long; at most {max_chars} are allowed")
-    text = text.replace("\r", " ").replace("\n", " ").replace("\t", " ")
-    bad = sorted({f"U+{ord(c):04X}" for c in text if unicodedata.category(c) in ("Cc", "Cf")})
-    if bad:
-        raise DemoInputError(f"the sentence contains control characters ({', '.join(bad[:5])})")
-    text = " ".join(text.split())
-    if not text:
-        raise DemoInputError("type a sentence")
-    if len(text) > max_chars:
-        raise DemoInputError(f"the sentence is {len(text)} characters long; at most {max_chars} are allowed")
-    if not any(c.isalpha() for c in text):
-        raise DemoInputError("the sentence has no words")
-    return text
+    try:
+        return validate_sentence(text, max_chars)
+    except EmptySentenceError as e:
+        raise DemoInputError(f"type a sentence with words ({e})") from None
+    except SentenceError as e:
+        raise DemoInputError(str(e)) from None
 
 
 def clean_seconds(value: object, max_seconds: float) -> float:
