@@ -169,3 +169,21 @@ def test_ghosh2021_code_cee_see_are_rmse():
     zp = np.zeros((2, 2))
     assert protocols.code_cee(zs, zp) == pytest.approx((np.sqrt(0.5) + np.sqrt(2.0)) / 2)
     assert protocols.code_see(zs, zp) == pytest.approx((np.sqrt(1 / 4) + np.sqrt(16 / 4)) / 2)
+
+
+def test_pose_in_the_characters_frame_ignores_the_trajectory():
+    from kinetext.motion.representation import to_features
+
+    rng = np.random.default_rng(4)
+    rest = rng.normal(0, 200, size=(NUM_JOINTS, 3))
+    rest[:, 1] += 1000
+    t = 20
+    gt = np.repeat(rest[None], t, axis=0) + rng.normal(0, 5, size=(t, NUM_JOINTS, 3))
+    drift = gt.copy()
+    drift[..., 0] += np.arange(t)[:, None] * 25.0  # the same poses, sliding sideways 25 mm per frame
+    r = protocols.paper_protocol([gt], [drift], gt_features=[to_features(gt)], gen_features=[to_features(drift)])
+    assert r.ape["Mean w/o trajectory"] > 100  # the global rows see the slide in every joint
+    assert r.ape_local["Mean w/o trajectory"] < 1e-2  # the pose rows do not
+    assert r.ape_local["Trajectory"] == r.ape["Trajectory"] > 100
+    assert r.ave_local["Left Arm"] < 1e-2
+    assert protocols.paper_protocol([gt], [drift]).ape_local == {}  # without features: not computed

@@ -288,7 +288,7 @@ def evaluate_split(
                 pos, feats = generate_items(ckpt, words, sentences, lengths, init, starts, cfg.batch, tick)
             zs, zp = encode_codes(ckpt, words, items, cfg.batch)
             if cfg.protocol == "paper":
-                result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp)
+                result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp, [it.features for it in items], feats)
             else:
                 gt_n = [store.normalise(it.features) for it in items]
                 gen_n = [store.normalise(f) for f in feats]

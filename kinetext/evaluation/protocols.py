@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kinetext.evaluation import metrics
-from kinetext.motion.representation import FEATURE_DIM, ROOT_HEIGHT, TRAJECTORY, joint_channels
+from kinetext.motion.representation import FEATURE_DIM, ROOT_HEIGHT, TRAJECTORY, from_features, joint_channels
 from kinetext.skeleton import NUM_JOINTS, TABLE_ROWS
 
 PROTOCOLS: tuple[str, ...] = ("paper", "ghosh2021-code")
@@ -42,6 +42,9 @@ class PaperMetrics:
     see: float | str = metrics.NOT_AVAILABLE
     per_joint_ape: list[float] = field(default_factory=list)
     per_joint_ave: list[float] = field(default_factory=list)
+    # kinetext's addition (protocol "paper" only): the joint rows on poses in the character's own frame
+    ape_local: dict[str, float] = field(default_factory=dict)
+    ave_local: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
@@ -52,6 +55,8 @@ class PaperMetrics:
             "see": self.see,
             "per_joint_ape": self.per_joint_ape,
             "per_joint_ave": self.per_joint_ave,
+            "ape_local": self.ape_local,
+            "ave_local": self.ave_local,
         }
 
 
@@ -138,24 +143,48 @@ def code_see(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> float:
     return float(np.mean(vals))
 
 
+def local_positions(features: np.ndarray) -> np.ndarray:
+    """(T, 64) raw features -> (T, 21, 3) positions in the character's own frame: root x/z at the origin, facing
+    +z in every frame (the trajectory channels ignored), root height kept."""
+    f = np.array(features, dtype=np.float64)
+    f[:, TRAJECTORY] = 0.0
+    return from_features(f)
+
+
 def paper_protocol(
     gt_positions: Sequence[np.ndarray],
     gen_positions: Sequence[np.ndarray],
     sentence_codes: np.ndarray | None = None,
     pose_codes: np.ndarray | None = None,
+    gt_features: Sequence[np.ndarray] | None = None,
+    gen_features: Sequence[np.ndarray] | None = None,
 ) -> PaperMetrics:
-    """The formulas of Section 4.3 on global positions (mm); CEE/SEE "n/a" without codes."""
+    """The formulas of Section 4.3 on global positions (mm); CEE/SEE "n/a" without codes.
+
+    With the raw features of both, also the pose-only tables (`ape_local`, `ave_local`): the same formulas on
+    `local_positions`, the Trajectory row unchanged (the global root trajectory)."""
     ape_j = metrics.ape_per_joint(gt_positions, gen_positions)
     ave_j = metrics.ave_per_joint(gt_positions, gen_positions)
     codes = metrics.cee_see(sentence_codes, pose_codes)
+    traj_ape = metrics.trajectory_ape(gt_positions, gen_positions)
+    traj_ave = metrics.trajectory_ave(gt_positions, gen_positions)
+    ape_local: dict[str, float] = {}
+    ave_local: dict[str, float] = {}
+    if gt_features is not None and gen_features is not None:
+        gl = [local_positions(f) for f in gt_features]
+        pl = [local_positions(f) for f in gen_features]
+        ape_local = metrics.table_rows(metrics.ape_per_joint(gl, pl), traj_ape)
+        ave_local = metrics.table_rows(metrics.ave_per_joint(gl, pl), traj_ave)
     return PaperMetrics(
         protocol="paper",
-        ape=metrics.table_rows(ape_j, metrics.trajectory_ape(gt_positions, gen_positions)),
-        ave=metrics.table_rows(ave_j, metrics.trajectory_ave(gt_positions, gen_positions)),
+        ape=metrics.table_rows(ape_j, traj_ape),
+        ave=metrics.table_rows(ave_j, traj_ave),
         cee=codes["CEE"],
         see=codes["SEE"],
         per_joint_ape=[float(v) for v in ape_j],
         per_joint_ave=[float(v) for v in ave_j],
+        ape_local=ape_local,
+        ave_local=ave_local,
     )
 
 

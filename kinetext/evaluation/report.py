@@ -141,7 +141,25 @@ def paper_tables(results: Mapping[str, PaperMetrics]) -> list[Table]:
         else [],
         bold_min_rows=True,
     )
-    return [ape, ave, codes]
+    tables = [ape, ave, codes]
+    if all(r.ape_local for r in results.values()):
+        note = (
+            "kinetext's addition: joint rows on the pose in the character's own frame (root x/z at the origin, "
+            "facing +z), so that the trajectory's error is not counted again in every joint; Trajectory and the "
+            "means as above."
+        )
+        for key, title, unit in (("ape_local", "APE", ape_unit), ("ave_local", "AVE", ave_unit)):
+            tables.append(
+                Table(
+                    f"{key}",
+                    f"{title} of the pose in the character's frame ({unit}), protocol {protocol}",
+                    ["", *names],
+                    [[row, *[float(getattr(results[n], key)[row]) for n in names]] for row in rows],
+                    notes=[note],
+                    bold_min_rows=True,
+                )
+            )
+    return tables
 
 
 def estimate_table(
