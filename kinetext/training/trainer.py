@@ -141,6 +141,7 @@ class Trainer:
         self.dist = D.init_distributed(device)
         if self.dist.active and self.device.type == "cuda":
             self.device = torch.device("cuda", self.dist.local_rank)
+            torch.cuda.set_device(self.device)
         cfg = self.config
         self.train_ds = PairDataset(store, "train", word_features, cfg.data, cfg.seed)
         self.val_ds = PairDataset(store, "val", word_features, cfg.data, cfg.seed)
