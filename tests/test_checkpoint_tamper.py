@@ -2,8 +2,7 @@
 kind, format version, preset or text encoder with one clear CheckpointError naming the file, and never unpickles.
 
 The checkpoint is the `cpu` preset's model (2.8 M parameters, 11 MB), saved with `save_checkpoint`.
-Tests marked xfail(strict) are gaps found in kinetext/training/checkpoint.py, left to its owner: they pass (and
-then fail as XPASS, so the mark must go) once load_checkpoint checks what they describe.
+The gaps once marked xfail here (config types, encoder dim, stats length, weight checksum) are closed.
 """
 
 from __future__ import annotations
@@ -139,7 +138,6 @@ def test_other_kind_version_preset(good, tmp_path):
     refused(_with_meta(good, tmp_path / "c.safetensors", config=bad), "weights do not fit")
 
 
-@pytest.mark.xfail(strict=True, reason="a config field of the wrong type escapes as TypeError from build_model")
 def test_config_field_of_wrong_type_is_refused(good, tmp_path):
     meta = json.loads(_parts(good)[0]["__metadata__"]["config"])
     bad = dict(meta, model=dict(meta["model"], h="many"))
@@ -154,18 +152,15 @@ def test_other_text_encoder_dim(good, tmp_path):
     refused(fake, "weights do not fit")
 
 
-@pytest.mark.xfail(strict=True, reason="load_checkpoint does not compare header text_encoder.dim with config text_dim")
 def test_text_encoder_header_disagreeing_with_config_is_refused(good, tmp_path):
     p = _with_meta(good, tmp_path / "e.safetensors", text_encoder={"spec": "glove", "identity": "glove", "dim": 51})
     refused(p, "text encoder")
 
 
-@pytest.mark.xfail(strict=True, reason="load_checkpoint does not check the length of the normalisation statistics")
 def test_stats_of_wrong_length_are_refused(good, tmp_path):
     refused(_with_meta(good, tmp_path / "s.safetensors", stats={"mean": [0.0] * 3, "std": [1.0] * 3}), "stats")
 
 
-@pytest.mark.xfail(strict=True, reason="no checksum: a flipped byte in the weights loads silently")
 def test_tampered_weights_are_refused(good, tmp_path):
     header, data = _parts(good)
     data = bytearray(data)

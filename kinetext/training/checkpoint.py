@@ -10,6 +10,7 @@ optimizer hyper-parameters and scheduler state as JSON; optimizer moments and RN
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
@@ -55,6 +56,16 @@ class Checkpoint:
         return self.config.model.kind
 
 
+def weights_digest(weights: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over the model tensors (name, dtype, shape, bytes; sorted by name): detects flipped bytes."""
+    h = hashlib.sha256()
+    for name in sorted(weights):
+        t = weights[name].detach().to("cpu").contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
 def _atomic_save(tensors: dict[str, torch.Tensor], metadata: dict[str, str], path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -98,6 +109,7 @@ def save_checkpoint(
         },
         "length_model": length_model,
         "fps": fps,
+        "weights_sha256": weights_digest({k[len(MODEL_PREFIX) :]: v for k, v in tensors.items()}),
     }
     if training_state is not None:
         state = dict(training_state)
@@ -169,10 +181,13 @@ def load_checkpoint(
         raise CheckpointError(f"{path}: config in the header is not understood: {e}") from None
     if config.model.kind != kind:
         raise CheckpointError(f"{path}: header kind {kind!r} disagrees with config kind {config.model.kind!r}")
+    _check_header(path, meta, config)
     try:
         model = build_model(config)
     except ValueError as e:
         raise CheckpointError(f"{path}: {e}") from None
+    except (TypeError, RuntimeError) as e:
+        raise CheckpointError(f"{path}: config in the header does not build a {kind!r} model: {e}") from None
     weights = read_tensors(path, MODEL_PREFIX)
     try:
         model.load_state_dict(weights, strict=True)
@@ -181,6 +196,9 @@ def load_checkpoint(
         raise CheckpointError(
             f"{path}: weights do not fit a {kind!r} model of this config: {' '.join(first)}"
         ) from None
+    digest = meta.get("weights_sha256")
+    if digest is not None and weights_digest(weights) != digest:
+        raise CheckpointError(f"{path}: weights do not match the header's checksum (corrupted or tampered)")
     model.to(device).eval()
     return Checkpoint(
         model=model,
@@ -194,6 +212,34 @@ def load_checkpoint(
         fps=meta.get("fps"),
         metadata=meta,
     )
+
+
+def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
+    """Header fields that must agree with each other before any weights are read."""
+    dim = config.model.feature_dim
+    stats = meta["stats"]
+    if not isinstance(stats, dict) or any(
+        not isinstance(stats.get(k), list) or len(stats[k]) != dim for k in ("mean", "std")
+    ):
+        raise CheckpointError(f"{path}: stats in the header must hold {dim} means and {dim} stds")
+    try:
+        std = np.asarray(stats["std"], dtype=np.float64)
+        np.asarray(stats["mean"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise CheckpointError(f"{path}: stats in the header are not numbers") from None
+    if not (np.isfinite(std).all() and (std > 0).all()):
+        raise CheckpointError(f"{path}: stats in the header have a non-finite or non-positive std")
+    enc = meta["text_encoder"]
+    if not isinstance(enc, dict) or not {"spec", "identity", "dim"} <= set(enc):
+        raise CheckpointError(f"{path}: text encoder in the header needs spec, identity and dim")
+    if enc["dim"] != config.model.text_dim:
+        raise CheckpointError(
+            f"{path}: text encoder dim {enc['dim']!r} in the header disagrees with the model's K"
+            f" = {config.model.text_dim}"
+        )
+    pose = meta["initial_pose"]
+    if not isinstance(pose, dict) or not isinstance(pose.get("values"), list) or len(pose["values"]) != dim:
+        raise CheckpointError(f"{path}: initial pose in the header must hold {dim} values")
 
 
 def load_training_state(path: str | os.PathLike, model: MotionTextModel, optimizer: torch.optim.Optimizer) -> dict:
