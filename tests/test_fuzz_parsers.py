@@ -166,38 +166,52 @@ CHANNELS = ["Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yr
 
 @st.composite
 def bvh_structure(draw) -> str:
-    """A random hierarchy (declared channel counts that may disagree with the names given), declared and actual
-    frame counts that may disagree, rows of random length and random values."""
+    """A random hierarchy with random faults, each present with probability 1/6 per joint or row: declared counts
+    that disagree with the names given, unknown or repeated channel names, non-numeric or non-finite offsets,
+    declared frame counts that disagree with the rows (or are absurd), bad frame times, rows of the wrong length,
+    special values in the rows; some files have no fault and read."""
+
+    def fault() -> bool:
+        return draw(st.integers(0, 5)) == 3  # not an end of the range: hypothesis favours those
+
     n = draw(st.integers(1, 6))
     parents = [-1] + [draw(st.integers(0, i - 1)) for i in range(1, n)]
     joints = []
     for i in range(n):
-        names = draw(st.lists(st.sampled_from(CHANNELS + ["Wrotation"]), max_size=7, unique=draw(st.booleans())))
-        joints.append((i, parents[i], names, draw(st.integers(-1, 8)) if draw(st.booleans()) else len(names)))
+        names = draw(st.lists(st.sampled_from(CHANNELS), max_size=6, unique=True))
+        if fault():
+            names = draw(st.lists(st.sampled_from(CHANNELS + ["Wrotation", "X"]), max_size=7))
+        declared = draw(st.integers(-1, 8)) if fault() else len(names)
+        joints.append((i, parents[i], names, declared))
     out = ["HIERARCHY"]
 
-    def emit(i: int, depth: int) -> None:
+    def emit(i: int) -> None:
         _, parent, names, declared = joints[i]
         out.append(("ROOT" if parent < 0 else "JOINT") + f" j{i}")
         out.append("{")
-        out.append("OFFSET " + " ".join(draw(VALUE) if draw(st.integers(0, 9)) == 0 else "1.0" for _ in range(3)))
+        offset = [draw(VALUE), "1.0", "0"] if fault() else ["0", "1.0", "0"]
+        out.append("OFFSET " + " ".join(offset))
         out.append(f"CHANNELS {declared} " + " ".join(names))
         for k in range(n):
             if joints[k][1] == i:
-                emit(k, depth + 1)
+                emit(k)
         if draw(st.booleans()):
             out.extend(["End Site", "{", "OFFSET 0 1 0", "}"])
-        out.append("}")
+        if not fault():
+            out.append("}")
 
-    emit(0, 0)
+    emit(0)
     n_ch = sum(len(j[2]) for j in joints)
-    rows = draw(st.integers(0, 4))
-    declared = draw(st.one_of(st.just(rows), st.integers(-2, 6), st.sampled_from([10**12, MAX_FRAMES + 1])))
-    frame_time = draw(st.one_of(st.just("0.0333333"), VALUE))
+    rows = draw(st.integers(0, 4)) if fault() else draw(st.integers(1, 4))
+    declared = draw(st.one_of(st.integers(-2, 6), st.sampled_from([10**12, MAX_FRAMES + 1]))) if fault() else rows
+    frame_time = draw(VALUE) if fault() else "0.0333333"
     out += ["MOTION", f"Frames: {declared}", f"Frame Time: {frame_time}"]
     for _ in range(rows):
-        width = max(0, n_ch + draw(st.sampled_from([0, 0, 0, -1, 1])))
-        out.append(" ".join(draw(VALUE) if draw(st.integers(0, 5)) == 0 else "0.5" for _ in range(width)))
+        width = max(0, n_ch + draw(st.sampled_from([-1, 1]))) if fault() else n_ch
+        values = [f"{v:.3f}" for v in draw(st.lists(st.floats(-360, 360), min_size=width, max_size=width))]
+        if values and fault():
+            values[draw(st.integers(0, len(values) - 1))] = draw(VALUE)
+        out.append(" ".join(values))
     return "\n".join(out) + "\n"
 
 
@@ -317,6 +331,8 @@ def mmm_base(tmp_path_factory):
     model = MMMModel.load(write_mmm_model(d / "mmm.xml"))
     t = np.arange(3)[:, None]
     p = write_mmm_motion(d / "base_mmm.xml", np.hstack([t, t, 1000 + t]), dofs={"LK_dof": np.ones(3) * 0.1})
+    # for the random model graphs, whose nodes are the 21 joint nodes themselves
+    write_mmm_motion(d / "graph_mmm.xml", np.hstack([t, t, 1000 + t]), dofs={"LKsegment_joint": np.ones(3) * 0.1})
     return d, p.read_bytes(), model, (d / "mmm.xml").read_bytes()
 
 
@@ -357,8 +373,8 @@ def model_graph(draw) -> str:
         from kinetext.skeleton import PARENTS
 
         children = {n: [names[k] for k in range(21) if PARENTS[k] == i] for i, n in enumerate(names)}
-        for _ in range(draw(st.integers(0, 2))):
-            children[draw(st.sampled_from(names))].append(draw(st.sampled_from(names)))
+        for _ in range(draw(st.integers(0, 2))):  # often back to the root or pelvis: a cycle
+            children[draw(st.sampled_from(names))].append(draw(st.sampled_from(names[:2] * 5 + names)))
     root = draw(st.sampled_from(["root_joint", "root_joint", "BP" + "Segment_joint", "nonexistent"]))
     nodes = "".join(
         f"<RobotNode name='{n}'><Transform><Matrix4x4><row1 c1='1' c2='0' c3='0' c4='0'/>"
@@ -379,7 +395,7 @@ def test_mmm_model_graphs(mmm_base, xml):
     p.write_text(xml)
     model = attempt("mmm model graph", MMMModel.load, p)
     if model is not None:
-        motion = d / "base_mmm.xml"
+        motion = d / "graph_mmm.xml"
         m = attempt("mmm model graph", read_mmm, motion, model, name_in_message=motion.name)
         if m is not None:
             check_motion(m)
@@ -388,8 +404,14 @@ def test_mmm_model_graphs(mmm_base, xml):
 def test_mmm_cycle_and_unreachable_are_named(mmm_base, tmp_path):
     model_xml = mmm_base[3].decode()
     p = tmp_path / "cyc.xml"
-    p.write_text(model_xml.replace("<RobotNode name='LF_dof'>", "<RobotNode name='LF_dof'><Child name='BP_dof'/>"))
+    # a cycle (the left wrist back to the pelvis): before the check, read_mmm looped for ever, growing memory
+    p.write_text(model_xml.replace("<RobotNode name='LW_dof'>", "<RobotNode name='LW_dof'><Child name='BP_dof'/>"))
+    assert attempt("mmm model graph", MMMModel.load, p) is None
     with pytest.raises(MotionFormatError, match=r"cyc.xml: RobotNode 'BP_dof' is reached twice .* cycle"):
+        MMMModel.load(p)
+    # a second parent (before: a KeyError from forward kinematics)
+    p.write_text(model_xml.replace("<RobotNode name='LF_dof'>", "<RobotNode name='LF_dof'><Child name='BP_dof'/>"))
+    with pytest.raises(MotionFormatError, match=r"cyc.xml: RobotNode 'BP_dof' is reached twice .* two parents"):
         MMMModel.load(p)
     p.write_text(model_xml.replace("<Child name='BPSegment_joint'/>", ""))
     with pytest.raises(MotionFormatError, match=r"cyc.xml: nodes \['BPSegment_joint'.* are not below RootNode"):
