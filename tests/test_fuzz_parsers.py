@@ -48,17 +48,31 @@ TIME_LIMIT_S = 10.0
 MEMORY_LIMIT = 64 * 2**20  # peak traced allocation per call, beyond 100x the file size
 TRIED: Counter = Counter()
 OUTCOMES: Counter = Counter()
+WORST: dict[str, list[float]] = {}  # kind -> [slowest call (s), largest peak allocation (MiB)]
 
 
 @pytest.fixture(scope="module", autouse=True)
 def report_counts():
     yield
     total = sum(TRIED.values())
-    lines = [f"  {k}: {v} inputs ({OUTCOMES[k, 'ok']} read, {OUTCOMES[k, 'error']} refused)" for k, v in TRIED.items()]
+    lines = [
+        f"  {k}: {v} inputs ({OUTCOMES[k, 'ok']} read, {OUTCOMES[k, 'error']} refused; "
+        f"slowest {WORST[k][0] * 1000:.0f} ms, peak {WORST[k][1]:.1f} MiB)"
+        for k, v in TRIED.items()
+    ]
     print(f"\nfuzz inputs tried: {total}\n" + "\n".join(lines))
     out = os.environ.get("KINETEXT_FUZZ_REPORT")
     if out:
-        rows = {k: {"tried": v, "read": OUTCOMES[k, "ok"], "refused": OUTCOMES[k, "error"]} for k, v in TRIED.items()}
+        rows = {
+            k: {
+                "tried": v,
+                "read": OUTCOMES[k, "ok"],
+                "refused": OUTCOMES[k, "error"],
+                "slowest_s": WORST[k][0],
+                "peak_mib": WORST[k][1],
+            }  # fmt: skip
+            for k, v in TRIED.items()
+        }
         Path(out).write_text(json.dumps(rows, indent=1))
 
 
@@ -83,6 +97,8 @@ def attempt(kind: str, fn, path: Path, *args, name_in_message: str | None = None
     assert elapsed < TIME_LIMIT_S, f"{kind}: {elapsed:.1f} s"
     assert peak < MEMORY_LIMIT + 100 * size, f"{kind}: {peak / 2**20:.0f} MiB for a {size}-byte file"
     OUTCOMES[kind, "ok" if result is not None else "error"] += 1
+    w = WORST.setdefault(kind, [0.0, 0.0])
+    w[0], w[1] = max(w[0], elapsed), max(w[1], peak / 2**20)
     return result
 
 
