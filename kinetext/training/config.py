@@ -135,7 +135,7 @@ def preset(name: str) -> TrainConfig:
         cfg = TrainConfig(preset="cpu")
         cfg.model = ModelConfig(h1=16, h2=64, h=128, disc_hidden=32, disc_mlp=(64, 32))
         cfg.data = DataConfig(max_frames=128, sentences="one")
-        cfg.optim = OptimConfig(epochs=100, lr_decay=0.97)
+        cfg.optim = OptimConfig(epochs=100, lr_decay=0.98)
         cfg.patience = 10
         return cfg.validate()
     raise ValueError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
