@@ -75,7 +75,7 @@ def choose_initial_pose(first_frames: np.ndarray, method: str) -> np.ndarray:
     raise ValueError(f"unknown initial pose method {method!r}")
 
 
-LENGTH_FIT_MAX_PAIRS = 4000  # SVD cost; LOO log-RMSE on Bandai: 0.316 (1,000), 0.304 (2,000), 0.282 (4,000), 0.277 (6,672)
+LENGTH_FIT_MAX_PAIRS = 4000  # SVD cost vs LOO log-RMSE on Bandai: 0.316 (1,000), 0.282 (4,000), 0.277 (6,672)
 
 
 def fit_length(train: PairDataset, fps: float | None, seed: int = 0) -> dict | None:
