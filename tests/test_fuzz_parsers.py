@@ -666,7 +666,8 @@ def test_h3d_splits(tmp_path_factory, files):
 def test_h3d_named_places(h3d_root, tmp_path):
     t = tmp_path / "t.txt"
     for text, match in [
-        ("a man walks#x#inf#1\n", r"t.txt: line 1: start/end must be finite"),
+        ("a man walks#x#inf#1\n", r"t.txt: line 1: start/end must be finite seconds \(at most 80000\), got inf"),
+        ("a man walks#x#0#1e308\n", r"t.txt: line 1: start/end must be finite seconds"),  # found by hypothesis
         ("ok#x#0#0\na man walks#x#2#1\n", r"t.txt: line 2: expected 0 <= start < end"),
         ("a man walks#x#-1#1\n", r"line 1: expected 0 <= start < end"),
         ("a man walks#x#a#1\n", r"line 1: start/end must be numbers, got 'a', '1'"),

@@ -23,6 +23,7 @@ H3D_FPS = 12.5
 SPLIT_FILES = {"train": "train.txt", "val": "val.txt", "test": "test.txt"}
 MAX_FRAMES = 1_000_000  # 22 hours at 12.5 fps; HumanML3D motions are under 10 s
 MAX_TEXT_BYTES = 16 * 2**20
+MAX_SECONDS = MAX_FRAMES / H3D_FPS  # start/end beyond this are no time in a motion (and would overflow to frames)
 _ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")  # a motion id names files inside the folder: no separators, no ".."
 
 
@@ -86,8 +87,9 @@ def read_texts(path: str | Path) -> list[H3DText]:
             raise MotionFormatError(
                 f"{p}: line {k}: start/end must be numbers, got {_short(start_s)}, {_short(end_s)}"
             ) from None
-        if math.isinf(start) or math.isinf(end):
-            raise MotionFormatError(f"{p}: line {k}: start/end must be finite, got {start}, {end}")
+        if math.isinf(start) or math.isinf(end) or max(abs(start), abs(end)) > MAX_SECONDS:
+            raise MotionFormatError(f"{p}: line {k}: start/end must be finite seconds (at most {MAX_SECONDS:g}), "
+                                    f"got {start}, {end}")  # fmt: skip
         nan = math.isnan(start) or math.isnan(end)
         if not nan and not (start == 0 and end == 0) and not 0 <= start < end:
             raise MotionFormatError(f"{p}: line {k}: expected 0 <= start < end (seconds), got {start}, {end}")
