@@ -79,13 +79,26 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
     return p
 
 
+def _seed(seed: int, device: torch.device) -> None:
+    """`torch.manual_seed(seed)`; on CPU only the CPU generator (the CUDA half records a stack trace, ~2 ms)."""
+    if device.type == "cpu":
+        torch.default_generator.manual_seed(seed)
+    else:
+        torch.manual_seed(seed)
+
+
+_ENCODERS: dict[str, object] = {}  # spec -> encoder: every Generator of a process shares one loaded text model
+
+
 def _encoder_fn(text_encoder: dict) -> WordFn:
     from kinetext.text.encoders import make_encoder
 
     spec = text_encoder.get("spec")
     if not spec:
         raise ValueError("checkpoint: header field 'text_encoder' has no 'spec'")
-    enc = make_encoder(spec)
+    enc = _ENCODERS.get(spec)
+    if enc is None:
+        enc = _ENCODERS.setdefault(spec, make_encoder(spec))
     want = text_encoder.get("identity")
     if want and enc.identity != want:  # e.g. a newer encoder code version: usable, but say so
         warnings.warn(
@@ -127,8 +140,22 @@ class Generator:
         self._parts = part_channels()
 
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None, device: str = "cpu", words: WordFn | None = None):
+    def load(
+        cls,
+        path: str | os.PathLike | None = None,
+        device: str = "cpu",
+        words: WordFn | None = None,
+        threads: int | None = None,
+    ):
+        """`threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
+        its matrix products are tiny, and a second thread only waits, 10x slower on a busy machine; see
+        docs/benchmarks.md)."""
         from kinetext.training.checkpoint import load_checkpoint
+
+        if threads is not None:
+            if threads < 1:
+                raise ValueError(f"threads must be at least 1, got {threads}")
+            torch.set_num_threads(threads)
 
         p = resolve_checkpoint(path)
         ck = load_checkpoint(p, device=device)
@@ -292,7 +319,7 @@ class Generator:
                 for b in range(0, len(step), batch_size):
                     batch = step[b : b + batch_size]
                     init = torch.stack([last.get(j.key[0], default) for j in batch])
-                    torch.manual_seed(seed)
+                    _seed(seed, self.device)
                     out = self._run(batch, init)
                     for row, j in enumerate(batch):
                         seg = out[row, : j.frames]

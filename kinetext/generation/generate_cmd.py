@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once (no clause splitting)")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: fastest for generation)")
     p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders")
     p.add_argument("--quiet", action="store_true", help="no progress bar")  # fmt: skip
 
@@ -77,7 +78,7 @@ def _run(args: argparse.Namespace) -> int:
     stick = StickConfig(dpi=args.dpi)
     if args.from_file is None:
         outputs = [check_output_path(o) for o in args.output]  # refuse unknown formats before loading anything
-        gen = Generator.load(args.checkpoint, device=args.device)
+        gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
         result = gen.generate(
             args.text, seconds=args.seconds, frames=args.frames, seed=args.seed, split=not args.no_split
         )
@@ -95,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
     for f in formats:
         check_output_path(out_dir / f"x.{f}")
     sentences = read_sentences(args.from_file)
-    gen = Generator.load(args.checkpoint, device=args.device)
+    gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
     results = gen.generate_batch(
         sentences,
         seconds=args.seconds,

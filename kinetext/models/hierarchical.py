@@ -75,9 +75,39 @@ class SentenceEncoder(nn.Module):
         self.lstm = nn.LSTM(text_dim, sum(code_dims), num_layers=layers, batch_first=True)
 
     def forward(self, words: Tensor, lengths: Tensor) -> Codes:
-        """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state."""
-        out, _ = self.lstm(words)
+        """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state.
+
+        Without autograd the LSTM runs as `lstm_packed` (oneDNN's LSTM kernel costs ~6 ms per call at one
+        sentence of a few words, mostly fixed overhead; the plain recurrence costs well under 1 ms)."""
+        if torch.is_grad_enabled() or self.lstm.bidirectional or self.lstm.proj_size or not self.lstm.bias:
+            out, _ = self.lstm(words)
+        else:
+            out = self.lstm_packed(words)
         return tuple(torch.split(last_valid(out, lengths), list(self.code_dims), dim=-1))
+
+    @torch.no_grad()
+    def lstm_packed(self, words: Tensor) -> Tensor:
+        """`self.lstm(words)[0]` (batch-first, unidirectional, with biases): each layer's input projection for all
+        words in one product, then the recurrence step by step. Equal up to float32 rounding."""
+        x = words
+        b, n_words = x.shape[0], x.shape[1]
+        hs = self.lstm.hidden_size
+        for layer in range(self.lstm.num_layers):
+            w_ih = getattr(self.lstm, f"weight_ih_l{layer}")
+            w_hh = getattr(self.lstm, f"weight_hh_l{layer}").t()
+            bias = getattr(self.lstm, f"bias_ih_l{layer}") + getattr(self.lstm, f"bias_hh_l{layer}")
+            proj = torch.addmm(bias, x.reshape(b * n_words, -1), w_ih.t()).view(b, n_words, 4 * hs)
+            h = x.new_zeros(b, hs)
+            c = x.new_zeros(b, hs)
+            out = x.new_empty(b, n_words, hs)
+            for t in range(n_words):
+                gates = torch.addmm(proj[:, t], h, w_hh)
+                i, f, g, o = gates.chunk(4, -1)
+                c = torch.addcmul(torch.sigmoid(f) * c, torch.sigmoid(i), torch.tanh(g))
+                h = torch.sigmoid(o) * torch.tanh(c)
+                out[:, t] = h
+            x = out
+        return x
 
 
 class HierarchicalPoseDecoder(nn.Module):
@@ -125,7 +155,16 @@ class HierarchicalPoseDecoder(nn.Module):
 
     def forward(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         """Codes, (B, 64) initial pose -> (B, n_frames, 64): frame t is the unit's output from frame t - 1
-        (frame 0 from the initial pose); generated poses are fed back (no teacher forcing)."""
+        (frame 0 from the initial pose); generated poses are fed back (no teacher forcing).
+
+        Without autograd (generation, validation) this runs `forward_packed`, the same maths in batched
+        products; with autograd, `forward_loop` (the per-module reference, which training differentiates)."""
+        if torch.is_grad_enabled() or torch.jit.is_scripting():
+            return self.forward_loop(codes, initial_pose, n_frames)
+        return self.forward_packed(codes, initial_pose, n_frames)
+
+    def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        """The straightforward decoder: `unit` (module by module) once per frame."""
         hidden = list(codes)
         pose = initial_pose
         out = []
@@ -133,6 +172,88 @@ class HierarchicalPoseDecoder(nn.Module):
             pose, hidden = self.unit(pose, hidden)
             out.append(pose)
         return torch.stack(out, 1)
+
+    # ---- inference fast path: the same unit as batched products (docs/benchmarks.md) ------------------------
+    def _packed(self, dtype: torch.dtype, device: torch.device) -> dict[str, Tensor]:
+        """The unit's weights stacked per stream / per limb (zero-padded to a common width) for baddbmm.
+
+        Built on every call from the live parameters (a few small copies), so it can never be stale."""
+        s_n, limbs = len(self.streams), self.limbs
+        c = self.cells[0].hidden_size
+        ins = [getattr(self, f"in_{i}") for i in range(s_n)]
+        i_max = max(len(ix) for ix in ins)
+        w_ih = torch.zeros(s_n, i_max, 3 * c, dtype=dtype, device=device)
+        pose_idx = torch.zeros(s_n, i_max, dtype=torch.long, device=device)  # padding reads channel 0 x weight 0
+        for i, (cell, ix) in enumerate(zip(self.cells, ins, strict=True)):
+            w_ih[i, : len(ix)] = cell.weight_ih.t()
+            pose_idx[i, : len(ix)] = ix
+        w_hh = torch.stack([cell.weight_hh.t() for cell in self.cells])
+        b_ih = torch.stack([cell.bias_ih for cell in self.cells]).unsqueeze(1)
+        b_hh = torch.stack([cell.bias_hh for cell in self.cells]).unsqueeze(1)
+        stream_of = torch.tensor([i for i, s in enumerate(self.streams) for _ in s], device=device)
+        first = [self.branch[limb][0] for limb in limbs]
+        second = [self.branch[limb][2] for limb in limbs]
+        p_sizes = [len(self.parts[limb]) for limb in limbs]
+        p_max = max(p_sizes)
+        w3 = torch.zeros(len(limbs), self.h1, p_max, dtype=dtype, device=device)
+        b3 = torch.zeros(len(limbs), 1, p_max, dtype=dtype, device=device)
+        for j, limb in enumerate(limbs):
+            w3[j, :, : p_sizes[j]] = self.limb_out[limb].weight.t()
+            b3[j, 0, : p_sizes[j]] = self.limb_out[limb].bias
+        # delta = [trunk_out | limb outputs padded to p_max each] -> pose channel order
+        n_trunk = len(self.parts[TRUNK])
+        cols = list(range(n_trunk)) + [n_trunk + j * p_max + k for j, n in enumerate(p_sizes) for k in range(n)]
+        gather = torch.tensor(cols, device=device)[self.inverse]
+        return {
+            "pose_idx": pose_idx.reshape(-1),
+            "w_ih": w_ih,
+            "w_hh": w_hh.to(dtype),
+            "b_ih": b_ih.to(dtype),
+            "b_hh": b_hh.to(dtype),
+            "stream_of": stream_of,
+            "w1": torch.stack([m.weight.t() for m in first]).to(dtype),
+            "b1": torch.stack([m.bias for m in first]).unsqueeze(1).to(dtype),
+            "w2": torch.stack([m.weight.t() for m in second]).to(dtype),
+            "b2": torch.stack([m.bias for m in second]).unsqueeze(1).to(dtype),
+            "w3": w3,
+            "b3": b3,
+            "wt": self.trunk_out.weight.t().to(dtype),
+            "bt": self.trunk_out.bias.to(dtype),
+            "gather": gather,
+        }
+
+    @torch.no_grad()
+    def forward_packed(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        """`forward_loop` without autograd, each frame as ~25 tensor operations instead of ~80 module calls:
+        both GRU cells as one batched GRU step (inputs zero-padded), each linear layer of the four limb branches
+        as one `baddbmm` over limbs, and one gather into the pose channel order. Equal to `forward_loop` up
+        to float32 rounding (tests/test_fast_paths.py)."""
+        pose = initial_pose
+        b = pose.shape[0]
+        k = self._packed(pose.dtype, pose.device)
+        s_n, n_limbs, h1, slope = len(self.streams), len(self.limbs), self.h1, self.act.negative_slope
+        i_max = k["w_ih"].shape[1]
+        hidden = torch.stack(list(codes)).to(pose.dtype)  # (S, B, C)
+        c = hidden.shape[-1]
+        out = pose.new_empty(b, n_frames, pose.shape[-1])
+        leaky = torch.nn.functional.leaky_relu
+        for t in range(n_frames):
+            x = pose.index_select(-1, k["pose_idx"]).view(b, s_n, i_max).transpose(0, 1)
+            gi = torch.baddbmm(k["b_ih"], x, k["w_ih"])
+            gh = torch.baddbmm(k["b_hh"], hidden, k["w_hh"])
+            r = torch.sigmoid(gi[..., :c] + gh[..., :c])
+            z = torch.sigmoid(gi[..., c : 2 * c] + gh[..., c : 2 * c])
+            n = torch.tanh(torch.addcmul(gi[..., 2 * c :], r, gh[..., 2 * c :]))
+            hidden = torch.lerp(n, hidden, z)  # (1 - z) * n + z * h
+            hl = hidden if s_n == n_limbs else hidden.index_select(0, k["stream_of"])
+            a = leaky(torch.baddbmm(k["b1"], hl, k["w1"]), slope, inplace=True)
+            a = leaky(torch.baddbmm(k["b2"], a, k["w2"]), slope, inplace=True)  # (L, B, 2 h1): limb | trunk
+            limb = torch.baddbmm(k["b3"], a[..., :h1], k["w3"])  # (L, B, p_max)
+            trunk = torch.addmm(k["bt"], a[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1), k["wt"])
+            delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, k["gather"])
+            pose = pose + delta
+            out[:, t] = pose
+        return out
 
 
 class HierarchicalTwoStream(MotionTextModel):

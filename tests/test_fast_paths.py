@@ -1,0 +1,107 @@
+"""The inference fast paths (packed decoder, plain LSTM recurrence) equal the straightforward modules up to
+float32 rounding, and are the ones used when autograd is off."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import torch
+from model_fixtures import tiny_config
+
+from kinetext.models.registry import build_model
+from kinetext.training.config import make_config
+
+K = 24
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def randomised(preset: str | None, ablation: str | None = None):
+    """A model whose every parameter is random (no zero biases, no 0.1-scaled outputs): nothing cancels by luck."""
+    cfg = tiny_config(ablation) if preset is None else make_config(preset, ablation)
+    cfg.model.text_dim = K
+    torch.manual_seed(0)
+    model = build_model(cfg).eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.copy_(torch.randn_like(p) * (0.5 / max(1, p.shape[-1]) ** 0.5))
+    return model
+
+
+@pytest.mark.parametrize(("preset", "ablation"), [(None, None), (None, "wo-2st"), ("cpu", None)])
+@pytest.mark.parametrize("batch", [1, 5])
+def test_packed_decoder_equals_loop(preset, ablation, batch):
+    model = randomised(preset, ablation)
+    dec = model.decoder
+    g = torch.Generator().manual_seed(1)
+    codes = tuple(torch.randn(batch, d, generator=g) for d in model.code_dims)
+    p0 = torch.randn(batch, 64, generator=g)
+    with torch.no_grad():
+        ref = dec.forward_loop(codes, p0, 40)
+        fast = dec.forward_packed(codes, p0, 40)
+        via_forward = dec(codes, p0, 40)
+    assert fast.shape == ref.shape == (batch, 40, 64)
+    assert ref.abs().max() > 1.0  # the motion moves: the comparison is not between two near-zero arrays
+    torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
+    assert torch.equal(via_forward, fast)  # without autograd, forward is the packed path
+
+
+def test_decoder_with_autograd_is_the_differentiable_loop():
+    model = randomised(None)
+    codes = tuple(torch.randn(2, d, requires_grad=True) for d in model.code_dims)
+    out = model.decoder(codes, torch.randn(2, 64), 6)
+    assert out.requires_grad
+    out.sum().backward()
+    assert all(c.grad is not None and c.grad.abs().sum() > 0 for c in codes)
+
+
+@pytest.mark.parametrize("preset", [None, "cpu"])
+def test_plain_lstm_equals_nn_lstm(preset):
+    model = randomised(preset)
+    enc = model.sentence_encoder
+    g = torch.Generator().manual_seed(2)
+    words = torch.randn(4, 7, K, generator=g)
+    lengths = torch.tensor([7, 3, 1, 5])
+    with torch.no_grad():
+        ref, _ = enc.lstm(words)
+        fast = enc.lstm_packed(words)
+        codes = enc(words, lengths)
+    torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-6)
+    for c, r in zip(codes, torch.split(ref[torch.arange(4), lengths - 1], list(enc.code_dims), -1), strict=True):
+        torch.testing.assert_close(c, r, rtol=1e-4, atol=1e-6)
+
+
+def test_generate_fast_equals_reference_end_to_end():
+    model = randomised(None)
+    g = torch.Generator().manual_seed(3)
+    words = torch.randn(3, 6, K, generator=g)
+    lengths = torch.tensor([6, 4, 2])
+    fast = model.generate(words, lengths, 30)
+    with torch.no_grad():
+        out, _ = model.sentence_encoder.lstm(words)
+        codes = torch.split(out[torch.arange(3), lengths - 1], list(model.code_dims), -1)
+        ref = model.decoder.forward_loop(tuple(codes), model.default_initial_pose.expand(3, -1), 30)
+    torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_generate_in_training_mode_restores_it():
+    model = randomised(None).train()
+    model.generate(torch.randn(1, 3, K), torch.tensor([3]), 4)
+    assert model.training and model.decoder.training
+
+
+def test_generate_cli_module_imports_no_plotting_or_web_libraries():
+    code = (
+        "import sys, kinetext.cli, kinetext.generation.generate_cmd, kinetext.generation.generate;"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'matplotlib', 'plotly', 'gradio', 'transformers'}))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]"
