@@ -49,6 +49,13 @@ def peak_rss_mib(children: bool = False) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
+def cpu_seconds(children: bool = False) -> float:
+    """User + system CPU seconds of this process (or of its waited-for children): on a shared machine this is
+    what the work costs, whatever the wall clock says."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def cpu_model() -> str:
     try:
         with open("/proc/cpuinfo") as fh:
