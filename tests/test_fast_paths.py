@@ -105,3 +105,18 @@ def test_generate_cli_module_imports_no_plotting_or_web_libraries():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[]"
+
+
+def test_generators_share_one_text_encoder_per_spec():
+    from kinetext.generation.generate import _encoder_fn
+
+    a = _encoder_fn({"spec": "glove"})
+    b = _encoder_fn({"spec": "glove"})
+    assert a.__self__ is b.__self__
+
+
+def test_generator_threads_must_be_positive(tmp_path):
+    from kinetext.generation.generate import Generator
+
+    with pytest.raises(ValueError, match="threads must be at least 1"):
+        Generator.load(tmp_path / "missing.safetensors", threads=0)
