@@ -241,8 +241,7 @@ class HierarchicalPoseDecoder(nn.Module):
             x = pose.index_select(-1, k["pose_idx"]).view(b, s_n, i_max).transpose(0, 1)
             gi = torch.baddbmm(k["b_ih"], x, k["w_ih"])
             gh = torch.baddbmm(k["b_hh"], hidden, k["w_hh"])
-            r = torch.sigmoid(gi[..., :c] + gh[..., :c])
-            z = torch.sigmoid(gi[..., c : 2 * c] + gh[..., c : 2 * c])
+            r, z = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c]).chunk(2, -1)
             n = torch.tanh(torch.addcmul(gi[..., 2 * c :], r, gh[..., 2 * c :]))
             hidden = torch.lerp(n, hidden, z)  # (1 - z) * n + z * h
             hl = hidden if s_n == n_limbs else hidden.index_select(0, k["stream_of"])
