@@ -74,12 +74,15 @@ def time_steps(step, steps: int) -> dict:
     return summarise(times) | {"load_1m": load_now()}
 
 
-def _ddp_worker(rank: int, world: int, port: int, preset: str, k: int, batch: int, frames: int, steps: int, q):
+def _ddp_worker(
+    rank: int, world: int, port: int, preset: str, k: int, batch: int, frames: int, steps: int, flush: bool, q
+):
     import torch
     import torch.distributed as dist
     from torch.nn.parallel import DistributedDataParallel
 
     torch.set_num_threads(1)
+    torch.set_flush_denormal(flush)
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     dist.init_process_group("gloo", rank=rank, world_size=world)
     try:
@@ -94,7 +97,7 @@ def _ddp_worker(rank: int, world: int, port: int, preset: str, k: int, batch: in
         dist.destroy_process_group()
 
 
-def distributed(preset: str, k: int, batch: int, frames: int, steps: int, world: int = 2) -> dict:
+def distributed(preset: str, k: int, batch: int, frames: int, steps: int, flush: bool, world: int = 2) -> dict:
     import socket
 
     import torch.multiprocessing as mp
@@ -105,7 +108,7 @@ def distributed(preset: str, k: int, batch: int, frames: int, steps: int, world:
     ctx = mp.get_context("spawn")
     q = ctx.SimpleQueue()
     mp.start_processes(
-        _ddp_worker, args=(world, port, preset, k, batch, frames, steps, q), nprocs=world, start_method="spawn"
+        _ddp_worker, args=(world, port, preset, k, batch, frames, steps, flush, q), nprocs=world, start_method="spawn"
     )
     return q.get()
 
@@ -120,14 +123,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gen-lengths", default="25,50,125,250,500")
     p.add_argument("--text-dim", type=int, default=1536, help="K (1,536 = the default minilm encoder)")
     p.add_argument("--skip", default="", help="comma list of parts to skip: length,batch,generate,distributed")
+    p.add_argument(
+        "--flush-denormal", action="store_true", help="torch.set_flush_denormal(True): subnormal floats become 0"
+    )
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     set_threads(args.threads)
     import torch
 
+    flush = bool(args.flush_denormal and torch.set_flush_denormal(True))
+
     skip = set(filter(None, args.skip.split(",")))
     k = args.text_dim
-    res: dict = {"benchmark": "scaling", "preset": args.preset, "text_dim": k, "words": WORDS}
+    res: dict = {"benchmark": "scaling", "preset": args.preset, "text_dim": k, "words": WORDS, "flush_denormal": flush}
     model, cfg = build(args.preset, k)
     if "length" not in skip:
         rows = []
@@ -152,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         res["generate_vs_length"] = rows
     if "distributed" not in skip:
         one = time_steps(train_step_fn(*build(args.preset, k), 32, 32, k), args.steps)
-        two = distributed(args.preset, k, 32, 32, args.steps)
+        two = distributed(args.preset, k, 32, 32, args.steps, flush)
         res["distributed"] = {
             "batch_per_process": 32,
             "frames": 32,
