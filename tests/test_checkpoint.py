@@ -55,7 +55,7 @@ def test_save_load_bit_identical(tmp_path, ablation):
     assert np.array_equal(ck.mean, np.arange(64)) and np.array_equal(ck.std, np.full(64, 2.0))
     assert ck.text_encoder == ENCODER_INFO
     assert ck.length_model["bias"] == 3.0
-    assert ck.initial_pose["method"] == "medoid_first_frame"
+    assert ck.initial_pose["method"] == cfg.initial_pose == "standing_medoid_first_frame"
     assert np.allclose(ck.initial_pose["values"], np.linspace(-1, 1, 64))
     assert not ck.model.training
 

@@ -12,7 +12,7 @@ from typing import Any
 
 PRESETS = ("paper", "cpu")
 ABLATIONS = ("wo-jt", "wo-2st", "wo-lo", "wo-bert")
-INITIAL_POSES = ("medoid_first_frame", "mean_first_frame")
+INITIAL_POSES = ("standing_medoid_first_frame", "medoid_first_frame", "mean_first_frame")
 
 
 @dataclass
@@ -81,7 +81,7 @@ class TrainConfig:
     patience: int = 20  # early stopping: epochs without a better validation loss
     min_delta: float = 1e-4  # an improvement must be larger than this
     pose_stage_epochs: int = 0  # > 0: the w/o JT ablation, pose autoencoder alone for this many epochs first
-    initial_pose: str = "medoid_first_frame"  # the default start pose stored in checkpoints (INITIAL_POSES)
+    initial_pose: str = "standing_medoid_first_frame"  # the default start pose stored in checkpoints (INITIAL_POSES)
     save_every_steps: int = 0  # > 0: also write the resumable latest checkpoint every N steps
     amp: bool = False  # bfloat16 autocast on CUDA
     max_steps: int | None = None  # stop after this many optimiser steps (smoke runs, timing)

@@ -61,10 +61,26 @@ def text_features(spec: str, cache_dir: str | os.PathLike | None) -> tuple[WordF
     return cache.get, {"spec": spec, "identity": encoder.identity, "dim": int(encoder.dim)}
 
 
-def choose_initial_pose(first_frames: np.ndarray, method: str) -> np.ndarray:
+STANDING_SPEED_MM_S = 60.0  # a first frame whose root moves slower than this over the ground counts as standing
+
+
+def choose_initial_pose(
+    first_frames: np.ndarray, method: str, raw_first_frames: np.ndarray | None = None, fps: float = 12.5
+) -> np.ndarray:
     """The documented default start pose (normalised): the medoid first frame of the training clips (a real pose,
-    the one nearest to all others in the mean-squared sense) or their mean."""
+    the one nearest to all others in the mean-squared sense) or their mean. `standing_medoid_first_frame` takes the
+    medoid of the first frames whose root ground speed (raw features 61, 62, mm per frame) is below
+    STANDING_SPEED_MM_S: a user who gives no start pose expects a character standing still, and on Bandai more than
+    half the clips start mid-walk, so the plain medoid starts at 0.44 m/s and every action drifts forward."""
     f = np.asarray(first_frames, dtype=np.float64)
+    if method == "standing_medoid_first_frame":
+        if raw_first_frames is None:
+            raise ValueError("standing_medoid_first_frame needs the raw (de-normalised) first frames")
+        raw = np.asarray(raw_first_frames, dtype=np.float64)
+        standing = np.hypot(raw[:, 61], raw[:, 62]) * fps < STANDING_SPEED_MM_S
+        if standing.any():
+            f = f[standing]
+        method = "medoid_first_frame"
     if method == "mean_first_frame":
         return f.mean(0).astype(np.float32)
     if method == "medoid_first_frame":
@@ -139,6 +155,10 @@ class Trainer:
         self.text_encoder = text_encoder
         self.progress = progress
         self.dist = D.init_distributed(device)
+        if self.device.type == "cpu":
+            # subnormal floats in the recurrent gradients made long (256-frame) CPU steps 4x slower
+            # (docs/benchmarks.md, bench_scaling.py --flush-denormal); flushing them changes nothing measurable
+            torch.set_flush_denormal(True)
         if self.dist.active and self.device.type == "cuda":
             self.device = torch.device("cuda", self.dist.local_rank)
             torch.cuda.set_device(self.device)
@@ -152,9 +172,7 @@ class Trainer:
             raise ValueError(f"text encoder dim {text_encoder['dim']} != cached feature width {cfg.model.text_dim}")
         torch.manual_seed(cfg.seed)
         self.model: MotionTextModel = build_model(cfg).to(self.device)
-        pose = choose_initial_pose(self.train_ds.first_frames(), cfg.initial_pose)
-        with torch.no_grad():
-            self.model.default_initial_pose.copy_(torch.from_numpy(pose))
+        self._set_initial_pose(store)
         disc = self.model.discriminator_parameters()
         groups = [{"params": self.model.generator_parameters(), "name": "generator"}]
         if disc:
@@ -230,6 +248,16 @@ class Trainer:
         return torch.autocast("cpu", enabled=False)
 
     # ---- the loop ----------------------------------------------------------------------------------------
+    def _set_initial_pose(self, store) -> None:
+        """The default start pose is derived from the data, not learned: set it (again after a resume, so a run may
+        change how it is chosen)."""
+        ds = self.train_ds
+        first = ds.first_frames()
+        raw = first * ds.std + ds.mean
+        pose = choose_initial_pose(first, self.config.initial_pose, raw, float(getattr(store, "fps", 12.5)))
+        with torch.no_grad():
+            self.model.default_initial_pose.copy_(torch.from_numpy(pose))
+
     def fit(self, resume: bool = False, max_steps: int | None = None, epochs: int | None = None) -> TrainResult:
         cfg = self.config
         max_steps = max_steps if max_steps is not None else cfg.max_steps
@@ -244,6 +272,7 @@ class Trainer:
                 raise ValueError(f"{latest}: was trained with a different config; resume with the same options")
             st.update(load_training_state(latest, self.model, self.optimizer))
             self.scheduler.load_state_dict(st.pop("scheduler"))
+            self._set_initial_pose(self.store)
             st.pop("optimizer_groups", None)
         elif main:
             tmp = self.out / ".config.json.tmp"
@@ -389,6 +418,7 @@ def _comparable(config: dict) -> dict:
     """A config as JSON, without the fields a resumed run may change (how long it runs)."""
     d = json.loads(json.dumps(config))
     d.pop("max_steps", None)
+    d.pop("initial_pose", None)  # derived from the data, not learned: recomputed on resume
     d["optim"].pop("epochs", None)
     return d
 
