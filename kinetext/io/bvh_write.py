@@ -25,14 +25,13 @@ maths is `scipy.spatial.transform.Rotation`.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kinetext.atomic import atomic_write_text
 from kinetext.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
 
 MM_PER_UNIT = 10.0  # the file is in centimetres
@@ -274,18 +273,4 @@ def positions_to_bvh(positions: np.ndarray, fps: float) -> str:
 def write_bvh(path: str | Path, positions: np.ndarray, fps: float) -> Path:
     """Write positions (T,21,3) mm y-up as a BVH file, atomically. Returns the path."""
     text = positions_to_bvh(positions, fps)
-    return _atomic_write_text(Path(path), text)
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, text)

@@ -7,22 +7,20 @@
   .mp4 / .gif   stick-figure video (`kinetext.render.stick`; .mp4 falls back to .gif without ffmpeg)
   .html  interactive 3D view (`kinetext.render.html`)
   .png   the paper's Fig. 4 top-down trajectory with footsteps (`kinetext.render.trajectory`)
-Every file is written atomically (a temp file in the same folder, then os.replace). `read_motion_file` reads
-.npy / .json / .bvh back (for `kinetext render` and the tests).
+Every file is written atomically (`kinetext.atomic`: a temp file in the same folder, then os.replace).
+`read_motion_file` reads .npy / .json / .bvh back (for `kinetext render` and the tests).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import atomic_path, atomic_write_text
 from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
@@ -37,22 +35,6 @@ class ExportOptions:
     titles: tuple[str, ...] = ()
     stick: object = None  # a kinetext.render.stick.StickConfig, or None for the default
     extra: dict = field(default_factory=dict)  # more fields for the .json
-
-
-@contextmanager
-def atomic_path(path: str | Path, mode: int = 0o644) -> Iterator[Path]:
-    """Yield a temp path in `path`'s folder (same suffix); on success it replaces `path`, else it is removed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _write_npy(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
@@ -81,9 +63,7 @@ def motion_json(p: np.ndarray, fps: float, opt: ExportOptions) -> dict:
 
 def _write_json(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
     text = json.dumps(motion_json(p, fps, opt), separators=(",", ":"))
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return path
+    return atomic_write_text(path, text)
 
 
 def _write_bvh(path: Path, p: np.ndarray, fps: float, opt: ExportOptions) -> Path:
