@@ -9,12 +9,11 @@ the picture is not mirrored (as in `render.stick`).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import atomic_write_text
 from kinetext.skeleton import NUM_JOINTS, PARENTS
 
 MAX_HTML_FRAMES = 3000  # longer motions are subsampled (the frame duration is stretched to keep real time)
@@ -143,14 +142,4 @@ def write_html(path: str | Path, positions: np.ndarray, fps: float, sentence: st
     import plotly.io as pio
 
     html = pio.to_html(fig, include_plotlyjs=True, full_html=True, auto_play=False, validate=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".html")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(html)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, html)

@@ -13,7 +13,6 @@ import functools
 import os
 import shutil
 import subprocess
-import tempfile
 import textwrap
 import warnings
 from collections.abc import Sequence
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import atomic_path
 from kinetext.skeleton import BODY_PARTS, PARENTS
 
 TRAIL_COLOUR = "#9467bd"
@@ -220,19 +220,11 @@ def render_stick(
         motions, fps = _gif_rate(motions, fps)
     fig, panels = _figure(motions, fps, titles, sentence, config)
     n_frames = max(len(m) for m in motions)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=suffix) as tmp:
         if suffix == ".mp4":
-            _write_mp4(ffmpeg, Path(tmp), _frames_rgb(fig, panels, n_frames), fps, config)
+            _write_mp4(ffmpeg, tmp, _frames_rgb(fig, panels, n_frames), fps, config)
         else:
-            _write_gif(Path(tmp), _frames_rgb(fig, panels, n_frames), fps)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+            _write_gif(tmp, _frames_rgb(fig, panels, n_frames), fps)
     return path
 
 

@@ -10,8 +10,6 @@ the left, i.e. plotted as (-x, z): what one sees looking down at the floor.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import atomic_path
 from kinetext.motion.contacts import ContactConfig, foot_contacts
 from kinetext.skeleton import FEET, NUM_JOINTS
 
@@ -115,14 +114,6 @@ def render_trajectory(
     if sentence:
         fig.suptitle("\n".join(textwrap.wrap(sentence, width=int(60 * n))), fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
