@@ -2,9 +2,9 @@
 
 Layout: `ROOT/<sha256(identity + dtype)[:16]>/` holds `identity.json` (the full identity, dim, dtype), append-only
 shards `shard-NNNNNN.npy` of shape (words, K) and `index.json` mapping each sentence to (shard, first row, words).
-Every file is written to a temp file and os.replace'd; writers serialise on an flock, so an interrupted or concurrent
-run never leaves an index that points at missing rows. A different identity is a different folder: stale features
-are never reused.
+Every file is written to a temp file, fsync'd and os.replace'd (`kinetext.atomic`); writers serialise on an flock,
+so an interrupted or concurrent run never leaves an index that points at missing rows. A different identity is a
+different folder: stale features are never reused.
 """
 
 from __future__ import annotations
@@ -14,34 +14,21 @@ import fcntl
 import hashlib
 import json
 import os
-import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import atomic_path, atomic_write_text
 from kinetext.text.encoders import TextEncoder
 
 CACHE_FORMAT_VERSION = 1
 DTYPES = ("float32", "float16")
+PRIVATE = None  # files keep tempfile.mkstemp's owner-only mode (0o600), as they always have
 
 
 def cache_key(identity: str, dtype: str = "float32") -> str:
     return hashlib.sha256(f"{identity}\0{dtype}\0{CACHE_FORMAT_VERSION}".encode()).hexdigest()[:16]
-
-
-def _atomic_write(path: Path, write: Callable[[object], None], mode: str = "wb") -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 class FeatureCache:
@@ -67,11 +54,11 @@ class FeatureCache:
         meta = {"identity": encoder.identity, "dim": encoder.dim, "dtype": dtype, "format": CACHE_FORMAT_VERSION}
         meta_file = self.dir / "identity.json"
         if meta_file.exists():
-            found = json.loads(meta_file.read_text())
+            found = json.loads(meta_file.read_text(encoding="utf-8"))
             if found != meta:
                 raise ValueError(f"{meta_file}: cache folder belongs to {found.get('identity')!r}, not this encoder")
         else:
-            _atomic_write(meta_file, lambda fh: fh.write(json.dumps(meta, indent=1)), "w")
+            atomic_write_text(meta_file, json.dumps(meta, indent=1), mode=PRIVATE, fsync=True)
         self._shards: dict[str, np.ndarray] = {}
         self._entries: dict[str, tuple[str, int, int]] = {}
         self._index_mtime: int | None = None
@@ -89,7 +76,7 @@ class FeatureCache:
         mtime = f.stat().st_mtime_ns
         if mtime == self._index_mtime:
             return
-        data = json.loads(f.read_text())
+        data = json.loads(f.read_text(encoding="utf-8"))
         self._entries = {s: (e[0], int(e[1]), int(e[2])) for s, e in data["entries"].items()}
         self._index_mtime = mtime
 
@@ -149,11 +136,12 @@ class FeatureCache:
             while (self.dir / name).exists():
                 n += 1
                 name = f"shard-{n:06d}.npy"
-            _atomic_write(self.dir / name, lambda fh: np.save(fh, rows))
+            with atomic_path(self.dir / name, suffix=".tmp", mode=PRIVATE, fsync=True) as tmp, open(tmp, "wb") as fh:
+                np.save(fh, rows)
             start = 0
             for s, f in zip(sentences, feats, strict=True):
                 self._entries.setdefault(s, (name, start, f.shape[0]))
                 start += f.shape[0]
             data = {"identity": self.encoder.identity, "entries": {s: list(e) for s, e in self._entries.items()}}
-            _atomic_write(self._index_file, lambda fh: fh.write(json.dumps(data, ensure_ascii=False)), "w")
+            atomic_write_text(self._index_file, json.dumps(data, ensure_ascii=False), mode=PRIVATE, fsync=True)
             self._index_mtime = self._index_file.stat().st_mtime_ns
