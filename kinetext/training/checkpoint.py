@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from kinetext import __version__
+from kinetext.atomic import atomic_path
 from kinetext.models.base import MotionTextModel
 from kinetext.training.config import TrainConfig
 
@@ -64,19 +64,6 @@ def weights_digest(weights: dict[str, torch.Tensor]) -> str:
         h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
         h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()
-
-
-def _atomic_save(tensors: dict[str, torch.Tensor], metadata: dict[str, str], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=metadata)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save_checkpoint(
@@ -125,7 +112,8 @@ def save_checkpoint(
             for i, s in enumerate(torch.cuda.get_rng_state_all()):
                 tensors[f"{RNG_PREFIX}cuda{i}"] = s
         meta["training_state"] = state
-    _atomic_save(tensors, {k: json.dumps(v) for k, v in meta.items()}, path)
+    with atomic_path(path, suffix=".tmp", mode=None) as tmp:  # mode None: mkstemp's 0o600, as always
+        save_file(tensors, tmp, metadata={k: json.dumps(v) for k, v in meta.items()})
     return path
 
 

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from kinetext.atomic import atomic_write_text
 from kinetext.data.batches import BatchSampler, PairDataset
 from kinetext.models.base import MotionTextModel
 from kinetext.models.registry import build_model
@@ -275,9 +276,7 @@ class Trainer:
             self._set_initial_pose(self.store)
             st.pop("optimizer_groups", None)
         elif main:
-            tmp = self.out / ".config.json.tmp"
-            tmp.write_text(json.dumps(cfg.to_dict(), indent=1))
-            os.replace(tmp, self.out / "config.json")
+            atomic_write_text(self.out / "config.json", json.dumps(cfg.to_dict(), indent=1))
         tb = None
         if main:
             from torch.utils.tensorboard import SummaryWriter
