@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from kinetext.atomic import atomic_write_text
 from kinetext.data.splits import assign_splits
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.io.motion import Motion, MotionFormatError
@@ -387,6 +388,4 @@ def _write_summary(index_file: Path, summary: PrepareSummary) -> None:
     """Put the final summary (with the total time) into index.json, atomically."""
     index = json.loads(index_file.read_text())
     index["summary"] = summary.to_dict()
-    tmp = index_file.with_name(f".{index_file.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(index, indent=1))
-    os.replace(tmp, index_file)
+    atomic_write_text(index_file, json.dumps(index, indent=1))
