@@ -32,7 +32,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinetext.atomic import atomic_write_text
-from kinetext.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
+from kinetext.io.positions import check_positions
+from kinetext.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 
 MM_PER_UNIT = 10.0  # the file is in centimetres
 EULER_ORDER = "ZXY"  # intrinsic, as BVH channels list them
@@ -205,13 +206,7 @@ def _solve(positions: np.ndarray, specs: list[BVHJointSpec]) -> np.ndarray:
 
 def positions_to_bvh(positions: np.ndarray, fps: float) -> str:
     """(T,21,3) global positions in mm, y-up -> the BVH file's text (centimetres, ZXY)."""
-    p = np.asarray(positions, dtype=np.float64)
-    if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3) or p.shape[0] < 1:
-        raise ValueError(f"BVH export: positions must be (frames>0, {NUM_JOINTS}, 3), got {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError("BVH export: positions contain NaN or inf")
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"BVH export: fps must be positive, got {fps}")
+    p = check_positions(positions, fps, "BVH export")
     specs = build_hierarchy(p)
     glob = _solve(p, specs)
     t = p.shape[0]

@@ -22,6 +22,7 @@ import numpy as np
 
 from kinetext.atomic import atomic_path, atomic_write_text
 from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.io.positions import check_positions
 from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 JSON_FORMAT = "kinetext-motion"
@@ -112,22 +113,11 @@ def check_output_path(path: str | Path) -> Path:
     return path
 
 
-def _check_motion(positions: np.ndarray, fps: float) -> np.ndarray:
-    p = np.asarray(positions)
-    if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3) or len(p) == 0:
-        raise ValueError(f"export: positions must be (frames>0, {NUM_JOINTS}, 3), got {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError("export: positions contain NaN or inf")
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"export: fps must be positive, got {fps}")
-    return p
-
-
 def write_motion(path: str | Path, positions: np.ndarray, fps: float, options: ExportOptions = ExportOptions()) -> Path:
     """Write one motion to `path` in the format of its extension. Returns the path written (an .mp4 without
     ffmpeg becomes a .gif)."""
     path = check_output_path(path)
-    p = _check_motion(positions, fps)
+    p = check_positions(positions, fps, "export")
     return WRITERS[path.suffix.lower()](path, p, float(fps), options)
 
 
@@ -136,7 +126,7 @@ def write_outputs(
 ) -> list[Path]:
     """Write one motion to several files; every extension is checked before anything is written."""
     checked = [check_output_path(p) for p in paths]
-    p = _check_motion(positions, fps)
+    p = check_positions(positions, fps, "export")
     return [WRITERS[q.suffix.lower()](q, p, float(fps), options) for q in checked]
 
 

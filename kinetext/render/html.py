@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.atomic import atomic_write_text
+from kinetext.io.positions import check_positions
 from kinetext.skeleton import NUM_JOINTS, PARENTS
 
 MAX_HTML_FRAMES = 3000  # longer motions are subsampled (the frame duration is stretched to keep real time)
@@ -33,11 +34,7 @@ def build_figure(positions: np.ndarray, fps: float, sentence: str = "") -> dict:
     """(T,21,3) mm y-up -> a plotly figure dict with one animation frame per motion frame (up to MAX_HTML_FRAMES).
 
     Plain dicts, not graph_objects: validating thousands of frame traces costs seconds and they are built here."""
-    p = np.asarray(positions, dtype=np.float64)
-    if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3) or len(p) == 0 or not np.isfinite(p).all():
-        raise ValueError(f"html: positions must be finite (frames>0, {NUM_JOINTS}, 3), got {p.shape}")
-    if not fps > 0:
-        raise ValueError(f"html: fps must be positive, got {fps}")
+    p = check_positions(positions, fps, "html")
     step = int(np.ceil(len(p) / MAX_HTML_FRAMES))
     idx = np.arange(0, len(p), step)
     q = np.round(np.stack([-p[..., 0], p[..., 2], p[..., 1]], axis=-1), 1)  # plot axes, 0.1 mm precision

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.atomic import atomic_path
+from kinetext.io.positions import check_motions
 from kinetext.skeleton import BODY_PARTS, PARENTS
 
 TRAIL_COLOUR = "#9467bd"
@@ -182,18 +183,6 @@ def _frames_rgb(fig, panels, n_frames: int):
         yield np.asarray(canvas.buffer_rgba())  # (H, W, 4) uint8, a view: consume before the next frame
 
 
-def _check(motions: list[np.ndarray], fps: float) -> None:
-    if not motions:
-        raise ValueError("render: no motion given")
-    for k, m in enumerate(motions):
-        if m.ndim != 3 or m.shape[1:] != (len(PARENTS), 3) or len(m) == 0:
-            raise ValueError(f"render: motion {k} must be (frames>0, {len(PARENTS)}, 3), got {m.shape}")
-        if not np.isfinite(m).all():
-            raise ValueError(f"render: motion {k} contains NaN or inf")
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"render: fps must be positive, got {fps}")
-
-
 def render_stick(
     motions: np.ndarray | Sequence[np.ndarray],
     fps: float,
@@ -205,10 +194,7 @@ def render_stick(
     """Render one (T,21,3) motion, or several side by side, to `path` (.mp4 or .gif). Returns the written path:
     an .mp4 request without any ffmpeg is written as .gif beside it (with a warning)."""
     path = Path(path)
-    if isinstance(motions, np.ndarray) and motions.ndim == 3:
-        motions = [motions]
-    motions = [np.asarray(m, dtype=np.float64) for m in motions]
-    _check(motions, fps)
+    motions = check_motions(motions, fps, "render")
     suffix = path.suffix.lower()
     if suffix not in (".mp4", ".gif"):
         raise ValueError(f"{path}: a stick-figure video must end in .mp4 or .gif")

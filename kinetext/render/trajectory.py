@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.atomic import atomic_path
+from kinetext.io.positions import check_motions
 from kinetext.motion.contacts import ContactConfig, foot_contacts
-from kinetext.skeleton import FEET, NUM_JOINTS
+from kinetext.skeleton import FEET
 
 TOE_JOINTS = (FEET[1], FEET[3])  # LF, RF: the height the floor is estimated from
 
@@ -76,14 +77,7 @@ def render_trajectory(
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise ValueError(f"{path}: a trajectory plot must end in .png")
-    if isinstance(motions, np.ndarray) and motions.ndim == 3:
-        motions = [motions]
-    motions = [np.asarray(m, dtype=np.float64) for m in motions]
-    for k, m in enumerate(motions):
-        if m.ndim != 3 or m.shape[1:] != (NUM_JOINTS, 3) or len(m) == 0 or not np.isfinite(m).all():
-            raise ValueError(f"render: motion {k} must be finite (frames>0, {NUM_JOINTS}, 3), got {m.shape}")
-    if not fps > 0:
-        raise ValueError(f"render: fps must be positive, got {fps}")
+    motions = check_motions(motions, fps, "render")
     n = len(motions)
     fig = Figure(figsize=(config.width_in * n, config.height_in), dpi=config.dpi)
     FigureCanvasAgg(fig)
