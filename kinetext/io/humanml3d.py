@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.io.textfile import read_utf8
 from kinetext.skeleton import NUM_JOINTS
 from kinetext.text.words import EmptySentenceError, validate_sentence
 
@@ -51,17 +52,7 @@ class H3DClip:
 
 
 def _read_lines(p: Path, what: str) -> list[str]:
-    try:
-        size = p.stat().st_size
-        if size > MAX_TEXT_BYTES:
-            raise MotionFormatError(f"{p}: file is {size} bytes, more than the {MAX_TEXT_BYTES} a {what} may have")
-        return p.read_bytes().decode("utf-8").splitlines()
-    except FileNotFoundError:
-        raise MotionFormatError(f"{p}: {what} not found") from None
-    except OSError as e:
-        raise MotionFormatError(f"{p}: cannot read {what} ({e.strerror or e})") from None
-    except UnicodeDecodeError as e:
-        raise MotionFormatError(f"{p}: not UTF-8 text at byte {e.start}") from None
+    return read_utf8(p, what, MAX_TEXT_BYTES).splitlines()
 
 
 def _short(s: str, n: int = 60) -> str:

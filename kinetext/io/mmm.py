@@ -23,6 +23,7 @@ from defusedxml import DefusedXmlException
 from scipy.spatial.transform import Rotation
 
 from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.io.textfile import read_utf8
 from kinetext.skeleton import JOINT_NAMES
 from kinetext.text.words import EmptySentenceError, validate_sentence
 
@@ -315,18 +316,9 @@ def read_mmm(path: str | Path, model: MMMModel | str | Path) -> Motion:
 def _read_json(path: Path, what: str):
     """Parse an untrusted JSON file: every failure (unreadable, not UTF-8, invalid, too deep, too large) is one
     MotionFormatError naming the file and, where known, the line."""
+    text = read_utf8(path, what, MAX_JSON_BYTES)
     try:
-        size = path.stat().st_size
-        if size > MAX_JSON_BYTES:
-            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_JSON_BYTES} a {what} may have")
-        text = path.read_bytes().decode("utf-8")
         return json.loads(text)
-    except FileNotFoundError:
-        raise MotionFormatError(f"{path}: {what} not found") from None
-    except OSError as e:
-        raise MotionFormatError(f"{path}: cannot read {what} ({e.strerror or e})") from None
-    except UnicodeDecodeError as e:
-        raise MotionFormatError(f"{path}: not UTF-8 text at byte {e.start}") from None
     except json.JSONDecodeError as e:
         raise MotionFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
     except RecursionError:
