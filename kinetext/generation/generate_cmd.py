@@ -11,10 +11,11 @@ import argparse
 import json
 import re
 import sys
-import warnings
 from pathlib import Path
 
-from kinetext.io.export import FORMATS, ExportOptions, atomic_path, check_output_path, write_outputs
+from kinetext.atomic import atomic_write_text
+from kinetext.cli import one_line_warnings
+from kinetext.io.export import FORMATS, ExportOptions, check_output_path, write_outputs
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -56,13 +57,8 @@ def read_sentences(path: Path) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning
+    with one_line_warnings("generate"):
         return _run(args)
-
-
-def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"kinetext generate: warning: {message}", file=sys.stderr)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -114,8 +110,7 @@ def _run(args: argparse.Namespace) -> int:
         paths = write_outputs([out_dir / f"{stem}.{f}" for f in formats], r.positions, r.fps, opts)
         manifest.append({"sentence": r.sentence, "frames": r.frames, "files": [p.name for p in paths]})
     info = {"model_id": gen.model_id, "fps": gen.fps, "seed": args.seed, "split": not args.no_split, "items": manifest}
-    with atomic_path(out_dir / "manifest.json") as tmp:
-        tmp.write_text(json.dumps(info, indent=1), encoding="utf-8")
+    atomic_write_text(out_dir / "manifest.json", json.dumps(info, indent=1))
     print(f"{out_dir}: {len(results)} sentences x {len(formats)} formats", file=sys.stderr)
     return 0
 

@@ -9,11 +9,11 @@ generated motion has the item's length (the ground truth resampled to the checkp
 from __future__ import annotations
 
 import argparse
-import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
+
+from kinetext.cli import one_line_warnings
 
 SIDE_BY_SIDE = (".mp4", ".gif", ".png")
 
@@ -36,13 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning
+    with one_line_warnings("render"):
         return _run(args)
-
-
-def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    print(f"kinetext render: warning: {message}", file=sys.stderr)
 
 
 def _run(args: argparse.Namespace) -> int:
