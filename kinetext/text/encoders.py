@@ -193,6 +193,7 @@ class BertLayerEncoder:
         self.hidden_size = hidden
         self.max_positions = int(config.get("max_position_embeddings", 512))
         self._model_type = str(config.get("model_type", ""))
+        self._config = config
         files = [path / f for f in _MODEL_FILES if (path / f).is_file()] + weights
         self._identity = (
             f"bert:{self.name}@{_fingerprint(files)}:layers={','.join(map(str, layers))}:pool={pooling}"
@@ -216,6 +217,14 @@ class BertLayerEncoder:
                 return
             os.environ["HF_HUB_OFFLINE"] = "1"
             os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+            from kinetext.text import bert_native
+
+            if bert_native.requested_backend() == "auto" and bert_native.supports(self.model_dir, self._config):
+                try:  # same features as transformers' BertModel, without its import (tests/test_bert_native.py)
+                    self._tokenizer, self._model = bert_native.load(self.model_dir, self._config)
+                    return
+                except bert_native.NotNative:
+                    pass  # weights or pad token named otherwise: the transformers path below
             import torch
             from transformers import AutoModel, AutoTokenizer
             from transformers.utils import logging as hf_logging
