@@ -60,6 +60,12 @@ def test_two_stage_ablation_switches_stage(store, tmp_path):
     assert result.best_epoch == 1  # best checkpoints come from the final (text) stage only
 
 
+def test_training_leaves_subnormal_floats_representable(store, tmp_path):
+    # the trainer flushes denormals while it runs (speed); the process-wide flag must be restored afterwards
+    _trainer(store, tmp_path / "run", tiny_config()).fit(max_steps=1)
+    assert torch.tensor(1e-40, dtype=torch.float32).item() != 0.0
+
+
 def test_early_stopping_really_stops(store, tmp_path):
     cfg = tiny_config(epochs=50, lr=0.0)  # nothing can improve after the first epoch
     cfg.patience = 2

@@ -156,10 +156,6 @@ class Trainer:
         self.text_encoder = text_encoder
         self.progress = progress
         self.dist = D.init_distributed(device)
-        if self.device.type == "cpu":
-            # subnormal floats in the recurrent gradients made long (256-frame) CPU steps 4x slower
-            # (docs/benchmarks.md, bench_scaling.py --flush-denormal); flushing them changes nothing measurable
-            torch.set_flush_denormal(True)
         if self.dist.active and self.device.type == "cuda":
             self.device = torch.device("cuda", self.dist.local_rank)
             torch.cuda.set_device(self.device)
@@ -285,6 +281,9 @@ class Trainer:
         log = _CsvLog(self.out / "metrics.csv", main)
         self.model.train()
         stop = st["stopped_early"] or (max_steps is not None and st["step"] >= max_steps)
+        # subnormal floats in the recurrent gradients made long (256-frame) CPU steps 4x slower
+        # (docs/benchmarks.md, bench_scaling.py --flush-denormal); flushing them changes nothing measurable
+        flushed = self.device.type == "cpu" and torch.set_flush_denormal(True)
         try:
             while not stop and st["epoch"] < epochs:
                 epoch = st["epoch"]
@@ -364,6 +363,8 @@ class Trainer:
             if main and not (self.out / "best.safetensors").exists() and (self.out / "latest.safetensors").exists():
                 self._save("best.safetensors", None)  # e.g. a --max-steps smoke run that never validated
         finally:
+            if flushed:
+                torch.set_flush_denormal(False)  # a process-wide CPU flag: leave the caller's process as it was
             if tb is not None:
                 tb.close()
         return TrainResult(self.out, st["epoch"], st["step"], st["best_val"], st["best_epoch"],
