@@ -38,12 +38,12 @@ from kinetext.render.stick import StickConfig
 
 log = logging.getLogger(__name__)
 
-EXAMPLES = (
+EXAMPLES = (  # what the bundled model does well (kinetext/assets/MODEL_CARD.md, "What it does, measured")
     "a person walks forward, then waves with the right hand",
-    "a person bows politely",
-    "someone runs in a happy style",
-    "a person walks while waving with the left hand",
-    "a person kicks, then jumps",
+    "an exhausted person walks forward",
+    "a person raises both hands",
+    "a person waves with the left hand while walking forward",
+    "a person raises the left hand, then waves with both hands",
 )
 MAX_SEED = 2**31 - 1
 DOWNLOADS = (".bvh", ".npy", ".json")
@@ -227,7 +227,7 @@ def build_app(backend: DemoBackend):
     with gr.Blocks(title="kinetext demo", analytics_enabled=False, delete_cache=(600, 3600)) as demo:
         gr.Markdown(
             "# kinetext: sentences to 3D human motion\n"
-            "Type an English sentence describing an action (e.g. *walk*, *bow*, *kick*, *wave* and a style); "
+            "Type an English sentence describing an action (e.g. *walk*, *wave*, *raise a hand*, and a style); "
             "join actions with *then* or *while*. Length 0 lets the model choose it."
         )
         with gr.Row():
