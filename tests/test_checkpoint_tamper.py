@@ -138,6 +138,23 @@ def test_other_kind_version_preset(good, tmp_path):
     refused(_with_meta(good, tmp_path / "c.safetensors", config=bad), "weights do not fit")
 
 
+def test_huge_config_is_refused_before_anything_is_allocated(good, tmp_path, monkeypatch):
+    import kinetext.models.registry as registry
+
+    devices = []
+    real = registry.build_model
+
+    def spy(config):
+        devices.append(torch.get_default_device().type)
+        return real(config)
+
+    monkeypatch.setattr(registry, "build_model", spy)
+    meta = json.loads(_parts(good)[0]["__metadata__"]["config"])
+    huge = dict(meta, model=dict(meta["model"], h=4096))  # several GB of weights if it were built for real
+    refused(_with_meta(good, tmp_path / "h.safetensors", config=huge), "weights do not fit .* needs")
+    assert devices == ["meta"], f"model built on {devices} before the shapes were compared"
+
+
 def test_config_field_of_wrong_type_is_refused(good, tmp_path):
     meta = json.loads(_parts(good)[0]["__metadata__"]["config"])
     bad = dict(meta, model=dict(meta["model"], h="many"))

@@ -170,6 +170,7 @@ def load_checkpoint(
     if config.model.kind != kind:
         raise CheckpointError(f"{path}: header kind {kind!r} disagrees with config kind {config.model.kind!r}")
     _check_header(path, meta, config)
+    _check_shapes(path, config)
     try:
         model = build_model(config)
     except ValueError as e:
@@ -200,6 +201,35 @@ def load_checkpoint(
         fps=meta.get("fps"),
         metadata=meta,
     )
+
+
+def _check_shapes(path: Path, config: TrainConfig) -> None:
+    """Refuse a header config whose model does not match the file's tensor shapes before allocating anything: the
+    model is built on the meta device (no memory), so a tampered `h: 100000` costs nothing."""
+    from kinetext.models.registry import build_model
+
+    try:
+        with torch.device("meta"):
+            expected = {k: tuple(v.shape) for k, v in build_model(config).state_dict().items()}
+    except (ValueError, TypeError, RuntimeError) as e:
+        raise CheckpointError(
+            f"{path}: config in the header does not build a {config.model.kind!r} model: {e}"
+        ) from None
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            stored = {
+                k[len(MODEL_PREFIX) :]: tuple(f.get_slice(k).get_shape())
+                for k in f.keys()  # noqa: SIM118 (a safe_open handle is not a dict)
+                if k.startswith(MODEL_PREFIX)
+            }
+    except Exception as e:
+        raise CheckpointError(f"{path}: cannot read tensors (truncated or corrupt?): {e}") from None
+    for name, shape in expected.items():
+        if stored.get(name, shape) != shape:
+            raise CheckpointError(
+                f"{path}: weights do not fit a {config.model.kind!r} model of this config: tensor {name!r} has shape"
+                f" {list(stored[name])}, the header's config needs {list(shape)}"
+            )
 
 
 def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
