@@ -82,6 +82,8 @@ def test_same_ids_and_word_ids(both):
         assert n.word_ids(b) == h.word_ids(b)
     for ws in batch:  # unpadded single sequence, as the too-long message counts it
         assert ntok(ws, is_split_into_words=True)["input_ids"] == htok(ws, is_split_into_words=True)["input_ids"]
+    for s in SENTENCES:
+        assert ntok.tokenize(" ".join(split_words(s))) == htok.tokenize(" ".join(split_words(s)))
 
 
 def test_same_hidden_states(both):

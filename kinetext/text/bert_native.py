@@ -97,6 +97,10 @@ class NativeTokenizer:
             tok.no_padding()
         self._padded.enable_padding(pad_id=pad_id, pad_type_id=int(padding.get("pad_type_id", 0)), pad_token=pad_token)
 
+    def tokenize(self, text: str) -> list[str]:
+        """The word pieces of `text`, without special tokens (as transformers' `tokenize`)."""
+        return list(self._plain.encode(text, add_special_tokens=False).tokens)
+
     def __call__(
         self,
         words: list[str] | list[list[str]],
