@@ -63,3 +63,15 @@ def bandai_loaded(bandai_dir):
     items = discover(cfg)
     loaded, skipped, _ = load_all(cfg, items)
     return items, loaded, skipped
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread():
+    """One torch thread for the whole suite: the test machine's 2 cores are shared, and 2 contended threads run
+    several times slower."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -18,14 +18,6 @@ from kinetext.training.config import ModelConfig, make_config, preset
 from kinetext.training.trainer import Trainer, text_features
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def store(request, tmp_path_factory):
     """Six real Bandai-Namco clips (different actions); a synthetic store when the data is absent."""

@@ -18,14 +18,6 @@ from kinetext.training.checkpoint import CheckpointError, load_checkpoint, read_
 K = 24
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _model_and_file(tmp_path, ablation=None):
     cfg = tiny_config(ablation)
     cfg.model.text_dim = K

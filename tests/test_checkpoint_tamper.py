@@ -27,14 +27,6 @@ from kinetext.training.config import make_config
 ENCODER = {"spec": "minilm", "identity": "minilm-test-identity", "dim": 1536}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _save(path: Path, text_dim: int = 1536, encoder: dict = ENCODER, model: str = "ours") -> Path:
     cfg = make_config("cpu", model=model)
     cfg.model.text_dim = text_dim

@@ -16,14 +16,6 @@ from kinetext.training.config import make_config
 K = 24
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def randomised(preset: str | None, ablation: str | None = None):
     """A model whose every parameter is random (no zero biases, no 0.1-scaled outputs): nothing cancels by luck."""
     cfg = tiny_config(ablation) if preset is None else make_config(preset, ablation)

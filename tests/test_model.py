@@ -14,14 +14,6 @@ from kinetext.training.config import make_config
 K = 24
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def make_batch(b=3, t=10, w=5, k=K, seed=0) -> Batch:
     g = torch.Generator().manual_seed(seed)
     lengths = torch.tensor([t, t - 3, t - 6][:b] + [t] * max(0, b - 3))

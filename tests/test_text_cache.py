@@ -13,17 +13,6 @@ from kinetext.text.encoders import GloveEncoder, make_encoder
 from kinetext.text.features_cmd import store_sentences
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One torch thread: the test machine's 2 cores are shared, and 2 contended threads run several times slower."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 class CountingEncoder:
     """Wraps a real encoder and records what it was asked to compute."""
 

@@ -19,17 +19,6 @@ from kinetext.text.words import split_words
 VOCAB = ["[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]", "a", "person", "walk", "##ing", "slow", "##ly", "left", "."]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One torch thread: the test machine's 2 cores are shared, and 2 contended threads run several times slower."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _tiny_bert(path, layers=4, hidden=8, heads=2, seed=0):
     from transformers import BertConfig, BertModel, BertTokenizerFast
 

@@ -13,14 +13,6 @@ from kinetext.training.config import ABLATIONS, ModelConfig
 from kinetext.training.trainer import Trainer
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     return synthetic_store(tmp_path_factory.mktemp("store") / "s", n_train=12, n_val=4)
