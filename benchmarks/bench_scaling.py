@@ -39,11 +39,9 @@ def train_step_fn(model, cfg, batch: int, frames: int, k: int, ddp=None):
     import torch
 
     from kinetext.data.batches import Batch
+    from kinetext.training.trainer import make_optimizer
 
-    groups = [{"params": model.generator_parameters()}]
-    if model.discriminator_parameters():
-        groups.append({"params": model.discriminator_parameters()})
-    opt = torch.optim.Adam(groups, lr=cfg.optim.lr)
+    opt = make_optimizer(model, cfg.optim)
     data = Batch(
         torch.randn(batch, frames, 64),
         torch.full((batch,), frames),

@@ -69,16 +69,18 @@ def count_flops(step, model: nn.Module) -> dict:
     return {"counted_by_torch": seen, "rnn_kernels_analytic": unseen, "total": seen + unseen}
 
 
-def matmul_peak(n: int = 2048, repeats: int = 5) -> float:
-    a = torch.randn(n, n)
-    b = torch.randn(n, n)
-    a @ b
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
+def matmul_peak(sizes: tuple[int, ...] = (1024, 2048, 3072), repeats: int = 10) -> float:
+    """The best float32 GFLOP/s of square products (the machine's measured peak at this thread count)."""
+    best = 0.0
+    for n in sizes:
+        a = torch.randn(n, n)
+        b = torch.randn(n, n)
         a @ b
-        best = min(best, time.perf_counter() - t)
-    return 2.0 * n**3 / best / 1e9
+        for _ in range(repeats):
+            t = time.perf_counter()
+            a @ b
+            best = max(best, 2.0 * n**3 / (time.perf_counter() - t) / 1e9)
+    return best
 
 
 def machine() -> dict:
@@ -115,14 +117,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--reference", action="store_true", help="also time the reference path, interleaved")
     p.add_argument("--out", default=None, help="also write the JSON here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
     from kinetext.data.batches import Batch
+    from kinetext.models.bptt import set_fused
     from kinetext.models.registry import build_model
     from kinetext.training.config import make_config
+    from kinetext.training.trainer import make_optimizer
 
     k = args.text_dim
     if k is None:
@@ -133,38 +138,65 @@ def main(argv: list[str] | None = None) -> int:
     cfg.model.text_dim = k
     dev = torch.device(args.device)
     model = build_model(cfg).to(dev)
-    groups = [{"params": model.generator_parameters()}]
-    if model.discriminator_parameters():
-        groups.append({"params": model.discriminator_parameters()})
-    opt = torch.optim.Adam(groups, lr=cfg.optim.lr)
     b, t, w = args.batch, args.frames, args.words
     batch = Batch(
         torch.randn(b, t, 64), torch.full((b,), t), torch.randn(b, w, k), torch.full((b,), w, dtype=torch.long)
     ).to(dev)
 
-    def step() -> None:
-        losses = model(batch)
-        loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        for g in opt.param_groups:
-            torch.nn.utils.clip_grad_norm_(g["params"], cfg.optim.grad_clip)
-        opt.step()
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
+    def make_step(optimised: bool):
+        """One trainer step: `optimised` = as the trainer runs it (hand-written recurrences, fused Adam,
+        denormals flushed); otherwise the reference path (modules' own kernels + autograd, foreach Adam)."""
+        opt = make_optimizer(model, cfg.optim)
+        if not optimised:
+            for g in opt.param_groups:
+                g["fused"] = False
 
+        def step() -> None:
+            set_fused(model, optimised)
+            torch.set_flush_denormal(optimised)
+            losses = model(batch)
+            loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            for g in opt.param_groups:
+                torch.nn.utils.clip_grad_norm_(g["params"], cfg.optim.grad_clip)
+            opt.step()
+            if dev.type == "cuda":
+                torch.cuda.synchronize()
+
+        return step
+
+    paths = {"optimised": make_step(True)}
+    if args.reference:
+        paths["reference"] = make_step(False)
+    peak_before = matmul_peak() if dev.type == "cpu" else None
     for _ in range(args.warmup):
-        step()
-    times = []
-    for _ in range(args.steps):
-        t0 = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - t0)
-    flops = count_flops(step, model)
-    median = statistics.median(times)
-    p95 = sorted(times)[min(len(times) - 1, int(round(0.95 * (len(times) - 1))))]
-    peak = matmul_peak() if dev.type == "cpu" else None
-    achieved = flops["total"] / median / 1e9
+        for step in paths.values():
+            step()
+    times: dict[str, list[float]] = {name: [] for name in paths}
+    for _ in range(args.steps):  # interleaved, so that load changes hit both paths alike
+        for name, step in paths.items():
+            t0 = time.perf_counter()
+            step()
+            times[name].append(time.perf_counter() - t0)
+    peak = max(peak_before, matmul_peak()) if dev.type == "cpu" else None
+    set_fused(model, False)  # FLOPs of the model's maths, counted on the reference path (same for both paths)
+    flops = count_flops(paths.get("reference", make_step(False)), model)
+    torch.set_flush_denormal(False)
+
+    def summary(ts: list[float]) -> dict:
+        median = statistics.median(ts)
+        p95 = sorted(ts)[min(len(ts) - 1, int(round(0.95 * (len(ts) - 1))))]
+        achieved = flops["total"] / median / 1e9
+        return {
+            "step_seconds_median": round(median, 4),
+            "step_seconds_p95": round(p95, 4),
+            "step_seconds_all": [round(x, 4) for x in ts],
+            "samples_per_second": round(b / median, 1),
+            "achieved_gflops": round(achieved, 1),
+            "fraction_of_measured_peak": None if peak is None else round(achieved / peak, 3),
+        }
+
     out = {
         "preset": args.preset,
         "ablation": args.ablation,
@@ -176,15 +208,11 @@ def main(argv: list[str] | None = None) -> int:
         "parameters": sum(p.numel() for p in model.parameters()),
         "warmup_steps": args.warmup,
         "timed_steps": args.steps,
-        "step_seconds_median": round(median, 4),
-        "step_seconds_p95": round(p95, 4),
-        "step_seconds_all": [round(x, 4) for x in times],
+        **summary(times["optimised"]),
         "gflop_per_step": round(flops["total"] / 1e9, 2),
         "gflop_breakdown": {k2: round(v / 1e9, 2) for k2, v in flops.items()},
-        "achieved_gflops": round(achieved, 1),
         "matmul_peak_gflops_measured": None if peak is None else round(peak, 1),
-        "fraction_of_measured_peak": None if peak is None else round(achieved / peak, 3),
-        "fraction_of_75_gflops": round(achieved / 75.0, 3),
+        "reference": summary(times["reference"]) if "reference" in times else None,
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "machine": machine(),
     }

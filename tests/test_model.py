@@ -101,7 +101,7 @@ def test_upper_code_drives_arms_lower_code_drives_legs():
     assert torch.equal(base[:, legs], new_ub[:, legs])
     # and the sentence code's first half is Z_ub
     full = model.sentence_encoder.lstm(b.words)[0][torch.arange(3), b.word_lengths - 1]
-    assert torch.equal(full[:, : cfg.model.h], z_ub)
+    torch.testing.assert_close(full[:, : cfg.model.h], z_ub)  # nn.LSTM vs the training kernel: rounding only
 
 
 def test_padding_does_not_change_codes_or_losses():

@@ -21,8 +21,11 @@ from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from kinetext.models.base import Codes, MotionTextModel
+from kinetext.models.bptt import fusable, gru_streams, lstm_layers
+from kinetext.models.decoder_kernel import DecoderSequence, DecoderWeights, run_unit
 from kinetext.models.discriminator import PoseDiscriminator, last_valid
 from kinetext.models.registry import register_model
 from kinetext.motion.representation import part_channels
@@ -60,12 +63,15 @@ class HierarchicalPoseEncoder(nn.Module):
         part = {
             name: self.act(self.part[name](x.index_select(-1, getattr(self, f"idx_{name}")))) for name in self.parts
         }
-        codes = []
-        for s, gru in zip(self.streams, self.gru, strict=True):
-            joined = [self.act(self.branch[limb](torch.cat([part[limb], part[TRUNK]], -1))) for limb in s]
-            out, _ = gru(torch.cat(joined, -1))
-            codes.append(last_valid(out, lengths))
-        return tuple(codes)
+        joined = [
+            torch.cat([self.act(self.branch[limb](torch.cat([part[limb], part[TRUNK]], -1))) for limb in s], -1)
+            for s in self.streams
+        ]
+        if fusable(self.gru[0], x):  # training on CPU: both streams' GRUs in one hand-written kernel
+            outs = gru_streams(list(self.gru), joined)
+        else:
+            outs = [gru(inp)[0] for gru, inp in zip(self.gru, joined, strict=True)]
+        return tuple(last_valid(out, lengths) for out in outs)
 
 
 class SentenceEncoder(nn.Module):
@@ -78,8 +84,11 @@ class SentenceEncoder(nn.Module):
         """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state.
 
         Without autograd the LSTM runs as `lstm_packed` (oneDNN's LSTM kernel costs ~6 ms per call at one
-        sentence of a few words, mostly fixed overhead; the plain recurrence costs well under 1 ms)."""
-        if torch.is_grad_enabled() or self.lstm.bidirectional or self.lstm.proj_size or not self.lstm.bias:
+        sentence of a few words, mostly fixed overhead; the plain recurrence costs well under 1 ms); training on
+        CPU runs `bptt.lstm_layers` (hand-written backward)."""
+        if fusable(self.lstm, words):  # training on CPU
+            out = lstm_layers(self.lstm, words)
+        elif torch.is_grad_enabled() or self.lstm.bidirectional or self.lstm.proj_size or not self.lstm.bias:
             out, _ = self.lstm(words)
         else:
             out = self.lstm_packed(words)
@@ -137,6 +146,9 @@ class HierarchicalPoseDecoder(nn.Module):
         inverse = torch.empty(len(order), dtype=torch.long)
         inverse[torch.tensor(order)] = torch.arange(len(order))
         self.register_buffer("inverse", inverse, persistent=False)
+        stream_of = torch.tensor([i for i, s in enumerate(streams) for _ in s], dtype=torch.long)
+        self.register_buffer("stream_of", stream_of, persistent=False)
+        self.fused = True  # training on CPU through DecoderSequence (False: forward_loop + autograd)
 
     def unit(self, pose: Tensor, hidden: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
         """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states."""
@@ -157,11 +169,21 @@ class HierarchicalPoseDecoder(nn.Module):
         """Codes, (B, 64) initial pose -> (B, n_frames, 64): frame t is the unit's output from frame t - 1
         (frame 0 from the initial pose); generated poses are fed back (no teacher forcing).
 
-        Without autograd (generation, validation) this runs `forward_packed`, the same maths in batched
-        products; with autograd, `forward_loop` (the per-module reference, which training differentiates)."""
-        if torch.is_grad_enabled() or torch.jit.is_scripting():
-            return self.forward_loop(codes, initial_pose, n_frames)
-        return self.forward_packed(codes, initial_pose, n_frames)
+        Runs the batched unit of kinetext/models/decoder_kernel.py: without autograd (generation, validation)
+        as is, in training on CPU as `DecoderSequence` (hand-written backward); `forward_loop` (module by module,
+        differentiated by autograd) is the reference, used on other devices and when `self.fused` is False."""
+        if not torch.is_grad_enabled():
+            return self.forward_packed(codes, initial_pose, n_frames)
+        if self.fused and initial_pose.device.type == "cpu" and not torch.jit.is_scripting():
+            slope = float(self.act.negative_slope)
+            return DecoderSequence.apply(torch.stack(list(codes)), initial_pose, n_frames, slope, *self.weights())
+        return self.forward_loop(codes, initial_pose, n_frames)
+
+    @torch.no_grad()
+    def forward_packed(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        """`forward_loop` without autograd as the batched unit (~25 operations per frame instead of ~80)."""
+        slope = float(self.act.negative_slope)
+        return run_unit(self.weights(), torch.stack(list(codes)), initial_pose, n_frames, slope, None)
 
     def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         """The straightforward decoder: `unit` (module by module) once per frame."""
@@ -173,86 +195,37 @@ class HierarchicalPoseDecoder(nn.Module):
             out.append(pose)
         return torch.stack(out, 1)
 
-    # ---- inference fast path: the same unit as batched products (docs/benchmarks.md) ------------------------
-    def _packed(self, dtype: torch.dtype, device: torch.device) -> dict[str, Tensor]:
-        """The unit's weights stacked per stream / per limb (zero-padded to a common width) for baddbmm.
-
-        Built on every call from the live parameters (a few small copies), so it can never be stale."""
-        s_n, limbs = len(self.streams), self.limbs
-        c = self.cells[0].hidden_size
-        ins = [getattr(self, f"in_{i}") for i in range(s_n)]
+    def weights(self) -> DecoderWeights:
+        """The unit's parameters stacked per stream / limb, zero-padded to common widths (differentiable: built
+        from the live parameters on every call, so it is never stale and gradients reach the modules)."""
+        limbs = self.limbs
+        ins = [getattr(self, f"in_{i}") for i in range(len(self.streams))]
         i_max = max(len(ix) for ix in ins)
-        w_ih = torch.zeros(s_n, i_max, 3 * c, dtype=dtype, device=device)
-        pose_idx = torch.zeros(s_n, i_max, dtype=torch.long, device=device)  # padding reads channel 0 x weight 0
-        for i, (cell, ix) in enumerate(zip(self.cells, ins, strict=True)):
-            w_ih[i, : len(ix)] = cell.weight_ih.t()
-            pose_idx[i, : len(ix)] = ix
-        w_hh = torch.stack([cell.weight_hh.t() for cell in self.cells])
-        b_ih = torch.stack([cell.bias_ih for cell in self.cells]).unsqueeze(1)
-        b_hh = torch.stack([cell.bias_hh for cell in self.cells]).unsqueeze(1)
-        stream_of = torch.tensor([i for i, s in enumerate(self.streams) for _ in s], device=device)
-        first = [self.branch[limb][0] for limb in limbs]
-        second = [self.branch[limb][2] for limb in limbs]
+        pose_idx = torch.cat([F.pad(ix, (0, i_max - len(ix))) for ix in ins])  # padding reads channel 0 x weight 0
         p_sizes = [len(self.parts[limb]) for limb in limbs]
         p_max = max(p_sizes)
-        w3 = torch.zeros(len(limbs), self.h1, p_max, dtype=dtype, device=device)
-        b3 = torch.zeros(len(limbs), 1, p_max, dtype=dtype, device=device)
-        for j, limb in enumerate(limbs):
-            w3[j, :, : p_sizes[j]] = self.limb_out[limb].weight.t()
-            b3[j, 0, : p_sizes[j]] = self.limb_out[limb].bias
-        # delta = [trunk_out | limb outputs padded to p_max each] -> pose channel order
         n_trunk = len(self.parts[TRUNK])
         cols = list(range(n_trunk)) + [n_trunk + j * p_max + k for j, n in enumerate(p_sizes) for k in range(n)]
-        gather = torch.tensor(cols, device=device)[self.inverse]
-        return {
-            "pose_idx": pose_idx.reshape(-1),
-            "w_ih": w_ih,
-            "w_hh": w_hh.to(dtype),
-            "b_ih": b_ih.to(dtype),
-            "b_hh": b_hh.to(dtype),
-            "stream_of": stream_of,
-            "w1": torch.stack([m.weight.t() for m in first]).to(dtype),
-            "b1": torch.stack([m.bias for m in first]).unsqueeze(1).to(dtype),
-            "w2": torch.stack([m.weight.t() for m in second]).to(dtype),
-            "b2": torch.stack([m.bias for m in second]).unsqueeze(1).to(dtype),
-            "w3": w3,
-            "b3": b3,
-            "wt": self.trunk_out.weight.t().to(dtype),
-            "bt": self.trunk_out.bias.to(dtype),
-            "gather": gather,
-        }
-
-    @torch.no_grad()
-    def forward_packed(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        """`forward_loop` without autograd, each frame as ~25 tensor operations instead of ~80 module calls:
-        both GRU cells as one batched GRU step (inputs zero-padded), each linear layer of the four limb branches
-        as one `baddbmm` over limbs, and one gather into the pose channel order. Equal to `forward_loop` up
-        to float32 rounding (tests/test_fast_paths.py)."""
-        pose = initial_pose
-        b = pose.shape[0]
-        k = self._packed(pose.dtype, pose.device)
-        s_n, n_limbs, h1, slope = len(self.streams), len(self.limbs), self.h1, self.act.negative_slope
-        i_max = k["w_ih"].shape[1]
-        hidden = torch.stack(list(codes)).to(pose.dtype)  # (S, B, C)
-        c = hidden.shape[-1]
-        out = pose.new_empty(b, n_frames, pose.shape[-1])
-        leaky = torch.nn.functional.leaky_relu
-        for t in range(n_frames):
-            x = pose.index_select(-1, k["pose_idx"]).view(b, s_n, i_max).transpose(0, 1)
-            gi = torch.baddbmm(k["b_ih"], x, k["w_ih"])
-            gh = torch.baddbmm(k["b_hh"], hidden, k["w_hh"])
-            r, z = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c]).chunk(2, -1)
-            n = torch.tanh(torch.addcmul(gi[..., 2 * c :], r, gh[..., 2 * c :]))
-            hidden = torch.lerp(n, hidden, z)  # (1 - z) * n + z * h
-            hl = hidden if s_n == n_limbs else hidden.index_select(0, k["stream_of"])
-            a = leaky(torch.baddbmm(k["b1"], hl, k["w1"]), slope, inplace=True)
-            a = leaky(torch.baddbmm(k["b2"], a, k["w2"]), slope, inplace=True)  # (L, B, 2 h1): limb | trunk
-            limb = torch.baddbmm(k["b3"], a[..., :h1], k["w3"])  # (L, B, p_max)
-            trunk = torch.addmm(k["bt"], a[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1), k["wt"])
-            delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, k["gather"])
-            pose = pose + delta
-            out[:, t] = pose
-        return out
+        first = [self.branch[limb][0] for limb in limbs]
+        second = [self.branch[limb][2] for limb in limbs]
+        out = [self.limb_out[limb] for limb in limbs]
+        return DecoderWeights(
+            pose_idx=pose_idx,
+            w_ih=torch.stack([F.pad(cell.weight_ih, (0, i_max - cell.input_size)) for cell in self.cells]),
+            w_hh=torch.stack([cell.weight_hh for cell in self.cells]),
+            b_ih=torch.stack([cell.bias_ih for cell in self.cells]),
+            b_hh=torch.stack([cell.bias_hh for cell in self.cells]),
+            stream_of=self.stream_of,
+            w1=torch.stack([m.weight for m in first]),
+            b1=torch.stack([m.bias for m in first]),
+            w2=torch.stack([m.weight for m in second]),
+            b2=torch.stack([m.bias for m in second]),
+            w3=torch.stack([F.pad(m.weight, (0, 0, 0, p_max - m.out_features)) for m in out]),
+            b3=torch.stack([F.pad(m.bias, (0, p_max - m.out_features)) for m in out]),
+            wt=self.trunk_out.weight,
+            bt=self.trunk_out.bias,
+            gather=torch.tensor(cols, device=pose_idx.device)[self.inverse],
+        )
 
 
 class HierarchicalTwoStream(MotionTextModel):

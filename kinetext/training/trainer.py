@@ -30,11 +30,26 @@ from kinetext.models.base import MotionTextModel
 from kinetext.models.registry import build_model
 from kinetext.training import distributed as D
 from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint
-from kinetext.training.config import TrainConfig
+from kinetext.training.config import OptimConfig, TrainConfig
 
 LOSS_KEYS = ("total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss")
 CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
 WordFeatures = Callable[[list[str]], list[np.ndarray]]
+
+
+def make_optimizer(model: MotionTextModel, cfg: OptimConfig) -> torch.optim.Adam:
+    """Adam over two parameter groups (generator, discriminator), as the trainer steps them. `fused=True` (one
+    kernel over all tensors instead of ~10 elementwise passes per tensor): 131 -> 31 ms per step for the 23 M
+    parameters of the paper preset on one CPU thread (docs/benchmarks.md); the same update up to rounding."""
+    groups = [{"params": model.generator_parameters(), "name": "generator"}]
+    disc = model.discriminator_parameters()
+    if disc:
+        groups.append({"params": disc, "name": "discriminator"})
+    device = next(model.parameters()).device
+    return torch.optim.Adam(
+        groups, lr=cfg.lr, betas=tuple(cfg.adam_betas), weight_decay=cfg.weight_decay,
+        fused=device.type in ("cpu", "cuda"),
+    )  # fmt: skip
 
 
 @dataclass
@@ -170,13 +185,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.model: MotionTextModel = build_model(cfg).to(self.device)
         self._set_initial_pose(store)
-        disc = self.model.discriminator_parameters()
-        groups = [{"params": self.model.generator_parameters(), "name": "generator"}]
-        if disc:
-            groups.append({"params": disc, "name": "discriminator"})
-        self.optimizer = torch.optim.Adam(
-            groups, lr=cfg.optim.lr, betas=tuple(cfg.optim.adam_betas), weight_decay=cfg.optim.weight_decay
-        )
+        self.optimizer = make_optimizer(self.model, cfg.optim)
         self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, gamma=cfg.optim.lr_decay)
         self.net: nn.Module = self.model
         if self.dist.active:

@@ -1,0 +1,188 @@
+"""The hierarchical two-stream decoder's unrolled recurrence as batched products, with a hand-written backward.
+
+`HierarchicalPoseDecoder.forward_loop` (kinetext/models/hierarchical.py) is the reference: per frame, two GRU
+cells, the limb branches (stream -> h2 -> 2 h1: limb | trunk), the limb and trunk output layers, and the residual
+pose update, module by module (~80 operations per frame). Here the same unit runs as ~25 batched operations per
+frame (both GRU cells as one batched step with zero-padded inputs, each branch layer as one `baddbmm` over the
+limbs), which is what generation uses, and `DecoderSequence` adds the backward pass: every frame's gradients of
+the gate / layer pre-activations are kept, and each weight gradient is one product over all frames instead of one
+small product per frame (autograd's per-frame `[3C, B] x [B, C]` weight products ran at ~47 GFLOP/s here, one
+`[3C, T B] x [T B, C]` product at ~124). Equal to `forward_loop` up to float32 rounding, gradients included
+(tests/test_bptt.py; `gradcheck` in float64).
+
+Weights are passed in the modules' own layouts, stacked (`DecoderWeights`), so gradients reach the modules.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+from torch.nn import functional as F
+
+
+class DecoderWeights(NamedTuple):
+    """The unit's parameters stacked per stream (S) / per limb (L); indices say which pose channels go where."""
+
+    pose_idx: Tensor  # (S * I,) pose channel read by each padded GRU input (padding reads channel 0, weight 0)
+    w_ih: Tensor  # (S, 3C, I) GRU input weights, zero-padded columns
+    w_hh: Tensor  # (S, 3C, C)
+    b_ih: Tensor  # (S, 3C)
+    b_hh: Tensor  # (S, 3C)
+    stream_of: Tensor  # (L,) the stream each limb branch reads
+    w1: Tensor  # (L, h2, C) branch layer 1
+    b1: Tensor  # (L, h2)
+    w2: Tensor  # (L, 2 h1, h2) branch layer 2 (limb half | trunk half)
+    b2: Tensor  # (L, 2 h1)
+    w3: Tensor  # (L, P, h1) limb output layers, zero-padded rows to P channels
+    b3: Tensor  # (L, P)
+    wt: Tensor  # (n_trunk, L h1) trunk output layer
+    bt: Tensor  # (n_trunk,)
+    gather: Tensor  # (F,) column of [trunk | limb outputs padded to P each] that is each pose channel
+
+
+def _leaky_grad(grad: Tensor, activated: Tensor, slope: float) -> Tensor:
+    """d leaky_relu from its output (same sign as its input, slope > 0)."""
+    return torch.where(activated > 0, grad, grad * slope)
+
+
+def run_unit(
+    wts: DecoderWeights, codes: Tensor, pose: Tensor, n_frames: int, slope: float, saved: dict[str, Tensor] | None
+) -> Tensor:
+    """(S, B, C) initial states, (B, F) initial pose -> (B, n_frames, F) poses. With `saved`, every frame's
+    activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .))."""
+    b, n_feat = pose.shape
+    s_n, c3, i_max = wts.w_ih.shape
+    c = c3 // 3
+    n_limbs, h2, _ = wts.w1.shape
+    h1 = wts.w2.shape[1] // 2
+    w_ih_t, w_hh_t = wts.w_ih.transpose(1, 2), wts.w_hh.transpose(1, 2)
+    w1_t, w2_t, w3_t, wt_t = wts.w1.transpose(1, 2), wts.w2.transpose(1, 2), wts.w3.transpose(1, 2), wts.wt.t()
+    b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (wts.b_ih, wts.b_hh, wts.b1, wts.b2, wts.b3))
+    out = pose.new_empty(b, n_frames, n_feat)
+    if saved is not None:
+        new = pose.new_empty
+        saved.update(
+            x=new(s_n, n_frames, b, i_max), h=new(s_n, n_frames + 1, b, c), rz=new(s_n, n_frames, b, 2 * c),
+            n=new(s_n, n_frames, b, c), ghn=new(s_n, n_frames, b, c), a1=new(n_limbs, n_frames, b, h2),
+            a2=new(n_limbs, n_frames, b, 2 * h1), tin=new(n_frames, b, n_limbs * h1),
+        )  # fmt: skip
+        saved["h"][:, 0] = codes
+    hidden = codes
+    one_stream_per_limb = s_n == n_limbs
+    for k in range(n_frames):
+        x = pose.index_select(-1, wts.pose_idx).view(b, s_n, i_max).transpose(0, 1)
+        gi = torch.baddbmm(b_ih, x, w_ih_t)
+        gh = torch.baddbmm(b_hh, hidden, w_hh_t)
+        rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c])
+        n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]))
+        hidden = torch.lerp(n, hidden, rz[..., c:])  # (1 - z) * n + z * h
+        hl = hidden if one_stream_per_limb else hidden.index_select(0, wts.stream_of)
+        a1 = F.leaky_relu(torch.baddbmm(b1, hl, w1_t), slope, inplace=True)
+        a2 = F.leaky_relu(torch.baddbmm(b2, a1, w2_t), slope, inplace=True)  # (L, B, 2 h1): limb | trunk
+        limb = torch.baddbmm(b3, a2[..., :h1], w3_t)  # (L, B, P)
+        tin = a2[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1)
+        trunk = torch.addmm(wts.bt, tin, wt_t)
+        delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, wts.gather)
+        pose = pose + delta
+        out[:, k] = pose
+        if saved is not None:
+            saved["x"][:, k] = x
+            saved["h"][:, k + 1] = hidden
+            saved["rz"][:, k] = rz
+            saved["n"][:, k] = n
+            saved["ghn"][:, k] = gh[..., 2 * c :]
+            saved["a1"][:, k] = a1
+            saved["a2"][:, k] = a2
+            saved["tin"][k] = tin
+    return out
+
+
+_SAVED = ("x", "h", "rz", "n", "ghn", "a1", "a2", "tin")
+
+
+class DecoderSequence(torch.autograd.Function):
+    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), n_frames, slope, *DecoderWeights) -> poses."""
+
+    @staticmethod
+    def forward(ctx, codes: Tensor, pose: Tensor, n_frames: int, slope: float, *weights: Tensor) -> Tensor:
+        wts = DecoderWeights(*weights)
+        saved: dict[str, Tensor] = {}
+        out = run_unit(wts, codes, pose, n_frames, slope, saved)
+        ctx.slope = slope
+        ctx.save_for_backward(*weights, *(saved[k] for k in _SAVED))
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor):
+        tensors = ctx.saved_tensors
+        wts = DecoderWeights(*tensors[: len(DecoderWeights._fields)])
+        sv = dict(zip(_SAVED, tensors[len(DecoderWeights._fields) :], strict=True))
+        slope = ctx.slope
+        s_n, t, b, i_max = sv["x"].shape
+        c = wts.w_hh.shape[-1]
+        n_limbs, h2, _ = wts.w1.shape
+        h1 = wts.w2.shape[1] // 2
+        p_max = wts.w3.shape[1]
+        n_trunk = wts.wt.shape[0]
+        n_feat = grad_out.shape[-1]
+        new = grad_out.new_empty
+        d_gi, d_gh = new(s_n, t, b, 3 * c), new(s_n, t, b, 3 * c)
+        d_pre1, d_pre2 = new(n_limbs, t, b, h2), new(n_limbs, t, b, 2 * h1)
+        d_limb, d_trunk = new(n_limbs, t, b, p_max), new(t, b, n_trunk)
+        d_cat = grad_out.new_zeros(b, n_trunk + n_limbs * p_max)  # padding columns stay zero
+        dp = grad_out.new_zeros(b, n_feat)  # gradient reaching the pose that frame k + 1 reads
+        dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
+        for k in range(t - 1, -1, -1):
+            g = grad_out[:, k] + dp  # d pose_{k+1}; pose_{k+1} = pose_k + delta_k
+            d_cat.index_copy_(1, wts.gather, g)
+            d_trunk[k] = d_cat[:, :n_trunk]
+            d_limb[:, k] = d_cat[:, n_trunk:].view(b, n_limbs, p_max).transpose(0, 1)
+            a2 = sv["a2"][:, k]
+            da2 = torch.cat(
+                [torch.bmm(d_limb[:, k], wts.w3), (d_trunk[k] @ wts.wt).view(b, n_limbs, h1).transpose(0, 1)], -1
+            )
+            d_pre2[:, k] = _leaky_grad(da2, a2, slope)
+            d_pre1[:, k] = _leaky_grad(torch.bmm(d_pre2[:, k], wts.w2), sv["a1"][:, k], slope)
+            dhl = torch.bmm(d_pre1[:, k], wts.w1)  # (L, B, C)
+            dh = dh + dhl if s_n == n_limbs else dh.index_add(0, wts.stream_of, dhl)
+            r, z = sv["rz"][:, k, :, :c], sv["rz"][:, k, :, c:]
+            n = sv["n"][:, k]
+            dan = torch.mul(dh * (1 - z), 1 - n * n, out=d_gi[:, k, :, 2 * c :])
+            torch.mul(dan * sv["ghn"][:, k], r * (1 - r), out=d_gi[:, k, :, :c])
+            torch.mul(dh * (sv["h"][:, k] - n), z * (1 - z), out=d_gi[:, k, :, c : 2 * c])
+            d_gh[:, k, :, : 2 * c] = d_gi[:, k, :, : 2 * c]
+            torch.mul(dan, r, out=d_gh[:, k, :, 2 * c :])
+            dh = torch.baddbmm(dh * z, d_gh[:, k], wts.w_hh)
+            dx = torch.bmm(d_gi[:, k], wts.w_ih).transpose(0, 1).reshape(b, s_n * i_max)
+            dp = g.index_add(1, wts.pose_idx, dx)
+        tb = t * b
+
+        def flat(x: Tensor) -> Tensor:
+            return x.reshape(x.shape[0], tb, x.shape[-1])
+
+        def wgrad(g: Tensor, x: Tensor) -> Tensor:  # sum over frames and batch of g^T x, per stream / limb
+            return torch.bmm(flat(g).transpose(1, 2), flat(x))
+
+        h_new = sv["h"][:, 1:]
+        grads = DecoderWeights(
+            pose_idx=None,
+            w_ih=wgrad(d_gi, sv["x"]),
+            w_hh=wgrad(d_gh, sv["h"][:, :-1]),
+            b_ih=flat(d_gi).sum(1),
+            b_hh=flat(d_gh).sum(1),
+            stream_of=None,
+            w1=torch.stack(
+                [flat(d_pre1)[j].t() @ h_new[int(s)].reshape(tb, c) for j, s in enumerate(wts.stream_of.tolist())]
+            ),
+            b1=flat(d_pre1).sum(1),
+            w2=wgrad(d_pre2, sv["a1"]),
+            b2=flat(d_pre2).sum(1),
+            w3=wgrad(d_limb, sv["a2"][..., :h1]),
+            b3=flat(d_limb).sum(1),
+            wt=d_trunk.reshape(tb, n_trunk).t() @ sv["tin"].reshape(tb, n_limbs * h1),
+            bt=d_trunk.reshape(tb, n_trunk).sum(0),
+            gather=None,
+        )
+        return (dh, dp, None, None, *grads)
