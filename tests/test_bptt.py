@@ -24,14 +24,14 @@ def rand(*shape, dtype=F64, grad=True, gen=None):
 
 def test_gru_sequence_gradcheck():
     g = torch.Generator().manual_seed(0)
-    args = (rand(2, 3, 5, 4, gen=g), rand(2, 9, 4, gen=g), rand(2, 9, 3, gen=g), rand(2, 9, gen=g), rand(2, 9, gen=g))
+    args = (rand(2, 5, 4, 3, gen=g), rand(2, 9, 4, gen=g), rand(2, 9, 3, gen=g), rand(2, 9, gen=g), rand(2, 9, gen=g))
     assert torch.autograd.gradcheck(GRUSequence.apply, args)
 
 
 def test_lstm_sequence_gradcheck():
     g = torch.Generator().manual_seed(1)
     args = (
-        rand(1, 3, 5, 4, gen=g),
+        rand(1, 5, 4, 3, gen=g),
         rand(1, 12, 4, gen=g),
         rand(1, 12, 3, gen=g),
         rand(1, 12, gen=g),

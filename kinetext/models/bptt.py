@@ -18,125 +18,141 @@ import torch
 from torch import Tensor
 
 
-def _weight_grads(x: Tensor, g: Tensor) -> Tensor:
-    """sum over rows of g^T x, for (S, N, I) x (S, N, O) -> (S, O, I): contiguous in the nn weight layout (a
-    transposed result would make every gradient accumulation a strided copy, ~30x slower)."""
-    return torch.bmm(g.transpose(1, 2), x)
+def transposed(w: Tensor) -> Tensor:
+    """(S, O, I) -> contiguous (S, I, O), one 2-D copy per slab: ATen copies a transposed 2-D matrix in cache
+    blocks (1.0 ms for 1536 x 512 here) but a transposed 3-D batch element by element (11 ms). Products with the
+    transposed weight stored contiguously ran 66 -> 96 GFLOP/s (GRU, batch 32) against a transposed view."""
+    out = w.new_empty(w.shape[0], w.shape[2], w.shape[1])
+    for s in range(w.shape[0]):
+        out[s].copy_(w[s].t())
+    return out
+
+
+def _step_major(x: Tensor, t: int, b: int) -> Tensor:
+    """(S, F, T * B) -> (S, T, F, B): every step's (F, B) slab contiguous (copies runs of B floats)."""
+    return x.view(x.shape[0], x.shape[1], t, b).transpose(1, 2).contiguous()
+
+
+def _over_steps(x: Tensor) -> Tensor:
+    """(S, T, F, B) -> (S, F, T * B): the layout of one weight-gradient product over all steps."""
+    s, t, f, b = x.shape
+    return x.transpose(1, 2).reshape(s, f, t * b)
 
 
 class GRUSequence(torch.autograd.Function):
-    """S GRUs over (S, B, T, I) inputs from zero initial states -> (S, B, T, C) outputs (every step's state).
+    """S GRUs from zero initial states: inputs (S, T, I, B) -> every step's state (S, T, C, B).
 
-    Internally time-major (S, T, B, .), so that each step reads and writes contiguous slabs."""
+    Batch innermost because the per-step products are then `W (3C, C) @ h (C, B)`, which MKL runs faster at
+    small B than `h (B, C) @ W^T` (batch 32, weights not in cache: 65 -> 87 GFLOP/s forward, 79 -> 100 backward,
+    docs/benchmarks.md); steps outermost so that each step reads and writes contiguous slabs."""
 
     @staticmethod
     def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor) -> Tensor:
-        s, b, t, i = x.shape
+        s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        x_tm = x.transpose(1, 2).contiguous()
-        gi = torch.baddbmm(b_ih.unsqueeze(1), x_tm.view(s, t * b, i), w_ih.transpose(1, 2)).view(s, t, b, 3 * c)
-        w_hh_t = w_hh.transpose(1, 2)  # a view: copying a transposed weight costs more than the view (~46 ms / 16 MB)
-        hs = x.new_empty(s, t + 1, b, c)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = state after step k
+        gi = _step_major(torch.baddbmm(b_ih.unsqueeze(2), w_ih, _over_steps(x)), t, b)  # (S, T, 3C, B)
+        hs = x.new_empty(s, t + 1, c, b)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = the state after step k
         hs[:, 0] = 0
-        rz_all = x.new_empty(s, t, b, 2 * c)
-        n_all = x.new_empty(s, t, b, c)
-        ghn_all = x.new_empty(s, t, b, c)
+        rz_all = x.new_empty(s, t, 2 * c, b)
+        n_all = x.new_empty(s, t, c, b)
+        ghn_all = x.new_empty(s, t, c, b)
         for k in range(t):
-            gh = torch.baddbmm(b_hh.unsqueeze(1), hs[:, k], w_hh_t)
-            rz = torch.sigmoid(torch.add(gi[:, k, :, : 2 * c], gh[..., : 2 * c], out=rz_all[:, k]), out=rz_all[:, k])
-            ghn = ghn_all[:, k]
-            ghn.copy_(gh[..., 2 * c :])
-            n = torch.tanh(torch.addcmul(gi[:, k, :, 2 * c :], rz[..., :c], ghn, out=n_all[:, k]), out=n_all[:, k])
-            torch.lerp(n, hs[:, k], rz[..., c:], out=hs[:, k + 1])  # (1 - z) n + z h
-        ctx.save_for_backward(x_tm, w_ih, w_hh, hs, rz_all, n_all, ghn_all)
-        return hs[:, 1:].transpose(1, 2).contiguous()
+            gh = torch.baddbmm(b_hh.unsqueeze(2), w_hh, hs[:, k])
+            rz = rz_all[:, k]
+            torch.sigmoid_(torch.add(gi[:, k, : 2 * c], gh[:, : 2 * c], out=rz))
+            ghn_all[:, k] = gh[:, 2 * c :]
+            n = n_all[:, k]
+            torch.tanh_(torch.addcmul(gi[:, k, 2 * c :], rz[:, :c], gh[:, 2 * c :], out=n))
+            torch.lerp(n, hs[:, k], rz[:, c:], out=hs[:, k + 1])  # (1 - z) n + z h
+        ctx.save_for_backward(x, w_ih, w_hh, hs, rz_all, n_all, ghn_all)
+        return hs[:, 1:]
 
     @staticmethod
     def backward(ctx, grad_out: Tensor):
-        x_tm, w_ih, w_hh, hs, rz_all, n_all, ghn_all = ctx.saved_tensors
-        s, t, b, i = x_tm.shape
+        x, w_ih, w_hh, hs, rz_all, n_all, ghn_all = ctx.saved_tensors
+        s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        grad_tm = grad_out.transpose(1, 2).clone(memory_format=torch.contiguous_format)  # ours to modify
-        d_gi = hs.new_empty(s, t, b, 3 * c)
-        d_gh = hs.new_empty(s, t, b, 3 * c)
-        carry = hs.new_zeros(s, b, c)
+        w_hh_t = transposed(w_hh)  # (S, C, 3C): dh = W^T dg as a plain product
+        d_gi = hs.new_empty(s, t, 3 * c, b)
+        d_gh = hs.new_empty(s, t, 3 * c, b)
+        carry = hs.new_zeros(s, c, b)
         for k in range(t - 1, -1, -1):
-            dh = grad_tm[:, k].add_(carry)
-            r, z = rz_all[:, k, :, :c], rz_all[:, k, :, c:]
+            dh = grad_out[:, k] + carry
+            r, z = rz_all[:, k, :c], rz_all[:, k, c:]
             n = n_all[:, k]
-            dan = d_gi[:, k, :, 2 * c :]
+            dan = d_gi[:, k, 2 * c :]
             torch.mul(dh * (1 - z), 1 - n * n, out=dan)
-            torch.mul(dan * ghn_all[:, k], r * (1 - r), out=d_gi[:, k, :, :c])
-            torch.mul(dh * (hs[:, k] - n), z * (1 - z), out=d_gi[:, k, :, c : 2 * c])
-            d_gh[:, k, :, : 2 * c] = d_gi[:, k, :, : 2 * c]
-            torch.mul(dan, r, out=d_gh[:, k, :, 2 * c :])
-            carry = torch.baddbmm(dh * z, d_gh[:, k], w_hh)
-        d_gi_flat = d_gi.view(s, t * b, 3 * c)
-        d_gh_flat = d_gh.view(s, t * b, 3 * c)
+            torch.mul(dan * ghn_all[:, k], r * (1 - r), out=d_gi[:, k, :c])
+            torch.mul(dh * (hs[:, k] - n), z * (1 - z), out=d_gi[:, k, c : 2 * c])
+            d_gh[:, k, : 2 * c] = d_gi[:, k, : 2 * c]
+            torch.mul(dan, r, out=d_gh[:, k, 2 * c :])
+            carry = torch.baddbmm(dh * z, w_hh_t, d_gh[:, k])
+        d_gi_flat, d_gh_flat = _over_steps(d_gi), _over_steps(d_gh)
         grad_x = None
         if ctx.needs_input_grad[0]:
-            grad_x = torch.bmm(d_gi_flat, w_ih).view(s, t, b, i).transpose(1, 2)
-        grad_w_ih = _weight_grads(x_tm.view(s, t * b, i), d_gi_flat)
-        grad_w_hh = _weight_grads(hs[:, :-1].reshape(s, t * b, c), d_gh_flat)
-        return grad_x, grad_w_ih, grad_w_hh, d_gi_flat.sum(1), d_gh_flat.sum(1)
+            grad_x = _step_major(torch.bmm(transposed(w_ih), d_gi_flat), t, b)
+        grad_w_ih = torch.bmm(d_gi_flat, _over_steps(x).transpose(1, 2))
+        grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
+        return grad_x, grad_w_ih, grad_w_hh, d_gi_flat.sum(2), d_gh_flat.sum(2)
 
 
 class LSTMSequence(torch.autograd.Function):
-    """S LSTMs over (S, B, T, I) inputs from zero initial states -> (S, B, T, C) outputs (time-major inside)."""
+    """S LSTMs from zero initial states, laid out like `GRUSequence`: (S, T, I, B) -> (S, T, C, B)."""
 
     @staticmethod
     def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor) -> Tensor:
-        s, b, t, i = x.shape
+        s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        x_tm = x.transpose(1, 2).contiguous()
-        bias = (b_ih + b_hh).unsqueeze(1)
-        gates = torch.baddbmm(bias, x_tm.view(s, t * b, i), w_ih.transpose(1, 2)).view(s, t, b, 4 * c)
-        w_hh_t = w_hh.transpose(1, 2)
-        hs = x.new_empty(s, t + 1, b, c)
+        bias = (b_ih + b_hh).unsqueeze(2)
+        gates = _step_major(torch.baddbmm(bias, w_ih, _over_steps(x)), t, b)  # (S, T, 4C, B), activated in place
+        hs = x.new_empty(s, t + 1, c, b)
         hs[:, 0] = 0
-        cs = x.new_empty(s, t + 1, b, c)
+        cs = x.new_empty(s, t + 1, c, b)
         cs[:, 0] = 0
         for k in range(t):
-            a = gates[:, k]  # pre-activations in, activated i, f, g, o out (in place)
-            a.baddbmm_(hs[:, k], w_hh_t)
-            torch.sigmoid_(a[..., : 2 * c])
-            torch.tanh_(a[..., 2 * c : 3 * c])
-            torch.sigmoid_(a[..., 3 * c :])
-            torch.addcmul(a[..., c : 2 * c] * cs[:, k], a[..., :c], a[..., 2 * c : 3 * c], out=cs[:, k + 1])
-            torch.mul(a[..., 3 * c :], torch.tanh(cs[:, k + 1]), out=hs[:, k + 1])
-        ctx.save_for_backward(x_tm, w_ih, w_hh, hs, cs, gates)
-        return hs[:, 1:].transpose(1, 2).contiguous()
+            a = gates[:, k]
+            a.baddbmm_(w_hh, hs[:, k])
+            torch.sigmoid_(a[:, : 2 * c])
+            torch.tanh_(a[:, 2 * c : 3 * c])
+            torch.sigmoid_(a[:, 3 * c :])
+            torch.addcmul(a[:, c : 2 * c] * cs[:, k], a[:, :c], a[:, 2 * c : 3 * c], out=cs[:, k + 1])
+            torch.mul(a[:, 3 * c :], torch.tanh(cs[:, k + 1]), out=hs[:, k + 1])
+        ctx.save_for_backward(x, w_ih, w_hh, hs, cs, gates)
+        return hs[:, 1:]
 
     @staticmethod
     def backward(ctx, grad_out: Tensor):
-        x_tm, w_ih, w_hh, hs, cs, gates = ctx.saved_tensors
-        s, t, b, i = x_tm.shape
+        x, w_ih, w_hh, hs, cs, gates = ctx.saved_tensors
+        s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        grad_tm = grad_out.transpose(1, 2).clone(memory_format=torch.contiguous_format)  # ours to modify
-        d_a = hs.new_empty(s, t, b, 4 * c)
-        carry_h = hs.new_zeros(s, b, c)
-        carry_c = hs.new_zeros(s, b, c)
+        w_hh_t = transposed(w_hh)
+        d_a = hs.new_empty(s, t, 4 * c, b)
+        carry_h = hs.new_zeros(s, c, b)
+        carry_c = hs.new_zeros(s, c, b)
         for k in range(t - 1, -1, -1):
             g = gates[:, k]
-            g_i, g_f, g_g, g_o = g[..., :c], g[..., c : 2 * c], g[..., 2 * c : 3 * c], g[..., 3 * c :]
-            dh = grad_tm[:, k].add_(carry_h)
+            g_i, g_f, g_g, g_o = g[:, :c], g[:, c : 2 * c], g[:, 2 * c : 3 * c], g[:, 3 * c :]
+            dh = grad_out[:, k] + carry_h
             tc = torch.tanh(cs[:, k + 1])
             dc = torch.addcmul(carry_c, dh * g_o, 1 - tc * tc)
             da = d_a[:, k]
-            torch.mul(dc * g_g, g_i * (1 - g_i), out=da[..., :c])
-            torch.mul(dc * cs[:, k], g_f * (1 - g_f), out=da[..., c : 2 * c])
-            torch.mul(dc * g_i, 1 - g_g * g_g, out=da[..., 2 * c : 3 * c])
-            torch.mul(dh * tc, g_o * (1 - g_o), out=da[..., 3 * c :])
+            torch.mul(dc * g_g, g_i * (1 - g_i), out=da[:, :c])
+            torch.mul(dc * cs[:, k], g_f * (1 - g_f), out=da[:, c : 2 * c])
+            torch.mul(dc * g_i, 1 - g_g * g_g, out=da[:, 2 * c : 3 * c])
+            torch.mul(dh * tc, g_o * (1 - g_o), out=da[:, 3 * c :])
             carry_c = dc * g_f
-            carry_h = torch.bmm(da, w_hh)
-        d_a_flat = d_a.view(s, t * b, 4 * c)
-        grad_x = None
-        if ctx.needs_input_grad[0]:
-            grad_x = torch.bmm(d_a_flat, w_ih).view(s, t, b, i).transpose(1, 2)
-        grad_w_ih = _weight_grads(x_tm.view(s, t * b, i), d_a_flat)
-        grad_w_hh = _weight_grads(hs[:, :-1].reshape(s, t * b, c), d_a_flat)
-        d_bias = d_a_flat.sum(1)
+            carry_h = torch.bmm(w_hh_t, da)
+        d_a_flat = _over_steps(d_a)
+        grad_x = _step_major(torch.bmm(transposed(w_ih), d_a_flat), t, b) if ctx.needs_input_grad[0] else None
+        grad_w_ih = torch.bmm(d_a_flat, _over_steps(x).transpose(1, 2))
+        grad_w_hh = torch.bmm(d_a_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
+        d_bias = d_a_flat.sum(2)
         return grad_x, grad_w_ih, grad_w_hh, d_bias, d_bias
+
+
+def batch_inner(x: Tensor) -> Tensor:
+    """(S, B, T, I) batch-first -> (S, T, I, B), contiguous (the kernels' layout)."""
+    return x.permute(0, 2, 3, 1).contiguous()
 
 
 _PARAMS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
@@ -146,16 +162,17 @@ def gru_streams(grus, inputs: list[Tensor]) -> list[Tensor]:
     """`[gru(x)[0] for gru, x in zip(grus, inputs)]` for single-layer batch-first `nn.GRU`s with equal shapes,
     as one `GRUSequence` call (the weights stacked, so their gradients reach each module)."""
     w = [torch.stack([getattr(g, f"{name}_l0") for g in grus]) for name in _PARAMS]
-    return list(GRUSequence.apply(torch.stack(inputs), *w).unbind(0))
+    out = GRUSequence.apply(batch_inner(torch.stack(inputs)), *w)  # (S, T, C, B)
+    return list(out.permute(0, 3, 1, 2).unbind(0))
 
 
 def lstm_layers(lstm: torch.nn.LSTM, x: Tensor) -> Tensor:
     """`lstm(x)[0]` for a unidirectional batch-first `nn.LSTM` with biases: one `LSTMSequence` per layer."""
-    out = x.unsqueeze(0)
-    for layer in range(lstm.num_layers):
+    out = batch_inner(x.unsqueeze(0))
+    for layer in range(lstm.num_layers):  # layers chain in the kernels' layout, without transposes between them
         w = [getattr(lstm, f"{name}_l{layer}").unsqueeze(0) for name in _PARAMS]
         out = LSTMSequence.apply(out, *w)
-    return out.squeeze(0)
+    return out[0].permute(2, 0, 1)
 
 
 def fusable(module: torch.nn.RNNBase, x: Tensor) -> bool:

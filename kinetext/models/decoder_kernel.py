@@ -21,6 +21,8 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
+from kinetext.models.bptt import transposed
+
 
 class DecoderWeights(NamedTuple):
     """The unit's parameters stacked per stream (S) / per limb (L); indices say which pose channels go where."""
@@ -57,8 +59,8 @@ def run_unit(
     c = c3 // 3
     n_limbs, h2, _ = wts.w1.shape
     h1 = wts.w2.shape[1] // 2
-    w_ih_t, w_hh_t = wts.w_ih.transpose(1, 2), wts.w_hh.transpose(1, 2)
-    w1_t, w2_t, w3_t, wt_t = wts.w1.transpose(1, 2), wts.w2.transpose(1, 2), wts.w3.transpose(1, 2), wts.wt.t()
+    w_ih_t, w_hh_t, w1_t, w2_t, w3_t = (transposed(w) for w in (wts.w_ih, wts.w_hh, wts.w1, wts.w2, wts.w3))
+    wt_t = wts.wt.t().contiguous()
     b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (wts.b_ih, wts.b_hh, wts.b1, wts.b2, wts.b3))
     out = pose.new_empty(b, n_frames, n_feat)
     if saved is not None:
