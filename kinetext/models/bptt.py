@@ -90,7 +90,7 @@ class GRUSequence(torch.autograd.Function):
         d_gi_flat, d_gh_flat = _over_steps(d_gi), _over_steps(d_gh)
         grad_x = None
         if ctx.needs_input_grad[0]:
-            grad_x = _step_major(torch.bmm(transposed(w_ih), d_gi_flat), t, b)
+            grad_x = _step_major(torch.bmm(w_ih.transpose(1, 2), d_gi_flat), t, b)
         grad_w_ih = torch.bmm(d_gi_flat, _over_steps(x).transpose(1, 2))
         grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
         return grad_x, grad_w_ih, grad_w_hh, d_gi_flat.sum(2), d_gh_flat.sum(2)
@@ -143,7 +143,7 @@ class LSTMSequence(torch.autograd.Function):
             carry_c = dc * g_f
             carry_h = torch.bmm(w_hh_t, da)
         d_a_flat = _over_steps(d_a)
-        grad_x = _step_major(torch.bmm(transposed(w_ih), d_a_flat), t, b) if ctx.needs_input_grad[0] else None
+        grad_x = _step_major(torch.bmm(w_ih.transpose(1, 2), d_a_flat), t, b) if ctx.needs_input_grad[0] else None
         grad_w_ih = torch.bmm(d_a_flat, _over_steps(x).transpose(1, 2))
         grad_w_hh = torch.bmm(d_a_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
         d_bias = d_a_flat.sum(2)

@@ -73,31 +73,32 @@ def run_unit(
         saved["h"][:, 0] = codes
     hidden = codes
     one_stream_per_limb = s_n == n_limbs
+
+    def slot(name: str, k: int) -> Tensor | None:  # with `saved`, results go straight into its buffers
+        return None if saved is None else saved[name][:, k]
+
     for k in range(n_frames):
         x = pose.index_select(-1, wts.pose_idx).view(b, s_n, i_max).transpose(0, 1)
+        if saved is not None:
+            x = saved["x"][:, k].copy_(x)
         gi = torch.baddbmm(b_ih, x, w_ih_t)
         gh = torch.baddbmm(b_hh, hidden, w_hh_t)
-        rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c])
-        n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]))
-        hidden = torch.lerp(n, hidden, rz[..., c:])  # (1 - z) * n + z * h
+        rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c], out=slot("rz", k))
+        n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]), out=slot("n", k))
+        hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h
+        if saved is not None:
+            saved["ghn"][:, k] = gh[..., 2 * c :]
         hl = hidden if one_stream_per_limb else hidden.index_select(0, wts.stream_of)
-        a1 = F.leaky_relu(torch.baddbmm(b1, hl, w1_t), slope, inplace=True)
-        a2 = F.leaky_relu(torch.baddbmm(b2, a1, w2_t), slope, inplace=True)  # (L, B, 2 h1): limb | trunk
+        a1 = F.leaky_relu_(torch.baddbmm(b1, hl, w1_t, out=slot("a1", k)), slope)
+        a2 = F.leaky_relu_(torch.baddbmm(b2, a1, w2_t, out=slot("a2", k)), slope)  # (L, B, 2 h1): limb | trunk
         limb = torch.baddbmm(b3, a2[..., :h1], w3_t)  # (L, B, P)
         tin = a2[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1)
+        if saved is not None:
+            tin = saved["tin"][k].copy_(tin)
         trunk = torch.addmm(wts.bt, tin, wt_t)
         delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, wts.gather)
         pose = pose + delta
         out[:, k] = pose
-        if saved is not None:
-            saved["x"][:, k] = x
-            saved["h"][:, k + 1] = hidden
-            saved["rz"][:, k] = rz
-            saved["n"][:, k] = n
-            saved["ghn"][:, k] = gh[..., 2 * c :]
-            saved["a1"][:, k] = a1
-            saved["a2"][:, k] = a2
-            saved["tin"][k] = tin
     return out
 
 

@@ -10,8 +10,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from kinetext.models.bptt import fusable, gru_streams
-
 
 def last_valid(outputs: Tensor, lengths: Tensor) -> Tensor:
     """(B, T, H) recurrent outputs -> (B, H) at index lengths - 1 (causal, so padding never leaks in)."""
@@ -33,5 +31,5 @@ class PoseDiscriminator(nn.Module):
 
     def forward(self, poses: Tensor, lengths: Tensor) -> Tensor:
         """(B, T, 64) poses, (B,) lengths -> (B,) logits of 'real'."""
-        out = gru_streams([self.gru], [poses])[0] if fusable(self.gru, poses) else self.gru(poses)[0]
+        out, _ = self.gru(poses)  # 64 wide: ATen's own GRU is faster here than the hand-written kernel (bptt.py)
         return self.mlp(last_valid(out, lengths)).squeeze(-1)
