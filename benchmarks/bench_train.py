@@ -2,11 +2,13 @@
 
 Random inputs of the given shape (cached text features are just arrays, so this is what training costs once
 features are cached). Reports median / p95 step time after warm-up, peak RSS, the step's floating-point
-operations (torch's FlopCounterMode for the matrix products it sees, plus an analytic count for the cuDNN/oneDNN
-GRU and LSTM kernels it cannot see), the achieved GFLOP/s, a measured float32 matmul peak of this machine and the
-fraction of it reached, and machine information. JSON on stdout (and in --out).
+operations (counted on the reference path, so the same for both paths: torch's FlopCounterMode for the matrix
+products it sees, plus an analytic count for the oneDNN LSTM kernel it cannot see), the achieved GFLOP/s, a
+measured float32 matmul peak of this machine and the fraction of it reached, and machine information. With
+`--reference`, the modules' own kernels + autograd + foreach Adam are timed too, interleaved step by step in the
+same process (this VM's speed drifts by +-15 % within minutes). JSON on stdout (and in --out).
 
-    python benchmarks/bench_train.py --preset paper --threads 2
+    python benchmarks/bench_train.py --preset paper --threads 1 --reference
 """
 
 from __future__ import annotations
@@ -144,8 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     ).to(dev)
 
     def make_step(optimised: bool):
-        """One trainer step: `optimised` = as the trainer runs it (hand-written recurrences, fused Adam,
-        denormals flushed); otherwise the reference path (modules' own kernels + autograd, foreach Adam)."""
+        """One trainer step: `optimised` = as the trainer runs it (hand-written recurrences, fused Adam);
+        otherwise the reference path (modules' own kernels + autograd, foreach Adam). Both flush denormals,
+        as the trainer does on CPU."""
         opt = make_optimizer(model, cfg.optim)
         if not optimised:
             for g in opt.param_groups:
@@ -153,7 +156,6 @@ def main(argv: list[str] | None = None) -> int:
 
         def step() -> None:
             set_fused(model, optimised)
-            torch.set_flush_denormal(optimised)
             losses = model(batch)
             loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
             opt.zero_grad(set_to_none=True)
@@ -166,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return step
 
+    torch.set_flush_denormal(dev.type == "cpu")
     paths = {"optimised": make_step(True)}
     if args.reference:
         paths["reference"] = make_step(False)

@@ -93,6 +93,8 @@ def test_fusable_only_for_training_on_cpu():
     assert not fusable(gru, x)
     assert not fusable(nn.GRU(3, 4), x)  # time-major modules are not what the kernel implements
     assert not fusable(nn.GRU(3, 4, batch_first=True, bidirectional=True), x)
+    assert not fusable(nn.GRU(3, 4, num_layers=2, batch_first=True), x)  # gru_streams is single-layer
+    assert fusable(nn.LSTM(3, 4, num_layers=2, batch_first=True), x)
 
 
 def randomised(ablation: str | None, dtype=torch.float32, **sizes):

@@ -4,7 +4,8 @@ Why by hand: with autograd, a recurrence computes its weight gradients as one sm
 (`[3C, B] x [B, C]`, from a transposed view, ~47 GFLOP/s here) plus an accumulation per step; oneDNN's LSTM
 reaches ~87 GFLOP/s. These Functions keep every step's gate gradients and compute each weight gradient as one
 large product over all steps (~140 GFLOP/s), and the input projections of all steps as one product
-(docs/benchmarks.md, "Training step"). No library offers this for CPU training (cuDNN does it on GPUs).
+(docs/benchmarks.md, "Training step": the paper preset's step 1.32-1.59 -> 1.12-1.28 s on one thread, with the
+decoder kernel and fused Adam). No library offers this for CPU training (cuDNN does it on GPUs).
 
 Each Function takes S independent recurrences of equal shapes at once (the two streams of the pose encoder are one
 call: every product is a batched `bmm` over S). Gate layouts are PyTorch's (`nn.GRU`: r, z, n; `nn.LSTM`: i, f,
@@ -182,6 +183,7 @@ def fusable(module: torch.nn.RNNBase, x: Tensor) -> bool:
         torch.is_grad_enabled()
         and x.device.type == "cpu"
         and getattr(module, "fused", True)
+        and (module.mode == "LSTM" or (module.mode == "GRU" and module.num_layers == 1))
         and module.batch_first
         and module.bias
         and not module.bidirectional

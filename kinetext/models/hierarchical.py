@@ -181,9 +181,12 @@ class HierarchicalPoseDecoder(nn.Module):
 
     @torch.no_grad()
     def forward_packed(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        """`forward_loop` without autograd as the batched unit (~25 operations per frame instead of ~80)."""
+        """`forward_loop` without autograd as the batched unit (~25 operations per frame instead of ~80), in the
+        initial pose's dtype."""
+        dtype = initial_pose.dtype
+        wts = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in self.weights()))
         slope = float(self.act.negative_slope)
-        return run_unit(self.weights(), torch.stack(list(codes)), initial_pose, n_frames, slope, None)
+        return run_unit(wts, torch.stack(list(codes)).to(dtype), initial_pose, n_frames, slope, None)
 
     def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         """The straightforward decoder: `unit` (module by module) once per frame."""
