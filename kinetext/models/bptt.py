@@ -4,7 +4,7 @@ Why by hand: with autograd, a recurrence computes its weight gradients as one sm
 (`[3C, B] x [B, C]`, from a transposed view, ~47 GFLOP/s here) plus an accumulation per step; oneDNN's LSTM
 reaches ~87 GFLOP/s. These Functions keep every step's gate gradients and compute each weight gradient as one
 large product over all steps (~140 GFLOP/s), and the input projections of all steps as one product
-(docs/benchmarks.md, "Training step": the paper preset's step 1.32-1.59 -> 1.12-1.28 s on one thread, with the
+(docs/benchmarks.md, "Training step": the paper preset's step 1.25-1.36 -> 1.05-1.09 s on one thread, with the
 decoder kernel and fused Adam). No library offers this for CPU training (cuDNN does it on GPUs).
 
 Each Function takes S independent recurrences of equal shapes at once (the two streams of the pose encoder are one
@@ -74,27 +74,32 @@ class GRUSequence(torch.autograd.Function):
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         w_hh_t = transposed(w_hh)  # (S, C, 3C): dh = W^T dg as a plain product
-        d_gi = hs.new_empty(s, t, 3 * c, b)
+        # d_gh = d(gate pre-activations, hidden side) = [d_r, d_z, d_an * r]; the input side differs only in its
+        # last block (d_an), kept apart: no per-step copy, a third less gradient memory
         d_gh = hs.new_empty(s, t, 3 * c, b)
+        d_an = hs.new_empty(s, t, c, b)
         carry = hs.new_zeros(s, c, b)
         for k in range(t - 1, -1, -1):
             dh = grad_out[:, k] + carry
             r, z = rz_all[:, k, :c], rz_all[:, k, c:]
             n = n_all[:, k]
-            dan = d_gi[:, k, 2 * c :]
-            torch.mul(dh * (1 - z), 1 - n * n, out=dan)
-            torch.mul(dan * ghn_all[:, k], r * (1 - r), out=d_gi[:, k, :c])
-            torch.mul(dh * (hs[:, k] - n), z * (1 - z), out=d_gi[:, k, c : 2 * c])
-            d_gh[:, k, : 2 * c] = d_gi[:, k, : 2 * c]
+            dan = torch.mul(dh * (1 - z), 1 - n * n, out=d_an[:, k])
+            torch.mul(dan * ghn_all[:, k], r * (1 - r), out=d_gh[:, k, :c])
+            torch.mul(dh * (hs[:, k] - n), z * (1 - z), out=d_gh[:, k, c : 2 * c])
             torch.mul(dan, r, out=d_gh[:, k, 2 * c :])
             carry = torch.baddbmm(dh * z, w_hh_t, d_gh[:, k])
-        d_gi_flat, d_gh_flat = _over_steps(d_gi), _over_steps(d_gh)
+        d_gh_flat, d_an_flat = _over_steps(d_gh), _over_steps(d_an)
+        d_rz_flat = d_gh_flat[:, : 2 * c]  # = the input side's r and z blocks
         grad_x = None
         if ctx.needs_input_grad[0]:
-            grad_x = _step_major(torch.bmm(w_ih.transpose(1, 2), d_gi_flat), t, b)
-        grad_w_ih = torch.bmm(d_gi_flat, _over_steps(x).transpose(1, 2))
+            w_t = w_ih.transpose(1, 2)
+            gx = torch.bmm(w_t[:, :, : 2 * c], d_rz_flat).baddbmm_(w_t[:, :, 2 * c :], d_an_flat)
+            grad_x = _step_major(gx, t, b)
+        x_t = _over_steps(x).transpose(1, 2)
+        grad_w_ih = torch.cat([torch.bmm(d_rz_flat, x_t), torch.bmm(d_an_flat, x_t)], 1)
         grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
-        return grad_x, grad_w_ih, grad_w_hh, d_gi_flat.sum(2), d_gh_flat.sum(2)
+        grad_b_ih = torch.cat([d_rz_flat.sum(2), d_an_flat.sum(2)], 1)
+        return grad_x, grad_w_ih, grad_w_hh, grad_b_ih, d_gh_flat.sum(2)
 
 
 class LSTMSequence(torch.autograd.Function):

@@ -131,7 +131,7 @@ class DecoderSequence(torch.autograd.Function):
         n_trunk = wts.wt.shape[0]
         n_feat = grad_out.shape[-1]
         new = grad_out.new_empty
-        d_gi, d_gh = new(s_n, t, b, 3 * c), new(s_n, t, b, 3 * c)
+        d_gh, d_an = new(s_n, t, b, 3 * c), new(s_n, t, b, c)  # hidden side [d_r, d_z, d_an r]; input side's n
         d_pre1, d_pre2 = new(n_limbs, t, b, h2), new(n_limbs, t, b, 2 * h1)
         d_limb, d_trunk = new(n_limbs, t, b, p_max), new(t, b, n_trunk)
         d_cat = grad_out.new_zeros(b, n_trunk + n_limbs * p_max)  # padding columns stay zero
@@ -152,13 +152,13 @@ class DecoderSequence(torch.autograd.Function):
             dh = dh + dhl if s_n == n_limbs else dh.index_add(0, wts.stream_of, dhl)
             r, z = sv["rz"][:, k, :, :c], sv["rz"][:, k, :, c:]
             n = sv["n"][:, k]
-            dan = torch.mul(dh * (1 - z), 1 - n * n, out=d_gi[:, k, :, 2 * c :])
-            torch.mul(dan * sv["ghn"][:, k], r * (1 - r), out=d_gi[:, k, :, :c])
-            torch.mul(dh * (sv["h"][:, k] - n), z * (1 - z), out=d_gi[:, k, :, c : 2 * c])
-            d_gh[:, k, :, : 2 * c] = d_gi[:, k, :, : 2 * c]
+            dan = torch.mul(dh * (1 - z), 1 - n * n, out=d_an[:, k])
+            torch.mul(dan * sv["ghn"][:, k], r * (1 - r), out=d_gh[:, k, :, :c])
+            torch.mul(dh * (sv["h"][:, k] - n), z * (1 - z), out=d_gh[:, k, :, c : 2 * c])
             torch.mul(dan, r, out=d_gh[:, k, :, 2 * c :])
             dh = torch.baddbmm(dh * z, d_gh[:, k], wts.w_hh)
-            dx = torch.bmm(d_gi[:, k], wts.w_ih).transpose(0, 1).reshape(b, s_n * i_max)
+            dx = torch.baddbmm(torch.bmm(dan, wts.w_ih[:, 2 * c :]), d_gh[:, k, :, : 2 * c], wts.w_ih[:, : 2 * c])
+            dx = dx.transpose(0, 1).reshape(b, s_n * i_max)
             dp = g.index_add(1, wts.pose_idx, dx)
         tb = t * b
 
@@ -171,9 +171,9 @@ class DecoderSequence(torch.autograd.Function):
         h_new = sv["h"][:, 1:]
         grads = DecoderWeights(
             pose_idx=None,
-            w_ih=wgrad(d_gi, sv["x"]),
+            w_ih=torch.cat([wgrad(d_gh[..., : 2 * c], sv["x"]), wgrad(d_an, sv["x"])], 1),
             w_hh=wgrad(d_gh, sv["h"][:, :-1]),
-            b_ih=flat(d_gi).sum(1),
+            b_ih=torch.cat([flat(d_gh[..., : 2 * c]).sum(1), flat(d_an).sum(1)], 1),
             b_hh=flat(d_gh).sum(1),
             stream_of=None,
             w1=torch.stack(
