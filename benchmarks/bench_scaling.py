@@ -39,7 +39,7 @@ def train_step_fn(model, cfg, batch: int, frames: int, k: int, ddp=None):
     import torch
 
     from kinetext.data.batches import Batch
-    from kinetext.training.trainer import make_optimizer
+    from kinetext.training.trainer import make_optimizer, train_step
 
     opt = make_optimizer(model, cfg.optim)
     data = Batch(
@@ -51,13 +51,7 @@ def train_step_fn(model, cfg, batch: int, frames: int, k: int, ddp=None):
     run = ddp if ddp is not None else model
 
     def step() -> None:
-        losses = run(data)
-        loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        for g in opt.param_groups:
-            torch.nn.utils.clip_grad_norm_(g["params"], cfg.optim.grad_clip)
-        opt.step()
+        train_step(run, opt, data, cfg.optim.grad_clip)
 
     return step
 

@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     from kinetext.models.bptt import set_fused
     from kinetext.models.registry import build_model
     from kinetext.training.config import make_config
-    from kinetext.training.trainer import make_optimizer
+    from kinetext.training.trainer import make_optimizer, train_step
 
     k = args.text_dim
     if k is None:
@@ -156,13 +156,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def step() -> None:
             set_fused(model, optimised)
-            losses = model(batch)
-            loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            for g in opt.param_groups:
-                torch.nn.utils.clip_grad_norm_(g["params"], cfg.optim.grad_clip)
-            opt.step()
+            train_step(model, opt, batch, cfg.optim.grad_clip)
             if dev.type == "cuda":
                 torch.cuda.synchronize()
 

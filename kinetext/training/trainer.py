@@ -153,6 +153,20 @@ def _clip(params: list[nn.Parameter], max_norm: float) -> None:
         torch.nn.utils.clip_grad_norm_(grads, max_norm)
 
 
+def train_step(net: nn.Module, optimizer: torch.optim.Optimizer, batch, grad_clip: float, autocast=None) -> dict:
+    """One optimiser step as the trainer takes it (the benchmarks time this): losses, one backward of
+    total + lambda_G L_D (D and G touch disjoint parameters), per-group gradient clipping, the update."""
+    with autocast if autocast is not None else torch.autocast("cpu", enabled=False):
+        losses = net(batch)
+    loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    for g in optimizer.param_groups:
+        _clip(g["params"], grad_clip)
+    optimizer.step()
+    return losses
+
+
 class Trainer:
     def __init__(
         self,
@@ -380,15 +394,7 @@ class Trainer:
                            st["stopped_early"], st["history"])  # fmt: skip
 
     def _step(self, batch) -> dict[str, float]:
-        cfg = self.config
-        with self._autocast():
-            losses = self.net(batch)
-        loss = losses["total"] + losses["disc"] if "disc" in losses else losses["total"]
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        for g in self.optimizer.param_groups:
-            _clip(g["params"], cfg.optim.grad_clip)
-        self.optimizer.step()
+        losses = train_step(self.net, self.optimizer, batch, self.config.optim.grad_clip, self._autocast())
         return {k: float(v.detach()) for k, v in losses.items() if k != "disc"}
 
     def close(self) -> None:
