@@ -40,6 +40,16 @@ def _over_steps(x: Tensor) -> Tensor:
     return x.transpose(1, 2).reshape(s, f, t * b)
 
 
+def gru_gate_grads(dh: Tensor, r: Tensor, z: Tensor, n: Tensor, ghn: Tensor, h_prev: Tensor, out: tuple) -> None:
+    """One GRU step backwards: from d h' and the step's r, z, n, (W_hn h + b_hn) and h, the gate pre-activation
+    gradients, written into `out` = (d_r, d_z, d_n hidden side = d_an r, d_an input side)."""
+    d_r, d_z, d_ghn, d_an = out
+    torch.mul(dh * (1 - z), 1 - n * n, out=d_an)
+    torch.mul(d_an * ghn, r * (1 - r), out=d_r)
+    torch.mul(dh * (h_prev - n), z * (1 - z), out=d_z)
+    torch.mul(d_an, r, out=d_ghn)
+
+
 class GRUSequence(torch.autograd.Function):
     """S GRUs from zero initial states: inputs (S, T, I, B) -> every step's state (S, T, C, B).
 
@@ -81,13 +91,12 @@ class GRUSequence(torch.autograd.Function):
         carry = hs.new_zeros(s, c, b)
         for k in range(t - 1, -1, -1):
             dh = grad_out[:, k] + carry
-            r, z = rz_all[:, k, :c], rz_all[:, k, c:]
-            n = n_all[:, k]
-            dan = torch.mul(dh * (1 - z), 1 - n * n, out=d_an[:, k])
-            torch.mul(dan * ghn_all[:, k], r * (1 - r), out=d_gh[:, k, :c])
-            torch.mul(dh * (hs[:, k] - n), z * (1 - z), out=d_gh[:, k, c : 2 * c])
-            torch.mul(dan, r, out=d_gh[:, k, 2 * c :])
-            carry = torch.baddbmm(dh * z, w_hh_t, d_gh[:, k])
+            z, g = rz_all[:, k, c:], d_gh[:, k]
+            gru_gate_grads(
+                dh, rz_all[:, k, :c], z, n_all[:, k], ghn_all[:, k], hs[:, k],
+                (g[:, :c], g[:, c : 2 * c], g[:, 2 * c :], d_an[:, k]),
+            )  # fmt: skip
+            carry = torch.baddbmm(dh * z, w_hh_t, g)
         d_gh_flat, d_an_flat = _over_steps(d_gh), _over_steps(d_an)
         d_rz_flat = d_gh_flat[:, : 2 * c]  # = the input side's r and z blocks
         grad_x = None

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from kinetext.models.bptt import transposed
+from kinetext.models.bptt import gru_gate_grads, transposed
 
 
 class DecoderWeights(NamedTuple):
@@ -72,7 +72,6 @@ def run_unit(
         )  # fmt: skip
         saved["h"][:, 0] = codes
     hidden = codes
-    one_stream_per_limb = s_n == n_limbs
 
     def slot(name: str, k: int) -> Tensor | None:  # with `saved`, results go straight into its buffers
         return None if saved is None else saved[name][:, k]
@@ -88,7 +87,7 @@ def run_unit(
         hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h
         if saved is not None:
             saved["ghn"][:, k] = gh[..., 2 * c :]
-        hl = hidden if one_stream_per_limb else hidden.index_select(0, wts.stream_of)
+        hl = hidden.index_select(0, wts.stream_of)
         a1 = F.leaky_relu_(torch.baddbmm(b1, hl, w1_t, out=slot("a1", k)), slope)
         a2 = F.leaky_relu_(torch.baddbmm(b2, a1, w2_t, out=slot("a2", k)), slope)  # (L, B, 2 h1): limb | trunk
         limb = torch.baddbmm(b3, a2[..., :h1], w3_t)  # (L, B, P)
@@ -149,15 +148,14 @@ class DecoderSequence(torch.autograd.Function):
             d_pre2[:, k] = _leaky_grad(da2, a2, slope)
             d_pre1[:, k] = _leaky_grad(torch.bmm(d_pre2[:, k], wts.w2), sv["a1"][:, k], slope)
             dhl = torch.bmm(d_pre1[:, k], wts.w1)  # (L, B, C)
-            dh = dh + dhl if s_n == n_limbs else dh.index_add(0, wts.stream_of, dhl)
-            r, z = sv["rz"][:, k, :, :c], sv["rz"][:, k, :, c:]
-            n = sv["n"][:, k]
-            dan = torch.mul(dh * (1 - z), 1 - n * n, out=d_an[:, k])
-            torch.mul(dan * sv["ghn"][:, k], r * (1 - r), out=d_gh[:, k, :, :c])
-            torch.mul(dh * (sv["h"][:, k] - n), z * (1 - z), out=d_gh[:, k, :, c : 2 * c])
-            torch.mul(dan, r, out=d_gh[:, k, :, 2 * c :])
-            dh = torch.baddbmm(dh * z, d_gh[:, k], wts.w_hh)
-            dx = torch.baddbmm(torch.bmm(dan, wts.w_ih[:, 2 * c :]), d_gh[:, k, :, : 2 * c], wts.w_ih[:, : 2 * c])
+            dh = dh.index_add(0, wts.stream_of, dhl)
+            z, gk, dan = sv["rz"][:, k, :, c:], d_gh[:, k], d_an[:, k]
+            gru_gate_grads(
+                dh, sv["rz"][:, k, :, :c], z, sv["n"][:, k], sv["ghn"][:, k], sv["h"][:, k],
+                (gk[..., :c], gk[..., c : 2 * c], gk[..., 2 * c :], dan),
+            )  # fmt: skip
+            dh = torch.baddbmm(dh * z, gk, wts.w_hh)
+            dx = torch.baddbmm(torch.bmm(dan, wts.w_ih[:, 2 * c :]), gk[..., : 2 * c], wts.w_ih[:, : 2 * c])
             dx = dx.transpose(0, 1).reshape(b, s_n * i_max)
             dp = g.index_add(1, wts.pose_idx, dx)
         tb = t * b
