@@ -18,12 +18,18 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from kinetext.models import native
 
-def transposed(w: Tensor) -> Tensor:
-    """(S, O, I) -> contiguous (S, I, O), one 2-D copy per slab: ATen copies a transposed 2-D matrix in cache
-    blocks (1.0 ms for 1536 x 512 here) but a transposed 3-D batch element by element (11 ms). Products with the
-    transposed weight stored contiguously ran 66 -> 96 GFLOP/s (GRU, batch 32) against a transposed view."""
+
+def transposed(w: Tensor, ops=None) -> Tensor:
+    """(S, O, I) -> contiguous (S, I, O). Products with the transposed weight stored contiguously ran 66 -> 96
+    GFLOP/s (GRU, batch 32) against a transposed view. With the fused kernels (`ops`, kinetext/models/native.py) a
+    tiled copy (3.8 ms for 4096 x 1024 here); else one ATen 2-D copy per slab, which ATen copies in cache blocks
+    (8-11 ms), where a transposed 3-D batch is copied element by element (46 ms for 16 MB)."""
     out = w.new_empty(w.shape[0], w.shape[2], w.shape[1])
+    if ops is not None and w.is_contiguous():
+        ops.transpose_into(w, out)
+        return out
     for s in range(w.shape[0]):
         out[s].copy_(w[s].t())
     return out
@@ -38,6 +44,11 @@ def _over_steps(x: Tensor) -> Tensor:
     """(S, T, F, B) -> (S, F, T * B): the layout of one weight-gradient product over all steps."""
     s, t, f, b = x.shape
     return x.transpose(1, 2).reshape(s, f, t * b)
+
+
+def _unit_stride(x: Tensor) -> Tensor:
+    """`x` itself if its last dimension is contiguous (what the fused steps read), else a contiguous copy."""
+    return x if x.stride(-1) == 1 else x.contiguous()
 
 
 def gru_gate_grads(dh: Tensor, r: Tensor, z: Tensor, n: Tensor, ghn: Tensor, h_prev: Tensor, out: tuple) -> None:
@@ -61,14 +72,21 @@ class GRUSequence(torch.autograd.Function):
     def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor) -> Tensor:
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        gi = _step_major(torch.baddbmm(b_ih.unsqueeze(2), w_ih, _over_steps(x)), t, b)  # (S, T, 3C, B)
+        ops = native.for_training(x)
+        gi = torch.baddbmm(b_ih.unsqueeze(2), w_ih, _over_steps(x)).view(s, 3 * c, t, b)
+        # the fused step reads step k's slab gi[:, :, k] in place; the operations below want it contiguous
+        gi = gi.transpose(1, 2) if ops is not None else gi.transpose(1, 2).contiguous()  # (S, T, 3C, B)
         hs = x.new_empty(s, t + 1, c, b)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = the state after step k
         hs[:, 0] = 0
         rz_all = x.new_empty(s, t, 2 * c, b)
         n_all = x.new_empty(s, t, c, b)
         ghn_all = x.new_empty(s, t, c, b)
+        b_hh_col = b_hh.unsqueeze(2)
         for k in range(t):
-            gh = torch.baddbmm(b_hh.unsqueeze(2), w_hh, hs[:, k])
+            gh = torch.baddbmm(b_hh_col, w_hh, hs[:, k])
+            if ops is not None:  # the lines below in one pass (kinetext/models/gates.cpp)
+                ops.gru_forward(gi[:, k], gh, hs[:, k], rz_all[:, k], n_all[:, k], ghn_all[:, k], hs[:, k + 1], 1)
+                continue
             rz = rz_all[:, k]
             torch.sigmoid_(torch.add(gi[:, k, : 2 * c], gh[:, : 2 * c], out=rz))
             ghn_all[:, k] = gh[:, 2 * c :]
@@ -83,13 +101,21 @@ class GRUSequence(torch.autograd.Function):
         x, w_ih, w_hh, hs, rz_all, n_all, ghn_all = ctx.saved_tensors
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        w_hh_t = transposed(w_hh)  # (S, C, 3C): dh = W^T dg as a plain product
+        ops = native.for_training(hs)
+        w_hh_t = transposed(w_hh, ops)  # (S, C, 3C): dh = W^T dg as a plain product
         # d_gh = d(gate pre-activations, hidden side) = [d_r, d_z, d_an * r]; the input side differs only in its
         # last block (d_an), kept apart: no per-step copy, a third less gradient memory
         d_gh = hs.new_empty(s, t, 3 * c, b)
         d_an = hs.new_empty(s, t, c, b)
         carry = hs.new_zeros(s, c, b)
+        if ops is not None:
+            grad_out, dhz = _unit_stride(grad_out), hs.new_empty(s, c, b)
         for k in range(t - 1, -1, -1):
+            if ops is not None:  # the lines below in one pass
+                args = (rz_all[:, k], n_all[:, k], ghn_all[:, k], hs[:, k], d_gh[:, k], d_an[:, k], dhz, 1)
+                ops.gru_backward(grad_out[:, k], carry, *args)
+                carry = torch.baddbmm(dhz, w_hh_t, d_gh[:, k])
+                continue
             dh = grad_out[:, k] + carry
             z, g = rz_all[:, k, c:], d_gh[:, k]
             gru_gate_grads(
@@ -103,7 +129,7 @@ class GRUSequence(torch.autograd.Function):
         if ctx.needs_input_grad[0]:
             w_t = w_ih.transpose(1, 2)
             gx = torch.bmm(w_t[:, :, : 2 * c], d_rz_flat).baddbmm_(w_t[:, :, 2 * c :], d_an_flat)
-            grad_x = _step_major(gx, t, b)
+            grad_x = gx.view(s, i, t, b).transpose(1, 2)  # (S, T, I, B) as a view: its consumers read any strides
         x_t = _over_steps(x).transpose(1, 2)
         grad_w_ih = torch.cat([torch.bmm(d_rz_flat, x_t), torch.bmm(d_an_flat, x_t)], 1)
         grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
@@ -119,13 +145,19 @@ class LSTMSequence(torch.autograd.Function):
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         bias = (b_ih + b_hh).unsqueeze(2)
-        gates = _step_major(torch.baddbmm(bias, w_ih, _over_steps(x)), t, b)  # (S, T, 4C, B), activated in place
+        ops = native.for_training(x)
+        gi = torch.baddbmm(bias, w_ih, _over_steps(x)).view(s, 4 * c, t, b).transpose(1, 2)  # (S, T, 4C, B)
+        # the fused step reads gi in place and writes the activated gates; the operations below activate in place
+        gates = x.new_empty(s, t, 4 * c, b) if ops is not None else gi.contiguous()
         hs = x.new_empty(s, t + 1, c, b)
         hs[:, 0] = 0
         cs = x.new_empty(s, t + 1, c, b)
         cs[:, 0] = 0
         for k in range(t):
             a = gates[:, k]
+            if ops is not None:  # the lines below in one pass
+                ops.lstm_forward(gi[:, k], torch.bmm(w_hh, hs[:, k]), cs[:, k], a, cs[:, k + 1], hs[:, k + 1], 1)
+                continue
             a.baddbmm_(w_hh, hs[:, k])
             torch.sigmoid_(a[:, : 2 * c])
             torch.tanh_(a[:, 2 * c : 3 * c])
@@ -140,11 +172,18 @@ class LSTMSequence(torch.autograd.Function):
         x, w_ih, w_hh, hs, cs, gates = ctx.saved_tensors
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        w_hh_t = transposed(w_hh)
+        ops = native.for_training(hs)
+        w_hh_t = transposed(w_hh, ops)
         d_a = hs.new_empty(s, t, 4 * c, b)
         carry_h = hs.new_zeros(s, c, b)
-        carry_c = hs.new_zeros(s, c, b)
+        carry_c = hs.new_zeros(s, c, b)  # updated in place by the fused step
+        if ops is not None:
+            grad_out = _unit_stride(grad_out)
         for k in range(t - 1, -1, -1):
+            if ops is not None:  # the lines below in one pass
+                ops.lstm_backward(grad_out[:, k], carry_h, carry_c, gates[:, k], cs[:, k], cs[:, k + 1], d_a[:, k], 1)
+                carry_h = torch.bmm(w_hh_t, d_a[:, k])
+                continue
             g = gates[:, k]
             g_i, g_f, g_g, g_o = g[:, :c], g[:, c : 2 * c], g[:, 2 * c : 3 * c], g[:, 3 * c :]
             dh = grad_out[:, k] + carry_h
@@ -158,7 +197,9 @@ class LSTMSequence(torch.autograd.Function):
             carry_c = dc * g_f
             carry_h = torch.bmm(w_hh_t, da)
         d_a_flat = _over_steps(d_a)
-        grad_x = _step_major(torch.bmm(w_ih.transpose(1, 2), d_a_flat), t, b) if ctx.needs_input_grad[0] else None
+        grad_x = None
+        if ctx.needs_input_grad[0]:  # (S, T, I, B) as a view, like GRUSequence's
+            grad_x = torch.bmm(w_ih.transpose(1, 2), d_a_flat).view(s, i, t, b).transpose(1, 2)
         grad_w_ih = torch.bmm(d_a_flat, _over_steps(x).transpose(1, 2))
         grad_w_hh = torch.bmm(d_a_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
         d_bias = d_a_flat.sum(2)

@@ -21,6 +21,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
+from kinetext.models import native
 from kinetext.models.bptt import gru_gate_grads, transposed
 
 
@@ -59,7 +60,8 @@ def run_unit(
     c = c3 // 3
     n_limbs, h2, _ = wts.w1.shape
     h1 = wts.w2.shape[1] // 2
-    w_ih_t, w_hh_t, w1_t, w2_t, w3_t = (transposed(w) for w in (wts.w_ih, wts.w_hh, wts.w1, wts.w2, wts.w3))
+    ops = None if saved is None else native.for_training(pose)  # fused steps when training (saving)
+    w_ih_t, w_hh_t, w1_t, w2_t, w3_t = (transposed(w, ops) for w in (wts.w_ih, wts.w_hh, wts.w1, wts.w2, wts.w3))
     wt_t = wts.wt.t().contiguous()
     b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (wts.b_ih, wts.b_hh, wts.b1, wts.b2, wts.b3))
     out = pose.new_empty(b, n_frames, n_feat)
@@ -82,11 +84,16 @@ def run_unit(
             x = saved["x"][:, k].copy_(x)
         gi = torch.baddbmm(b_ih, x, w_ih_t)
         gh = torch.baddbmm(b_hh, hidden, w_hh_t)
-        rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c], out=slot("rz", k))
-        n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]), out=slot("n", k))
-        hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h
-        if saved is not None:
-            saved["ghn"][:, k] = gh[..., 2 * c :]
+        if ops is not None:  # saving: the GRU step in one pass (kinetext/models/gates.cpp)
+            h_k = saved["h"][:, k + 1]
+            ops.gru_forward(gi, gh, hidden, saved["rz"][:, k], saved["n"][:, k], saved["ghn"][:, k], h_k, 2)
+            hidden = h_k
+        else:
+            rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c], out=slot("rz", k))
+            n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]), out=slot("n", k))
+            hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h
+            if saved is not None:
+                saved["ghn"][:, k] = gh[..., 2 * c :]
         hl = hidden.index_select(0, wts.stream_of)
         a1 = F.leaky_relu_(torch.baddbmm(b1, hl, w1_t, out=slot("a1", k)), slope)
         a2 = F.leaky_relu_(torch.baddbmm(b2, a1, w2_t, out=slot("a2", k)), slope)  # (L, B, 2 h1): limb | trunk
@@ -136,6 +143,8 @@ class DecoderSequence(torch.autograd.Function):
         d_cat = grad_out.new_zeros(b, n_trunk + n_limbs * p_max)  # padding columns stay zero
         dp = grad_out.new_zeros(b, n_feat)  # gradient reaching the pose that frame k + 1 reads
         dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
+        ops = native.for_training(grad_out)
+        dhz = grad_out.new_empty(s_n, b, c)
         for k in range(t - 1, -1, -1):
             g = grad_out[:, k] + dp  # d pose_{k+1}; pose_{k+1} = pose_k + delta_k
             d_cat.index_copy_(1, wts.gather, g)
@@ -149,12 +158,18 @@ class DecoderSequence(torch.autograd.Function):
             d_pre1[:, k] = _leaky_grad(torch.bmm(d_pre2[:, k], wts.w2), sv["a1"][:, k], slope)
             dhl = torch.bmm(d_pre1[:, k], wts.w1)  # (L, B, C)
             dh = dh.index_add(0, wts.stream_of, dhl)
-            z, gk, dan = sv["rz"][:, k, :, c:], d_gh[:, k], d_an[:, k]
-            gru_gate_grads(
-                dh, sv["rz"][:, k, :, :c], z, sv["n"][:, k], sv["ghn"][:, k], sv["h"][:, k],
-                (gk[..., :c], gk[..., c : 2 * c], gk[..., 2 * c :], dan),
-            )  # fmt: skip
-            dh = torch.baddbmm(dh * z, gk, wts.w_hh)
+            gk, dan = d_gh[:, k], d_an[:, k]
+            if ops is not None:  # the GRU step backwards in one pass
+                args = (sv["rz"][:, k], sv["n"][:, k], sv["ghn"][:, k], sv["h"][:, k], gk, dan, dhz, 2)
+                ops.gru_backward(dh, None, *args)
+                dh = torch.baddbmm(dhz, gk, wts.w_hh)
+            else:
+                z = sv["rz"][:, k, :, c:]
+                gru_gate_grads(
+                    dh, sv["rz"][:, k, :, :c], z, sv["n"][:, k], sv["ghn"][:, k], sv["h"][:, k],
+                    (gk[..., :c], gk[..., c : 2 * c], gk[..., 2 * c :], dan),
+                )  # fmt: skip
+                dh = torch.baddbmm(dh * z, gk, wts.w_hh)
             dx = torch.baddbmm(torch.bmm(dan, wts.w_ih[:, 2 * c :]), gk[..., : 2 * c], wts.w_ih[:, : 2 * c])
             dx = dx.transpose(0, 1).reshape(b, s_n * i_max)
             dp = g.index_add(1, wts.pose_idx, dx)

@@ -1,0 +1,238 @@
+// Fused elementwise steps of the GRU / LSTM recurrences in kinetext/models/bptt.py and decoder_kernel.py.
+//
+// Why by hand: each step's gate arithmetic is ~10-20 separate ATen operations on small slabs, each one a dispatch
+// and a pass over memory (docs/benchmarks.md, "Training step"); here it is one pass. No library offers these
+// fused steps for CPU training. Built on first use by kinetext/models/native.py; the Python code beside it stays
+// the reference and the fallback (results equal to float32 rounding, tests/test_bptt.py).
+//
+// Every tensor argument is a 3-D float32 view (S, R, Q) with a unit inner stride; a gated tensor holds its gate
+// blocks along dimension `gate_dim` (1: the kernels' (S, gates x C, B) layout; 2: the decoder's (S, B, gates x C)).
+
+#include <ATen/ATen.h>
+#include <torch/library.h>
+
+#include <cmath>
+#include <algorithm>
+#include <cstdint>
+#include <vector>
+
+namespace {
+
+// exp as plain arithmetic so that the loops vectorise (std::exp is a scalar libm call): Cephes' expf range
+// reduction and polynomial, relative error ~2e-7 on [-87, 88].
+inline float exp_approx(float x) {
+  x = x < -87.0f ? -87.0f : (x > 88.0f ? 88.0f : x);  // (std::fmin does not vectorise)
+  const float fx = std::floor(x * 1.44269504088896341f + 0.5f);
+  x = x - fx * 0.693359375f + fx * 2.12194440e-4f;
+  float y = 1.9875691500e-4f;
+  y = y * x + 1.3981999507e-3f;
+  y = y * x + 8.3334519073e-3f;
+  y = y * x + 4.1665795894e-2f;
+  y = y * x + 1.6666665459e-1f;
+  y = y * x + 5.0000001201e-1f;
+  y = y * x * x + x + 1.0f;
+  const int32_t bits = (static_cast<int32_t>(fx) + 127) << 23;
+  return y * __builtin_bit_cast(float, bits);
+}
+
+inline float sigmoid(float x) { return 1.0f / (1.0f + exp_approx(-x)); }
+inline float tanh_approx(float x) { return 1.0f - 2.0f / (1.0f + exp_approx(2.0f * x)); }
+
+struct View {
+  float* data;
+  int64_t s0, s1, d0, d1, d2;
+  float* row(int64_t i, int64_t j) const { return data + i * s0 + j * s1; }
+};
+
+View view(const at::Tensor& t, const char* name) {
+  TORCH_CHECK(t.dim() == 3, name, ": expected a 3-D tensor, got ", t.dim(), "-D");
+  TORCH_CHECK(t.scalar_type() == at::kFloat, name, ": expected float32");
+  TORCH_CHECK(t.stride(2) == 1 || t.size(2) == 1, name, ": the last dimension must be contiguous");
+  return {t.data_ptr<float>(), t.stride(0), t.stride(1), t.size(0), t.size(1), t.size(2)};
+}
+
+// gate block k (of width c) of a gated tensor
+at::Tensor block(const at::Tensor& t, int64_t gate_dim, int64_t k, int64_t c) { return t.narrow(gate_dim, k * c, c); }
+
+// Runs fn(row pointers..., n) over every (i, j) row of the views, which must share one shape.
+template <size_t N, typename Fn>
+void rows(const std::vector<View>& v, Fn fn) {
+  for (size_t a = 1; a < N; ++a) {
+    TORCH_CHECK(v[a].d0 == v[0].d0 && v[a].d1 == v[0].d1 && v[a].d2 == v[0].d2, "gates: operand ", a,
+                " has shape (", v[a].d0, ", ", v[a].d1, ", ", v[a].d2, "), expected (", v[0].d0, ", ", v[0].d1, ", ",
+                v[0].d2, ")");
+  }
+  float* p[N];
+  for (int64_t i = 0; i < v[0].d0; ++i) {
+    for (int64_t j = 0; j < v[0].d1; ++j) {
+      for (size_t a = 0; a < N; ++a) p[a] = v[a].row(i, j);
+      fn(p, v[0].d2);
+    }
+  }
+}
+
+// GRU forward step: gi, gh (gated r | z | n, input and hidden side, biases included), h -> r, z into rz, n, the
+// hidden-side n pre-activation kept in ghn, and the new state h_new = (1 - z) n + z h.
+void gru_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& h, const at::Tensor& rz,
+                 const at::Tensor& n, const at::Tensor& ghn, const at::Tensor& h_new, int64_t gate_dim) {
+  const int64_t c = h.size(gate_dim);
+  std::vector<View> v = {view(block(gi, gate_dim, 0, c), "gi"), view(block(gi, gate_dim, 1, c), "gi"),
+                         view(block(gi, gate_dim, 2, c), "gi"), view(block(gh, gate_dim, 0, c), "gh"),
+                         view(block(gh, gate_dim, 1, c), "gh"), view(block(gh, gate_dim, 2, c), "gh"),
+                         view(h, "h"), view(block(rz, gate_dim, 0, c), "rz"), view(block(rz, gate_dim, 1, c), "rz"),
+                         view(n, "n"), view(ghn, "ghn"), view(h_new, "h_new")};
+  rows<12>(v, [](float** p, int64_t q) {
+    const float *ir = p[0], *iz = p[1], *in = p[2], *hr = p[3], *hz = p[4], *hn = p[5], *hp = p[6];
+    float *r_o = p[7], *z_o = p[8], *n_o = p[9], *ghn_o = p[10], *h_o = p[11];
+#pragma GCC ivdep
+    for (int64_t e = 0; e < q; ++e) {
+      const float r = sigmoid(ir[e] + hr[e]);
+      const float z = sigmoid(iz[e] + hz[e]);
+      const float ghn_e = hn[e];
+      const float nn = tanh_approx(in[e] + r * ghn_e);
+      r_o[e] = r;
+      z_o[e] = z;
+      n_o[e] = nn;
+      ghn_o[e] = ghn_e;
+      h_o[e] = nn + z * (hp[e] - nn);
+    }
+  });
+}
+
+// GRU backward step: dh = dh_a + dh_b (dh_b may be empty) and the step's r, z (rz), n, ghn, h -> the gate
+// gradients d_gh = [d_r | d_z | d_an r] (hidden side), d_an (input side's n block) and dhz = dh z, the part of
+// the previous state's gradient that bypasses the product with W_hh.
+void gru_backward(const at::Tensor& dh_a, const c10::optional<at::Tensor>& dh_b, const at::Tensor& rz,
+                  const at::Tensor& n, const at::Tensor& ghn, const at::Tensor& h, const at::Tensor& d_gh,
+                  const at::Tensor& d_an, const at::Tensor& dhz, int64_t gate_dim) {
+  const int64_t c = h.size(gate_dim);
+  const bool two = dh_b.has_value() && dh_b->defined();
+  std::vector<View> v = {view(dh_a, "dh"), view(two ? *dh_b : dh_a, "dh_b"), view(block(rz, gate_dim, 0, c), "rz"),
+                         view(block(rz, gate_dim, 1, c), "rz"), view(n, "n"), view(ghn, "ghn"), view(h, "h"),
+                         view(block(d_gh, gate_dim, 0, c), "d_gh"), view(block(d_gh, gate_dim, 1, c), "d_gh"),
+                         view(block(d_gh, gate_dim, 2, c), "d_gh"), view(d_an, "d_an"), view(dhz, "dhz")};
+  const float both = two ? 1.0f : 0.0f;
+  rows<12>(v, [both](float** p, int64_t q) {
+    const float *da = p[0], *db = p[1], *rp = p[2], *zp = p[3], *np = p[4], *gp = p[5], *hp = p[6];
+    float *d_r = p[7], *d_z = p[8], *d_ghn = p[9], *d_n = p[10], *d_hz = p[11];
+#pragma GCC ivdep
+    for (int64_t e = 0; e < q; ++e) {
+      const float dh = da[e] + both * db[e];
+      const float r = rp[e], z = zp[e], nn = np[e];
+      const float an = dh * (1.0f - z) * (1.0f - nn * nn);
+      d_r[e] = an * gp[e] * r * (1.0f - r);
+      d_z[e] = dh * (hp[e] - nn) * z * (1.0f - z);
+      d_ghn[e] = an * r;
+      d_n[e] = an;
+      d_hz[e] = dh * z;
+    }
+  });
+}
+
+// LSTM forward step: gi + gh = gate pre-activations (i | f | g | o; input and hidden side, biases included) ->
+// the activated gates into a, c_new = f c + i g, h_new = o tanh(c_new).
+void lstm_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& c_prev, const at::Tensor& a,
+                  const at::Tensor& c_new, const at::Tensor& h_new, int64_t gate_dim) {
+  const int64_t c = c_prev.size(gate_dim);
+  std::vector<View> v = {view(block(gi, gate_dim, 0, c), "gi"), view(block(gi, gate_dim, 1, c), "gi"),
+                         view(block(gi, gate_dim, 2, c), "gi"), view(block(gi, gate_dim, 3, c), "gi"),
+                         view(block(gh, gate_dim, 0, c), "gh"), view(block(gh, gate_dim, 1, c), "gh"),
+                         view(block(gh, gate_dim, 2, c), "gh"), view(block(gh, gate_dim, 3, c), "gh"),
+                         view(block(a, gate_dim, 0, c), "a"),   view(block(a, gate_dim, 1, c), "a"),
+                         view(block(a, gate_dim, 2, c), "a"),   view(block(a, gate_dim, 3, c), "a"),
+                         view(c_prev, "c"),                     view(c_new, "c_new"),
+                         view(h_new, "h_new")};
+  rows<15>(v, [](float** p, int64_t q) {
+    const float *xi = p[0], *xf = p[1], *xg = p[2], *xo = p[3], *hi = p[4], *hf = p[5], *hg = p[6], *ho = p[7];
+    float *ai = p[8], *af = p[9], *ag = p[10], *ao = p[11];
+    const float* cp = p[12];
+    float *c_o = p[13], *h_o = p[14];
+#pragma GCC ivdep
+    for (int64_t e = 0; e < q; ++e) {
+      const float i = sigmoid(xi[e] + hi[e]), f = sigmoid(xf[e] + hf[e]);
+      const float g = tanh_approx(xg[e] + hg[e]), o = sigmoid(xo[e] + ho[e]);
+      const float cn = f * cp[e] + i * g;
+      ai[e] = i;
+      af[e] = f;
+      ag[e] = g;
+      ao[e] = o;
+      c_o[e] = cn;
+      h_o[e] = o * tanh_approx(cn);
+    }
+  });
+}
+
+// LSTM backward step: dh = dh_a + dh_b, dc (in: from the next step; out: to the previous one), the activated
+// gates a, c_prev, c -> d_a, the gate pre-activation gradients.
+void lstm_backward(const at::Tensor& dh_a, const at::Tensor& dh_b, const at::Tensor& dc, const at::Tensor& a,
+                   const at::Tensor& c_prev, const at::Tensor& c_cur, const at::Tensor& d_a, int64_t gate_dim) {
+  const int64_t c = c_prev.size(gate_dim);
+  std::vector<View> v = {view(dh_a, "dh"), view(dh_b, "dh_b"), view(dc, "dc"), view(block(a, gate_dim, 0, c), "a"),
+                         view(block(a, gate_dim, 1, c), "a"), view(block(a, gate_dim, 2, c), "a"),
+                         view(block(a, gate_dim, 3, c), "a"), view(c_prev, "c"), view(c_cur, "c_cur"),
+                         view(block(d_a, gate_dim, 0, c), "d_a"), view(block(d_a, gate_dim, 1, c), "d_a"),
+                         view(block(d_a, gate_dim, 2, c), "d_a"), view(block(d_a, gate_dim, 3, c), "d_a")};
+  rows<13>(v, [](float** p, int64_t q) {
+    const float *da = p[0], *db = p[1], *ip = p[3], *fp = p[4], *gp = p[5], *op = p[6], *cp = p[7], *cc = p[8];
+    float *dcp = p[2], *d_i = p[9], *d_f = p[10], *d_g = p[11], *d_o = p[12];
+#pragma GCC ivdep
+    for (int64_t e = 0; e < q; ++e) {
+      const float dh = da[e] + db[e];
+      const float i = ip[e], f = fp[e], g = gp[e], o = op[e];
+      const float tc = tanh_approx(cc[e]);
+      const float dcell = dcp[e] + dh * o * (1.0f - tc * tc);
+      d_i[e] = dcell * g * i * (1.0f - i);
+      d_f[e] = dcell * cp[e] * f * (1.0f - f);
+      d_g[e] = dcell * i * (1.0f - g * g);
+      d_o[e] = dh * tc * o * (1.0f - o);
+      dcp[e] = dcell * f;
+    }
+  });
+}
+
+// dst[s] = src[s]^T for contiguous (S, O, I) -> (S, I, O), in 32 x 32 tiles that stay in cache (ATen's
+// transposed copy took 8 ms for a 4096 x 1024 matrix here, a plain copy 1.8 ms).
+void transpose_into(const at::Tensor& src, const at::Tensor& dst) {
+  TORCH_CHECK(src.dim() == 3 && src.is_contiguous() && dst.is_contiguous() && src.scalar_type() == at::kFloat &&
+                  dst.scalar_type() == at::kFloat && dst.size(0) == src.size(0) && dst.size(1) == src.size(2) &&
+                  dst.size(2) == src.size(1),
+              "transpose_into: expected contiguous float32 (S, O, I) and (S, I, O)");
+  constexpr int64_t tile = 32;
+  const int64_t n_s = src.size(0), o = src.size(1), in = src.size(2);
+  const float* a = src.data_ptr<float>();
+  float* b = dst.data_ptr<float>();
+  for (int64_t s = 0; s < n_s; ++s, a += o * in, b += o * in) {
+    for (int64_t r0 = 0; r0 < o; r0 += tile) {
+      const int64_t r1 = std::min(r0 + tile, o);
+      for (int64_t c0 = 0; c0 < in; c0 += tile) {
+        const int64_t c1 = std::min(c0 + tile, in);
+        for (int64_t cc = c0; cc < c1; ++cc) {
+          float* out = b + cc * o;
+          for (int64_t r = r0; r < r1; ++r) out[r] = a[r * in + cc];
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+TORCH_LIBRARY(kinetext_gates, m) {
+  m.def("gru_forward(Tensor gi, Tensor gh, Tensor h, Tensor(a!) rz, Tensor(b!) n, Tensor(c!) ghn, "
+        "Tensor(d!) h_new, int gate_dim) -> ()");
+  m.def("gru_backward(Tensor dh_a, Tensor? dh_b, Tensor rz, Tensor n, Tensor ghn, Tensor h, Tensor(a!) d_gh, "
+        "Tensor(b!) d_an, Tensor(c!) dhz, int gate_dim) -> ()");
+  m.def("lstm_forward(Tensor gi, Tensor gh, Tensor c_prev, Tensor(a!) a, Tensor(b!) c_new, Tensor(c!) h_new, "
+        "int gate_dim) -> ()");
+  m.def("lstm_backward(Tensor dh_a, Tensor dh_b, Tensor(a!) dc, Tensor a, Tensor c_prev, Tensor c, "
+        "Tensor(b!) d_a, int gate_dim) -> ()");
+  m.def("transpose_into(Tensor src, Tensor(a!) dst) -> ()");
+}
+
+TORCH_LIBRARY_IMPL(kinetext_gates, CPU, m) {
+  m.impl("gru_forward", &gru_forward);
+  m.impl("gru_backward", &gru_backward);
+  m.impl("lstm_forward", &lstm_forward);
+  m.impl("lstm_backward", &lstm_backward);
+  m.impl("transpose_into", &transpose_into);
+}

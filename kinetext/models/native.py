@@ -1,0 +1,81 @@
+"""The fused gate steps of kinetext/models/gates.cpp: compiled once per machine on first use, then loaded.
+
+Used by the training kernels (bptt.py, decoder_kernel.py) for float32 on CPU; when the extension cannot be
+built (no C++ compiler, `KINETEXT_NATIVE=0`), `gates()` is None and those kernels run the same steps as PyTorch
+operations (the reference, equal to float32 rounding; the paper step measured both ways in docs/benchmarks.md).
+Generation never builds it (a first build takes ~15-30 s, which would land in the cold start).
+
+Built by `torch.utils.cpp_extension` with `-march=native` into `$KINETEXT_NATIVE_CACHE` (default
+~/.cache/kinetext/native), one folder per source, torch version and CPU feature set.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import torch
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("gates.cpp")
+FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math"]
+_NAME = "kinetext_gates"
+_loaded: dict[str, object] = {}
+
+
+def _cpu_flags() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return next((line for line in fh if line.startswith("flags")), "")
+    except OSError:
+        return ""
+
+
+def build_dir() -> Path:
+    root = os.environ.get("KINETEXT_NATIVE_CACHE")
+    base = Path(root).expanduser() if root else Path.home() / ".cache" / "kinetext" / "native"
+    key = hashlib.sha256(
+        b"\0".join(x.encode() for x in (SOURCE.read_text(), torch.__version__, " ".join(FLAGS), _cpu_flags()))
+    ).hexdigest()[:16]
+    return base / key
+
+
+def _build() -> object:
+    path = build_dir()
+    library = path / f"{_NAME}.so"
+    if not (library.exists() and not (path / "lock").exists()):
+        from torch.utils.cpp_extension import load
+
+        if shutil.which("ninja") is None:  # the `ninja` wheel's binary sits beside the interpreter
+            os.environ["PATH"] = str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", "")
+        path.mkdir(parents=True, exist_ok=True)
+        log.info("building the fused gate kernels into %s (once per machine)", path)
+        load(_NAME, sources=[str(SOURCE)], extra_cflags=FLAGS, build_directory=str(path), is_python_module=False)
+    else:
+        torch.ops.load_library(str(library))
+    return torch.ops.kinetext_gates
+
+
+def gates() -> object | None:
+    """`torch.ops.kinetext_gates`, built on the first call; None if disabled (`KINETEXT_NATIVE=0`) or unbuildable
+    (the reason logged once)."""
+    if "ops" not in _loaded:
+        ops = None
+        if os.environ.get("KINETEXT_NATIVE", "1") != "0":
+            try:
+                ops = _build()
+            except Exception as exc:  # noqa: BLE001 - any build failure means: use the PyTorch operations
+                reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+                log.warning("kinetext: fused gate kernels unavailable, using PyTorch operations (%s)", reason)
+        _loaded["ops"] = ops
+    return _loaded["ops"]
+
+
+def for_training(x: torch.Tensor) -> object | None:
+    """The fused steps for this tensor's dtype and device (float32 on CPU), else None."""
+    return gates() if x.dtype == torch.float32 and x.device.type == "cpu" else None
