@@ -5,8 +5,9 @@ features are cached). Reports median / p95 step time after warm-up, peak RSS, th
 operations (counted on the reference path, so the same for both paths: torch's FlopCounterMode for the matrix
 products it sees, plus an analytic count for the oneDNN LSTM kernel it cannot see), the achieved GFLOP/s, a
 measured float32 matmul peak of this machine and the fraction of it reached, and machine information. With
-`--reference`, the modules' own kernels + autograd + foreach Adam are timed too, interleaved step by step in the
-same process (this VM's speed drifts by +-15 % within minutes). JSON on stdout (and in --out).
+`--reference`, the modules' own kernels + autograd + foreach Adam are timed too, and with `--without-native` the
+optimised path with its fused C++ gate steps off, interleaved step by step in the same process (this VM's speed
+drifts by +-15 % within minutes). JSON on stdout (and in --out).
 
     python benchmarks/bench_train.py --preset paper --threads 1 --reference
 """
@@ -120,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--device", default="cpu")
     p.add_argument("--reference", action="store_true", help="also time the reference path, interleaved")
+    p.add_argument(
+        "--without-native",
+        action="store_true",
+        help="also time the optimised path with the fused C++ gate steps off (their PyTorch operations), interleaved",
+    )
     p.add_argument("--out", default=None, help="also write the JSON here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -145,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         torch.randn(b, t, 64), torch.full((b,), t), torch.randn(b, w, k), torch.full((b,), w, dtype=torch.long)
     ).to(dev)
 
-    def make_step(optimised: bool):
+    from kinetext.models import native
+
+    def make_step(optimised: bool, fused_gates: bool = True):
         """One trainer step: `optimised` = as the trainer runs it (hand-written recurrences, fused Adam);
         otherwise the reference path (modules' own kernels + autograd, foreach Adam). Both flush denormals,
         as the trainer does on CPU."""
@@ -156,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def step() -> None:
             set_fused(model, optimised)
+            native.set_enabled(fused_gates)
             train_step(model, opt, batch, cfg.optim.grad_clip)
             if dev.type == "cuda":
                 torch.cuda.synchronize()
@@ -164,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_flush_denormal(dev.type == "cpu")
     paths = {"optimised": make_step(True)}
+    if args.without_native:
+        paths["without_native"] = make_step(True, fused_gates=False)
     if args.reference:
         paths["reference"] = make_step(False)
     peak_before = matmul_peak() if dev.type == "cpu" else None
@@ -209,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         "gflop_per_step": round(flops["total"] / 1e9, 2),
         "gflop_breakdown": {k2: round(v / 1e9, 2) for k2, v in flops.items()},
         "matmul_peak_gflops_measured": None if peak is None else round(peak, 1),
+        "native_gates": native.gates() is not None,
+        "without_native": summary(times["without_native"]) if "without_native" in times else None,
         "reference": summary(times["reference"]) if "reference" in times else None,
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "machine": machine(),

@@ -1,6 +1,7 @@
 """The hand-written training kernels (models/bptt.py, models/decoder_kernel.py) against the reference path:
 float64 gradcheck on tiny shapes, and outputs + every gradient equal to the modules' own kernels + autograd up to
-float32 rounding, for the parts and for the whole model's training losses."""
+float32 rounding, for the parts and for the whole model's training losses (with the fused C++ gate steps and
+without them)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from model_fixtures import tiny_config
 from torch import nn
 
 from kinetext.data.batches import Batch
+from kinetext.models import native
 from kinetext.models.bptt import GRUSequence, LSTMSequence, fusable, gru_streams, lstm_layers, set_fused
 from kinetext.models.decoder_kernel import DecoderSequence
 from kinetext.models.registry import build_model
@@ -125,7 +127,7 @@ def test_decoder_sequence_gradcheck(ablation):
 
 
 @pytest.mark.parametrize("ablation", [None, "wo-2st"])
-def test_decoder_kernel_equals_loop_with_gradients(ablation):
+def test_decoder_kernel_equals_loop_with_gradients(ablation, gate_steps):
     _, model = randomised(ablation)
     dec = model.decoder
     gen = torch.Generator().manual_seed(6)
@@ -147,8 +149,16 @@ def test_decoder_kernel_equals_loop_with_gradients(ablation):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
 
 
+@pytest.fixture(params=[True, False], ids=["fused-gates", "pytorch-gates"])
+def gate_steps(request):
+    """The kernels' gate steps as fused C++ (models/native.py; where it builds) or as PyTorch operations."""
+    native.set_enabled(request.param)
+    yield request.param
+    native.set_enabled(True)
+
+
 @pytest.mark.parametrize("ablation", [None, "wo-2st", "wo-lo"])
-def test_training_losses_and_every_gradient_match_the_reference_path(ablation):
+def test_training_losses_and_every_gradient_match_the_reference_path(ablation, gate_steps):
     cfg, model = randomised(ablation)
     gen = torch.Generator().manual_seed(7)
     lengths = torch.tensor([9, 6, 3])
@@ -180,3 +190,22 @@ def test_optimizer_is_fused_adam_over_generator_and_discriminator():
     assert [g["name"] for g in opt.param_groups] == ["generator", "discriminator"]
     assert all(g["fused"] for g in opt.param_groups)
     assert sum(len(g["params"]) for g in opt.param_groups) == len(list(model.parameters()))
+
+
+@pytest.mark.parametrize("max_norm", [1e-3, 1e3])
+def test_clipping_equals_clip_grad_norm(max_norm):
+    from kinetext.training.trainer import _clip
+
+    torch.manual_seed(8)
+    params = [nn.Parameter(torch.randn(5, 3)), nn.Parameter(torch.randn(7))]
+    for p in params:
+        p.grad = torch.randn_like(p)
+    expected = [p.grad.clone() for p in params]
+    ref = [nn.Parameter(p.detach().clone()) for p in params]
+    for r, e in zip(ref, expected, strict=True):
+        r.grad = e.clone()
+    torch.nn.utils.clip_grad_norm_(ref, max_norm)
+    _clip(params, max_norm)
+    for p, r in zip(params, ref, strict=True):
+        torch.testing.assert_close(p.grad, r.grad, rtol=1e-6, atol=0)
+    assert (max_norm < 1) == (not torch.equal(params[0].grad, expected[0]))

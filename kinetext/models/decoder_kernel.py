@@ -45,9 +45,9 @@ class DecoderWeights(NamedTuple):
     gather: Tensor  # (F,) column of [trunk | limb outputs padded to P each] that is each pose channel
 
 
-def _leaky_grad(grad: Tensor, activated: Tensor, slope: float) -> Tensor:
-    """d leaky_relu from its output (same sign as its input, slope > 0)."""
-    return torch.where(activated > 0, grad, grad * slope)
+def _leaky_grad(grad: Tensor, activated: Tensor, slope: float, out: Tensor) -> None:
+    """d leaky_relu from its output (same sign as its input, slope > 0) into `out`: ATen's one-pass backward."""
+    torch.ops.aten.leaky_relu_backward.grad_input(grad, activated, slope, True, grad_input=out)
 
 
 def run_unit(
@@ -154,8 +154,8 @@ class DecoderSequence(torch.autograd.Function):
             da2 = torch.cat(
                 [torch.bmm(d_limb[:, k], wts.w3), (d_trunk[k] @ wts.wt).view(b, n_limbs, h1).transpose(0, 1)], -1
             )
-            d_pre2[:, k] = _leaky_grad(da2, a2, slope)
-            d_pre1[:, k] = _leaky_grad(torch.bmm(d_pre2[:, k], wts.w2), sv["a1"][:, k], slope)
+            _leaky_grad(da2, a2, slope, d_pre2[:, k])
+            _leaky_grad(torch.bmm(d_pre2[:, k], wts.w2), sv["a1"][:, k], slope, d_pre1[:, k])
             dhl = torch.bmm(d_pre1[:, k], wts.w1)  # (L, B, C)
             dh = dh.index_add(0, wts.stream_of, dhl)
             gk, dan = d_gh[:, k], d_an[:, k]

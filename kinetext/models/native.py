@@ -76,6 +76,14 @@ def gates() -> object | None:
     return _loaded["ops"]
 
 
+def set_enabled(enabled: bool) -> None:
+    """Switch the training kernels between the fused steps (True, the default) and their PyTorch operations, e.g.
+    to compare the two (tests/test_bptt.py, benchmarks/bench_train.py --without-native)."""
+    _loaded["off"] = not enabled
+
+
 def for_training(x: torch.Tensor) -> object | None:
     """The fused steps for this tensor's dtype and device (float32 on CPU), else None."""
-    return gates() if x.dtype == torch.float32 and x.device.type == "cpu" else None
+    if _loaded.get("off") or x.dtype != torch.float32 or x.device.type != "cpu":
+        return None
+    return gates()

@@ -148,9 +148,13 @@ class _CsvLog:
 
 
 def _clip(params: list[nn.Parameter], max_norm: float) -> None:
-    grads = [p for p in params if p.grad is not None]
-    if max_norm > 0 and grads:
-        torch.nn.utils.clip_grad_norm_(grads, max_norm)
+    """`clip_grad_norm_`, but gradients are only rescaled when the factor is below 1 (it multiplies by 1.0
+    otherwise: a pass over every gradient, 6 ms per paper-preset step here, for nothing)."""
+    with_grad = [p for p in params if p.grad is not None]
+    if max_norm > 0 and with_grad:
+        total = torch.nn.utils.get_total_norm([p.grad for p in with_grad], foreach=True)
+        if max_norm / (float(total) + 1e-6) < 1.0:  # the coefficient clip_grad_norm_ applies, clamped at 1
+            torch.nn.utils.clip_grads_with_norm_(with_grad, max_norm, total, foreach=True)
 
 
 def train_step(net: nn.Module, optimizer: torch.optim.Optimizer, batch, grad_clip: float, autocast=None) -> dict:

@@ -1,0 +1,100 @@
+"""The fused C++ gate steps (kinetext/models/gates.cpp via models/native.py): built here, equal to the PyTorch
+operations they replace (outputs and every gradient, on the kernels' real strided layouts), clear errors, and the
+fallback when they cannot be built."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+
+import pytest
+import torch
+
+from kinetext.models import native
+from kinetext.models.bptt import GRUSequence, LSTMSequence
+
+needs_compiler = pytest.mark.skipif(shutil.which("c++") is None, reason="no C++ compiler: the fallback runs instead")
+
+
+@pytest.fixture
+def fresh_state(monkeypatch):
+    """native's per-process state, emptied for the test and restored after it."""
+    monkeypatch.setattr(native, "_loaded", {})
+
+
+@needs_compiler
+def test_kernels_build_and_transpose_exactly():
+    ops = native.gates()
+    assert ops is not None, "the fused gate kernels failed to build (see the logged reason)"
+    w = torch.randn(3, 70, 45)  # not a multiple of the 32 x 32 tiles
+    out = torch.empty(3, 45, 70)
+    ops.transpose_into(w, out)
+    assert torch.equal(out, w.transpose(1, 2))
+
+
+def run_sequence(fn, x, weights, enabled):
+    native.set_enabled(enabled)
+    try:
+        leaves = [t.detach().clone().requires_grad_() for t in (x, *weights)]
+        out = fn.apply(*leaves)
+        w = torch.linspace(-1, 1, out.numel()).view_as(out)
+        (out * w).sum().backward()
+        return out.detach(), [t.grad for t in leaves]
+    finally:
+        native.set_enabled(True)
+
+
+@needs_compiler
+@pytest.mark.parametrize(("fn", "gates"), [(GRUSequence, 3), (LSTMSequence, 4)])
+def test_fused_steps_equal_the_pytorch_operations(fn, gates):
+    g = torch.Generator().manual_seed(0)
+    s, t, i, b, c = 2, 7, 5, 6, 9
+    x = torch.randn(s, t, i, b, generator=g) * 2  # large enough to reach the saturating parts of the gates
+    weights = [torch.randn(s, gates * c, n, generator=g) for n in (i, c)]
+    weights += [torch.randn(s, gates * c, generator=g) for _ in range(2)]
+    fused_out, fused_grads = run_sequence(fn, x, weights, True)
+    ref_out, ref_grads = run_sequence(fn, x, weights, False)
+    assert ref_out.abs().max() > 0.5
+    torch.testing.assert_close(fused_out, ref_out, rtol=1e-5, atol=2e-6)
+    for a, r in zip(fused_grads, ref_grads, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-5)
+
+
+@needs_compiler
+def test_bad_operands_give_a_clear_error():
+    ops = native.gates()
+    h = torch.zeros(2, 4, 3)
+    with pytest.raises(RuntimeError, match=r"operand .* has shape"):
+        ops.gru_forward(torch.zeros(2, 12, 3), torch.zeros(2, 12, 3), h, torch.zeros(2, 8, 3), torch.zeros(2, 4, 3),
+                        torch.zeros(2, 4, 3), torch.zeros(2, 5, 3), 1)  # fmt: skip
+    with pytest.raises(RuntimeError, match="float32"):
+        ops.transpose_into(torch.zeros(1, 2, 3, dtype=torch.float64), torch.zeros(1, 3, 2, dtype=torch.float64))
+
+
+def test_disabled_by_environment(fresh_state, monkeypatch):
+    monkeypatch.setenv("KINETEXT_NATIVE", "0")
+    assert native.gates() is None
+    assert native.for_training(torch.zeros(1)) is None
+
+
+def test_build_failure_falls_back_with_one_logged_reason(fresh_state, monkeypatch, caplog):
+    def broken():
+        raise RuntimeError("Error building extension 'kinetext_gates'\ng++: not found")
+
+    monkeypatch.delenv("KINETEXT_NATIVE", raising=False)
+    monkeypatch.setattr(native, "_build", broken)
+    with caplog.at_level(logging.WARNING, logger="kinetext.models.native"):
+        assert native.gates() is None
+        assert native.gates() is None  # decided once per process
+    assert [r.getMessage() for r in caplog.records] == [
+        "kinetext: fused gate kernels unavailable, using PyTorch operations (g++: not found)"
+    ]
+
+
+def test_only_float32_on_cpu_uses_them():
+    assert native.for_training(torch.zeros(1, dtype=torch.float64)) is None
+    native.set_enabled(False)
+    try:
+        assert native.for_training(torch.zeros(1)) is None
+    finally:
+        native.set_enabled(True)
