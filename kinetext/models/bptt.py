@@ -82,17 +82,18 @@ class GRUSequence(torch.autograd.Function):
         n_all = x.new_empty(s, t, c, b)
         ghn_all = x.new_empty(s, t, c, b)
         b_hh_col = b_hh.unsqueeze(2)
+        # every step's slabs as views, made in one call each (indexing in the loop cost ~3 us a view)
+        gi_, hs_, rz_, n_, ghn_ = (a.unbind(1) for a in (gi, hs, rz_all, n_all, ghn_all))
         for k in range(t):
-            gh = torch.baddbmm(b_hh_col, w_hh, hs[:, k])
+            gh = torch.baddbmm(b_hh_col, w_hh, hs_[k])
             if ops is not None:  # the lines below in one pass (kinetext/models/gates.cpp)
-                ops.gru_forward(gi[:, k], gh, hs[:, k], rz_all[:, k], n_all[:, k], ghn_all[:, k], hs[:, k + 1], 1)
+                ops.gru_forward(gi_[k], gh, hs_[k], rz_[k], n_[k], ghn_[k], hs_[k + 1], 1)
                 continue
-            rz = rz_all[:, k]
-            torch.sigmoid_(torch.add(gi[:, k, : 2 * c], gh[:, : 2 * c], out=rz))
-            ghn_all[:, k] = gh[:, 2 * c :]
-            n = n_all[:, k]
-            torch.tanh_(torch.addcmul(gi[:, k, 2 * c :], rz[:, :c], gh[:, 2 * c :], out=n))
-            torch.lerp(n, hs[:, k], rz[:, c:], out=hs[:, k + 1])  # (1 - z) n + z h
+            rz = rz_[k]
+            torch.sigmoid_(torch.add(gi_[k][:, : 2 * c], gh[:, : 2 * c], out=rz))
+            ghn_[k].copy_(gh[:, 2 * c :])
+            torch.tanh_(torch.addcmul(gi_[k][:, 2 * c :], rz[:, :c], gh[:, 2 * c :], out=n_[k]))
+            torch.lerp(n_[k], hs_[k], rz[:, c:], out=hs_[k + 1])  # (1 - z) n + z h
         ctx.save_for_backward(x, w_ih, w_hh, hs, rz_all, n_all, ghn_all)
         return hs[:, 1:]
 
@@ -110,18 +111,17 @@ class GRUSequence(torch.autograd.Function):
         carry = hs.new_zeros(s, c, b)
         if ops is not None:
             grad_out, dhz = _unit_stride(grad_out), hs.new_empty(s, c, b)
+        go_, hs_, rz_, n_, ghn_, dg_, dan_ = (a.unbind(1) for a in (grad_out, hs, rz_all, n_all, ghn_all, d_gh, d_an))
         for k in range(t - 1, -1, -1):
             if ops is not None:  # the lines below in one pass
-                args = (rz_all[:, k], n_all[:, k], ghn_all[:, k], hs[:, k], d_gh[:, k], d_an[:, k], dhz, 1)
-                ops.gru_backward(grad_out[:, k], carry, *args)
-                carry = torch.baddbmm(dhz, w_hh_t, d_gh[:, k])
+                ops.gru_backward(go_[k], carry, rz_[k], n_[k], ghn_[k], hs_[k], dg_[k], dan_[k], dhz, 1)
+                carry = torch.baddbmm(dhz, w_hh_t, dg_[k])
                 continue
-            dh = grad_out[:, k] + carry
-            z, g = rz_all[:, k, c:], d_gh[:, k]
+            dh = go_[k] + carry
+            z, g = rz_[k][:, c:], dg_[k]
             gru_gate_grads(
-                dh, rz_all[:, k, :c], z, n_all[:, k], ghn_all[:, k], hs[:, k],
-                (g[:, :c], g[:, c : 2 * c], g[:, 2 * c :], d_an[:, k]),
-            )  # fmt: skip
+                dh, rz_[k][:, :c], z, n_[k], ghn_[k], hs_[k], (g[:, :c], g[:, c : 2 * c], g[:, 2 * c :], dan_[k])
+            )
             carry = torch.baddbmm(dh * z, w_hh_t, g)
         d_gh_flat, d_an_flat = _over_steps(d_gh), _over_steps(d_an)
         d_rz_flat = d_gh_flat[:, : 2 * c]  # = the input side's r and z blocks
@@ -133,8 +133,9 @@ class GRUSequence(torch.autograd.Function):
         x_t = _over_steps(x).transpose(1, 2)
         grad_w_ih = torch.cat([torch.bmm(d_rz_flat, x_t), torch.bmm(d_an_flat, x_t)], 1)
         grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
-        grad_b_ih = torch.cat([d_rz_flat.sum(2), d_an_flat.sum(2)], 1)
-        return grad_x, grad_w_ih, grad_w_hh, grad_b_ih, d_gh_flat.sum(2)
+        grad_b_hh = d_gh_flat.sum(2)
+        grad_b_ih = torch.cat([grad_b_hh[:, : 2 * c], d_an_flat.sum(2)], 1)  # r, z blocks: the same sums
+        return grad_x, grad_w_ih, grad_w_hh, grad_b_ih, grad_b_hh
 
 
 class LSTMSequence(torch.autograd.Function):
@@ -153,10 +154,11 @@ class LSTMSequence(torch.autograd.Function):
         hs[:, 0] = 0
         cs = x.new_empty(s, t + 1, c, b)
         cs[:, 0] = 0
+        gi_, a_, hs_, cs_ = (v.unbind(1) for v in (gi, gates, hs, cs))
         for k in range(t):
-            a = gates[:, k]
+            a = a_[k]
             if ops is not None:  # the lines below in one pass
-                ops.lstm_forward(gi[:, k], torch.bmm(w_hh, hs[:, k]), cs[:, k], a, cs[:, k + 1], hs[:, k + 1], 1)
+                ops.lstm_forward(gi_[k], torch.bmm(w_hh, hs_[k]), cs_[k], a, cs_[k + 1], hs_[k + 1], 1)
                 continue
             a.baddbmm_(w_hh, hs[:, k])
             torch.sigmoid_(a[:, : 2 * c])
@@ -179,10 +181,11 @@ class LSTMSequence(torch.autograd.Function):
         carry_c = hs.new_zeros(s, c, b)  # updated in place by the fused step
         if ops is not None:
             grad_out = _unit_stride(grad_out)
+        go_, a_, cs_, da_ = (v.unbind(1) for v in (grad_out, gates, cs, d_a))
         for k in range(t - 1, -1, -1):
             if ops is not None:  # the lines below in one pass
-                ops.lstm_backward(grad_out[:, k], carry_h, carry_c, gates[:, k], cs[:, k], cs[:, k + 1], d_a[:, k], 1)
-                carry_h = torch.bmm(w_hh_t, d_a[:, k])
+                ops.lstm_backward(go_[k], carry_h, carry_c, a_[k], cs_[k], cs_[k + 1], da_[k], 1)
+                carry_h = torch.bmm(w_hh_t, da_[k])
                 continue
             g = gates[:, k]
             g_i, g_f, g_g, g_o = g[:, :c], g[:, c : 2 * c], g[:, 2 * c : 3 * c], g[:, 3 * c :]
@@ -207,8 +210,9 @@ class LSTMSequence(torch.autograd.Function):
 
 
 def batch_inner(x: Tensor) -> Tensor:
-    """(S, B, T, I) batch-first -> (S, T, I, B), contiguous (the kernels' layout)."""
-    return x.permute(0, 2, 3, 1).contiguous()
+    """(S, B, T, I) batch-first -> (S, T, I, B), the kernels' layout, stored in (S, I, T, B) order: the input
+    products over all steps read it as one (S, I, T B) matrix without a copy."""
+    return x.permute(0, 3, 2, 1).contiguous().transpose(1, 2)
 
 
 _PARAMS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")

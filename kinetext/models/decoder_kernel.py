@@ -74,33 +74,34 @@ def run_unit(
         )  # fmt: skip
         saved["h"][:, 0] = codes
     hidden = codes
+    # with `saved`, results go straight into its buffers: every frame's slabs as views, one call per buffer
+    views = {} if saved is None else {name: v.unbind(0 if name == "tin" else 1) for name, v in saved.items()}
 
-    def slot(name: str, k: int) -> Tensor | None:  # with `saved`, results go straight into its buffers
-        return None if saved is None else saved[name][:, k]
+    def slot(name: str, k: int) -> Tensor | None:
+        return views[name][k] if views else None
 
     for k in range(n_frames):
         x = pose.index_select(-1, wts.pose_idx).view(b, s_n, i_max).transpose(0, 1)
         if saved is not None:
-            x = saved["x"][:, k].copy_(x)
+            x = views["x"][k].copy_(x)
         gi = torch.baddbmm(b_ih, x, w_ih_t)
         gh = torch.baddbmm(b_hh, hidden, w_hh_t)
         if ops is not None:  # saving: the GRU step in one pass (kinetext/models/gates.cpp)
-            h_k = saved["h"][:, k + 1]
-            ops.gru_forward(gi, gh, hidden, saved["rz"][:, k], saved["n"][:, k], saved["ghn"][:, k], h_k, 2)
-            hidden = h_k
+            hidden, h_prev = views["h"][k + 1], hidden
+            ops.gru_forward(gi, gh, h_prev, views["rz"][k], views["n"][k], views["ghn"][k], hidden, 2)
         else:
             rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c], out=slot("rz", k))
             n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]), out=slot("n", k))
             hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h
             if saved is not None:
-                saved["ghn"][:, k] = gh[..., 2 * c :]
+                views["ghn"][k].copy_(gh[..., 2 * c :])
         hl = hidden.index_select(0, wts.stream_of)
         a1 = F.leaky_relu_(torch.baddbmm(b1, hl, w1_t, out=slot("a1", k)), slope)
         a2 = F.leaky_relu_(torch.baddbmm(b2, a1, w2_t, out=slot("a2", k)), slope)  # (L, B, 2 h1): limb | trunk
         limb = torch.baddbmm(b3, a2[..., :h1], w3_t)  # (L, B, P)
         tin = a2[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1)
         if saved is not None:
-            tin = saved["tin"][k].copy_(tin)
+            tin = views["tin"][k].copy_(tin)
         trunk = torch.addmm(wts.bt, tin, wt_t)
         delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, wts.gather)
         pose = pose + delta
@@ -145,30 +146,37 @@ class DecoderSequence(torch.autograd.Function):
         dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
         ops = native.for_training(grad_out)
         dhz = grad_out.new_empty(s_n, b, c)
+        # every frame's slabs as views, one call per buffer (indexing in the loop cost ~3 us a view)
+        go_, trunk_ = grad_out.unbind(1), d_trunk.unbind(0)
+        limb_, pre1_, pre2_, gh_, an_ = (v.unbind(1) for v in (d_limb, d_pre1, d_pre2, d_gh, d_an))
+        a1_, a2_, rz_, n_, ghn_, h_ = (sv[name].unbind(1) for name in ("a1", "a2", "rz", "n", "ghn", "h"))
         for k in range(t - 1, -1, -1):
-            g = grad_out[:, k] + dp  # d pose_{k+1}; pose_{k+1} = pose_k + delta_k
+            g = go_[k] + dp  # d pose_{k+1}; pose_{k+1} = pose_k + delta_k
             d_cat.index_copy_(1, wts.gather, g)
-            d_trunk[k] = d_cat[:, :n_trunk]
-            d_limb[:, k] = d_cat[:, n_trunk:].view(b, n_limbs, p_max).transpose(0, 1)
-            a2 = sv["a2"][:, k]
+            trunk_[k].copy_(d_cat[:, :n_trunk])
+            limb_[k].copy_(d_cat[:, n_trunk:].view(b, n_limbs, p_max).transpose(0, 1))
             da2 = torch.cat(
-                [torch.bmm(d_limb[:, k], wts.w3), (d_trunk[k] @ wts.wt).view(b, n_limbs, h1).transpose(0, 1)], -1
+                [torch.bmm(limb_[k], wts.w3), (trunk_[k] @ wts.wt).view(b, n_limbs, h1).transpose(0, 1)], -1
             )
-            _leaky_grad(da2, a2, slope, d_pre2[:, k])
-            _leaky_grad(torch.bmm(d_pre2[:, k], wts.w2), sv["a1"][:, k], slope, d_pre1[:, k])
-            dhl = torch.bmm(d_pre1[:, k], wts.w1)  # (L, B, C)
+            _leaky_grad(da2, a2_[k], slope, pre2_[k])
+            _leaky_grad(torch.bmm(pre2_[k], wts.w2), a1_[k], slope, pre1_[k])
+            dhl = torch.bmm(pre1_[k], wts.w1)  # (L, B, C)
             dh = dh.index_add(0, wts.stream_of, dhl)
-            gk, dan = d_gh[:, k], d_an[:, k]
+            gk, dan = gh_[k], an_[k]
             if ops is not None:  # the GRU step backwards in one pass
-                args = (sv["rz"][:, k], sv["n"][:, k], sv["ghn"][:, k], sv["h"][:, k], gk, dan, dhz, 2)
-                ops.gru_backward(dh, None, *args)
+                ops.gru_backward(dh, None, rz_[k], n_[k], ghn_[k], h_[k], gk, dan, dhz, 2)
                 dh = torch.baddbmm(dhz, gk, wts.w_hh)
             else:
-                z = sv["rz"][:, k, :, c:]
+                z = rz_[k][..., c:]
                 gru_gate_grads(
-                    dh, sv["rz"][:, k, :, :c], z, sv["n"][:, k], sv["ghn"][:, k], sv["h"][:, k],
+                    dh,
+                    rz_[k][..., :c],
+                    z,
+                    n_[k],
+                    ghn_[k],
+                    h_[k],
                     (gk[..., :c], gk[..., c : 2 * c], gk[..., 2 * c :], dan),
-                )  # fmt: skip
+                )
                 dh = torch.baddbmm(dh * z, gk, wts.w_hh)
             dx = torch.baddbmm(torch.bmm(dan, wts.w_ih[:, 2 * c :]), gk[..., : 2 * c], wts.w_ih[:, : 2 * c])
             dx = dx.transpose(0, 1).reshape(b, s_n * i_max)
@@ -185,12 +193,14 @@ class DecoderSequence(torch.autograd.Function):
             return torch.bmm(flat(x).transpose(1, 2), flat(g)).transpose(1, 2).contiguous()  # 1.6-1.8x faster
 
         h_new = sv["h"][:, 1:]
+        d_rz = flat(d_gh)[..., : 2 * c]  # sliced after flattening: a strided view, not a copy
+        b_hh = flat(d_gh).sum(1)
         grads = DecoderWeights(
             pose_idx=None,
-            w_ih=torch.cat([wgrad_narrow(d_gh[..., : 2 * c], sv["x"]), wgrad_narrow(d_an, sv["x"])], 1),
+            w_ih=torch.cat([wgrad_narrow(d_rz, sv["x"]), wgrad_narrow(d_an, sv["x"])], 1),
             w_hh=wgrad(d_gh, sv["h"][:, :-1]),
-            b_ih=torch.cat([flat(d_gh[..., : 2 * c]).sum(1), flat(d_an).sum(1)], 1),
-            b_hh=flat(d_gh).sum(1),
+            b_ih=torch.cat([b_hh[:, : 2 * c], flat(d_an).sum(1)], 1),  # the r, z blocks: the same sums
+            b_hh=b_hh,
             stream_of=None,
             w1=torch.stack(
                 [flat(d_pre1)[j].t() @ h_new[int(s)].reshape(tb, c) for j, s in enumerate(wts.stream_of.tolist())]

@@ -54,7 +54,7 @@ def _build() -> object:
         if shutil.which("ninja") is None:  # the `ninja` wheel's binary sits beside the interpreter
             os.environ["PATH"] = str(Path(sys.executable).parent) + os.pathsep + os.environ.get("PATH", "")
         path.mkdir(parents=True, exist_ok=True)
-        log.info("building the fused gate kernels into %s (once per machine)", path)
+        print(f"kinetext: building the fused gate kernels into {path} (once per machine, ~15-30 s)", file=sys.stderr)
         load(_NAME, sources=[str(SOURCE)], extra_cflags=FLAGS, build_directory=str(path), is_python_module=False)
     else:
         torch.ops.load_library(str(library))
