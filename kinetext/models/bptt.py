@@ -109,12 +109,17 @@ class GRUSequence(torch.autograd.Function):
         d_gh = hs.new_empty(s, t, 3 * c, b)
         d_an = hs.new_empty(s, t, c, b)
         carry = hs.new_zeros(s, c, b)
-        if ops is not None:
-            grad_out, dhz = _unit_stride(grad_out), hs.new_empty(s, c, b)
+        sums = None
+        if ops is not None:  # the fused step also sums the bias gradients
+            grad_out, dhz, sums = (
+                _unit_stride(grad_out),
+                hs.new_empty(s, c, b),
+                (hs.new_zeros(s, 3 * c), hs.new_zeros(s, c)),
+            )
         go_, hs_, rz_, n_, ghn_, dg_, dan_ = (a.unbind(1) for a in (grad_out, hs, rz_all, n_all, ghn_all, d_gh, d_an))
         for k in range(t - 1, -1, -1):
             if ops is not None:  # the lines below in one pass
-                ops.gru_backward(go_[k], carry, rz_[k], n_[k], ghn_[k], hs_[k], dg_[k], dan_[k], dhz, 1)
+                ops.gru_backward(go_[k], carry, rz_[k], n_[k], ghn_[k], hs_[k], dg_[k], dan_[k], dhz, 1, *sums)
                 carry = torch.baddbmm(dhz, w_hh_t, dg_[k])
                 continue
             dh = go_[k] + carry
@@ -133,8 +138,8 @@ class GRUSequence(torch.autograd.Function):
         x_t = _over_steps(x).transpose(1, 2)
         grad_w_ih = torch.cat([torch.bmm(d_rz_flat, x_t), torch.bmm(d_an_flat, x_t)], 1)
         grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
-        grad_b_hh = d_gh_flat.sum(2)
-        grad_b_ih = torch.cat([grad_b_hh[:, : 2 * c], d_an_flat.sum(2)], 1)  # r, z blocks: the same sums
+        grad_b_hh, sum_an = sums if sums is not None else (d_gh_flat.sum(2), d_an_flat.sum(2))
+        grad_b_ih = torch.cat([grad_b_hh[:, : 2 * c], sum_an], 1)  # r, z blocks: the same sums
         return grad_x, grad_w_ih, grad_w_hh, grad_b_ih, grad_b_hh
 
 
@@ -179,12 +184,13 @@ class LSTMSequence(torch.autograd.Function):
         d_a = hs.new_empty(s, t, 4 * c, b)
         carry_h = hs.new_zeros(s, c, b)
         carry_c = hs.new_zeros(s, c, b)  # updated in place by the fused step
-        if ops is not None:
-            grad_out = _unit_stride(grad_out)
+        d_bias = None
+        if ops is not None:  # the fused step also sums the bias gradients
+            grad_out, d_bias = _unit_stride(grad_out), hs.new_zeros(s, 4 * c)
         go_, a_, cs_, da_ = (v.unbind(1) for v in (grad_out, gates, cs, d_a))
         for k in range(t - 1, -1, -1):
             if ops is not None:  # the lines below in one pass
-                ops.lstm_backward(go_[k], carry_h, carry_c, a_[k], cs_[k], cs_[k + 1], da_[k], 1)
+                ops.lstm_backward(go_[k], carry_h, carry_c, a_[k], cs_[k], cs_[k + 1], da_[k], 1, d_bias)
                 carry_h = torch.bmm(w_hh_t, da_[k])
                 continue
             g = gates[:, k]
@@ -205,7 +211,8 @@ class LSTMSequence(torch.autograd.Function):
             grad_x = torch.bmm(w_ih.transpose(1, 2), d_a_flat).view(s, i, t, b).transpose(1, 2)
         grad_w_ih = torch.bmm(d_a_flat, _over_steps(x).transpose(1, 2))
         grad_w_hh = torch.bmm(d_a_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
-        d_bias = d_a_flat.sum(2)
+        if d_bias is None:
+            d_bias = d_a_flat.sum(2)
         return grad_x, grad_w_ih, grad_w_hh, d_bias, d_bias
 
 

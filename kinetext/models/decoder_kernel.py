@@ -146,6 +146,7 @@ class DecoderSequence(torch.autograd.Function):
         dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
         ops = native.for_training(grad_out)
         dhz = grad_out.new_empty(s_n, b, c)
+        sums = (grad_out.new_zeros(s_n, 3 * c), grad_out.new_zeros(s_n, c))  # the fused step sums the GRU biases'
         # every frame's slabs as views, one call per buffer (indexing in the loop cost ~3 us a view)
         go_, trunk_ = grad_out.unbind(1), d_trunk.unbind(0)
         limb_, pre1_, pre2_, gh_, an_ = (v.unbind(1) for v in (d_limb, d_pre1, d_pre2, d_gh, d_an))
@@ -164,7 +165,7 @@ class DecoderSequence(torch.autograd.Function):
             dh = dh.index_add(0, wts.stream_of, dhl)
             gk, dan = gh_[k], an_[k]
             if ops is not None:  # the GRU step backwards in one pass
-                ops.gru_backward(dh, None, rz_[k], n_[k], ghn_[k], h_[k], gk, dan, dhz, 2)
+                ops.gru_backward(dh, None, rz_[k], n_[k], ghn_[k], h_[k], gk, dan, dhz, 2, *sums)
                 dh = torch.baddbmm(dhz, gk, wts.w_hh)
             else:
                 z = rz_[k][..., c:]
@@ -194,12 +195,12 @@ class DecoderSequence(torch.autograd.Function):
 
         h_new = sv["h"][:, 1:]
         d_rz = flat(d_gh)[..., : 2 * c]  # sliced after flattening: a strided view, not a copy
-        b_hh = flat(d_gh).sum(1)
+        b_hh, sum_an = sums if ops is not None else (flat(d_gh).sum(1), flat(d_an).sum(1))
         grads = DecoderWeights(
             pose_idx=None,
             w_ih=torch.cat([wgrad_narrow(d_rz, sv["x"]), wgrad_narrow(d_an, sv["x"])], 1),
             w_hh=wgrad(d_gh, sv["h"][:, :-1]),
-            b_ih=torch.cat([b_hh[:, : 2 * c], flat(d_an).sum(1)], 1),  # the r, z blocks: the same sums
+            b_ih=torch.cat([b_hh[:, : 2 * c], sum_an], 1),  # the r, z blocks: the same sums
             b_hh=b_hh,
             stream_of=None,
             w1=torch.stack(

@@ -10,6 +10,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from kinetext.models import native
+from kinetext.models.bptt import fusable, gru_streams
+
 
 def last_valid(outputs: Tensor, lengths: Tensor) -> Tensor:
     """(B, T, H) recurrent outputs -> (B, H) at index lengths - 1 (causal, so padding never leaks in)."""
@@ -31,5 +34,10 @@ class PoseDiscriminator(nn.Module):
 
     def forward(self, poses: Tensor, lengths: Tensor) -> Tensor:
         """(B, T, 64) poses, (B,) lengths -> (B,) logits of 'real'."""
-        out, _ = self.gru(poses)  # 64 wide: ATen's own GRU is faster here than the hand-written kernel (bptt.py)
+        # training on CPU with the fused gate steps: the hand-written kernel (bptt.py; 5.1 vs 6.3 ms fwd + bwd here,
+        # and 7.4 ms without those steps, so then ATen's)
+        if fusable(self.gru, poses) and native.for_training(poses) is not None:
+            out = gru_streams([self.gru], [poses])[0]
+        else:
+            out, _ = self.gru(poses)
         return self.mlp(last_valid(out, lengths)).squeeze(-1)

@@ -51,10 +51,19 @@ View view(const at::Tensor& t, const char* name) {
   return {t.data_ptr<float>(), t.stride(0), t.stride(1), t.size(0), t.size(1), t.size(2)};
 }
 
-// gate block k (of width c) of a gated tensor
-at::Tensor block(const at::Tensor& t, int64_t gate_dim, int64_t k, int64_t c) { return t.narrow(gate_dim, k * c, c); }
+// gate block k (of width c) of a gated tensor, as a View (no tensor made: a narrowed at::Tensor costs ~3 us)
+View block(const at::Tensor& t, int64_t gate_dim, int64_t k, int64_t c, const char* name) {
+  View v = view(t, name);
+  TORCH_CHECK(gate_dim == 1 || gate_dim == 2, "gate_dim must be 1 or 2, got ", gate_dim);
+  int64_t& size = gate_dim == 1 ? v.d1 : v.d2;
+  TORCH_CHECK(size >= (k + 1) * c, name, ": dimension ", gate_dim, " has ", size, " entries, too few for gate ", k,
+              " of width ", c);
+  v.data += k * c * (gate_dim == 1 ? v.s1 : 1);
+  size = c;
+  return v;
+}
 
-// Runs fn(row pointers..., n) over every (i, j) row of the views, which must share one shape.
+// Runs fn(row pointers, n, i, j) over every (i, j) row of the views, which must share one shape.
 template <size_t N, typename Fn>
 void rows(const std::vector<View>& v, Fn fn) {
   for (size_t a = 1; a < N; ++a) {
@@ -66,9 +75,34 @@ void rows(const std::vector<View>& v, Fn fn) {
   for (int64_t i = 0; i < v[0].d0; ++i) {
     for (int64_t j = 0; j < v[0].d1; ++j) {
       for (size_t a = 0; a < N; ++a) p[a] = v[a].row(i, j);
-      fn(p, v[0].d2);
+      fn(p, v[0].d2, i, j);
     }
   }
+}
+
+// Bias gradients summed while a step's gate gradients are in cache: acc (S, blocks x C) += the sum over the batch
+// of each block's row (gate_dim 1: a row is one feature over the batch; 2: one batch entry over the features).
+struct Acc {
+  float* data = nullptr;
+  int64_t s0 = 0, c = 0, gate_dim = 1;
+  void add(int64_t block, const float* row, int64_t q, int64_t i, int64_t j) const {
+    float* a = data + i * s0 + block * c;
+    if (gate_dim == 1) {
+      float sum = 0.0f;
+      for (int64_t e = 0; e < q; ++e) sum += row[e];
+      a[j] += sum;
+    } else {
+#pragma GCC ivdep
+      for (int64_t e = 0; e < q; ++e) a[e] += row[e];
+    }
+  }
+};
+
+Acc accumulator(const c10::optional<at::Tensor>& t, int64_t blocks, int64_t c, int64_t gate_dim, const char* name) {
+  if (!t.has_value() || !t->defined()) return {};
+  TORCH_CHECK(t->dim() == 2 && t->scalar_type() == at::kFloat && t->stride(1) == 1 && t->size(1) == blocks * c, name,
+              ": expected a float32 (S, ", blocks * c, ") accumulator with a contiguous last dimension");
+  return {t->data_ptr<float>(), t->stride(0), c, gate_dim};
 }
 
 // GRU forward step: gi, gh (gated r | z | n, input and hidden side, biases included), h -> r, z into rz, n, the
@@ -76,12 +110,12 @@ void rows(const std::vector<View>& v, Fn fn) {
 void gru_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& h, const at::Tensor& rz,
                  const at::Tensor& n, const at::Tensor& ghn, const at::Tensor& h_new, int64_t gate_dim) {
   const int64_t c = h.size(gate_dim);
-  std::vector<View> v = {view(block(gi, gate_dim, 0, c), "gi"), view(block(gi, gate_dim, 1, c), "gi"),
-                         view(block(gi, gate_dim, 2, c), "gi"), view(block(gh, gate_dim, 0, c), "gh"),
-                         view(block(gh, gate_dim, 1, c), "gh"), view(block(gh, gate_dim, 2, c), "gh"),
-                         view(h, "h"), view(block(rz, gate_dim, 0, c), "rz"), view(block(rz, gate_dim, 1, c), "rz"),
+  std::vector<View> v = {block(gi, gate_dim, 0, c, "gi"), block(gi, gate_dim, 1, c, "gi"),
+                         block(gi, gate_dim, 2, c, "gi"), block(gh, gate_dim, 0, c, "gh"),
+                         block(gh, gate_dim, 1, c, "gh"), block(gh, gate_dim, 2, c, "gh"),
+                         view(h, "h"), block(rz, gate_dim, 0, c, "rz"), block(rz, gate_dim, 1, c, "rz"),
                          view(n, "n"), view(ghn, "ghn"), view(h_new, "h_new")};
-  rows<12>(v, [](float** p, int64_t q) {
+  rows<12>(v, [](float** p, int64_t q, int64_t, int64_t) {
     const float *ir = p[0], *iz = p[1], *in = p[2], *hr = p[3], *hz = p[4], *hn = p[5], *hp = p[6];
     float *r_o = p[7], *z_o = p[8], *n_o = p[9], *ghn_o = p[10], *h_o = p[11];
 #pragma GCC ivdep
@@ -101,18 +135,22 @@ void gru_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& h
 
 // GRU backward step: dh = dh_a + dh_b (dh_b may be empty) and the step's r, z (rz), n, ghn, h -> the gate
 // gradients d_gh = [d_r | d_z | d_an r] (hidden side), d_an (input side's n block) and dhz = dh z, the part of
-// the previous state's gradient that bypasses the product with W_hh.
+// the previous state's gradient that bypasses the product with W_hh; with sum_gh / sum_an, their bias gradients
+// accumulated.
 void gru_backward(const at::Tensor& dh_a, const c10::optional<at::Tensor>& dh_b, const at::Tensor& rz,
                   const at::Tensor& n, const at::Tensor& ghn, const at::Tensor& h, const at::Tensor& d_gh,
-                  const at::Tensor& d_an, const at::Tensor& dhz, int64_t gate_dim) {
+                  const at::Tensor& d_an, const at::Tensor& dhz, int64_t gate_dim,
+                  const c10::optional<at::Tensor>& sum_gh, const c10::optional<at::Tensor>& sum_an) {
   const int64_t c = h.size(gate_dim);
+  const Acc acc_gh = accumulator(sum_gh, 3, c, gate_dim, "sum_gh"), acc_an = accumulator(sum_an, 1, c, gate_dim, "sum_an");
+  TORCH_CHECK((acc_gh.data == nullptr) == (acc_an.data == nullptr), "sum_gh and sum_an go together");
   const bool two = dh_b.has_value() && dh_b->defined();
-  std::vector<View> v = {view(dh_a, "dh"), view(two ? *dh_b : dh_a, "dh_b"), view(block(rz, gate_dim, 0, c), "rz"),
-                         view(block(rz, gate_dim, 1, c), "rz"), view(n, "n"), view(ghn, "ghn"), view(h, "h"),
-                         view(block(d_gh, gate_dim, 0, c), "d_gh"), view(block(d_gh, gate_dim, 1, c), "d_gh"),
-                         view(block(d_gh, gate_dim, 2, c), "d_gh"), view(d_an, "d_an"), view(dhz, "dhz")};
+  std::vector<View> v = {view(dh_a, "dh"), view(two ? *dh_b : dh_a, "dh_b"), block(rz, gate_dim, 0, c, "rz"),
+                         block(rz, gate_dim, 1, c, "rz"), view(n, "n"), view(ghn, "ghn"), view(h, "h"),
+                         block(d_gh, gate_dim, 0, c, "d_gh"), block(d_gh, gate_dim, 1, c, "d_gh"),
+                         block(d_gh, gate_dim, 2, c, "d_gh"), view(d_an, "d_an"), view(dhz, "dhz")};
   const float both = two ? 1.0f : 0.0f;
-  rows<12>(v, [both](float** p, int64_t q) {
+  rows<12>(v, [both, &acc_gh, &acc_an](float** p, int64_t q, int64_t row_i, int64_t row_j) {
     const float *da = p[0], *db = p[1], *rp = p[2], *zp = p[3], *np = p[4], *gp = p[5], *hp = p[6];
     float *d_r = p[7], *d_z = p[8], *d_ghn = p[9], *d_n = p[10], *d_hz = p[11];
 #pragma GCC ivdep
@@ -126,6 +164,10 @@ void gru_backward(const at::Tensor& dh_a, const c10::optional<at::Tensor>& dh_b,
       d_n[e] = an;
       d_hz[e] = dh * z;
     }
+    if (acc_gh.data != nullptr) {
+      for (int64_t k = 0; k < 3; ++k) acc_gh.add(k, p[7 + k], q, row_i, row_j);
+      acc_an.add(0, d_n, q, row_i, row_j);
+    }
   });
 }
 
@@ -134,15 +176,15 @@ void gru_backward(const at::Tensor& dh_a, const c10::optional<at::Tensor>& dh_b,
 void lstm_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& c_prev, const at::Tensor& a,
                   const at::Tensor& c_new, const at::Tensor& h_new, int64_t gate_dim) {
   const int64_t c = c_prev.size(gate_dim);
-  std::vector<View> v = {view(block(gi, gate_dim, 0, c), "gi"), view(block(gi, gate_dim, 1, c), "gi"),
-                         view(block(gi, gate_dim, 2, c), "gi"), view(block(gi, gate_dim, 3, c), "gi"),
-                         view(block(gh, gate_dim, 0, c), "gh"), view(block(gh, gate_dim, 1, c), "gh"),
-                         view(block(gh, gate_dim, 2, c), "gh"), view(block(gh, gate_dim, 3, c), "gh"),
-                         view(block(a, gate_dim, 0, c), "a"),   view(block(a, gate_dim, 1, c), "a"),
-                         view(block(a, gate_dim, 2, c), "a"),   view(block(a, gate_dim, 3, c), "a"),
+  std::vector<View> v = {block(gi, gate_dim, 0, c, "gi"), block(gi, gate_dim, 1, c, "gi"),
+                         block(gi, gate_dim, 2, c, "gi"), block(gi, gate_dim, 3, c, "gi"),
+                         block(gh, gate_dim, 0, c, "gh"), block(gh, gate_dim, 1, c, "gh"),
+                         block(gh, gate_dim, 2, c, "gh"), block(gh, gate_dim, 3, c, "gh"),
+                         block(a, gate_dim, 0, c, "a"),   block(a, gate_dim, 1, c, "a"),
+                         block(a, gate_dim, 2, c, "a"),   block(a, gate_dim, 3, c, "a"),
                          view(c_prev, "c"),                     view(c_new, "c_new"),
                          view(h_new, "h_new")};
-  rows<15>(v, [](float** p, int64_t q) {
+  rows<15>(v, [](float** p, int64_t q, int64_t, int64_t) {
     const float *xi = p[0], *xf = p[1], *xg = p[2], *xo = p[3], *hi = p[4], *hf = p[5], *hg = p[6], *ho = p[7];
     float *ai = p[8], *af = p[9], *ag = p[10], *ao = p[11];
     const float* cp = p[12];
@@ -163,16 +205,18 @@ void lstm_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& 
 }
 
 // LSTM backward step: dh = dh_a + dh_b, dc (in: from the next step; out: to the previous one), the activated
-// gates a, c_prev, c -> d_a, the gate pre-activation gradients.
+// gates a, c_prev, c -> d_a, the gate pre-activation gradients (their sums over the batch added to sum_a).
 void lstm_backward(const at::Tensor& dh_a, const at::Tensor& dh_b, const at::Tensor& dc, const at::Tensor& a,
-                   const at::Tensor& c_prev, const at::Tensor& c_cur, const at::Tensor& d_a, int64_t gate_dim) {
+                   const at::Tensor& c_prev, const at::Tensor& c_cur, const at::Tensor& d_a, int64_t gate_dim,
+                   const c10::optional<at::Tensor>& sum_a) {
   const int64_t c = c_prev.size(gate_dim);
-  std::vector<View> v = {view(dh_a, "dh"), view(dh_b, "dh_b"), view(dc, "dc"), view(block(a, gate_dim, 0, c), "a"),
-                         view(block(a, gate_dim, 1, c), "a"), view(block(a, gate_dim, 2, c), "a"),
-                         view(block(a, gate_dim, 3, c), "a"), view(c_prev, "c"), view(c_cur, "c_cur"),
-                         view(block(d_a, gate_dim, 0, c), "d_a"), view(block(d_a, gate_dim, 1, c), "d_a"),
-                         view(block(d_a, gate_dim, 2, c), "d_a"), view(block(d_a, gate_dim, 3, c), "d_a")};
-  rows<13>(v, [](float** p, int64_t q) {
+  const Acc acc = accumulator(sum_a, 4, c, gate_dim, "sum_a");
+  std::vector<View> v = {view(dh_a, "dh"), view(dh_b, "dh_b"), view(dc, "dc"), block(a, gate_dim, 0, c, "a"),
+                         block(a, gate_dim, 1, c, "a"), block(a, gate_dim, 2, c, "a"),
+                         block(a, gate_dim, 3, c, "a"), view(c_prev, "c"), view(c_cur, "c_cur"),
+                         block(d_a, gate_dim, 0, c, "d_a"), block(d_a, gate_dim, 1, c, "d_a"),
+                         block(d_a, gate_dim, 2, c, "d_a"), block(d_a, gate_dim, 3, c, "d_a")};
+  rows<13>(v, [&acc](float** p, int64_t q, int64_t row_i, int64_t row_j) {
     const float *da = p[0], *db = p[1], *ip = p[3], *fp = p[4], *gp = p[5], *op = p[6], *cp = p[7], *cc = p[8];
     float *dcp = p[2], *d_i = p[9], *d_f = p[10], *d_g = p[11], *d_o = p[12];
 #pragma GCC ivdep
@@ -186,6 +230,9 @@ void lstm_backward(const at::Tensor& dh_a, const at::Tensor& dh_b, const at::Ten
       d_g[e] = dcell * i * (1.0f - g * g);
       d_o[e] = dh * tc * o * (1.0f - o);
       dcp[e] = dcell * f;
+    }
+    if (acc.data != nullptr) {
+      for (int64_t k = 0; k < 4; ++k) acc.add(k, p[9 + k], q, row_i, row_j);
     }
   });
 }
@@ -221,11 +268,11 @@ TORCH_LIBRARY(kinetext_gates, m) {
   m.def("gru_forward(Tensor gi, Tensor gh, Tensor h, Tensor(a!) rz, Tensor(b!) n, Tensor(c!) ghn, "
         "Tensor(d!) h_new, int gate_dim) -> ()");
   m.def("gru_backward(Tensor dh_a, Tensor? dh_b, Tensor rz, Tensor n, Tensor ghn, Tensor h, Tensor(a!) d_gh, "
-        "Tensor(b!) d_an, Tensor(c!) dhz, int gate_dim) -> ()");
+        "Tensor(b!) d_an, Tensor(c!) dhz, int gate_dim, Tensor(d!)? sum_gh=None, Tensor(e!)? sum_an=None) -> ()");
   m.def("lstm_forward(Tensor gi, Tensor gh, Tensor c_prev, Tensor(a!) a, Tensor(b!) c_new, Tensor(c!) h_new, "
         "int gate_dim) -> ()");
   m.def("lstm_backward(Tensor dh_a, Tensor dh_b, Tensor(a!) dc, Tensor a, Tensor c_prev, Tensor c, "
-        "Tensor(b!) d_a, int gate_dim) -> ()");
+        "Tensor(b!) d_a, int gate_dim, Tensor(c!)? sum_a=None) -> ()");
   m.def("transpose_into(Tensor src, Tensor(a!) dst) -> ()");
 }
 
