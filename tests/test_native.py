@@ -5,6 +5,7 @@ fallback when they cannot be built."""
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 
 import pytest
@@ -63,10 +64,11 @@ def test_fused_steps_equal_the_pytorch_operations(fn, gates):
 @needs_compiler
 def test_bad_operands_give_a_clear_error():
     ops = native.gates()
-    h = torch.zeros(2, 4, 3)
-    with pytest.raises(RuntimeError, match=r"operand .* has shape"):
-        ops.gru_forward(torch.zeros(2, 12, 3), torch.zeros(2, 12, 3), h, torch.zeros(2, 8, 3), torch.zeros(2, 4, 3),
-                        torch.zeros(2, 4, 3), torch.zeros(2, 5, 3), 1)  # fmt: skip
+    h, gates, bias = torch.zeros(2, 4, 3), torch.zeros(2, 12, 3), torch.zeros(2, 12)
+    with pytest.raises(RuntimeError, match=r"operand .* has shape"):  # h_new has 5 rows, not 4
+        ops.gru_forward(gates, gates, bias, bias, h, torch.zeros(2, 8, 3), h, h, torch.zeros(2, 5, 3), 1)
+    with pytest.raises(RuntimeError, match=r"b_ih: expected a float32 \(S, 12\) bias"):
+        ops.gru_forward(gates, gates, torch.zeros(2, 9), bias, h, torch.zeros(2, 8, 3), h, h, h, 1)
     with pytest.raises(RuntimeError, match="float32"):
         ops.transpose_into(torch.zeros(1, 2, 3, dtype=torch.float64), torch.zeros(1, 3, 2, dtype=torch.float64))
 
@@ -98,3 +100,24 @@ def test_only_float32_on_cpu_uses_them():
         assert native.for_training(torch.zeros(1)) is None
     finally:
         native.set_enabled(True)
+
+
+def test_a_stale_build_lock_is_cleared(fresh_state, tmp_path, monkeypatch):
+    """A build killed mid-way leaves torch's lock file behind; the next build must not wait on it for ever."""
+    monkeypatch.setenv("KINETEXT_NATIVE_CACHE", str(tmp_path))
+    path = native.build_dir()
+    path.mkdir(parents=True)
+    lock = path / "lock"
+    lock.write_text("")
+    old = lock.stat().st_mtime - 2 * native._STALE_LOCK_S
+    os.utime(lock, (old, old))
+    built = {}
+
+    def fake_load(name, sources, extra_cflags, build_directory, is_python_module):
+        built["lock_present"] = lock.exists()
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr("torch.utils.cpp_extension.load", fake_load)
+    with pytest.raises(RuntimeError, match="stop here"):
+        native._build()
+    assert built == {"lock_present": False}

@@ -73,9 +73,11 @@ class GRUSequence(torch.autograd.Function):
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         ops = native.for_training(x)
-        gi = torch.baddbmm(b_ih.unsqueeze(2), w_ih, _over_steps(x)).view(s, 3 * c, t, b)
-        # the fused step reads step k's slab gi[:, :, k] in place; the operations below want it contiguous
-        gi = gi.transpose(1, 2) if ops is not None else gi.transpose(1, 2).contiguous()  # (S, T, 3C, B)
+        if ops is not None:  # the fused step adds the biases and reads step k's slab gi[:, :, k] in place
+            gi = torch.bmm(w_ih, _over_steps(x)).view(s, 3 * c, t, b).transpose(1, 2)  # (S, T, 3C, B)
+        else:
+            gi = torch.baddbmm(b_ih.unsqueeze(2), w_ih, _over_steps(x)).view(s, 3 * c, t, b).transpose(1, 2)
+            gi = gi.contiguous()
         hs = x.new_empty(s, t + 1, c, b)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = the state after step k
         hs[:, 0] = 0
         rz_all = x.new_empty(s, t, 2 * c, b)
@@ -85,10 +87,11 @@ class GRUSequence(torch.autograd.Function):
         # every step's slabs as views, made in one call each (indexing in the loop cost ~3 us a view)
         gi_, hs_, rz_, n_, ghn_ = (a.unbind(1) for a in (gi, hs, rz_all, n_all, ghn_all))
         for k in range(t):
-            gh = torch.baddbmm(b_hh_col, w_hh, hs_[k])
             if ops is not None:  # the lines below in one pass (kinetext/models/gates.cpp)
-                ops.gru_forward(gi_[k], gh, hs_[k], rz_[k], n_[k], ghn_[k], hs_[k + 1], 1)
+                gh = torch.bmm(w_hh, hs_[k])
+                ops.gru_forward(gi_[k], gh, b_ih, b_hh, hs_[k], rz_[k], n_[k], ghn_[k], hs_[k + 1], 1)
                 continue
+            gh = torch.baddbmm(b_hh_col, w_hh, hs_[k])
             rz = rz_[k]
             torch.sigmoid_(torch.add(gi_[k][:, : 2 * c], gh[:, : 2 * c], out=rz))
             ghn_[k].copy_(gh[:, 2 * c :])

@@ -84,12 +84,14 @@ def run_unit(
         x = pose.index_select(-1, wts.pose_idx).view(b, s_n, i_max).transpose(0, 1)
         if saved is not None:
             x = views["x"][k].copy_(x)
-        gi = torch.baddbmm(b_ih, x, w_ih_t)
-        gh = torch.baddbmm(b_hh, hidden, w_hh_t)
-        if ops is not None:  # saving: the GRU step in one pass (kinetext/models/gates.cpp)
+        if ops is not None:  # saving: the GRU step, biases included, in one pass (kinetext/models/gates.cpp)
+            gi, gh = torch.bmm(x, w_ih_t), torch.bmm(hidden, w_hh_t)
             hidden, h_prev = views["h"][k + 1], hidden
-            ops.gru_forward(gi, gh, h_prev, views["rz"][k], views["n"][k], views["ghn"][k], hidden, 2)
+            args = (views["rz"][k], views["n"][k], views["ghn"][k], hidden, 2)
+            ops.gru_forward(gi, gh, wts.b_ih, wts.b_hh, h_prev, *args)
         else:
+            gi = torch.baddbmm(b_ih, x, w_ih_t)
+            gh = torch.baddbmm(b_hh, hidden, w_hh_t)
             rz = torch.sigmoid(gi[..., : 2 * c] + gh[..., : 2 * c], out=slot("rz", k))
             n = torch.tanh(torch.addcmul(gi[..., 2 * c :], rz[..., :c], gh[..., 2 * c :]), out=slot("n", k))
             hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h

@@ -16,6 +16,7 @@ import logging
 import os
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import torch
@@ -25,6 +26,7 @@ log = logging.getLogger(__name__)
 SOURCE = Path(__file__).with_name("gates.cpp")
 FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math"]
 _NAME = "kinetext_gates"
+_STALE_LOCK_S = 600.0  # a build takes 15-30 s
 _loaded: dict[str, object] = {}
 
 
@@ -47,8 +49,13 @@ def build_dir() -> Path:
 
 def _build() -> object:
     path = build_dir()
-    library = path / f"{_NAME}.so"
-    if not (library.exists() and not (path / "lock").exists()):
+    library, lock = path / f"{_NAME}.so", path / "lock"
+    try:  # a lock left by a build that was killed would make every later build wait for ever
+        if time.time() - lock.stat().st_mtime > _STALE_LOCK_S:
+            lock.unlink()
+    except FileNotFoundError:
+        pass
+    if not (library.exists() and not lock.exists()):
         from torch.utils.cpp_extension import load
 
         if shutil.which("ninja") is None:  # the `ninja` wheel's binary sits beside the interpreter
