@@ -4,8 +4,9 @@ Why by hand: with autograd, a recurrence computes its weight gradients as one sm
 (`[3C, B] x [B, C]`, from a transposed view, ~47 GFLOP/s here) plus an accumulation per step; oneDNN's LSTM
 reaches ~87 GFLOP/s. These Functions keep every step's gate gradients and compute each weight gradient as one
 large product over all steps (~140 GFLOP/s), and the input projections of all steps as one product
-(docs/benchmarks.md, "Training step": the paper preset's step 1.25-1.36 -> 1.05-1.09 s on one thread, with the
-decoder kernel and fused Adam). No library offers this for CPU training (cuDNN does it on GPUs).
+(docs/benchmarks.md, "Training step": with the decoder kernel, fused Adam and the fused C++ gate steps of
+kinetext/models/native.py, the paper preset's step takes 0.67-0.76 of the reference path's time on one thread).
+No library offers this for CPU training (cuDNN does it on GPUs).
 
 Each Function takes S independent recurrences of equal shapes at once (the two streams of the pose encoder are one
 call: every product is a batched `bmm` over S). Gate layouts are PyTorch's (`nn.GRU`: r, z, n; `nn.LSTM`: i, f,
@@ -21,7 +22,7 @@ from torch import Tensor
 from kinetext.models import native
 
 
-def transposed(w: Tensor, ops=None) -> Tensor:
+def transposed(w: Tensor, ops: object | None = None) -> Tensor:
     """(S, O, I) -> contiguous (S, I, O). Products with the transposed weight stored contiguously ran 66 -> 96
     GFLOP/s (GRU, batch 32) against a transposed view. With the fused kernels (`ops`, kinetext/models/native.py) a
     tiled copy (3.8 ms for 4096 x 1024 here); else one ATen 2-D copy per slab, which ATen copies in cache blocks
@@ -33,11 +34,6 @@ def transposed(w: Tensor, ops=None) -> Tensor:
     for s in range(w.shape[0]):
         out[s].copy_(w[s].t())
     return out
-
-
-def _step_major(x: Tensor, t: int, b: int) -> Tensor:
-    """(S, F, T * B) -> (S, T, F, B): every step's (F, B) slab contiguous (copies runs of B floats)."""
-    return x.view(x.shape[0], x.shape[1], t, b).transpose(1, 2).contiguous()
 
 
 def _over_steps(x: Tensor) -> Tensor:
