@@ -164,12 +164,12 @@ class LSTMSequence(torch.autograd.Function):
             if ops is not None:  # the lines below in one pass
                 ops.lstm_forward(gi_[k], torch.bmm(w_hh, hs_[k]), cs_[k], a, cs_[k + 1], hs_[k + 1], 1)
                 continue
-            a.baddbmm_(w_hh, hs[:, k])
+            a.baddbmm_(w_hh, hs_[k])
             torch.sigmoid_(a[:, : 2 * c])
             torch.tanh_(a[:, 2 * c : 3 * c])
             torch.sigmoid_(a[:, 3 * c :])
-            torch.addcmul(a[:, c : 2 * c] * cs[:, k], a[:, :c], a[:, 2 * c : 3 * c], out=cs[:, k + 1])
-            torch.mul(a[:, 3 * c :], torch.tanh(cs[:, k + 1]), out=hs[:, k + 1])
+            torch.addcmul(a[:, c : 2 * c] * cs_[k], a[:, :c], a[:, 2 * c : 3 * c], out=cs_[k + 1])
+            torch.mul(a[:, 3 * c :], torch.tanh(cs_[k + 1]), out=hs_[k + 1])
         ctx.save_for_backward(x, w_ih, w_hh, hs, cs, gates)
         return hs[:, 1:]
 
@@ -192,14 +192,14 @@ class LSTMSequence(torch.autograd.Function):
                 ops.lstm_backward(go_[k], carry_h, carry_c, a_[k], cs_[k], cs_[k + 1], da_[k], 1, d_bias)
                 carry_h = torch.bmm(w_hh_t, da_[k])
                 continue
-            g = gates[:, k]
+            g = a_[k]
             g_i, g_f, g_g, g_o = g[:, :c], g[:, c : 2 * c], g[:, 2 * c : 3 * c], g[:, 3 * c :]
-            dh = grad_out[:, k] + carry_h
-            tc = torch.tanh(cs[:, k + 1])
+            dh = go_[k] + carry_h
+            tc = torch.tanh(cs_[k + 1])
             dc = torch.addcmul(carry_c, dh * g_o, 1 - tc * tc)
-            da = d_a[:, k]
+            da = da_[k]
             torch.mul(dc * g_g, g_i * (1 - g_i), out=da[:, :c])
-            torch.mul(dc * cs[:, k], g_f * (1 - g_f), out=da[:, c : 2 * c])
+            torch.mul(dc * cs_[k], g_f * (1 - g_f), out=da[:, c : 2 * c])
             torch.mul(dc * g_i, 1 - g_g * g_g, out=da[:, 2 * c : 3 * c])
             torch.mul(dh * tc, g_o * (1 - g_o), out=da[:, 3 * c :])
             carry_c = dc * g_f

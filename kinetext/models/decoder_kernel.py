@@ -147,8 +147,8 @@ class DecoderSequence(torch.autograd.Function):
         dp = grad_out.new_zeros(b, n_feat)  # gradient reaching the pose that frame k + 1 reads
         dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
         ops = native.for_training(grad_out)
-        dhz = grad_out.new_empty(s_n, b, c)
-        sums = (grad_out.new_zeros(s_n, 3 * c), grad_out.new_zeros(s_n, c))  # the fused step sums the GRU biases'
+        if ops is not None:  # the fused step's dh z, and the GRU bias gradients it sums
+            dhz, sums = grad_out.new_empty(s_n, b, c), (grad_out.new_zeros(s_n, 3 * c), grad_out.new_zeros(s_n, c))
         # every frame's slabs as views, one call per buffer (indexing in the loop cost ~3 us a view)
         go_, trunk_ = grad_out.unbind(1), d_trunk.unbind(0)
         limb_, pre1_, pre2_, gh_, an_ = (v.unbind(1) for v in (d_limb, d_pre1, d_pre2, d_gh, d_an))

@@ -80,45 +80,35 @@ void rows(const std::vector<View>& v, Fn fn) {
   }
 }
 
-// Bias gradients summed while a step's gate gradients are in cache: acc (S, blocks x C) += the sum over the batch
-// of each block's row (gate_dim 1: a row is one feature over the batch; 2: one batch entry over the features).
-struct Acc {
+// A per-gate vector (S, gates x C), a bias or a bias gradient: for row (i, j) of gate block k it is one value
+// (gate_dim 1: rows are features) or a row of values (gate_dim 2: rows are batch entries).
+struct PerGate {
   float* data = nullptr;
   int64_t s0 = 0, c = 0, gate_dim = 1;
-  void add(int64_t block, const float* row, int64_t q, int64_t i, int64_t j) const {
-    float* a = data + i * s0 + block * c;
+  float* row(int64_t block, int64_t i, int64_t j) const { return data + i * s0 + block * c + (gate_dim == 1 ? j : 0); }
+  // bias gradients summed while a step's gate gradients are in cache: += the row's sum over the batch
+  void add(int64_t block, const float* row_in, int64_t q, int64_t i, int64_t j) const {
+    float* a = row(block, i, j);
     if (gate_dim == 1) {
       float sum = 0.0f;
-      for (int64_t e = 0; e < q; ++e) sum += row[e];
-      a[j] += sum;
+      for (int64_t e = 0; e < q; ++e) sum += row_in[e];
+      a[0] += sum;
     } else {
 #pragma GCC ivdep
-      for (int64_t e = 0; e < q; ++e) a[e] += row[e];
+      for (int64_t e = 0; e < q; ++e) a[e] += row_in[e];
     }
   }
 };
 
-Acc accumulator(const c10::optional<at::Tensor>& t, int64_t blocks, int64_t c, int64_t gate_dim, const char* name) {
-  if (!t.has_value() || !t->defined()) return {};
-  TORCH_CHECK(t->dim() == 2 && t->scalar_type() == at::kFloat && t->stride(1) == 1 && t->size(1) == blocks * c, name,
-              ": expected a float32 (S, ", blocks * c, ") accumulator with a contiguous last dimension");
-  return {t->data_ptr<float>(), t->stride(0), c, gate_dim};
+PerGate per_gate(const at::Tensor& t, int64_t gates, int64_t c, int64_t gate_dim, const char* name) {
+  TORCH_CHECK(t.dim() == 2 && t.scalar_type() == at::kFloat && t.stride(1) == 1 && t.size(1) == gates * c, name,
+              ": expected a float32 (S, ", gates * c, ") bias or bias gradient with a contiguous last dimension");
+  return {t.data_ptr<float>(), t.stride(0), c, gate_dim};
 }
 
-// Per-gate biases (S, gates x C): a row's bias is one value (gate_dim 1: rows are features) or a row of values
-// (gate_dim 2: rows are batch entries); `Vec` picks the indexing, so each variant's loop vectorises.
-struct Bias {
-  const float* data;
-  int64_t s0, c, gate_dim;
-  const float* row(int64_t block, int64_t i, int64_t j) const {
-    return data + i * s0 + block * c + (gate_dim == 1 ? j : 0);
-  }
-};
-
-Bias bias(const at::Tensor& t, int64_t gates, int64_t c, int64_t gate_dim, const char* name) {
-  TORCH_CHECK(t.dim() == 2 && t.scalar_type() == at::kFloat && t.stride(1) == 1 && t.size(1) == gates * c, name,
-              ": expected a float32 (S, ", gates * c, ") bias with a contiguous last dimension");
-  return {t.data_ptr<float>(), t.stride(0), c, gate_dim};
+PerGate optional_per_gate(const c10::optional<at::Tensor>& t, int64_t gates, int64_t c, int64_t gate_dim,
+                          const char* name) {
+  return t.has_value() && t->defined() ? per_gate(*t, gates, c, gate_dim, name) : PerGate{};
 }
 
 template <bool Vec>
@@ -153,7 +143,7 @@ void gru_forward(const at::Tensor& gi, const at::Tensor& gh, const at::Tensor& b
                          block(gh, gate_dim, 1, c, "gh"), block(gh, gate_dim, 2, c, "gh"),
                          view(h, "h"), block(rz, gate_dim, 0, c, "rz"), block(rz, gate_dim, 1, c, "rz"),
                          view(n, "n"), view(ghn, "ghn"), view(h_new, "h_new")};
-  const Bias bi = bias(b_ih, 3, c, gate_dim, "b_ih"), bh = bias(b_hh, 3, c, gate_dim, "b_hh");
+  const PerGate bi = per_gate(b_ih, 3, c, gate_dim, "b_ih"), bh = per_gate(b_hh, 3, c, gate_dim, "b_hh");
   TORCH_CHECK(b_ih.size(0) == v[0].d0 && b_hh.size(0) == v[0].d0, "b_ih, b_hh: expected ", v[0].d0, " rows");
   rows<12>(v, [&bi, &bh, gate_dim](float** p, int64_t q, int64_t i, int64_t j) {
     const float* b[6] = {bi.row(0, i, j), bi.row(1, i, j), bi.row(2, i, j),
@@ -175,7 +165,8 @@ void gru_backward(const at::Tensor& dh_a, const c10::optional<at::Tensor>& dh_b,
                   const at::Tensor& d_an, const at::Tensor& dhz, int64_t gate_dim,
                   const c10::optional<at::Tensor>& sum_gh, const c10::optional<at::Tensor>& sum_an) {
   const int64_t c = h.size(gate_dim);
-  const Acc acc_gh = accumulator(sum_gh, 3, c, gate_dim, "sum_gh"), acc_an = accumulator(sum_an, 1, c, gate_dim, "sum_an");
+  const PerGate acc_gh = optional_per_gate(sum_gh, 3, c, gate_dim, "sum_gh");
+  const PerGate acc_an = optional_per_gate(sum_an, 1, c, gate_dim, "sum_an");
   TORCH_CHECK((acc_gh.data == nullptr) == (acc_an.data == nullptr), "sum_gh and sum_an go together");
   const bool two = dh_b.has_value() && dh_b->defined();
   std::vector<View> v = {view(dh_a, "dh"), view(two ? *dh_b : dh_a, "dh_b"), block(rz, gate_dim, 0, c, "rz"),
@@ -243,7 +234,7 @@ void lstm_backward(const at::Tensor& dh_a, const at::Tensor& dh_b, const at::Ten
                    const at::Tensor& c_prev, const at::Tensor& c_cur, const at::Tensor& d_a, int64_t gate_dim,
                    const c10::optional<at::Tensor>& sum_a) {
   const int64_t c = c_prev.size(gate_dim);
-  const Acc acc = accumulator(sum_a, 4, c, gate_dim, "sum_a");
+  const PerGate acc = optional_per_gate(sum_a, 4, c, gate_dim, "sum_a");
   std::vector<View> v = {view(dh_a, "dh"), view(dh_b, "dh_b"), view(dc, "dc"), block(a, gate_dim, 0, c, "a"),
                          block(a, gate_dim, 1, c, "a"), block(a, gate_dim, 2, c, "a"),
                          block(a, gate_dim, 3, c, "a"), view(c_prev, "c"), view(c_cur, "c_cur"),
