@@ -6,8 +6,13 @@ operations (counted on the reference path, so the same for both paths: torch's F
 products it sees, plus an analytic count for the oneDNN LSTM kernel it cannot see), the achieved GFLOP/s, a
 measured float32 matmul peak of this machine and the fraction of it reached, and machine information. With
 `--reference`, the modules' own kernels + autograd + foreach Adam are timed too, and with `--without-native` the
-optimised path with its fused C++ gate steps off, interleaved step by step in the same process (this VM's speed
-drifts by +-15 % within minutes). JSON on stdout (and in --out).
+optimised path with its fused C++ gate steps off, in the same process.
+
+Timing runs in `--rounds` rounds (this VM's speed drifts by up to a third within minutes): each round measures the
+matmul peak, then takes `--steps` steps of each path back to back, as the trainer takes them (the first step of
+each block untimed: it finds the caches holding the other path's tensors). Each round's fraction uses that round's
+peak; `--interleave` instead alternates the paths step by step (the layout of the runs before 2026-12-16 09:00).
+JSON on stdout (and in --out).
 
     python benchmarks/bench_train.py --preset paper --threads 1 --reference
 """
@@ -86,6 +91,20 @@ def matmul_peak(sizes: tuple[int, ...] = (1024, 2048, 3072), repeats: int = 10) 
     return best
 
 
+def copy_bandwidth(mib: int = 64, repeats: int = 5) -> float:
+    """The best GB/s (bytes read + written) of copying a float32 buffer larger than the caches: the memory-bound
+    share of a training step slows with it (the square products of `matmul_peak` do not)."""
+    a = torch.randn(mib * 2**18)
+    b = torch.empty_like(a)
+    b.copy_(a)
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        b.copy_(a)
+        best = min(best, time.perf_counter() - t)
+    return 2 * a.numel() * 4 / best / 1e9
+
+
 def machine() -> dict:
     cpu = platform.processor()
     try:
@@ -118,7 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--text-dim", type=int, default=None, help="K (default: the default text encoder's)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--warmup", type=int, default=3)
-    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--steps", type=int, default=5, help="timed steps of each path per round")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--interleave", action="store_true", help="alternate the paths step by step within a round")
     p.add_argument("--device", default="cpu")
     p.add_argument("--reference", action="store_true", help="also time the reference path, interleaved")
     p.add_argument(
@@ -177,20 +198,44 @@ def main(argv: list[str] | None = None) -> int:
         paths["without_native"] = make_step(True, fused_gates=False)
     if args.reference:
         paths["reference"] = make_step(False)
-    peak_before = matmul_peak() if dev.type == "cpu" else None
     for _ in range(args.warmup):
         for step in paths.values():
             step()
+
+    def timed(step) -> float:
+        t0 = time.perf_counter()
+        step()
+        return time.perf_counter() - t0
+
     times: dict[str, list[float]] = {name: [] for name in paths}
-    for _ in range(args.steps):  # interleaved, so that load changes hit both paths alike
-        for name, step in paths.items():
-            t0 = time.perf_counter()
-            step()
-            times[name].append(time.perf_counter() - t0)
-    peak = max(peak_before, matmul_peak()) if dev.type == "cpu" else None
+    rounds = []
+    for _ in range(args.rounds):  # the paths alternate within each round, so that speed drift hits them alike
+        peak_r = matmul_peak() if dev.type == "cpu" else None
+        copy_r = copy_bandwidth() if dev.type == "cpu" else None
+        got: dict[str, list[float]] = {name: [] for name in paths}
+        if args.interleave:
+            for _ in range(args.steps):
+                for name, step in paths.items():
+                    got[name].append(timed(step))
+        else:
+            for name, step in paths.items():
+                step()  # untimed: the caches still hold the previous path's tensors
+                got[name] = [timed(step) for _ in range(args.steps)]
+        for name in paths:
+            times[name] += got[name]
+        medians = {name: statistics.median(ts) for name, ts in got.items()}
+        rounds.append({"matmul_peak_gflops": peak_r, "copy_gbps": copy_r, **medians})
+    peaks = [r["matmul_peak_gflops"] for r in rounds if r["matmul_peak_gflops"] is not None]
+    peak = max(peaks) if peaks else None
     set_fused(model, False)  # FLOPs of the model's maths, counted on the reference path (same for both paths)
     flops = count_flops(paths.get("reference", make_step(False)), model)
     torch.set_flush_denormal(False)
+    for r in rounds:  # each round's fraction against the peak measured at its start
+        pr = r.pop("matmul_peak_gflops")
+        r.update({name: round(r[name], 4) for name in paths})
+        r["matmul_peak_gflops"] = None if pr is None else round(pr, 1)
+        r["copy_gbps"] = None if r["copy_gbps"] is None else round(r.pop("copy_gbps"), 1)
+        r["fraction_of_peak"] = None if pr is None else round(flops["total"] / r["optimised"] / 1e9 / pr, 3)
 
     def summary(ts: list[float]) -> dict:
         median = statistics.median(ts)
@@ -215,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         "text_dim": k,
         "parameters": sum(p.numel() for p in model.parameters()),
         "warmup_steps": args.warmup,
-        "timed_steps": args.steps,
+        "timed_steps": args.steps * args.rounds,
+        "layout": "interleaved steps" if args.interleave else "back-to-back blocks",
         **summary(times["optimised"]),
         "gflop_per_step": round(flops["total"] / 1e9, 2),
         "gflop_breakdown": {k2: round(v / 1e9, 2) for k2, v in flops.items()},
@@ -223,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         "native_gates": native.gates() is not None,
         "without_native": summary(times["without_native"]) if "without_native" in times else None,
         "reference": summary(times["reference"]) if "reference" in times else None,
+        "rounds": rounds,
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "machine": machine(),
     }

@@ -27,10 +27,13 @@ def fresh_state(monkeypatch):
 def test_kernels_build_and_transpose_exactly():
     ops = native.gates()
     assert ops is not None, "the fused gate kernels failed to build (see the logged reason)"
-    w = torch.randn(3, 70, 45)  # not a multiple of the 32 x 32 tiles
-    out = torch.empty(3, 45, 70)
-    ops.transpose_into(w, out)
-    assert torch.equal(out, w.transpose(1, 2))
+    # 16 x 16 register blocks in 64 x 64 tiles (AVX-512) with scalar edges, or 32 x 32 scalar tiles: sizes below,
+    # at and past every block and tile edge, and a few matrices of 16 x 16 blocks only
+    for shape in [(3, 70, 45), (2, 16, 16), (1, 64, 64), (2, 130, 97), (1, 15, 17), (4, 1, 33), (1, 256, 48)]:
+        w = torch.randn(shape)
+        out = torch.empty(shape[0], shape[2], shape[1])
+        ops.transpose_into(w, out)
+        assert torch.equal(out, w.transpose(1, 2)), shape
 
 
 def run_sequence(fn, x, weights, enabled):

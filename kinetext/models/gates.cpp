@@ -12,6 +12,9 @@
 #include <torch/library.h>
 
 #include <cmath>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 #include <algorithm>
 #include <cstdint>
 #include <vector>
@@ -261,8 +264,49 @@ void lstm_backward(const at::Tensor& dh_a, const at::Tensor& dh_b, const at::Ten
   });
 }
 
-// dst[s] = src[s]^T for contiguous (S, O, I) -> (S, I, O), in 32 x 32 tiles that stay in cache (ATen's
-// transposed copy took 8 ms for a 4096 x 1024 matrix here, a plain copy 1.8 ms).
+// dst[s] = src[s]^T for contiguous (S, O, I) -> (S, I, O). ATen's transposed copy took 8 ms for a 4096 x 1024
+// matrix here, a plain copy 1.8 ms; 32 x 32 scalar tiles 3.5 ms; 16 x 16 blocks transposed in AVX-512 registers
+// (full cache lines read and written) 2.2 ms. Without AVX-512 (or at the edges), the scalar tiles.
+#if defined(__AVX512F__)
+inline __m512 lanes(__m512 a, __m512 b, int imm_even) {  // lanes (0, 2) or (1, 3) of a, then the same of b
+  return imm_even ? _mm512_shuffle_f32x4(a, b, 0x88) : _mm512_shuffle_f32x4(a, b, 0xdd);
+}
+
+inline void transpose16(const float* a, int64_t lda, float* b, int64_t ldb) {
+  __m512 r[16], u[16];
+  for (int i = 0; i < 16; ++i) r[i] = _mm512_loadu_ps(a + i * lda);
+  for (int i = 0; i < 16; i += 2) {  // per 128-bit lane: rows i, i + 1 interleaved by element
+    u[i] = _mm512_unpacklo_ps(r[i], r[i + 1]);
+    u[i + 1] = _mm512_unpackhi_ps(r[i], r[i + 1]);
+  }
+  for (int g = 0; g < 16; g += 4) {  // u[g + m], lane L: column 4 L + m of rows g .. g + 3
+    const __m512d t0 = _mm512_castps_pd(u[g]), t1 = _mm512_castps_pd(u[g + 1]);
+    const __m512d t2 = _mm512_castps_pd(u[g + 2]), t3 = _mm512_castps_pd(u[g + 3]);
+    r[g] = _mm512_castpd_ps(_mm512_unpacklo_pd(t0, t2));
+    r[g + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(t0, t2));
+    r[g + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(t1, t3));
+    r[g + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(t1, t3));
+  }
+  for (int m = 0; m < 4; ++m) {  // output row 4 L + m = lane L of r[m], r[4 + m], r[8 + m], r[12 + m]
+    const __m512 v0 = lanes(r[m], r[4 + m], 1), v1 = lanes(r[m], r[4 + m], 0);
+    const __m512 w0 = lanes(r[8 + m], r[12 + m], 1), w1 = lanes(r[8 + m], r[12 + m], 0);
+    _mm512_storeu_ps(b + m * ldb, lanes(v0, w0, 1));
+    _mm512_storeu_ps(b + (4 + m) * ldb, lanes(v1, w1, 1));
+    _mm512_storeu_ps(b + (8 + m) * ldb, lanes(v0, w0, 0));
+    _mm512_storeu_ps(b + (12 + m) * ldb, lanes(v1, w1, 0));
+  }
+}
+#endif
+
+// b[c][r] = a[r][c] for r in [r0, r1), c in [c0, c1): a is (., in), b is (., o)
+inline void transpose_scalar(const float* a, float* b, int64_t in, int64_t o, int64_t r0, int64_t r1, int64_t c0,
+                             int64_t c1) {
+  for (int64_t cc = c0; cc < c1; ++cc) {
+    float* out = b + cc * o;
+    for (int64_t r = r0; r < r1; ++r) out[r] = a[r * in + cc];
+  }
+}
+
 void transpose_into(const at::Tensor& src, const at::Tensor& dst) {
   TORCH_CHECK(src.dim() == 3 && src.is_contiguous() && dst.is_contiguous() && src.scalar_type() == at::kFloat &&
                   dst.scalar_type() == at::kFloat && dst.size(0) == src.size(0) && dst.size(1) == src.size(2) &&
@@ -273,15 +317,23 @@ void transpose_into(const at::Tensor& src, const at::Tensor& dst) {
   const float* a = src.data_ptr<float>();
   float* b = dst.data_ptr<float>();
   for (int64_t s = 0; s < n_s; ++s, a += o * in, b += o * in) {
-    for (int64_t r0 = 0; r0 < o; r0 += tile) {
-      const int64_t r1 = std::min(r0 + tile, o);
-      for (int64_t c0 = 0; c0 < in; c0 += tile) {
-        const int64_t c1 = std::min(c0 + tile, in);
-        for (int64_t cc = c0; cc < c1; ++cc) {
-          float* out = b + cc * o;
-          for (int64_t r = r0; r < r1; ++r) out[r] = a[r * in + cc];
+    int64_t r_done = 0, c_done = 0;
+#if defined(__AVX512F__)
+    r_done = o - o % 16, c_done = in - in % 16;
+    for (int64_t rt = 0; rt < r_done; rt += 4 * 16) {  // 64 x 64 tiles: fewer pages touched between reuses
+      for (int64_t ct = 0; ct < c_done; ct += 4 * 16) {
+        for (int64_t r0 = rt; r0 < std::min(rt + 64, r_done); r0 += 16) {
+          for (int64_t c0 = ct; c0 < std::min(ct + 64, c_done); c0 += 16) {
+            transpose16(a + r0 * in + c0, in, b + c0 * o + r0, o);
+          }
         }
       }
+    }
+    transpose_scalar(a, b, in, o, 0, r_done, c_done, in);  // the columns right of the blocks
+#endif
+    for (int64_t r0 = r_done; r0 < o; r0 += tile) {  // the rows below them (every row without AVX-512)
+      const int64_t r1 = std::min(r0 + tile, o);
+      for (int64_t c0 = 0; c0 < in; c0 += tile) transpose_scalar(a, b, in, o, r0, r1, c0, std::min(c0 + tile, in));
     }
   }
 }
