@@ -69,11 +69,11 @@ class GRUSequence(torch.autograd.Function):
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         ops = native.for_training(x)
-        if ops is not None:  # the fused step adds the biases and reads step k's slab gi[:, :, k] in place
-            gi = torch.bmm(w_ih, _over_steps(x)).view(s, 3 * c, t, b).transpose(1, 2)  # (S, T, 3C, B)
-        else:
-            gi = torch.baddbmm(b_ih.unsqueeze(2), w_ih, _over_steps(x)).view(s, 3 * c, t, b).transpose(1, 2)
-            gi = gi.contiguous()
+        gi = x.new_empty(s, t, 3 * c, b)  # the input-side products, step-major: each step's slab contiguous
+        for j in range(s):  # one product per step against the stream's W_ih, which stays in cache: as fast as
+            torch.bmm(w_ih[j].expand(t, 3 * c, i), x[j], out=gi[j])  # one product over all steps, and the fused
+        if ops is None:  # step reads contiguous slabs (129 vs 300 us a step here; it adds the biases itself)
+            gi += b_ih.view(s, 1, 3 * c, 1)
         hs = x.new_empty(s, t + 1, c, b)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = the state after step k
         hs[:, 0] = 0
         rz_all = x.new_empty(s, t, 2 * c, b)

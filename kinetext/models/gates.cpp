@@ -22,8 +22,10 @@
 namespace {
 
 // exp as plain arithmetic so that the loops vectorise (std::exp is a scalar libm call): Cephes' expf range
-// reduction and polynomial, relative error ~2e-7 on [-87, 88].
-inline float exp_approx(float x) {
+// reduction and polynomial, relative error ~2e-7 on [-87, 88]. Always inlined: a loop that calls it out of line
+// is not vectorised (gcc left it out of line in one of the GRU forward's two variants, 3.5x slower).
+#define KT_INLINE inline __attribute__((always_inline))
+KT_INLINE float exp_approx(float x) {
   x = x < -87.0f ? -87.0f : (x > 88.0f ? 88.0f : x);  // (std::fmin does not vectorise)
   const float fx = std::floor(x * 1.44269504088896341f + 0.5f);
   x = x - fx * 0.693359375f + fx * 2.12194440e-4f;
@@ -38,8 +40,8 @@ inline float exp_approx(float x) {
   return y * __builtin_bit_cast(float, bits);
 }
 
-inline float sigmoid(float x) { return 1.0f / (1.0f + exp_approx(-x)); }
-inline float tanh_approx(float x) { return 1.0f - 2.0f / (1.0f + exp_approx(2.0f * x)); }
+KT_INLINE float sigmoid(float x) { return 1.0f / (1.0f + exp_approx(-x)); }
+KT_INLINE float tanh_approx(float x) { return 1.0f - 2.0f / (1.0f + exp_approx(2.0f * x)); }
 
 struct View {
   float* data;
@@ -119,13 +121,14 @@ void gru_forward_row(float** p, const float* const* b, int64_t q) {
   const float *ir = p[0], *iz = p[1], *in = p[2], *hr = p[3], *hz = p[4], *hn = p[5], *hp = p[6];
   float *r_o = p[7], *z_o = p[8], *n_o = p[9], *ghn_o = p[10], *h_o = p[11];
   const float *b_ir = b[0], *b_iz = b[1], *b_in = b[2], *b_hr = b[3], *b_hz = b[4], *b_hn = b[5];
+  // gate_dim 1: one bias value per row
+  const float c_r = b_ir[0] + b_hr[0], c_z = b_iz[0] + b_hz[0], c_in = b_in[0], c_hn = b_hn[0];
 #pragma GCC ivdep
   for (int64_t e = 0; e < q; ++e) {
-    const int64_t f = Vec ? e : 0;
-    const float r = sigmoid(ir[e] + b_ir[f] + hr[e] + b_hr[f]);
-    const float z = sigmoid(iz[e] + b_iz[f] + hz[e] + b_hz[f]);
-    const float ghn_e = hn[e] + b_hn[f];
-    const float nn = tanh_approx(in[e] + b_in[f] + r * ghn_e);
+    const float r = sigmoid(ir[e] + hr[e] + (Vec ? b_ir[e] + b_hr[e] : c_r));
+    const float z = sigmoid(iz[e] + hz[e] + (Vec ? b_iz[e] + b_hz[e] : c_z));
+    const float ghn_e = hn[e] + (Vec ? b_hn[e] : c_hn);
+    const float nn = tanh_approx(in[e] + (Vec ? b_in[e] : c_in) + r * ghn_e);
     r_o[e] = r;
     z_o[e] = z;
     n_o[e] = nn;
@@ -265,13 +268,16 @@ void lstm_backward(const at::Tensor& dh_a, const at::Tensor& dh_b, const at::Ten
 }
 
 // dst[s] = src[s]^T for contiguous (S, O, I) -> (S, I, O). ATen's transposed copy took 8 ms for a 4096 x 1024
-// matrix here, a plain copy 1.8 ms; 32 x 32 scalar tiles 3.5 ms; 16 x 16 blocks transposed in AVX-512 registers
-// (full cache lines read and written) 2.2 ms. Without AVX-512 (or at the edges), the scalar tiles.
+// matrix here, a plain copy 1.8 ms; 32 x 32 scalar tiles 3.5 ms. With AVX-512, 16 x 16 blocks transposed in
+// registers, in 32 x 128 tiles, and for a large aligned dst non-temporal stores: inside a training step the caches
+// hold dirty lines, and with plain stores the same transpose took 7-9 ms against 2.5 ms (a plain copy: 2.9). Without
+// AVX-512 (and at the edges), the scalar tiles.
 #if defined(__AVX512F__)
 inline __m512 lanes(__m512 a, __m512 b, int imm_even) {  // lanes (0, 2) or (1, 3) of a, then the same of b
   return imm_even ? _mm512_shuffle_f32x4(a, b, 0x88) : _mm512_shuffle_f32x4(a, b, 0xdd);
 }
 
+template <bool Stream>
 inline void transpose16(const float* a, int64_t lda, float* b, int64_t ldb) {
   __m512 r[16], u[16];
   for (int i = 0; i < 16; ++i) r[i] = _mm512_loadu_ps(a + i * lda);
@@ -287,13 +293,27 @@ inline void transpose16(const float* a, int64_t lda, float* b, int64_t ldb) {
     r[g + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(t1, t3));
     r[g + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(t1, t3));
   }
+  const auto store = [](float* at, __m512 x) { Stream ? _mm512_stream_ps(at, x) : _mm512_storeu_ps(at, x); };
   for (int m = 0; m < 4; ++m) {  // output row 4 L + m = lane L of r[m], r[4 + m], r[8 + m], r[12 + m]
     const __m512 v0 = lanes(r[m], r[4 + m], 1), v1 = lanes(r[m], r[4 + m], 0);
     const __m512 w0 = lanes(r[8 + m], r[12 + m], 1), w1 = lanes(r[8 + m], r[12 + m], 0);
-    _mm512_storeu_ps(b + m * ldb, lanes(v0, w0, 1));
-    _mm512_storeu_ps(b + (4 + m) * ldb, lanes(v1, w1, 1));
-    _mm512_storeu_ps(b + (8 + m) * ldb, lanes(v0, w0, 0));
-    _mm512_storeu_ps(b + (12 + m) * ldb, lanes(v1, w1, 0));
+    store(b + m * ldb, lanes(v0, w0, 1));
+    store(b + (4 + m) * ldb, lanes(v1, w1, 1));
+    store(b + (8 + m) * ldb, lanes(v0, w0, 0));
+    store(b + (12 + m) * ldb, lanes(v1, w1, 0));
+  }
+}
+
+template <bool Stream>
+void transpose_blocks(const float* a, float* b, int64_t o, int64_t in, int64_t r_end, int64_t c_end) {
+  for (int64_t rt = 0; rt < r_end; rt += 32) {
+    for (int64_t ct = 0; ct < c_end; ct += 128) {
+      for (int64_t r0 = rt; r0 < std::min(rt + 32, r_end); r0 += 16) {
+        for (int64_t c0 = ct; c0 < std::min(ct + 128, c_end); c0 += 16) {
+          transpose16<Stream>(a + r0 * in + c0, in, b + c0 * o + r0, o);
+        }
+      }
+    }
   }
 }
 #endif
@@ -316,18 +336,19 @@ void transpose_into(const at::Tensor& src, const at::Tensor& dst) {
   const int64_t n_s = src.size(0), o = src.size(1), in = src.size(2);
   const float* a = src.data_ptr<float>();
   float* b = dst.data_ptr<float>();
-  for (int64_t s = 0; s < n_s; ++s, a += o * in, b += o * in) {
-    int64_t r_done = 0, c_done = 0;
 #if defined(__AVX512F__)
-    r_done = o - o % 16, c_done = in - in % 16;
-    for (int64_t rt = 0; rt < r_done; rt += 4 * 16) {  // 64 x 64 tiles: fewer pages touched between reuses
-      for (int64_t ct = 0; ct < c_done; ct += 4 * 16) {
-        for (int64_t r0 = rt; r0 < std::min(rt + 64, r_done); r0 += 16) {
-          for (int64_t c0 = ct; c0 < std::min(ct + 64, c_done); c0 += 16) {
-            transpose16(a + r0 * in + c0, in, b + c0 * o + r0, o);
-          }
-        }
-      }
+  // streaming stores need 64-byte aligned dst rows; below 1 MiB a matrix is better left in cache
+  const bool stream = o % 16 == 0 && reinterpret_cast<uintptr_t>(b) % 64 == 0 && o * in * 4 >= (1 << 20);
+#endif
+  for (int64_t s = 0; s < n_s; ++s, a += o * in, b += o * in) {
+    int64_t r_done = 0;
+#if defined(__AVX512F__)
+    const int64_t c_done = in - in % 16;
+    r_done = o - o % 16;
+    if (stream) {
+      transpose_blocks<true>(a, b, o, in, r_done, c_done);
+    } else {
+      transpose_blocks<false>(a, b, o, in, r_done, c_done);
     }
     transpose_scalar(a, b, in, o, 0, r_done, c_done, in);  // the columns right of the blocks
 #endif
@@ -336,6 +357,9 @@ void transpose_into(const at::Tensor& src, const at::Tensor& dst) {
       for (int64_t c0 = 0; c0 < in; c0 += tile) transpose_scalar(a, b, in, o, r0, r1, c0, std::min(c0 + tile, in));
     }
   }
+#if defined(__AVX512F__)
+  if (stream) _mm_sfence();  // the streamed lines are visible before anything reads dst
+#endif
 }
 
 }  // namespace
