@@ -25,8 +25,8 @@ from kinetext.models import native
 def transposed(w: Tensor, ops: object | None = None) -> Tensor:
     """(S, O, I) -> contiguous (S, I, O). Products with the transposed weight stored contiguously ran 66 -> 96
     GFLOP/s (GRU, batch 32) against a transposed view. With the fused kernels (`ops`, kinetext/models/native.py) a
-    tiled copy (3.8 ms for 4096 x 1024 here); else one ATen 2-D copy per slab, which ATen copies in cache blocks
-    (8-11 ms), where a transposed 3-D batch is copied element by element (46 ms for 16 MB)."""
+    blocked copy (2.4 ms for 4096 x 1024 inside a training step); else one ATen 2-D copy per slab, which ATen
+    copies in cache blocks (8-11 ms), where a transposed 3-D batch is copied element by element (46 ms for 16 MB)."""
     out = w.new_empty(w.shape[0], w.shape[2], w.shape[1])
     if ops is not None and w.is_contiguous():
         ops.transpose_into(w, out)
