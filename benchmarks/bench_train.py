@@ -141,11 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--interleave", action="store_true", help="alternate the paths step by step within a round")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--reference", action="store_true", help="also time the reference path, interleaved")
+    p.add_argument("--reference", action="store_true", help="also time the reference path, in the same process")
     p.add_argument(
         "--without-native",
         action="store_true",
-        help="also time the optimised path with the fused C++ gate steps off (their PyTorch operations), interleaved",
+        help="also time the optimised path with the fused C++ gate steps off (their PyTorch operations)",
     )
     p.add_argument("--out", default=None, help="also write the JSON here")
     args = p.parse_args(argv)

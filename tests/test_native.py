@@ -28,8 +28,8 @@ def test_kernels_build_and_transpose_exactly():
     ops = native.gates()
     assert ops is not None, "the fused gate kernels failed to build (see the logged reason)"
     # 16 x 16 register blocks in 32 x 128 tiles (AVX-512) with scalar edges, or 32 x 32 scalar tiles: sizes below,
-    # at and past every block and tile edge, and a few matrices of 16 x 16 blocks only
-    # (1, 512, 528) and (2, 520, 512) are over 1 MiB: streaming stores when the dst rows are aligned (the first)
+    # at and past every block and tile edge; the last two are over 1 MiB, the first of them with dst rows a
+    # multiple of 16 floats (streaming stores)
     shapes = [(3, 70, 45), (2, 16, 16), (1, 64, 64), (2, 130, 97), (1, 15, 17), (4, 1, 33), (1, 256, 48)]
     for shape in [*shapes, (1, 512, 528), (2, 520, 512)]:
         w = torch.randn(shape)

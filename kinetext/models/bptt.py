@@ -69,10 +69,13 @@ class GRUSequence(torch.autograd.Function):
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         ops = native.for_training(x)
-        gi = x.new_empty(s, t, 3 * c, b)  # the input-side products, step-major: each step's slab contiguous
-        for j in range(s):  # one product per step against the stream's W_ih, which stays in cache: as fast as
-            torch.bmm(w_ih[j].expand(t, 3 * c, i), x[j], out=gi[j])  # one product over all steps, and the fused
-        if ops is None:  # step reads contiguous slabs (129 vs 300 us a step here; it adds the biases itself)
+        # the input-side products step-major, one product per step against the stream's W_ih (which stays in
+        # cache: as fast as one product over all steps), so that the fused step, which adds the biases itself,
+        # reads contiguous slabs (129 vs 300 us a step for a slab of rows 4 KB apart)
+        gi = x.new_empty(s, t, 3 * c, b)
+        for j in range(s):
+            torch.bmm(w_ih[j].expand(t, 3 * c, i), x[j], out=gi[j])
+        if ops is None:
             gi += b_ih.view(s, 1, 3 * c, 1)
         hs = x.new_empty(s, t + 1, c, b)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = the state after step k
         hs[:, 0] = 0
