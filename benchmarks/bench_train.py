@@ -223,19 +223,21 @@ def main(argv: list[str] | None = None) -> int:
                 got[name] = [timed(step) for _ in range(args.steps)]
         for name in paths:
             times[name] += got[name]
-        medians = {name: statistics.median(ts) for name, ts in got.items()}
-        rounds.append({"matmul_peak_gflops": peak_r, "copy_gbps": copy_r, **medians})
-    peaks = [r["matmul_peak_gflops"] for r in rounds if r["matmul_peak_gflops"] is not None]
+        rounds.append(({name: statistics.median(ts) for name, ts in got.items()}, peak_r, copy_r))
+    peaks = [pr for _, pr, _ in rounds if pr is not None]
     peak = max(peaks) if peaks else None
     set_fused(model, False)  # FLOPs of the model's maths, counted on the reference path (same for both paths)
     flops = count_flops(paths.get("reference", make_step(False)), model)
     torch.set_flush_denormal(False)
-    for r in rounds:  # each round's fraction against the peak measured at its start
-        pr = r.pop("matmul_peak_gflops")
-        r.update({name: round(r[name], 4) for name in paths})
-        r["matmul_peak_gflops"] = None if pr is None else round(pr, 1)
-        r["copy_gbps"] = None if r["copy_gbps"] is None else round(r.pop("copy_gbps"), 1)
-        r["fraction_of_peak"] = None if pr is None else round(flops["total"] / r["optimised"] / 1e9 / pr, 3)
+    per_round = [  # each round's fraction against the peak measured at its start
+        {
+            **{name: round(m, 4) for name, m in medians.items()},
+            "matmul_peak_gflops": None if pr is None else round(pr, 1),
+            "copy_gbps": None if cr is None else round(cr, 1),
+            "fraction_of_peak": None if pr is None else round(flops["total"] / medians["optimised"] / 1e9 / pr, 3),
+        }
+        for medians, pr, cr in rounds
+    ]
 
     def summary(ts: list[float]) -> dict:
         median = statistics.median(ts)
@@ -269,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
         "native_gates": native.gates() is not None,
         "without_native": summary(times["without_native"]) if "without_native" in times else None,
         "reference": summary(times["reference"]) if "reference" in times else None,
-        "rounds": rounds,
+        "rounds": per_round,
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "machine": machine(),
     }
