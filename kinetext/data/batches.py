@@ -8,6 +8,11 @@ Two ways to cut clips into items (`DataConfig.mode`):
   sentence; clips shorter than one window are skipped (as the code does, but here they are counted).
 Sentences (`DataConfig.sentences`): "all" makes one item per (clip, sentence) pair; "one" makes one item per clip
 and pairs it each epoch with one of the clip's own sentences, drawn from (seed, epoch, item).
+Augmentation (kinetext's, not the paper's; training split only, `augment=True`): with `DataConfig.mirror` = p, each
+item is replaced in each epoch, with probability p drawn from (seed, epoch, item), by its left/right mirror image
+(`motion.mirror`) paired with its sentence with "left" and "right" exchanged (`text.words.mirror_sentence`).
+`DataConfig.balance` = a > 0 makes `PairDataset.weights()` give each item the weight n^-a, n the number of training
+items of its action (the content label of a single clip; compositions count by kind), for `BatchSampler(weights=)`.
 Padding is zeros; `Batch.mask` marks the valid frames, losses ignore the rest.
 The sampler is written here (not torch's DistributedSampler) because it buckets by length and must restart
 mid-epoch at a given batch for --resume.
@@ -22,6 +27,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from kinetext.motion.mirror import mirror_features
+from kinetext.text.words import mirror_sentence
 from kinetext.training.config import DataConfig
 
 
@@ -75,12 +82,14 @@ class Item:
 class PairDataset:
     """The (motion, sentence) items of one split of a store, with their word features looked up once."""
 
-    def __init__(self, store, split: str, word_features, config: DataConfig, seed: int = 0):
-        """`word_features(sentences) -> list of (W, K) float32 arrays` (e.g. `FeatureCache.get`)."""
+    def __init__(self, store, split: str, word_features, config: DataConfig, seed: int = 0, augment: bool = False):
+        """`word_features(sentences) -> list of (W, K) float32 arrays` (e.g. `FeatureCache.get`); `augment`: apply
+        `config.mirror` (the trainer sets it for the training split only)."""
         self.store = store
         self.split = split
         self.config = config
         self.seed = seed
+        self.mirror_p = float(config.mirror) if augment else 0.0
         self.mean = np.asarray(store.stats.mean, dtype=np.float32)
         self.std = np.asarray(store.stats.std, dtype=np.float32)
         clips = store.split(split)
@@ -108,6 +117,11 @@ class PairDataset:
             else:
                 items.extend(Item(ci, (si,), a, n) for si in ids for a, n in spans)
         self.items = items
+        self.mirror_of: list[int] = []
+        if self.mirror_p > 0:  # every sentence's mirrored text gets its own row of word features
+            for s in list(sentences):
+                sentences.setdefault(mirror_sentence(s), len(sentences))
+            self.mirror_of = [sentences[mirror_sentence(s)] for s in sentences]
         self.sentences = list(sentences)
         feats = word_features(self.sentences) if self.sentences else []
         self.words = [np.asarray(f, dtype=np.float32) for f in feats]
@@ -142,9 +156,36 @@ class PairDataset:
             return ids[0]
         return ids[int(np.random.default_rng([self.seed, epoch, index, 1]).integers(len(ids)))]
 
+    def mirrored(self, index: int, epoch: int) -> bool:
+        """Whether item `index` is mirrored in `epoch` (never without augmentation)."""
+        if self.mirror_p <= 0:
+            return False
+        return bool(np.random.default_rng([self.seed, epoch, index, 2]).random() < self.mirror_p)
+
     def batch(self, indices: Sequence[int], epoch: int) -> Batch:
-        words = [self.words[self.sentence(i, epoch)] for i in indices]
-        return pad_batch([self.motion(i, epoch) for i in indices], words)
+        motions, words = [], []
+        for i in indices:
+            m, s = self.motion(i, epoch), self.sentence(i, epoch)
+            if self.mirrored(i, epoch):
+                m = (mirror_features(m * self.std + self.mean) - self.mean) / self.std
+                s = self.mirror_of[s]
+            motions.append(m.astype(np.float32, copy=False))
+            words.append(self.words[s])
+        return pad_batch(motions, words)
+
+    def weights(self) -> np.ndarray | None:
+        """Sampling weight per item for `DataConfig.balance` > 0 (sums to the number of items), else None."""
+        a = float(self.config.balance)
+        if a <= 0 or not self.items:
+            return None
+        keys = []
+        for it in self.items:
+            rec = self.store.clips[it.clip]
+            kind = getattr(rec, "kind", "single")
+            keys.append(str(rec.labels.get("content", "")) if kind == "single" else kind)
+        _, inverse, counts = np.unique(np.array(keys), return_inverse=True, return_counts=True)
+        w = counts[inverse].astype(np.float64) ** -a
+        return w * (len(w) / w.sum())
 
     def first_frames(self) -> np.ndarray:
         """(clips, 64) normalised first frames of the split's clips (for the default initial pose)."""
@@ -168,8 +209,14 @@ class BatchSampler:
         rank: int = 0,
         world: int = 1,
         drop_last: bool = True,
+        weights: np.ndarray | None = None,
     ):
+        """`weights`: when given, each epoch draws len(lengths) items with replacement in proportion to them
+        (balanced sampling) instead of a permutation of all items."""
         self.lengths = np.asarray(lengths)
+        self.weights = None if weights is None else np.asarray(weights, dtype=np.float64)
+        if self.weights is not None and (self.weights.shape != self.lengths.shape or not (self.weights >= 0).all()):
+            raise ValueError(f"BatchSampler weights must be {self.lengths.shape} and non-negative")
         self.batch_size = batch_size
         self.seed = seed
         self.shuffle = shuffle
@@ -181,7 +228,10 @@ class BatchSampler:
     def epoch_batches(self, epoch: int) -> list[list[int]]:
         n = len(self.lengths)
         rng = np.random.default_rng([self.seed, epoch, 7])
-        order = rng.permutation(n) if self.shuffle else np.arange(n)
+        if self.weights is not None:
+            order = rng.choice(n, size=n, replace=True, p=self.weights / self.weights.sum())
+        else:
+            order = rng.permutation(n) if self.shuffle else np.arange(n)
         if self.bucket_batches > 0:
             chunk = self.batch_size * self.bucket_batches
             parts = []

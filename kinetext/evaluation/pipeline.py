@@ -118,12 +118,13 @@ def generate_items(
     words: Callable[[list[str]], list[np.ndarray]],
     sentences: Sequence[str],
     lengths: Sequence[int],
-    initial_poses: np.ndarray,
+    initial_poses: np.ndarray | None,
     starts: Sequence[tuple[tuple[float, float], float]],
     batch: int = 32,
     tick: Callable[[int], None] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features).
+    `initial_poses` None: each model's own start (`MotionTextModel.generate` with no initial pose).
 
     A model whose output prefix does not depend on the requested length (`is_causal`) is generated in batches
     of similar lengths at the batch's longest and cropped; any other model in batches of equal length."""
@@ -132,13 +133,17 @@ def generate_items(
     model = checkpoint.model
     mean, std = checkpoint.mean, checkpoint.std
     feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
+    own = initial_poses is None
+    if own:
+        pose = model.default_initial_pose.detach().cpu().numpy() * std + mean
+        initial_poses = np.repeat(pose[None].astype(np.float32), len(sentences), axis=0)
     causal = is_causal(checkpoint, feats[0], initial_poses[0]) if len(sentences) > 1 else False
     out_pos: list[np.ndarray | None] = [None] * len(sentences)
     out_feat: list[np.ndarray | None] = [None] * len(sentences)
     for idx in _by_length(lengths, batch, causal):
         dummy = [np.zeros((1, 1), np.float32)] * len(idx)
         b = pad_batch(dummy, [feats[i] for i in idx])
-        init = torch.from_numpy(((initial_poses[idx] - mean) / std).astype(np.float32))
+        init = None if own else torch.from_numpy(((initial_poses[idx] - mean) / std).astype(np.float32))
         n = max(int(lengths[i]) for i in idx)
         y = model.generate(b.words, b.word_lengths, n, init).double().cpu().numpy()
         for k, i in enumerate(idx):
@@ -327,10 +332,9 @@ def evaluate_split(
 
 
 def _generate_default(ckpt, words, sentences, lengths, starts, batch, tick):
-    """Generation from the model's own default initial pose (raw pose = denormalised buffer)."""
-    pose = ckpt.model.default_initial_pose.detach().cpu().numpy() * ckpt.std + ckpt.mean
-    init = np.repeat(pose[None].astype(np.float32), len(sentences), axis=0)
-    return generate_items(ckpt, words, sentences, lengths, init, starts, batch, tick)
+    """Generation from the model's own start: the pose predicted from the sentence by a model with a start-pose
+    head, else its default initial pose (raw pose = denormalised buffer)."""
+    return generate_items(ckpt, words, sentences, lengths, None, starts, batch, tick)
 
 
 def machine_description() -> str:

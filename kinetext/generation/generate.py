@@ -227,20 +227,32 @@ class Generator:
     def _two_stream(self) -> bool:
         return hasattr(self.model, "decode") and len(getattr(self.model, "code_dims", ())) == 2
 
+    def _start(self, initial: torch.Tensor, fresh: torch.Tensor, codes) -> torch.Tensor:
+        """The first segment of a sentence starts from the pose its sentence codes predict when the model has a
+        start-pose head (kinetext's recipe); later segments, and other models, keep `initial`."""
+        if not self.model.has_start_head or not bool(fresh.any()):
+            return initial
+        return torch.where(fresh[:, None], self.model.start_pose(codes).to(initial.dtype), initial)
+
     @torch.no_grad()
-    def _run(self, jobs: list[_Job], initial: torch.Tensor) -> torch.Tensor:
-        """One batch: (B, 64) normalised initial poses -> (B, max frames, 64) normalised features."""
+    def _run(self, jobs: list[_Job], initial: torch.Tensor, fresh: torch.Tensor) -> torch.Tensor:
+        """One batch: (B, 64) normalised initial poses -> (B, max frames, 64) normalised features. `fresh` (B,)
+        marks the rows that start a sentence from the default pose (not from a previous segment or a given pose)."""
         n = max(j.frames for j in jobs)
         whole = all(j.upper == j.lower for j in jobs)
         if whole:
             words, lengths = self._pad([j.upper for j in jobs])
+            if self.model.has_start_head:
+                codes = self.model.encode_text(words, lengths)
+                return self.model.decode(codes, self._start(initial, fresh, codes), n)
             return self.model.generate(words, lengths, n, initial)
         if self._two_stream():
             wu, lu = self._pad([j.upper for j in jobs])
             wl, ll = self._pad([j.lower for j in jobs])
             upper = self.model.encode_text(wu, lu)
             lower = self.model.encode_text(wl, ll)
-            return self.model.decode((upper[0], lower[1]), initial, n)
+            codes = (upper[0], lower[1])
+            return self.model.decode(codes, self._start(initial, fresh, codes), n)
         wu, lu = self._pad([j.upper for j in jobs])
         wl, ll = self._pad([j.lower for j in jobs])
         out = self.model.generate(wl, ll, n, initial).clone()
@@ -275,8 +287,9 @@ class Generator:
     ) -> list[Generation]:
         """Generate every sentence; segment k of all sentences is batched on the model.
 
-        `initial_poses` (N, 64) raw (de-normalised) features start each sentence instead of the model's default
-        pose; `starts` gives each one's ((x, z) mm, heading rad) on the floor (default: origin, facing +z)."""
+        `initial_poses` (N, 64) raw (de-normalised) features start each sentence instead of the model's own start
+        (the pose predicted from the sentence by a model with a start-pose head, else its default pose);
+        `starts` gives each one's ((x, z) mm, heading rad) on the floor (default: origin, facing +z)."""
         if isinstance(sentences, str):
             raise ValueError("generate_batch takes a list of sentences")
         if not sentences:
@@ -319,8 +332,9 @@ class Generator:
                 for b in range(0, len(step), batch_size):
                     batch = step[b : b + batch_size]
                     init = torch.stack([last.get(j.key[0], default) for j in batch])
+                    fresh = torch.tensor([j.key[0] not in last for j in batch], device=self.device)
                     _seed(seed, self.device)
-                    out = self._run(batch, init)
+                    out = self._run(batch, init, fresh)
                     for row, j in enumerate(batch):
                         seg = out[row, : j.frames]
                         last[j.key[0]] = seg[-1]

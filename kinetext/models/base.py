@@ -49,6 +49,14 @@ class MotionTextModel(nn.Module):
     def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
         raise NotImplementedError  # pragma: no cover - abstract
 
+    def start_pose(self, codes: Codes) -> Tensor | None:
+        """(B, 64) normalised start poses predicted from sentence codes; None for a model without that head."""
+        return None
+
+    @property
+    def has_start_head(self) -> bool:
+        return getattr(self, "start_head", None) is not None
+
     def discriminator_parameters(self) -> list[nn.Parameter]:
         """Parameters trained on "disc" (empty for models without a discriminator)."""
         return []
@@ -71,14 +79,16 @@ class MotionTextModel(nn.Module):
     def generate(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor | None = None) -> Tensor:
         """Word features (B, W, K) with lengths (B,) -> normalised features (B, n_frames, 64).
 
-        `initial_pose` is a normalised (B, 64) or (64,) first pose; None uses `default_initial_pose`."""
+        `initial_pose` is a normalised (B, 64) or (64,) first pose; None uses the start pose the model predicts
+        from the sentence when it has a start-pose head (`start_pose`), else `default_initial_pose`."""
         if n_frames < 1:
             raise ValueError(f"n_frames must be at least 1, got {n_frames}")
         if words.ndim != 3:
             raise ValueError(f"word features must be (B, W, K), got {tuple(words.shape)}")
         b = words.shape[0]
         if initial_pose is None:
-            initial_pose = self.default_initial_pose
+            codes = self.encode_text(words, lengths.to(words.device)) if self.has_start_head else None
+            initial_pose = self.default_initial_pose if codes is None else self.start_pose(codes)
         initial_pose = initial_pose.to(words.device, words.dtype)
         if initial_pose.ndim == 1:
             initial_pose = initial_pose.expand(b, -1)

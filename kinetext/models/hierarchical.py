@@ -28,8 +28,8 @@ from kinetext.models.bptt import fusable, gru_streams, lstm_layers
 from kinetext.models.decoder_kernel import DecoderSequence, DecoderWeights, run_unit
 from kinetext.models.discriminator import PoseDiscriminator, last_valid
 from kinetext.models.registry import register_model
-from kinetext.motion.representation import part_channels
-from kinetext.training.losses import bce_logits, code_loss, masked_smooth_l1, velocity_loss
+from kinetext.motion.representation import TRAJECTORY, part_channels
+from kinetext.training.losses import bce_logits, code_loss, masked_smooth_l1, trajectory_loss, velocity_loss
 
 if TYPE_CHECKING:
     from kinetext.data.batches import Batch
@@ -231,6 +231,21 @@ class HierarchicalPoseDecoder(nn.Module):
         )
 
 
+class StartPoseHead(nn.Module):
+    """kinetext's start pose from the sentence (not the paper's): the concatenated codes -> a normalised first
+    pose P_0, through one hidden layer. The decoder continues the motion its first pose implies (a running pose
+    keeps running, a standing one stands); a start pose predicted from the sentence lets the sentence choose it."""
+
+    def __init__(self, code_width: int, feature_dim: int, slope: float):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(code_width, code_width), nn.LeakyReLU(slope), nn.Linear(code_width, feature_dim)
+        )
+
+    def forward(self, codes: Codes) -> Tensor:
+        return self.net(torch.cat(list(codes), -1))
+
+
 class HierarchicalTwoStream(MotionTextModel):
     """The paper's model; `training_losses` implements the objective of 3.3 (and the ablations of 4.4)."""
 
@@ -251,6 +266,11 @@ class HierarchicalTwoStream(MotionTextModel):
         self.pose_encoder = HierarchicalPoseEncoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
         self.sentence_encoder = SentenceEncoder(model.text_dim, self.code_dims, model.lstm_layers)
         self.decoder = HierarchicalPoseDecoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
+        self.start_head = (
+            StartPoseHead(sum(self.code_dims), model.feature_dim, model.leaky_slope)
+            if model.start_pose == "sentence"
+            else None
+        )
         self.discriminator = (
             PoseDiscriminator(model.feature_dim, model.disc_hidden, tuple(model.disc_mlp), model.leaky_slope)
             if model.adversarial and loss.lambda_g > 0
@@ -269,6 +289,10 @@ class HierarchicalTwoStream(MotionTextModel):
 
     def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
         return self.decoder(self.sentence_encoder(words, lengths), initial_pose, n_frames)
+
+    def start_pose(self, codes: Codes) -> Tensor | None:
+        """(B, 64) normalised start poses predicted from (sentence) codes, or None without a start-pose head."""
+        return None if self.start_head is None else self.start_head(codes)
 
     def discriminator_parameters(self) -> list[nn.Parameter]:
         return [] if self.discriminator is None else list(self.discriminator.parameters())
@@ -300,9 +324,13 @@ class HierarchicalTwoStream(MotionTextModel):
             z_p = self.pose_encoder(x, lengths)
         if stage != "pose":
             z_s = self.sentence_encoder(batch.words, batch.word_lengths)
+            p0_s = p0  # the paper: both branches start from the true first pose
+            if self.start_head is not None:  # kinetext: the sentence branch starts where generation starts
+                p0_s = self.start_head(z_s)
+                out["start"] = F.smooth_l1_loss(p0_s, p0, beta=lc.smooth_l1_beta)
             # the decoder runs "twice in each pass" (3.3) as one batched pass over [pose codes; sentence codes]
             both = self.decoder(
-                tuple(torch.cat(pair) for pair in zip(z_p, z_s, strict=True)), p0.repeat(2, 1), n_frames
+                tuple(torch.cat(pair) for pair in zip(z_p, z_s, strict=True)), torch.cat([p0, p0_s]), n_frames
             )
             p_hat_p, p_hat = both.split(x.shape[0])  # p_hat is the final output P^ = P^s
         else:
@@ -318,6 +346,14 @@ class HierarchicalTwoStream(MotionTextModel):
             if lc.lambda_e > 0:
                 out["embed"] = code_loss(z_p, z_s, lc.smooth_l1_beta)
                 total = total + lc.lambda_e * out["embed"]
+        if "start" in out and lc.lambda_start > 0:
+            total = total + lc.lambda_start * out["start"]
+        if lc.lambda_traj > 0:
+            traj = [trajectory_loss(p_hat_p, x, mask, TRAJECTORY, lc.traj_scale_frames, lc.smooth_l1_beta)]
+            if stage != "pose":
+                traj.append(trajectory_loss(p_hat, x, mask, TRAJECTORY, lc.traj_scale_frames, lc.smooth_l1_beta))
+            out["traj"] = sum(traj)
+            total = total + lc.lambda_traj * out["traj"]
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))
         if stage != "text":
             if lc.lambda_m > 0:

@@ -62,3 +62,34 @@ def split_words(sentence: str) -> list[str]:
     """The words of `sentence`; SentenceError (a ValueError) if `validate_sentence` refuses it."""
     words = [w.strip(_PUNCT) for w in validate_sentence(sentence).split()]
     return [w for w in words if w]
+
+
+_MIRROR_WORDS = {
+    "left": "right",
+    "leftwards": "rightwards",
+    "leftward": "rightward",
+    "clockwise": "counterclockwise",
+    "counter-clockwise": "clockwise",
+    "anticlockwise": "clockwise",
+    "anti-clockwise": "clockwise",
+}
+_MIRROR_WORDS.update({v: k for k, v in list(_MIRROR_WORDS.items()) if v not in _MIRROR_WORDS})
+
+
+def mirror_sentence(sentence: str) -> str:
+    """The sentence of a left/right mirrored motion: "left" <-> "right" (and -wards, clockwise <->
+    counterclockwise) exchanged word by word, case and punctuation kept; other words unchanged."""
+    out = []
+    for token in sentence.split(" "):
+        core = token.strip(_PUNCT)
+        swap = _MIRROR_WORDS.get(core.lower())
+        if swap is None or not core:
+            out.append(token)
+            continue
+        if core.isupper():
+            swap = swap.upper()
+        elif core[0].isupper():
+            swap = swap[0].upper() + swap[1:]
+        i = token.index(core)
+        out.append(token[:i] + swap + token[i + len(core) :])
+    return " ".join(out)

@@ -10,9 +10,10 @@ import copy
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
-PRESETS = ("paper", "cpu")
+PRESETS = ("paper", "cpu", "cpu-follow")
 ABLATIONS = ("wo-jt", "wo-2st", "wo-lo", "wo-bert")
 INITIAL_POSES = ("standing_medoid_first_frame", "medoid_first_frame", "mean_first_frame")
+START_POSES = ("default", "sentence")
 
 
 @dataclass
@@ -32,6 +33,9 @@ class ModelConfig:
     feature_dim: int = 64
     text_dim: int = 0  # K; filled in from the text encoder when training starts
     curriculum_steps: int = 200  # JL2P only: optimiser steps per curriculum level (docs/baselines.md)
+    # kinetext, not the paper: "sentence" adds a start-pose head (sentence codes -> P_0); the sentence branch then
+    # decodes from the predicted P_0 in training as in generation. "default": the paper's (true P_0 in training).
+    start_pose: str = "default"
 
 
 @dataclass
@@ -43,6 +47,10 @@ class LossConfig:
     lambda_e: float = 0.1
     lambda_g: float = 0.001
     smooth_l1_beta: float = 1.0  # in units of the z-normalised features
+    # kinetext, not the paper (0 = off, the paper's objective):
+    lambda_start: float = 0.0  # start-pose head: smooth-l1 between the predicted and the true first pose
+    lambda_traj: float = 0.0  # integrated trajectory: smooth-l1 between running sums of the trajectory channels
+    traj_scale_frames: float = 12.5  # the running sums are divided by this many frames (1 s at 12.5 Hz)
 
 
 @dataclass
@@ -56,6 +64,9 @@ class DataConfig:
     sentences: str = "all"  # "all": an item per (clip, sentence); "one": an item per clip, a sentence drawn per epoch
     bucket_batches: int = 20  # whole mode: sort chunks of this many batches by length (less padding); 0 = off
     text_encoder: str = "minilm"  # kinetext.text.make_encoder spec; "glove" for the w/o BERT ablation
+    # kinetext, not the paper (0 = off):
+    mirror: float = 0.0  # probability per item and epoch of a left/right mirrored copy ("left" <-> "right" in text)
+    balance: float = 0.0  # items drawn with weight (takes of their action)^-balance (0: each item once per epoch)
 
 
 @dataclass
@@ -98,6 +109,12 @@ class TrainConfig:
             raise ValueError(f"config data.sentences must be 'all' or 'one', got {self.data.sentences!r}")
         if self.data.mode not in ("whole", "window"):
             raise ValueError(f"config data.mode must be 'whole' or 'window', got {self.data.mode!r}")
+        if self.model.start_pose not in START_POSES:
+            raise ValueError(f"config model.start_pose must be one of {START_POSES}, got {self.model.start_pose!r}")
+        if not 0.0 <= self.data.mirror <= 1.0:
+            raise ValueError(f"config data.mirror must be a probability in [0, 1], got {self.data.mirror}")
+        if not 0.0 <= self.data.balance <= 1.0:
+            raise ValueError(f"config data.balance must be in [0, 1], got {self.data.balance}")
         if self.initial_pose not in INITIAL_POSES:
             raise ValueError(f"config initial_pose must be one of {INITIAL_POSES}, got {self.initial_pose!r}")
         for name in ("h1", "h2", "h"):
@@ -128,15 +145,25 @@ def _from_dict(cls, d: dict[str, Any]):
 
 
 def preset(name: str) -> TrainConfig:
-    """`paper`: the sizes of paper 4.2. `cpu`: small enough to converge on the Bandai corpus on 2 cores."""
+    """`paper`: the sizes of paper 4.2. `cpu`: small enough to converge on the Bandai corpus on 2 cores, the
+    paper's objective. `cpu-follow`: the `cpu` sizes with kinetext's recipe for following the sentence (not the
+    paper's; docs/model.md "Following the sentence"): start pose from the sentence, left/right mirroring, balanced
+    actions, the integrated-trajectory loss, a slower learning-rate decay."""
     if name == "paper":
         return TrainConfig(preset="paper").validate()
-    if name == "cpu":
-        cfg = TrainConfig(preset="cpu")
+    if name in ("cpu", "cpu-follow"):
+        cfg = TrainConfig(preset=name)
         cfg.model = ModelConfig(h1=16, h2=64, h=128, disc_hidden=32, disc_mlp=(64, 32))
         cfg.data = DataConfig(max_frames=128, sentences="one")
         cfg.optim = OptimConfig(epochs=100, lr_decay=0.98)
         cfg.patience = 10
+        if name == "cpu-follow":
+            cfg.model.start_pose = "sentence"
+            cfg.loss.lambda_start = 1.0
+            cfg.loss.lambda_traj = 0.1
+            cfg.data.mirror = 0.5
+            cfg.data.balance = 0.5
+            cfg.optim = OptimConfig(epochs=180, lr_decay=0.985)
         return cfg.validate()
     raise ValueError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
 
@@ -159,6 +186,34 @@ def apply_ablation(config: TrainConfig, name: str | None) -> TrainConfig:
     else:
         raise ValueError(f"unknown ablation {name!r} (known: {', '.join(ABLATIONS)})")
     cfg.ablation = name
+    return cfg.validate()
+
+
+def set_option(config: TrainConfig, assignment: str) -> TrainConfig:
+    """Apply one `section.field=value` (e.g. `data.mirror=0.5`, `loss.lambda_traj=0.1`) to a copy of `config`;
+    the value is parsed as the field's current type."""
+    key, sep, text = assignment.partition("=")
+    parts = key.strip().split(".")
+    if not sep or len(parts) != 2:
+        raise ValueError(f"--set {assignment!r}: expected SECTION.FIELD=VALUE, e.g. data.mirror=0.5")
+    cfg = copy.deepcopy(config)
+    section = getattr(cfg, parts[0], None)
+    if not is_dataclass(section) or parts[1] not in {f.name for f in fields(section)}:
+        raise ValueError(f"--set {assignment!r}: no config field {key.strip()!r}")
+    old = getattr(section, parts[1])
+    text = text.strip()
+    try:
+        if isinstance(old, bool):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(text)
+            value: Any = text.lower() in ("true", "1")
+        elif isinstance(old, (int, float, str)):
+            value = type(old)(text)
+        else:
+            raise ValueError(f"field of type {type(old).__name__} cannot be set from the command line")
+    except ValueError as e:
+        raise ValueError(f"--set {assignment!r}: bad value for {key.strip()} ({e})") from None
+    setattr(section, parts[1], value)
     return cfg.validate()
 
 

@@ -34,3 +34,16 @@ def code_loss(a: tuple[Tensor, ...], b: tuple[Tensor, ...], beta: float = 1.0) -
 
 def bce_logits(logits: Tensor, target: float) -> Tensor:
     return F.binary_cross_entropy_with_logits(logits, torch.full_like(logits, target))
+
+
+def trajectory_loss(
+    pred: Tensor, target: Tensor, mask: Tensor, channels: slice, scale_frames: float, beta: float = 1.0
+):
+    """kinetext's integrated-trajectory term (not the paper's): smooth-l1 between running sums over time of the
+    trajectory channels (padding zeroed first), divided by `scale_frames`. On z-normalised channels the running
+    sums' difference is the integrated heading / travel error in units of the channels' std, so a turn that is
+    halved costs in proportion to the missing angle, where the per-frame L_R barely sees it."""
+    m = mask.to(pred.dtype).unsqueeze(-1)
+    p = torch.cumsum(pred[..., channels] * m, dim=1) / scale_frames
+    t = torch.cumsum(target[..., channels] * m, dim=1) / scale_frames
+    return masked_smooth_l1(p, t, mask, beta)

@@ -29,10 +29,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--resume", action="store_true", help="continue RUN_DIR/latest.safetensors")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="change one config field after the preset, e.g. data.mirror=0.5 (repeatable; docs/model.md)",
+    )
 
 
 def build_config(args: argparse.Namespace):
-    from kinetext.training.config import make_config
+    from kinetext.training.config import make_config, set_option
 
     cfg = make_config(args.preset, args.ablation, args.model)
     if args.epochs is not None:
@@ -51,6 +58,8 @@ def build_config(args: argparse.Namespace):
         cfg.data.max_frames = args.max_frames
     if args.text_encoder is not None:
         cfg.data.text_encoder = args.text_encoder
+    for assignment in args.set:
+        cfg = set_option(cfg, assignment)
     cfg.max_steps = args.max_steps
     cfg.seed = args.seed
     cfg.amp = bool(args.amp)

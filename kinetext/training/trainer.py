@@ -32,7 +32,9 @@ from kinetext.training import distributed as D
 from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint
 from kinetext.training.config import OptimConfig, TrainConfig
 
-LOSS_KEYS = ("total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss")
+LOSS_KEYS = (
+    "total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss", "start", "traj",
+)  # fmt: skip
 CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
 WordFeatures = Callable[[list[str]], list[np.ndarray]]
 
@@ -193,7 +195,7 @@ class Trainer:
             self.device = torch.device("cuda", self.dist.local_rank)
             torch.cuda.set_device(self.device)
         cfg = self.config
-        self.train_ds = PairDataset(store, "train", word_features, cfg.data, cfg.seed)
+        self.train_ds = PairDataset(store, "train", word_features, cfg.data, cfg.seed, augment=True)
         self.val_ds = PairDataset(store, "val", word_features, cfg.data, cfg.seed)
         if len(self.train_ds) == 0:
             raise ValueError(f"{getattr(store, 'path', 'store')}: no training items (split 'train' is empty)")
@@ -216,6 +218,7 @@ class Trainer:
         self.train_sampler = BatchSampler(
             self.train_ds.lengths(), bs, cfg.seed, True, cfg.data.bucket_batches if cfg.data.mode == "whole" else 0,
             self.dist.rank, self.dist.world, drop_last=len(self.train_ds) >= bs * self.dist.world,
+            weights=self.train_ds.weights(),
         )  # fmt: skip
         self.val_sampler = BatchSampler(
             self.val_ds.lengths(), bs, cfg.seed, False, 0, self.dist.rank, self.dist.world, drop_last=False
