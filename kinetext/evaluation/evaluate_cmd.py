@@ -3,6 +3,7 @@
 kinetext evaluate CHECKPOINT... --data STORE [--split test] [--protocol paper|ghosh2021-code]
                   [--evaluator PATH] [--out DIR] [--seed N]
 kinetext evaluate --train-evaluator --data STORE --out PATH [--steps N] [--seed N]
+kinetext evaluate CHECKPOINT... --fidelity --data STORE [--split test] [--paths user,user-whole,paper] [--out DIR]
 """
 
 from __future__ import annotations
@@ -56,6 +57,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--text-cache", help="word-feature cache root (default: $KINETEXT_TEXT_CACHE or ~/.cache/...)")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    f = p.add_argument_group("action fidelity (kinetext.evaluation.fidelity)")
+    f.add_argument(
+        "--fidelity", action="store_true", help="score action fidelity only: fidelity.md/.json/.png in --out"
+    )
+    f.add_argument("--paths", default="user,user-whole,paper", help="fidelity paths, comma-separated (default: all)")
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
@@ -117,6 +123,22 @@ def _command_line(args: argparse.Namespace) -> str:
     return " ".join(shlex.quote(p) for p in parts)
 
 
+def _fidelity(args: argparse.Namespace) -> int:
+    from kinetext.evaluation.fidelity import PATHS, run_fidelity
+
+    paths = [x.strip() for x in args.paths.split(",") if x.strip()]
+    bad = [x for x in paths if x not in PATHS]
+    if bad or not paths:
+        raise ValueError(f"--paths: unknown path(s) {bad or paths} (known: {', '.join(PATHS)})")
+    text, written = run_fidelity(
+        args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
+        args.seed,
+    )  # fmt: skip
+    print(text)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -133,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"{name} must be positive, got {value}")
     if args.max_items is not None and args.max_items < 2:
         raise ValueError(f"--max-items must be at least 2, got {args.max_items}")
+    if args.fidelity:
+        return _fidelity(args)
 
     from kinetext.data.store import DatasetStore
     from kinetext.evaluation import pipeline, report

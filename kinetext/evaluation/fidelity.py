@@ -1,0 +1,495 @@
+"""Action fidelity: does a generated motion do what its sentence says? (kinetext's benchmark, not the paper's.)
+
+Every judged unit is a labelled action: a single clip, each segment of a sequential composition ("A, then B"), and
+both streams of a superimposed one ("A while B": the leg action on the whole motion, the arm action on the same
+motion with the on-the-spot rule waived, since the legs walk). A unit passes when
+`kinetext.data.corpus.rules.contradiction(content, measure(positions))` finds nothing: the one rule per action
+that the corpus used to check its own labels, applied to ground truth and generations alike (the corpus's
+minimum clip length is not applied: a segment's length is not its action's business).
+
+Two paths are scored per checkpoint:
+- `user`: what `kinetext generate SENTENCE` does: the first held-out phrasing of the item (never seen in
+  training), the model's own start (the pose predicted from the sentence, or its default pose), the length from
+  the checkpoint's length model, the clause splitter on ("A, then B" decoded clause by clause; segment bounds
+  from the splitter). `user-whole` is the same with the splitter off (the whole sentence decoded at once;
+  segment bounds scaled from the ground truth's).
+- `paper`: the evaluation path of the paper: the same phrasing, the ground truth's first pose and length, the
+  whole sentence.
+Per action the report gives the number of units, ground truth's pass rate, the model's, and the medians of the
+action's key quantity (`KEY_QUANTITY`), with 95 % Wilson intervals on the rates.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from kinetext.data.corpus.measure import ClipMeasurement, measure
+from kinetext.data.corpus.rules import HAND_ACTIONS, contradiction
+
+PATHS = ("user", "user-whole", "paper")
+# The measured quantity reported per action (ClipMeasurement field, unit); anything else: pose_motion_mm.
+KEY_QUANTITY: dict[str, tuple[str, str]] = {
+    "walk": ("mean_speed_mm_s", "mm/s"),
+    "run": ("mean_speed_mm_s", "mm/s"),
+    "dash": ("mean_speed_mm_s", "mm/s"),
+    "walk-turn-left": ("heading_change_deg", "deg"),
+    "walk-turn-right": ("heading_change_deg", "deg"),
+    "walk-back": ("forward_mm", "mm"),
+    "walk-left": ("travel_heading_deg", "deg"),
+    "walk-right": ("travel_heading_deg", "deg"),
+    "raise-up-left-hand": ("left_hand_raise_mm", "mm"),
+    "raise-up-right-hand": ("right_hand_raise_mm", "mm"),
+    "raise-up-both-hands": ("both_hands_raise_mm", "mm"),
+    "wave-left-hand": ("left_hand_mm", "mm"),
+    "wave-right-hand": ("right_hand_mm", "mm"),
+    "wave-both-hands": ("both_hands_mm", "mm"),
+    "bow": ("head_lowering_mm", "mm"),
+}
+FREQUENT_TAKES = 100  # the targets: actions with at least this many training takes ...
+FREQUENT_TARGET = 0.9  # ... pass on >= 90 % as many units as ground truth
+RARE_TARGET = 0.5  # every other action: >= 50 %
+TURN_ERROR_DEG = 25.0  # turning units: median |heading error| <= 25 deg
+CONFUSION_RATE = 0.05  # left / right confused on <= 5 % of turning units
+RUN_SPEED_RATIO = 0.7  # running: median speed >= 70 % of ground truth's
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One judged action of one test item."""
+
+    clip_id: str
+    kind: str  # single / sequential / superimposed
+    content: str  # the action label judged
+    segment: int  # index of the segment (sequential), 0 otherwise
+    stream: str  # "" (whole body), "lower" or "upper" (superimposed)
+
+
+@dataclass
+class Judgement:
+    unit: Unit
+    passed: bool
+    reason: str  # why it failed ("" when it passed)
+    value: float  # the action's key quantity
+    heading_deg: float  # heading change (for turn errors)
+
+
+@dataclass
+class FidelityItem:
+    clip_id: str
+    kind: str
+    sentence: str  # the phrasing generated from
+    units: list[Unit]
+    positions: np.ndarray  # ground truth (T, 21, 3) mm
+    features: np.ndarray  # ground truth raw (T, 64)
+    bounds: list[tuple[int, int]]  # ground truth's segment bounds in frames (one per sequential segment)
+
+
+def key_value(content: str, m: ClipMeasurement) -> float:
+    name = KEY_QUANTITY.get(content, ("pose_motion_mm", "mm"))[0]
+    if name == "both_hands_raise_mm":
+        return min(m.left_hand_raise_mm, m.right_hand_raise_mm)
+    if name == "both_hands_mm":
+        return min(m.left_hand_mm, m.right_hand_mm)
+    return float(getattr(m, name))
+
+
+def judge(unit: Unit, positions: np.ndarray, fps: float) -> Judgement:
+    """Pass or fail one unit on a (T, 21, 3) motion (the whole motion, or the unit's segment of it)."""
+    m = measure(positions, fps)
+    judged = m
+    if unit.stream == "upper" and unit.content in HAND_ACTIONS:
+        judged = replace(m, net_mm=0.0)  # the arms' action over walking legs: the on-the-spot rule is waived
+    reason = contradiction(unit.content, judged, 0.0)
+    return Judgement(unit, reason is None, reason or "", key_value(unit.content, m), m.heading_change_deg)
+
+
+def items_from_store(store, split: str = "test", max_items: int | None = None, seed: int = 0) -> list[FidelityItem]:
+    """The judged items of a split: every clip with an action label, the first held-out phrasing of each
+    (the first training phrasing where a clip has none)."""
+    out: list[FidelityItem] = []
+    for ci in store.split(split):
+        rec = store.clips[ci]
+        content = str(rec.labels.get("content", ""))
+        if not content or not (rec.test_sentences or rec.sentences):
+            continue
+        sentence = (rec.test_sentences or rec.sentences)[0]
+        kind = rec.kind
+        bounds: list[tuple[int, int]] = [(0, rec.frames)]
+        if kind == "sequential":
+            names = content.split(">")
+            segs = [s for s in rec.segments if "stream" not in s]
+            if len(segs) != len(names):
+                continue
+            units = [Unit(rec.id, kind, c, k, "") for k, c in enumerate(names)]
+            bounds = [(int(s["start"]), int(s["end"])) for s in segs]
+        elif kind == "superimposed":
+            lower, upper = rec.labels.get("lower_content"), rec.labels.get("upper_content")
+            if not lower or not upper:
+                continue
+            units = [Unit(rec.id, kind, str(lower), 0, "lower"), Unit(rec.id, kind, str(upper), 0, "upper")]
+        else:
+            units = [Unit(rec.id, kind, content, 0, "")]
+        out.append(
+            FidelityItem(
+                rec.id,
+                kind,
+                sentence,
+                units,
+                np.asarray(store.clip_positions(ci), dtype=np.float32),
+                np.asarray(store.clip_features(ci), dtype=np.float32),
+                bounds,
+            )
+        )
+    if max_items is not None and len(out) > max_items:
+        keep = np.sort(np.random.default_rng(seed).choice(len(out), max_items, replace=False))
+        out = [out[i] for i in keep]
+    return out
+
+
+def _segments(positions: np.ndarray, bounds: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+    return [positions[a : max(b, a + 1)] for a, b in bounds]
+
+
+def judge_motion(item: FidelityItem, positions: np.ndarray, bounds: Sequence[tuple[int, int]], fps: float):
+    """Judge every unit of `item` on one motion, with that motion's own segment bounds (sequential items)."""
+    if item.kind == "sequential":
+        pieces = _segments(positions, bounds)
+        out = []
+        for u in item.units:
+            if u.segment < len(pieces) and len(pieces[u.segment]) >= 2:
+                out.append(judge(u, pieces[u.segment], fps))
+            else:  # the generation has no such segment (e.g. the splitter found fewer clauses)
+                out.append(Judgement(u, False, "no such segment in the generation", math.nan, math.nan))
+        return out
+    return [judge(u, positions, fps) for u in item.units]
+
+
+def _scaled_bounds(bounds: Sequence[tuple[int, int]], n_gt: int, n: int) -> list[tuple[int, int]]:
+    edges = [bounds[0][0]] + [b for _, b in bounds]
+    scaled = [int(round(e * n / max(n_gt, 1))) for e in edges]
+    return [(scaled[k], scaled[k + 1]) for k in range(len(bounds))]
+
+
+def generate_path(generator, items: Sequence[FidelityItem], path: str, batch_size: int = 32):
+    """Generate every item along `path` -> a list of (positions, segment bounds) per item."""
+    if path not in PATHS:
+        raise ValueError(f"fidelity path must be one of {PATHS}, got {path!r}")
+    sentences = [it.sentence for it in items]
+    if path in ("user", "user-whole"):
+        gens = generator.generate_batch(sentences, split=path == "user", batch_size=batch_size)
+        out = []
+        for it, g in zip(items, gens, strict=True):
+            if path == "user":
+                bounds = [(s["start"], s["end"]) for s in g.segments]
+            else:
+                bounds = _scaled_bounds(it.bounds, len(it.positions), g.frames)
+            out.append((g.positions, bounds))
+        return out
+    out: list[tuple[np.ndarray, list[tuple[int, int]]] | None] = [None] * len(items)
+    by_len: dict[int, list[int]] = {}
+    for i, it in enumerate(items):
+        by_len.setdefault(len(it.features), []).append(i)
+    for n, idx in by_len.items():
+        gens = generator.generate_batch(
+            [sentences[i] for i in idx],
+            frames=n,
+            split=False,
+            batch_size=batch_size,
+            initial_poses=np.stack([items[i].features[0] for i in idx]),
+        )
+        for i, g in zip(idx, gens, strict=True):
+            out[i] = (g.positions, list(items[i].bounds))
+    return out  # type: ignore[return-value]
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a rate k / n."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+@dataclass
+class ActionRow:
+    action: str
+    units: int
+    gt_pass: float
+    model_pass: float
+    model_ci: tuple[float, float]
+    ratio: float  # model / ground truth pass rate
+    quantity: str
+    gt_median: float
+    model_median: float
+
+
+@dataclass
+class PathResult:
+    name: str  # checkpoint display name
+    path: str
+    rows: list[ActionRow]
+    overall: float  # pass rate over all units
+    overall_gt: float
+    turn_error_deg: float  # median |generated - ground truth heading change| over turning units
+    confusion: float  # share of turning units turning the wrong way (|change| >= 45 deg, opposite sign)
+    run_speed_ratio: float  # median generated / ground truth speed over run units
+    per_kind: dict[str, float] = field(default_factory=dict)  # pass rate per item kind
+    judgements: list[dict] = field(default_factory=list)
+
+
+def summarise(
+    name: str, path: str, gt: Sequence[Judgement], gen: Sequence[Judgement], train_takes: dict[str, int] | None = None
+) -> PathResult:
+    """Per-action rates and medians from paired ground-truth / generated judgements (same units, same order)."""
+    rows = []
+    actions = sorted({j.unit.content for j in gt}, key=lambda a: (-(train_takes or {}).get(a, 0), a))
+    for a in actions:
+        pairs = [(g, m) for g, m in zip(gt, gen, strict=True) if g.unit.content == a]
+        n = len(pairs)
+        kg = sum(g.passed for g, _ in pairs)
+        km = sum(m.passed for _, m in pairs)
+        rows.append(
+            ActionRow(
+                a,
+                n,
+                kg / n,
+                km / n,
+                wilson(km, n),
+                (km / kg) if kg else math.nan,
+                KEY_QUANTITY.get(a, ("pose_motion_mm", "mm"))[0],
+                float(np.nanmedian([g.value for g, _ in pairs])),
+                float(np.nanmedian([m.value for _, m in pairs])) if any(np.isfinite(m.value) for _, m in pairs)
+                else math.nan,
+            )
+        )  # fmt: skip
+    turns = [(g, m) for g, m in zip(gt, gen, strict=True) if g.unit.content.startswith("walk-turn-")]
+    err = [abs(m.heading_deg - g.heading_deg) for g, m in turns if np.isfinite(m.heading_deg)]
+    wrong = [
+        (m.heading_deg > 45 if g.unit.content.endswith("right") else m.heading_deg < -45)
+        for g, m in turns
+        if np.isfinite(m.heading_deg)
+    ]
+    runs = [(g, m) for g, m in zip(gt, gen, strict=True) if g.unit.content == "run" and g.value > 0]
+    kinds = sorted({j.unit.kind for j in gt})
+    return PathResult(
+        name,
+        path,
+        rows,
+        float(np.mean([m.passed for m in gen])) if gen else math.nan,
+        float(np.mean([g.passed for g in gt])) if gt else math.nan,
+        float(np.median(err)) if err else math.nan,
+        float(np.mean(wrong)) if wrong else math.nan,
+        float(np.median([m.value / g.value for g, m in runs if np.isfinite(m.value)])) if runs else math.nan,
+        {k: float(np.mean([m.passed for m in gen if m.unit.kind == k])) for k in kinds},
+        [
+            {**asdict(m.unit), "passed": m.passed, "reason": m.reason, "value": m.value, "gt_passed": g.passed}
+            for g, m in zip(gt, gen, strict=True)
+        ],
+    )
+
+
+def train_takes(store) -> dict[str, int]:
+    """Training takes per action: single clips of the training split by content label."""
+    counts: dict[str, int] = {}
+    for ci in store.split("train"):
+        rec = store.clips[ci]
+        if rec.kind == "single":
+            c = str(rec.labels.get("content", ""))
+            counts[c] = counts.get(c, 0) + 1
+    return counts
+
+
+def evaluate_fidelity(
+    generators: dict[str, object],
+    store,
+    split: str = "test",
+    paths: Sequence[str] = PATHS,
+    max_items: int | None = None,
+    seed: int = 0,
+) -> tuple[list[PathResult], dict]:
+    """Score each named `Generator` on every path -> (results, metadata incl. ground truth's judgements)."""
+    items = items_from_store(store, split, max_items, seed)
+    if not items:
+        raise ValueError(f"{getattr(store, 'path', 'store')}: split {split!r} has no items with an action label")
+    fps = float(store.fps)
+    gt = [j for it in items for j in judge_motion(it, it.positions, it.bounds, fps)]
+    takes = train_takes(store)
+    results = []
+    for name, gen in generators.items():
+        for path in paths:
+            motions = generate_path(gen, items, path)
+            judged = [j for it, (pos, b) in zip(items, motions, strict=True) for j in judge_motion(it, pos, b, fps)]
+            results.append(summarise(name, path, gt, judged, takes))
+    meta = {"split": split, "items": len(items), "units": len(gt), "fps": fps, "train_takes": takes}
+    return results, meta
+
+
+def targets(result: PathResult, takes: dict[str, int]) -> list[tuple[str, bool, str]]:
+    """Issue 17's targets for one (checkpoint, path): (target, met, the measured figure)."""
+    out = []
+    for r in result.rows:
+        if r.units == 0 or not r.gt_pass:
+            continue
+        frequent = takes.get(r.action, 0) >= FREQUENT_TAKES
+        want = FREQUENT_TARGET if frequent else RARE_TARGET
+        out.append((f"{r.action}: pass >= {want:.0%} of ground truth's", r.ratio >= want, f"{r.ratio:.0%}"))
+    if np.isfinite(result.turn_error_deg):
+        out.append(
+            (f"turns: median heading error <= {TURN_ERROR_DEG:.0f} deg", result.turn_error_deg <= TURN_ERROR_DEG,
+             f"{result.turn_error_deg:.0f} deg")
+        )  # fmt: skip
+        out.append(
+            (f"turns: left/right confused <= {CONFUSION_RATE:.0%}", result.confusion <= CONFUSION_RATE,
+             f"{result.confusion:.1%}")
+        )  # fmt: skip
+    if np.isfinite(result.run_speed_ratio):
+        out.append(
+            (f"run: median speed >= {RUN_SPEED_RATIO:.0%} of ground truth's", result.run_speed_ratio >= RUN_SPEED_RATIO,
+             f"{result.run_speed_ratio:.0%}")
+        )  # fmt: skip
+    return out
+
+
+def _fmt(v: float, unit: str) -> str:
+    if not np.isfinite(v):
+        return "n/a"
+    return f"{v / 1000:.2f} m/s" if unit == "mm/s" else f"{v:.0f} {unit}"
+
+
+def markdown(results: Sequence[PathResult], meta: dict) -> str:
+    """The report: one table per path with a column pair per checkpoint, then the targets per checkpoint."""
+    takes = meta.get("train_takes", {})
+    lines = [
+        f"# Action fidelity ({meta['split']} split: {meta['items']} items, {meta['units']} judged actions)",
+        "",
+        "Pass = the corpus's own rule for the action finds no contradiction (kinetext.evaluation.fidelity). "
+        "Rates: share of units passing (model's 95 % Wilson interval in brackets); medians of the action's key "
+        "quantity. Training takes = single training clips of that action.",
+    ]
+    names = list(dict.fromkeys(r.name for r in results))
+    for path in dict.fromkeys(r.path for r in results):
+        res = [r for r in results if r.path == path]
+        lines += ["", f"## Path `{path}`", ""]
+        head = "| action | takes | units | quantity | GT pass | GT median |"
+        sep = "| --- | ---: | ---: | --- | ---: | ---: |"
+        for n in names:
+            head += f" {n} pass | {n} median |"
+            sep += " ---: | ---: |"
+        lines += [head, sep]
+        for k, row in enumerate(res[0].rows):
+            unit = KEY_QUANTITY.get(row.action, ("", "mm"))[1]
+            line = (
+                f"| {row.action} | {takes.get(row.action, 0)} | {row.units} | {row.quantity} | {row.gt_pass:.0%} | "
+                f"{_fmt(row.gt_median, unit)} |"
+            )
+            for r in res:
+                x = r.rows[k]
+                line += (
+                    f" {x.model_pass:.0%} [{x.model_ci[0]:.0%}, {x.model_ci[1]:.0%}] | {_fmt(x.model_median, unit)} |"
+                )
+            lines.append(line)
+        line = f"| **all** | | {res[0].rows and sum(x.units for x in res[0].rows)} | | {res[0].overall_gt:.0%} | |"
+        for r in res:
+            line += f" **{r.overall:.0%}** | |"
+        lines.append(line)
+        lines.append("")
+        for r in res:
+            kinds = ", ".join(f"{k} {v:.0%}" for k, v in r.per_kind.items())
+            lines.append(
+                f"- {r.name}: by kind {kinds}; turns: median |heading error| {r.turn_error_deg:.0f} deg, "
+                f"left/right confused {r.confusion:.1%}; run: median speed {r.run_speed_ratio:.0%} of ground truth's"
+            )
+    lines += ["", "## Targets (issue 17), path `user`", ""]
+    for r in results:
+        if r.path != "user":
+            continue
+        checks = targets(r, takes)
+        met = sum(ok for _, ok, _ in checks)
+        lines.append(f"- **{r.name}**: {met} of {len(checks)} met")
+        lines += [f"  - {'met' if ok else 'MISSED'}: {t} ({v})" for t, ok, v in checks]
+    return "\n".join(lines) + "\n"
+
+
+def figure(results: Sequence[PathResult], path: Path, which: str = "user") -> None:
+    """Bars of the pass rate per action: ground truth and each checkpoint, on one path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res = [r for r in results if r.path == which]
+    if not res:
+        return
+    actions = [row.action for row in res[0].rows]
+    x = np.arange(len(actions))
+    w = 0.8 / (len(res) + 1)
+    fig, ax = plt.subplots(figsize=(max(8, 0.55 * len(actions)), 4.2))
+    ax.bar(x, [row.gt_pass for row in res[0].rows], w, label="ground truth", color="0.6")
+    for k, r in enumerate(res, start=1):
+        ax.bar(x + k * w, [row.model_pass for row in r.rows], w, label=r.name)
+    ax.set_xticks(x + w * len(res) / 2, actions, rotation=60, ha="right", fontsize=8)
+    ax.set_ylabel("share of units passing")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(f"Action fidelity, path '{which}'")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def write_report(results: Sequence[PathResult], meta: dict, out_dir: Path) -> list[Path]:
+    """fidelity.md, fidelity.json and fidelity.png (path `user`) in `out_dir`, each written atomically."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md = out_dir / "fidelity.md"
+    js = out_dir / "fidelity.json"
+    png = out_dir / "fidelity.png"
+    for p, text in (
+        (md, markdown(results, meta)),
+        (js, json.dumps({"meta": meta, "results": [asdict(r) for r in results]}, indent=1, default=float)),
+    ):
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(p)
+    figure(results, png)
+    return [md, js, png]
+
+
+def run_fidelity(
+    checkpoints: Sequence[str],
+    store_path: str,
+    out_dir: Path,
+    split: str = "test",
+    paths: Sequence[str] = PATHS,
+    names: Sequence[str] | None = None,
+    max_items: int | None = None,
+    seed: int = 0,
+) -> tuple[str, list[Path]]:
+    """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files)."""
+    from kinetext.data.store import DatasetStore
+    from kinetext.generation.generate import Generator
+
+    if names and len(names) != len(checkpoints):
+        raise ValueError(f"--names has {len(names)} names for {len(checkpoints)} checkpoints")
+    store = DatasetStore.open(store_path)
+    gens: dict[str, object] = {}
+    for k, path in enumerate(checkpoints):
+        name = names[k] if names else Path(path).stem
+        base, n = name, 2
+        while name in gens:
+            name, n = f"{base} ({n})", n + 1
+        gens[name] = Generator.load(path)
+    results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed)
+    meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
+    meta["store"] = str(store_path)
+    return markdown(results, meta), write_report(results, meta, out_dir)

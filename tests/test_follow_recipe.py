@@ -1,0 +1,171 @@
+"""kinetext's recipe for following the sentence (`--preset cpu-follow`): each option does what it names, and
+all of them are off in the paper's presets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
+
+from kinetext.data.batches import BatchSampler, PairDataset
+from kinetext.data.store import ClipRecord, DatasetStore
+from kinetext.generation.generate import Generator
+from kinetext.motion.mirror import mirror_features
+from kinetext.motion.representation import TRAJECTORY
+from kinetext.text.words import mirror_sentence
+from kinetext.training.checkpoint import load_checkpoint
+from kinetext.training.config import preset, set_option
+from kinetext.training.losses import masked_smooth_l1, trajectory_loss
+from kinetext.training.trainer import Trainer
+
+
+def test_paper_presets_keep_the_paper_objective():
+    for name in ("paper", "cpu"):
+        c = preset(name)
+        assert c.model.start_pose == "default" and c.loss.lambda_start == 0 and c.loss.lambda_traj == 0
+        assert c.data.mirror == 0 and c.data.balance == 0
+    c = preset("cpu-follow")
+    assert c.model.start_pose == "sentence" and c.data.mirror > 0 and c.data.balance > 0 and c.loss.lambda_traj > 0
+    assert (c.model.h1, c.model.h2, c.model.h) == (
+        preset("cpu").model.h1,
+        preset("cpu").model.h2,
+        preset("cpu").model.h,
+    )
+
+
+def test_set_option_parses_by_type_and_names_bad_input():
+    c = set_option(preset("cpu"), "data.mirror=0.5")
+    assert c.data.mirror == 0.5 and preset("cpu").data.mirror == 0
+    assert set_option(c, "model.start_pose=sentence").model.start_pose == "sentence"
+    assert set_option(c, "model.two_stream=false").model.two_stream is False
+    for bad, words in (("data.mirror", "SECTION.FIELD=VALUE"), ("data.nope=1", "no config field"),
+                       ("data.mirror=x", "bad value"), ("data.mirror=2", "probability"),
+                       ("model.start_pose=maybe", "start_pose")):  # fmt: skip
+        with pytest.raises(ValueError, match=words):
+            set_option(c, bad)
+
+
+def test_mirror_sentence_swaps_sides_only():
+    assert mirror_sentence("A person turns Left, then waves the right hand.") == (
+        "A person turns Right, then waves the left hand."
+    )
+    assert mirror_sentence("walks clockwise leftwards") == "walks counterclockwise rightwards"
+    assert mirror_sentence("a person walks forward") == "a person walks forward"
+    assert mirror_sentence(mirror_sentence("turn left and right")) == "turn left and right"
+
+
+def _labelled_store(path) -> DatasetStore:
+    """Clips of two actions, 6 of "walk-turn-left" and 2 of "bow", with sided sentences."""
+    rng = np.random.default_rng(0)
+    records, positions, feats = [], [], []
+    for i in range(8):
+        content = "walk-turn-left" if i < 6 else "bow"
+        sentence = "a person turns left" if i < 6 else "a person bows to the right"
+        records.append(ClipRecord(f"c{i}", "x", [sentence], "train", labels={"content": content, "style": "normal"}))
+        t = 20
+        positions.append(np.zeros((t, 21, 3), np.float32))
+        feats.append((100 + rng.normal(0, 10, (t, 64))).astype(np.float32))
+    contacts = [np.zeros((len(p), 4), np.uint8) for p in positions]
+    return DatasetStore.write(path, records, positions, 12.5, "synthetic", features=feats, contacts=contacts)
+
+
+def test_mirrored_items_are_exact_mirror_images_with_swapped_sentences(tmp_path):
+    store = _labelled_store(tmp_path / "s")
+    cfg = set_option(tiny_config(), "data.mirror=0.5").data
+    words = word_features()
+    ds = PairDataset(store, "train", words, cfg, seed=3, augment=True)
+    plain = PairDataset(store, "train", words, cfg, seed=3)  # augment=False: never mirrored (validation)
+    assert not any(plain.mirrored(i, e) for i in range(len(plain)) for e in range(5))
+    flags = [(i, e) for i in range(len(ds)) for e in range(6) if ds.mirrored(i, e)]
+    assert 0.25 < len(flags) / (len(ds) * 6) < 0.75
+    i, e = flags[0]
+    b = ds.batch([i], e)
+    raw = ds.motion(i, e) * ds.std + ds.mean
+    want = (mirror_features(raw) - ds.mean) / ds.std
+    np.testing.assert_allclose(b.features[0].numpy(), want, atol=1e-5)
+    swapped = mirror_sentence(ds.sentences[ds.sentence(i, e)])
+    np.testing.assert_array_equal(b.words[0, : b.word_lengths[0]].numpy(), words([swapped])[0])
+
+
+def test_balanced_sampling_draws_rare_actions_more_often(tmp_path):
+    store = _labelled_store(tmp_path / "s")
+    ds = PairDataset(store, "train", word_features(), set_option(tiny_config(), "data.balance=1.0").data)
+    w = ds.weights()
+    assert w.sum() == pytest.approx(len(ds))
+    assert w[-1] / w[0] == pytest.approx(3.0)  # 6 takes against 2: n^-1
+    sampler = BatchSampler(ds.lengths(), 2, seed=1, weights=w, drop_last=False)
+    drawn = np.concatenate([np.concatenate(sampler.epoch_batches(e)) for e in range(200)])
+    rare_share = np.isin(drawn, [6, 7]).mean()
+    assert rare_share == pytest.approx(0.5, abs=0.05)  # balance 1: each action half the draws
+    assert sampler.epoch_batches(4) == sampler.epoch_batches(4)  # deterministic per (seed, epoch)
+    assert PairDataset(store, "train", word_features(), tiny_config().data).weights() is None
+
+
+def test_trajectory_loss_counts_the_integrated_error():
+    t = torch.zeros(1, 40, 64)
+    mask = torch.ones(1, 40, dtype=torch.bool)
+    assert float(trajectory_loss(t, t, mask, TRAJECTORY, 12.5)) == 0.0
+    bias = t.clone()
+    bias[..., TRAJECTORY.start + 2] = 0.1  # a small per-frame error in the turn rate
+    per_frame = float(masked_smooth_l1(bias[..., TRAJECTORY], t[..., TRAJECTORY], mask))
+    integrated = float(trajectory_loss(bias, t, mask, TRAJECTORY, 12.5))
+    assert integrated > 3 * per_frame  # it grows with the heading error it adds up to
+    padded = mask.clone()
+    padded[:, 20:] = False
+    junk = bias.clone()
+    junk[:, 20:] = 50.0  # padding never counts
+    assert float(trajectory_loss(junk, t, padded, TRAJECTORY, 12.5)) == pytest.approx(
+        float(trajectory_loss(bias[:, :20], t[:, :20], mask[:, :20], TRAJECTORY, 12.5))
+    )
+
+
+@pytest.fixture(scope="module")
+def start_run(tmp_path_factory):
+    store = synthetic_store(tmp_path_factory.mktemp("store") / "s", n_train=12, n_val=4)
+    cfg = tiny_config(epochs=3)
+    for a in ("model.start_pose=sentence", "loss.lambda_start=1", "loss.lambda_traj=0.1", "data.mirror=0.5",
+              "data.balance=0.5"):  # fmt: skip
+        cfg = set_option(cfg, a)
+    out = tmp_path_factory.mktemp("run")
+    t = Trainer(cfg, store, out, word_features(), ENCODER_INFO, progress=False)
+    t.fit()
+    return t, out
+
+
+def test_start_head_trains_and_its_loss_is_reported(start_run):
+    t, out = start_run
+    losses = t.model.training_losses(t.train_ds.batch(list(range(4)), 0))
+    assert {"start", "traj"} <= set(losses)
+    t.model.zero_grad()
+    losses["total"].backward()
+    head = [p.grad for p in t.model.start_head.parameters()]
+    assert all(g is not None and float(g.abs().sum()) > 0 for g in head)
+    header = (out / "metrics.csv").read_text().splitlines()[0]
+    assert "start" in header and "traj" in header
+
+
+def test_generation_starts_from_the_predicted_pose_only_for_first_segments(start_run):
+    _, out = start_run
+    ck = load_checkpoint(out / "best.safetensors")
+    assert ck.model.has_start_head
+    gen = Generator(ck, words=word_features())
+    words = torch.from_numpy(word_features()(["a person waves"])[0])[None]
+    with torch.no_grad():
+        codes = ck.model.encode_text(words, torch.tensor([words.shape[1]]))
+        p0 = ck.model.start_pose(codes)
+        want = ck.model.decode(codes, p0, 6)[0].numpy()
+        default = ck.model.decode(codes, ck.model.default_initial_pose[None], 6)[0].numpy()
+    g = gen.generate("a person waves", frames=6)
+    np.testing.assert_allclose((g.features - gen.mean) / gen.std, want, atol=1e-4)
+    assert not np.allclose(want, default, atol=1e-3)
+    # the second clause continues from the first clause's last pose, not from a predicted one
+    two = gen.generate("a person waves, then a person waves", frames=12)
+    first = (two.features[:6] - gen.mean) / gen.std
+    np.testing.assert_allclose(first, want, atol=1e-4)
+    with torch.no_grad():
+        cont = ck.model.decode(codes, torch.from_numpy(first[-1:]), 6)[0].numpy()
+    np.testing.assert_allclose((two.features[6:] - gen.mean) / gen.std, cont, atol=1e-4)
+    # a given initial pose wins over the predicted one
+    given = gen.generate_batch(["a person waves"], frames=6, initial_poses=(default[:1] * gen.std + gen.mean))[0]
+    assert not np.allclose((given.features - gen.mean) / gen.std, want, atol=1e-3)
