@@ -62,6 +62,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--fidelity", action="store_true", help="score action fidelity only: fidelity.md/.json/.png in --out"
     )
     f.add_argument("--paths", default="user,user-whole,paper", help="fidelity paths, comma-separated (default: all)")
+    f.add_argument(
+        "--phrasing",
+        default="held-out",
+        choices=("held-out", "training"),
+        help="fidelity sentences: each item's first held-out phrasing (default) or first training phrasing",
+    )
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
@@ -132,7 +138,7 @@ def _fidelity(args: argparse.Namespace) -> int:
         raise ValueError(f"--paths: unknown path(s) {bad or paths} (known: {', '.join(PATHS)})")
     text, written = run_fidelity(
         args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
-        args.seed,
+        args.seed, args.phrasing,
     )  # fmt: skip
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))

@@ -109,16 +109,24 @@ def judge(unit: Unit, positions: np.ndarray, fps: float) -> Judgement:
     return Judgement(unit, reason is None, reason or "", key_value(unit.content, m), m.heading_change_deg)
 
 
-def items_from_store(store, split: str = "test", max_items: int | None = None, seed: int = 0) -> list[FidelityItem]:
-    """The judged items of a split: every clip with an action label, the first held-out phrasing of each
-    (the first training phrasing where a clip has none)."""
+PHRASINGS = ("held-out", "training")
+
+
+def items_from_store(
+    store, split: str = "test", max_items: int | None = None, seed: int = 0, phrasing: str = "held-out"
+) -> list[FidelityItem]:
+    """The judged items of a split: every clip with an action label, with the first of its held-out phrasings
+    (`test_sentences`; the first training phrasing where a clip has none), or with `phrasing="training"` the
+    first of its training phrasings (a diagnosis: the motion the model learnt, without the words it never saw)."""
+    if phrasing not in PHRASINGS:
+        raise ValueError(f"fidelity phrasing must be one of {PHRASINGS}, got {phrasing!r}")
     out: list[FidelityItem] = []
     for ci in store.split(split):
         rec = store.clips[ci]
         content = str(rec.labels.get("content", ""))
         if not content or not (rec.test_sentences or rec.sentences):
             continue
-        sentence = (rec.test_sentences or rec.sentences)[0]
+        sentence = (rec.sentences if phrasing == "training" else rec.test_sentences or rec.sentences)[0]
         kind = rec.kind
         bounds: list[tuple[int, int]] = [(0, rec.frames)]
         if kind == "sequential":
@@ -315,9 +323,10 @@ def evaluate_fidelity(
     paths: Sequence[str] = PATHS,
     max_items: int | None = None,
     seed: int = 0,
+    phrasing: str = "held-out",
 ) -> tuple[list[PathResult], dict]:
     """Score each named `Generator` on every path -> (results, metadata incl. ground truth's judgements)."""
-    items = items_from_store(store, split, max_items, seed)
+    items = items_from_store(store, split, max_items, seed, phrasing)
     if not items:
         raise ValueError(f"{getattr(store, 'path', 'store')}: split {split!r} has no items with an action label")
     fps = float(store.fps)
@@ -329,7 +338,8 @@ def evaluate_fidelity(
             motions = generate_path(gen, items, path)
             judged = [j for it, (pos, b) in zip(items, motions, strict=True) for j in judge_motion(it, pos, b, fps)]
             results.append(summarise(name, path, gt, judged, takes))
-    meta = {"split": split, "items": len(items), "units": len(gt), "fps": fps, "train_takes": takes}
+    meta = {"split": split, "phrasing": phrasing, "items": len(items), "units": len(gt), "fps": fps,
+            "train_takes": takes}  # fmt: skip
     return results, meta
 
 
@@ -369,7 +379,8 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
     """The report: one table per path with a column pair per checkpoint, then the targets per checkpoint."""
     takes = meta.get("train_takes", {})
     lines = [
-        f"# Action fidelity ({meta['split']} split: {meta['items']} items, {meta['units']} judged actions)",
+        f"# Action fidelity ({meta['split']} split, {meta.get('phrasing', 'held-out')} phrasings: "
+        f"{meta['items']} items, {meta['units']} judged actions)",
         "",
         "Pass = the corpus's own rule for the action finds no contradiction (kinetext.evaluation.fidelity). "
         "Rates: share of units passing (model's 95 % Wilson interval in brackets); medians of the action's key "
@@ -474,6 +485,7 @@ def run_fidelity(
     names: Sequence[str] | None = None,
     max_items: int | None = None,
     seed: int = 0,
+    phrasing: str = "held-out",
 ) -> tuple[str, list[Path]]:
     """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files)."""
     from kinetext.data.store import DatasetStore
@@ -489,7 +501,7 @@ def run_fidelity(
         while name in gens:
             name, n = f"{base} ({n})", n + 1
         gens[name] = Generator.load(path)
-    results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed)
+    results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing)
     meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
     meta["store"] = str(store_path)
     return markdown(results, meta), write_report(results, meta, out_dir)
