@@ -12,6 +12,10 @@
 - Batching: every sentence's k-th segment is generated in one batch (sorted by length, `batch_size` at a time);
   the recurrent decoder is causal, so generating the batch's longest length and cutting is exact.
 - Seeds: `torch.manual_seed(seed)` before every batch, so the same seed gives the same motions.
+- The body (`Generator.fit`, on by default): the positions are fitted to one rigid body, the checkpoint's fixed
+  bone lengths (`kinetext.training.body`), with planted feet (`kinetext.motion.fit`), so every file written from a
+  Generation shows the same motion. `fit=None` keeps the positions as the model predicts them (research);
+  `Generation.features` are always the model's own (unfitted) features.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import torch
 
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.generation.length import LengthModel, pool_words
+from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
 from kinetext.text.words import validate_sentence
 
@@ -35,6 +40,7 @@ BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cpu.safetensors"
 DEFAULT_FPS = 12.5
 DEFAULT_SECONDS = 4.0
 MAX_SECONDS = 120.0
+DEFAULT_FIT = FitConfig()  # rigid body, planted feet (kinetext.motion.fit)
 
 WordFn = Callable[[list[str]], list[np.ndarray]]
 
@@ -118,8 +124,11 @@ class Generator:
         words: WordFn | None = None,
         device: str | torch.device = "cpu",
         model_id: str | None = None,
+        fit: FitConfig | None = DEFAULT_FIT,
     ):
         self.ckpt = checkpoint
+        self.fit = fit  # None: the model's positions as predicted (research); else fitted (kinetext.motion.fit)
+        self._bones: np.ndarray | None = None
         self.model = checkpoint.model.to(device).eval()
         self.device = torch.device(device)
         self._words_fn = words if words is not None else _encoder_fn(checkpoint.text_encoder)
@@ -146,8 +155,10 @@ class Generator:
         device: str = "cpu",
         words: WordFn | None = None,
         threads: int | None = None,
+        fit: FitConfig | None = DEFAULT_FIT,
     ):
-        """`threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
+        """`fit`: the body fit (`kinetext.motion.fit`; None: the positions as the model predicts them).
+        `threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
         its matrix products are tiny, and a second thread only waits, 10x slower on a busy machine; see
         docs/benchmarks.md)."""
         from kinetext.training.checkpoint import load_checkpoint
@@ -160,7 +171,15 @@ class Generator:
         p = resolve_checkpoint(path)
         ck = load_checkpoint(p, device=device)
         version = ck.kinetext_version
-        return cls(ck, words=words, device=device, model_id=f"{p.name} ({ck.kind}, kinetext {version})")
+        return cls(ck, words=words, device=device, model_id=f"{p.name} ({ck.kind}, kinetext {version})", fit=fit)
+
+    def bone_lengths(self) -> np.ndarray:
+        """The body's fixed bone lengths (20,) mm that generation fits to (kinetext.training.body)."""
+        if self._bones is None:
+            from kinetext.training.body import checkpoint_bone_lengths
+
+            self._bones = checkpoint_bone_lengths(self.ckpt)
+        return self._bones
 
     # ---- words and lengths ---------------------------------------------------------------------------------
     def word_features(self, sentences: Sequence[str]) -> list[np.ndarray]:
@@ -336,6 +355,8 @@ class Generator:
             if feats.shape[1] != FEATURE_DIM:
                 raise ValueError(f"model returned {feats.shape[1]} channels, expected {FEATURE_DIM}")
             positions = from_features(feats) if starts is None else from_features(feats, *starts[i])
+            if self.fit is not None:  # one rigid body with planted feet: every output format shows this motion
+                positions = fit_motion(positions, self.bone_lengths(), self.fps, self.fit)
             bounds = np.cumsum([0] + [len(s) for s in segs])
             meta = [
                 {"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}

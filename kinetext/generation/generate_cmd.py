@@ -32,6 +32,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once (no clause splitting)")
     p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument(
+        "--no-fit", action="store_true", help="write the positions as the model predicts them (no rigid body, no feet)"
+    )
+    p.add_argument("--no-feet", action="store_true", help="fit the rigid body but do not plant the feet")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: fastest for generation)")
     p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders")
@@ -63,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from kinetext.generation.generate import Generator
+    from kinetext.motion.fit import FitConfig
     from kinetext.render.stick import StickConfig
 
     if args.from_file is None and not args.text:
@@ -72,9 +77,10 @@ def _run(args: argparse.Namespace) -> int:
     if not args.output:
         raise ValueError("give at least one output with -o (e.g. -o walk.mp4)")
     stick = StickConfig(dpi=args.dpi)
+    fit = None if args.no_fit else FitConfig(feet=not args.no_feet)
     if args.from_file is None:
         outputs = [check_output_path(o) for o in args.output]  # refuse unknown formats before loading anything
-        gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
+        gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads, fit=fit)
         result = gen.generate(
             args.text, seconds=args.seconds, frames=args.frames, seed=args.seed, split=not args.no_split
         )
@@ -92,7 +98,7 @@ def _run(args: argparse.Namespace) -> int:
     for f in formats:
         check_output_path(out_dir / f"x.{f}")
     sentences = read_sentences(args.from_file)
-    gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
+    gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads, fit=fit)
     results = gen.generate_batch(
         sentences,
         seconds=args.seconds,

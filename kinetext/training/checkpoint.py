@@ -2,7 +2,8 @@
 
 The safetensors `metadata` (string values) holds: the format and its version, the kinetext version, the model
 kind, the full config, the normalisation statistics, the text encoder (spec, identity, K), the default initial
-pose (how it was chosen; its values are also the `default_initial_pose` buffer), the length model, and, in the
+pose (how it was chosen; its values are also the `default_initial_pose` buffer), the length model, the body's bone
+lengths (`body`, kinetext.training.body; absent in older checkpoints), and, in the
 resumable `latest` checkpoint only, the training state (epoch, step, sampler position, early-stopping record,
 optimizer hyper-parameters and scheduler state as JSON; optimizer moments and RNG states as tensors).
 `load_checkpoint(path)` rebuilds the model from the header alone.
@@ -76,6 +77,7 @@ def save_checkpoint(
     initial_pose_method: str,
     length_model: dict | None = None,
     fps: float | None = None,
+    body: dict | None = None,
     training_state: dict | None = None,
     optimizer: torch.optim.Optimizer | None = None,
 ) -> Path:
@@ -96,6 +98,7 @@ def save_checkpoint(
         },
         "length_model": length_model,
         "fps": fps,
+        **({"body": body} if body is not None else {}),  # kinetext.training.body: the fixed bone lengths
         "weights_sha256": weights_digest({k[len(MODEL_PREFIX) :]: v for k, v in tensors.items()}),
     }
     if training_state is not None:

@@ -29,6 +29,7 @@ from kinetext.data.batches import BatchSampler, PairDataset
 from kinetext.models.base import MotionTextModel
 from kinetext.models.registry import build_model
 from kinetext.training import distributed as D
+from kinetext.training.body import training_body
 from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint
 from kinetext.training.config import OptimConfig, TrainConfig
 
@@ -224,6 +225,7 @@ class Trainer:
             fit_length(self.train_ds, getattr(store, "fps", None), cfg.seed) if self.dist.is_main else None
         )
         self.fps = getattr(store, "fps", None)
+        self.body = training_body(store) if self.dist.is_main else None  # the bone lengths generation fits to
 
     # ---- checkpoints -------------------------------------------------------------------------------------
     def _save(self, name: str, state: dict | None) -> None:
@@ -241,6 +243,7 @@ class Trainer:
             self.config.initial_pose,
             self.length_model,
             self.fps,
+            body=self.body,
             training_state=state,
             optimizer=self.optimizer if state is not None else None,
         )
