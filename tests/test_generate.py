@@ -253,3 +253,38 @@ def test_a_broken_length_model_only_matters_without_a_length(tmp_path, checkpoin
     assert g.generate(SHORT, frames=9).frames == 9
     with pytest.raises(ValueError, match="length model is unusable.*'mean' missing"):
         g.generate(SHORT)
+
+
+def test_generation_ends_on_one_rigid_body_that_every_format_shows(tmp_path, checkpoint, gen):
+    from test_plausibility import _bvh_forward_kinematics
+
+    from kinetext.io.bvh_write import write_bvh
+    from kinetext.motion.representation import from_features
+    from kinetext.skeleton import JOINT_NAMES
+    from kinetext.training.body import checkpoint_bone_lengths
+
+    r = gen.generate(LONG, frames=60)
+    lengths = np.linalg.norm(r.positions[:, 1:] - r.positions[:, list(PARENTS[1:])], axis=-1)
+    # this checkpoint has no `body` header field: the bones of its default initial pose (a real frame)
+    assert np.allclose(lengths, checkpoint_bone_lengths(gen.ckpt), atol=1e-3)
+    fk = _bvh_forward_kinematics(write_bvh(tmp_path / "g.bvh", r.positions, FPS))
+    assert np.linalg.norm(np.stack([fk[n] for n in JOINT_NAMES], 1) - r.positions, axis=-1).max() <= 1.0
+    raw = Generator.load(checkpoint, fit=None).generate(LONG, frames=60)
+    assert np.array_equal(raw.positions, from_features(raw.features)) and np.array_equal(raw.features, r.features)
+    assert not np.allclose(raw.positions, r.positions, atol=1.0)
+    # a checkpoint that carries the body (training writes it) generates on that body
+    ck = gen.ckpt
+    body = {"bone_lengths_mm": [float(v) for v in 1.1 * checkpoint_bone_lengths(ck)], "source": "test"}
+    path = save_checkpoint(
+        tmp_path / "body.safetensors", ck.model, ck.config, ck.mean, ck.std, ck.text_encoder,
+        "medoid_first_frame", ck.length_model, FPS, body=body,
+    )  # fmt: skip
+    p = Generator.load(path).generate(SHORT, frames=20).positions
+    got = np.linalg.norm(p[:, 1:] - p[:, list(PARENTS[1:])], axis=-1)
+    assert np.allclose(got, np.asarray(body["bone_lengths_mm"]), atol=1e-3)
+    # the CLI's --no-fit writes the unfitted positions
+    out = tmp_path / "raw.npy"
+    assert (
+        cli.main(["generate", LONG, "--checkpoint", str(checkpoint), "--frames", "60", "--no-fit", "-o", str(out)]) == 0
+    )
+    assert np.array_equal(np.load(out), raw.positions)

@@ -225,3 +225,23 @@ def test_fit_config_switches():
     rigid_only = fit_motion(p, lengths, FPS, FitConfig(limbs=False, feet=False))
     assert np.allclose(rigid_only, fit_skeleton(p, lengths))
     assert not np.allclose(fit_motion(p, lengths, FPS), rigid_only)
+
+
+def test_training_body_is_the_median_of_the_training_bones():
+    from kinetext.training.body import training_body
+
+    class Store:
+        def __init__(self, clips):
+            self.clips = clips
+
+        def split(self, name):
+            return list(range(len(self.clips))) if name == "train" else []
+
+        def clip_positions(self, i):
+            return self.clips[i]
+
+    p = rigid_clip(30)
+    body = training_body(Store([p, stretch(p, 0.01)]))
+    assert np.allclose(body["bone_lengths_mm"], bone_lengths_of(p[0]), atol=2.0)
+    assert "train" in body["source"]
+    assert training_body(Store([np.zeros((10, 21, 3))])) is None  # no bones: generation falls back to the pose
