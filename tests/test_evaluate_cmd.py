@@ -89,7 +89,7 @@ def test_evaluate_writes_every_table_and_figure(setup, capsys):
     printed = capsys.readouterr().out
     assert "Average Positional Error" in printed and "not with published tables" in printed
     for split in ("test", "test_novel"):
-        for t in ("ape", "ave", "cee_see", "modern", "compositional"):
+        for t in ("ape", "ave", "cee_see", "modern", "compositional", "plausibility"):
             assert (out / f"{split}_{t}.csv").is_file(), f"{split}_{t}.csv"
         assert (out / f"figure5_{split}.png").read_bytes()[:4] == b"\x89PNG"
     with open(out / "test_ape.csv") as fh:
@@ -102,6 +102,9 @@ def test_evaluate_writes_every_table_and_figure(setup, capsys):
     assert test["split"] == "test" and test["items"] == 12 and test["segments"] > 0
     assert set(test["modern"]) == {"Ground truth", "Toy", "Toy again"}
     assert test["paper"]["Toy"]["cee"] != "n/a"  # the paper's model has codes
+    plaus = test["plausibility"]
+    assert list(plaus)[:2] == ["Ground truth", "Toy"] and "Toy (fitted: rigid body, planted feet)" in plaus
+    assert plaus["Toy (fitted: rigid body, planted feet)"]["bone_var_max"] < 0.01
     report = (out / "report.md").read_text()
     assert "- command:" in report and "- machine:" in report and "split test_novel" in report
 

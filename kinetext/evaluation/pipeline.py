@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from kinetext.evaluation import evaluator as ev
-from kinetext.evaluation import protocols, report
+from kinetext.evaluation import plausibility, protocols, report
 from kinetext.evaluation.report import Estimate
 from kinetext.motion.representation import from_features, initial_state
 
@@ -29,6 +29,7 @@ INITIAL_POSES = ("gt", "default")
 DISPLAY_NAMES = {"ours": "Ours", "jl2p": "JL2P", "lin": "Lin et al."}
 ABLATION_NAMES = {"wo-bert": "w/o BERT", "wo-jt": "w/o JT", "wo-2st": "w/o 2-St", "wo-lo": "w/o Lo"}
 GROUND_TRUTH = "Ground truth"
+FITTED_SUFFIX = "(fitted: rigid body, planted feet)"
 
 
 @dataclass
@@ -181,6 +182,7 @@ class SplitResult:
     modern: dict[str, dict[str, Estimate]] = field(default_factory=dict)
     compositional: dict[str, dict[str, Estimate]] = field(default_factory=dict)
     segments: int = 0
+    plausibility: dict[str, dict[str, float]] = field(default_factory=dict)  # evaluation.plausibility.summarise
 
     def to_dict(self) -> dict:
         return {
@@ -190,6 +192,7 @@ class SplitResult:
             "paper": {k: v.to_dict() for k, v in self.paper.items()},
             "modern": {m: {k: e.to_dict() for k, e in v.items()} for m, v in self.modern.items()},
             "compositional": {m: {k: e.to_dict() for k, e in v.items()} for m, v in self.compositional.items()},
+            "plausibility": self.plausibility,
         }
 
 
@@ -254,6 +257,7 @@ def evaluate_split(
     )
 
     result = SplitResult(split, len(items), {}, segments=len(segs))
+    result.plausibility[GROUND_TRUTH] = plausibility.summarise(gt_pos, store.fps)
     emb = seg_text = None
     groups = np.array([s.group for s in segs])
     if evaluator is not None and evaluator_words is not None:
@@ -286,6 +290,10 @@ def evaluate_split(
                 pos, feats = _generate_default(ckpt, words, sentences, lengths, starts, cfg.batch, tick)
             else:
                 pos, feats = generate_items(ckpt, words, sentences, lengths, init, starts, cfg.batch, tick)
+            result.plausibility[name] = plausibility.summarise(pos, store.fps)
+            result.plausibility[f"{name} {FITTED_SUFFIX}"] = plausibility.summarise(
+                _fitted(ckpt, pos, store.fps), store.fps
+            )
             zs, zp = encode_codes(ckpt, words, items, cfg.batch)
             if cfg.protocol == "paper":
                 result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp, [it.features for it in items], feats)
@@ -324,6 +332,15 @@ def evaluate_split(
         if bar is not None:
             bar.close()
     return result
+
+
+def _fitted(ckpt, positions: Sequence[np.ndarray], fps: float) -> list[np.ndarray]:
+    """The motions as generation outputs them: fitted to the checkpoint's rigid body, feet planted."""
+    from kinetext.motion.fit import fit_motion
+    from kinetext.training.body import checkpoint_bone_lengths
+
+    lengths = checkpoint_bone_lengths(ckpt)
+    return [fit_motion(p, lengths, fps) for p in positions]
 
 
 def _generate_default(ckpt, words, sentences, lengths, starts, batch, tick):
@@ -367,6 +384,15 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
                     r.modern,
                     cols,
                     notes=[ev.NOT_COMPARABLE, *([evaluator_note] if evaluator_note else [])],
+                )
+            )
+        if r.plausibility:
+            tables.append(
+                plausibility.plausibility_table(
+                    f"{r.split}_plausibility",
+                    f"Physical plausibility{suffix} ({r.items} items)",
+                    r.plausibility,
+                    notes=[plausibility.TABLE_NOTE],
                 )
             )
         if r.compositional:
