@@ -67,10 +67,14 @@ def main() -> None:
     for name, motions in rows.items():
         s = pl.summarise(motions, fps)
         ape = ape_table(gt, motions)["Mean"] if name != "Ground truth" else 0.0
-        moved = np.mean([np.linalg.norm(m - r, axis=-1).mean() for m, r in zip(motions, raw)]) if name != "Ground truth" else float("nan")
+        moved = float("nan")
+        if name != "Ground truth":
+            moved = float(np.mean([np.linalg.norm(m - r, axis=-1).mean() for m, r in zip(motions, raw, strict=True)]))
         bvh = max(bvh_error(np.asarray(m, np.float64), fps, "/tmp/_plaus.bvh") for m in motions[: args.bvh_items])
         print(f"| {name} | " + " | ".join(f"{s[k]:.3g}" for k in cols) + f" | {ape:.1f} | {moved:.1f} | {bvh:.2f} |")
-    print("single clips only, ground truth:", {k: round(v, 3) for k, v in pl.summarise([gt[i] for i in single], fps).items() if k in ("bone_var_max", "skate_ratio", "slide_mm_frame_median")})
+    ref = pl.summarise([gt[i] for i in single], fps)
+    keys = ("bone_var_max", "skate_ratio", "slide_mm_frame_median")
+    print("single clips only, ground truth:", {k: round(ref[k], 3) for k in keys})
     print("fit time per 125 frames (ms):", {k: round(v, 2) for k, v in times.items()})
 
 
