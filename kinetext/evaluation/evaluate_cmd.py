@@ -68,6 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("held-out", "training"),
         help="fidelity sentences: each item's first held-out phrasing (default) or first training phrasing",
     )
+    f.add_argument("--no-fit", action="store_true", help="fidelity of the unfitted positions (default: as written)")
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
@@ -138,7 +139,7 @@ def _fidelity(args: argparse.Namespace) -> int:
         raise ValueError(f"--paths: unknown path(s) {bad or paths} (known: {', '.join(PATHS)})")
     text, written = run_fidelity(
         args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
-        args.seed, args.phrasing,
+        args.seed, args.phrasing, not args.no_fit,
     )  # fmt: skip
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))

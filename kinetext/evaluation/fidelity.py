@@ -384,7 +384,7 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
         "",
         "Pass = the corpus's own rule for the action finds no contradiction (kinetext.evaluation.fidelity). "
         "Rates: share of units passing (model's 95 % Wilson interval in brackets); medians of the action's key "
-        "quantity. Training takes = single training clips of that action.",
+        f"quantity. Training takes = single training clips of that action. Body fit: {meta.get('fit', 'n/a')}.",
     ]
     names = list(dict.fromkeys(r.name for r in results))
     for path in dict.fromkeys(r.path for r in results):
@@ -486,10 +486,12 @@ def run_fidelity(
     max_items: int | None = None,
     seed: int = 0,
     phrasing: str = "held-out",
+    fit: bool = True,
 ) -> tuple[str, list[Path]]:
-    """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files)."""
+    """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files). `fit`:
+    judge the generations as written (fitted to the rigid body with planted feet, the default) or unfitted."""
     from kinetext.data.store import DatasetStore
-    from kinetext.generation.generate import Generator
+    from kinetext.generation.generate import DEFAULT_FIT, Generator
 
     if names and len(names) != len(checkpoints):
         raise ValueError(f"--names has {len(names)} names for {len(checkpoints)} checkpoints")
@@ -500,8 +502,9 @@ def run_fidelity(
         base, n = name, 2
         while name in gens:
             name, n = f"{base} ({n})", n + 1
-        gens[name] = Generator.load(path)
+        gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None)
     results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing)
     meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
     meta["store"] = str(store_path)
+    meta["fit"] = "rigid body, planted feet" if fit else "none (positions as predicted)"
     return markdown(results, meta), write_report(results, meta, out_dir)
