@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import sys
 import time
 from pathlib import Path
@@ -33,20 +34,9 @@ def sentences():
         yield f"{s} {v} {a}"
 
 
-def use_reference(model) -> None:
-    """Make `model` run the straightforward paths: per-module decoder loop, oneDNN LSTM."""
-    dec, enc = model.decoder, model.sentence_encoder
-    dec.forward = dec.forward_loop
-
-    def lstm_forward(words, lengths):
-        import torch
-
-        from kinetext.models.discriminator import last_valid
-
-        out, _ = enc.lstm(words)
-        return tuple(torch.split(last_valid(out, lengths), list(enc.code_dims), dim=-1))
-
-    enc.forward = lstm_forward
+def use_reference() -> None:
+    """Run the straightforward paths (per-module decoder loop, oneDNN LSTM): the kernels' switch at `reference`."""
+    os.environ["KINETEXT_KERNELS"] = "reference"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     gen = Generator.load(args.checkpoint)
     load_s = time.perf_counter() - t
     if args.reference:
-        use_reference(gen.model)
+        use_reference()
     supply = sentences()
     fixed = next(supply)
     n = args.frames

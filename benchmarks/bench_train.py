@@ -5,8 +5,9 @@ features are cached). Reports median / p95 step time after warm-up, peak RSS, th
 operations (counted on the reference path, so the same for both paths: torch's FlopCounterMode for the matrix
 products it sees, plus an analytic count for the oneDNN LSTM kernel it cannot see), the achieved GFLOP/s, a
 measured float32 matmul peak of this machine and the fraction of it reached, and machine information. With
-`--reference`, the modules' own kernels + autograd + foreach Adam are timed too, and with `--without-native` the
-optimised path with its fused C++ gate steps off, in the same process.
+`--reference`, the modules' own kernels + autograd + foreach Adam are timed too (KINETEXT_KERNELS=reference), and
+with `--without-native` the kernels with their gate steps as PyTorch operations (KINETEXT_KERNELS=python), in the
+same process; the optimised path is KINETEXT_KERNELS=native (built here if needed).
 
 Timing runs in `--rounds` rounds (this VM's speed drifts by up to a third within minutes): each round measures the
 matmul peak, then takes `--steps` steps of each path back to back, as the trainer takes them (the first step of
@@ -152,8 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
 
+    from kinetext import kernels
     from kinetext.data.batches import Batch
-    from kinetext.models.bptt import set_fused
     from kinetext.models.registry import build_model
     from kinetext.training.config import make_config
     from kinetext.training.trainer import make_optimizer, train_step
@@ -172,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.randn(b, t, 64), torch.full((b,), t), torch.randn(b, w, k), torch.full((b,), w, dtype=torch.long)
     ).to(dev)
 
-    from kinetext.models import native
+    from kinetext.kernels import native
 
     def make_step(optimised: bool, fused_gates: bool = True):
         """One trainer step: `optimised` = as the trainer runs it (hand-written recurrences, fused Adam);
@@ -183,10 +184,11 @@ def main(argv: list[str] | None = None) -> int:
             for g in opt.param_groups:
                 g["fused"] = False
 
+        mode = "reference" if not optimised else "native" if fused_gates else "python"
+
         def step() -> None:
-            set_fused(model, optimised)
-            native.set_enabled(fused_gates)
-            train_step(model, opt, batch, cfg.optim.grad_clip)
+            with kernels.use(mode):
+                train_step(model, opt, batch, cfg.optim.grad_clip)
             if dev.type == "cuda":
                 torch.cuda.synchronize()
 
@@ -226,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         rounds.append(({name: statistics.median(ts) for name, ts in got.items()}, peak_r, copy_r))
     peaks = [pr for _, pr, _ in rounds if pr is not None]
     peak = max(peaks) if peaks else None
-    set_fused(model, False)  # FLOPs of the model's maths, counted on the reference path (same for both paths)
+    # FLOPs of the model's maths, counted on the reference path (same for both paths)
     flops = count_flops(paths.get("reference", make_step(False)), model)
     torch.set_flush_denormal(False)
     per_round = [  # each round's fraction against the peak measured at its start

@@ -1,19 +1,21 @@
-"""The hand-written training kernels (models/bptt.py, models/decoder_kernel.py) against the reference path:
+"""The hand-written training kernels (kernels/recurrent.py, kernels/decoder.py) against the reference path:
 float64 gradcheck on tiny shapes, and outputs + every gradient equal to the modules' own kernels + autograd up to
-float32 rounding, for the parts and for the whole model's training losses (with the fused C++ gate steps and
-without them)."""
+float32 rounding, for the parts and for the whole model's training losses (KINETEXT_KERNELS=python and native:
+with the fused C++ gate steps and without them)."""
 
 from __future__ import annotations
+
+import warnings
 
 import pytest
 import torch
 from model_fixtures import tiny_config
 from torch import nn
 
+from kinetext import kernels
 from kinetext.data.batches import Batch
-from kinetext.models import native
-from kinetext.models.bptt import GRUSequence, LSTMSequence, fusable, gru_streams, lstm_layers, set_fused
-from kinetext.models.decoder_kernel import DecoderSequence
+from kinetext.kernels.decoder import DecoderSequence, decoder_weights
+from kinetext.kernels.recurrent import GRUSequence, LSTMSequence, gru_streams, lstm_layers
 from kinetext.models.registry import build_model
 from kinetext.training.trainer import make_optimizer
 
@@ -85,18 +87,42 @@ def test_lstm_layers_equal_nn_lstm_with_gradients():
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
 
 
-def test_fusable_only_for_training_on_cpu():
-    gru = nn.GRU(3, 4, batch_first=True)
+def test_fast_path_only_for_training_on_cpu_and_the_structure_implemented(monkeypatch):
+    monkeypatch.setattr(kernels, "_warned", set())
+    gru, lstm = nn.GRU(3, 4, batch_first=True), nn.LSTM(3, 4, num_layers=2, batch_first=True)
     x = torch.randn(1, 2, 3)
-    assert fusable(gru, x)
-    with torch.no_grad():
-        assert not fusable(gru, x)  # inference keeps its own fast paths
-    gru.fused = False
-    assert not fusable(gru, x)
-    assert not fusable(nn.GRU(3, 4), x)  # time-major modules are not what the kernel implements
-    assert not fusable(nn.GRU(3, 4, batch_first=True, bidirectional=True), x)
-    assert not fusable(nn.GRU(3, 4, num_layers=2, batch_first=True), x)  # gru_streams is single-layer
-    assert fusable(nn.LSTM(3, 4, num_layers=2, batch_first=True), x)
+    streams = nn.ModuleList([nn.GRU(3, 4, batch_first=True), nn.GRU(3, 4, batch_first=True)])
+    with kernels.use("python"):
+        assert kernels.fast_path(streams, x) is not None
+        assert kernels.fast_path(lstm, x) is not None
+        assert kernels.fast_path(gru, x) is None  # one GRU: ATen's kernel unless the C++ gate steps are on
+        with torch.no_grad():
+            assert kernels.fast_path(streams, x) is None  # inference keeps the GRU's own kernel
+            assert kernels.fast_path(lstm, x) is not None  # and the LSTM's plain recurrence
+        two_layers = nn.ModuleList([nn.GRU(3, 4, num_layers=2, batch_first=True)])
+        with pytest.warns(kernels.KernelFallbackWarning, match="single-layer"):
+            assert kernels.fast_path(two_layers, x) is None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert kernels.fast_path(two_layers, x) is None  # warned once per reason
+        for odd in (nn.GRU(3, 4), nn.GRU(3, 4, batch_first=True, bidirectional=True)):  # time-major, two-way
+            with pytest.warns(kernels.KernelFallbackWarning):
+                assert kernels.fast_path(nn.ModuleList([odd]), x) is None
+        with pytest.warns(kernels.KernelFallbackWarning, match="unequal widths"):
+            assert kernels.fast_path(nn.ModuleList([nn.GRU(3, 4, batch_first=True), nn.GRU(3, 5)]), x) is None
+    with kernels.use("reference"):
+        assert kernels.fast_path(streams, x) is None
+        assert kernels.fast_path(lstm, x) is None
+
+
+def test_the_switch_reads_the_environment(monkeypatch):
+    monkeypatch.setenv("KINETEXT_KERNELS", "reference")
+    assert kernels.mode() == "reference"
+    with kernels.use("python"):
+        assert kernels.mode() == "python"
+    monkeypatch.setenv("KINETEXT_KERNELS", "fast")
+    with pytest.raises(ValueError, match="KINETEXT_KERNELS='fast': expected one of reference, python, native"):
+        kernels.mode()
 
 
 def randomised(ablation: str | None, dtype=torch.float32, **sizes):
@@ -118,10 +144,10 @@ def test_decoder_sequence_gradcheck(ablation):
     dec = model.decoder
     g = torch.Generator().manual_seed(5)
     codes = rand(len(model.code_dims), 2, model.code_dims[0], gen=g)
-    weights = [w.detach().requires_grad_() if w.is_floating_point() else w for w in dec.weights()]
+    weights = [w.detach().requires_grad_() if w.is_floating_point() else w for w in decoder_weights(dec)]
 
     def run(codes, pose, *ws):
-        return DecoderSequence.apply(codes, pose, 3, 0.2, *ws)
+        return DecoderSequence.apply(codes, pose, 3, 0.2, None, *ws)
 
     assert torch.autograd.gradcheck(run, (codes, rand(2, 64, gen=g), *weights))
 
@@ -137,11 +163,11 @@ def test_decoder_kernel_equals_loop_with_gradients(ablation, gate_steps):
     params = [*dec.parameters(), *codes, p0]
     results = {}
     for fused in (False, True):
-        dec.fused = fused
-        for p in params:
-            p.grad = None
-        out = dec(tuple(codes), p0, 12)
-        (out * w).sum().backward()
+        with kernels.use(gate_steps if fused else "reference"):
+            for p in params:
+                p.grad = None
+            out = dec(tuple(codes), p0, 12)
+            (out * w).sum().backward()
         results[fused] = (out.detach(), grads(params))
     assert results[False][0].abs().max() > 1.0  # the motion moves
     torch.testing.assert_close(results[True][0], results[False][0], rtol=1e-5, atol=1e-5)
@@ -149,12 +175,10 @@ def test_decoder_kernel_equals_loop_with_gradients(ablation, gate_steps):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-4)
 
 
-@pytest.fixture(params=[True, False], ids=["fused-gates", "pytorch-gates"])
+@pytest.fixture(params=["native", "python"], ids=["fused-gates", "pytorch-gates"])
 def gate_steps(request):
-    """The kernels' gate steps as fused C++ (models/native.py; where it builds) or as PyTorch operations."""
-    native.set_enabled(request.param)
-    yield request.param
-    native.set_enabled(True)
+    """The kernels' gate steps as fused C++ (kernels/native.py; where it builds) or as PyTorch operations."""
+    return request.param
 
 
 @pytest.mark.parametrize("ablation", [None, "wo-2st", "wo-lo"])
@@ -167,10 +191,10 @@ def test_training_losses_and_every_gradient_match_the_reference_path(ablation, g
     )
     results = {}
     for fused in (False, True):
-        set_fused(model, fused)
-        model.zero_grad(set_to_none=True)
-        losses = model(batch)
-        (losses["total"] + losses.get("disc", 0.0)).backward()
+        with kernels.use(gate_steps if fused else "reference"):
+            model.zero_grad(set_to_none=True)
+            losses = model(batch)
+            (losses["total"] + losses.get("disc", 0.0)).backward()
         results[fused] = ({k: v.detach() for k, v in losses.items()}, [p.grad for p in model.parameters()])
     ref_losses, ref_grads = results[False]
     new_losses, new_grads = results[True]

@@ -10,6 +10,8 @@ import pytest
 import torch
 from model_fixtures import tiny_config
 
+from kinetext import kernels
+from kinetext.kernels.recurrent import lstm_inference
 from kinetext.models.registry import build_model
 from kinetext.training.config import make_config
 
@@ -36,10 +38,12 @@ def test_packed_decoder_equals_loop(preset, ablation, batch):
     g = torch.Generator().manual_seed(1)
     codes = tuple(torch.randn(batch, d, generator=g) for d in model.code_dims)
     p0 = torch.randn(batch, 64, generator=g)
-    with torch.no_grad():
+    with torch.no_grad(), kernels.use("python"):
         ref = dec.forward_loop(codes, p0, 40)
-        fast = dec.forward_packed(codes, p0, 40)
+        fast = kernels.fast_path(dec, p0)(codes, p0, 40)
         via_forward = dec(codes, p0, 40)
+        with kernels.use("reference"):
+            assert torch.equal(dec(codes, p0, 40), ref)
     assert fast.shape == ref.shape == (batch, 40, 64)
     assert ref.abs().max() > 1.0  # the motion moves: the comparison is not between two near-zero arrays
     torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
@@ -64,7 +68,7 @@ def test_plain_lstm_equals_nn_lstm(preset):
     lengths = torch.tensor([7, 3, 1, 5])
     with torch.no_grad():
         ref, _ = enc.lstm(words)
-        fast = enc.lstm_packed(words)
+        fast = lstm_inference(enc.lstm, words)
         codes = enc(words, lengths)
     torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-6)
     for c, r in zip(codes, torch.split(ref[torch.arange(4), lengths - 1], list(enc.code_dims), -1), strict=True):

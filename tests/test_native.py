@@ -1,6 +1,6 @@
-"""The fused C++ gate steps (kinetext/models/gates.cpp via models/native.py): built here, equal to the PyTorch
-operations they replace (outputs and every gradient, on the kernels' real strided layouts), clear errors, and the
-fallback when they cannot be built."""
+"""The fused C++ gate steps (kinetext/kernels/gates.cpp via kernels/native.py, KINETEXT_KERNELS=native): built
+here, equal to the PyTorch operations they replace (outputs and every gradient, on the kernels' real strided
+layouts), clear errors, the fallback when they cannot be built, and the default that uses them only once built."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import shutil
 import pytest
 import torch
 
-from kinetext.models import native
-from kinetext.models.bptt import GRUSequence, LSTMSequence
+from kinetext import kernels
+from kinetext.kernels import native
+from kinetext.kernels.recurrent import GRUSequence, LSTMSequence
 
 needs_compiler = pytest.mark.skipif(shutil.which("c++") is None, reason="no C++ compiler: the fallback runs instead")
 
@@ -39,15 +40,11 @@ def test_kernels_build_and_transpose_exactly():
 
 
 def run_sequence(fn, x, weights, enabled):
-    native.set_enabled(enabled)
-    try:
-        leaves = [t.detach().clone().requires_grad_() for t in (x, *weights)]
-        out = fn.apply(*leaves)
-        w = torch.linspace(-1, 1, out.numel()).view_as(out)
-        (out * w).sum().backward()
-        return out.detach(), [t.grad for t in leaves]
-    finally:
-        native.set_enabled(True)
+    leaves = [t.detach().clone().requires_grad_() for t in (x, *weights)]
+    out = fn.apply(*leaves, native.gates() if enabled else None)
+    w = torch.linspace(-1, 1, out.numel()).view_as(out)
+    (out * w).sum().backward()
+    return out.detach(), [t.grad for t in leaves]
 
 
 @needs_compiler
@@ -78,33 +75,36 @@ def test_bad_operands_give_a_clear_error():
         ops.transpose_into(torch.zeros(1, 2, 3, dtype=torch.float64), torch.zeros(1, 3, 2, dtype=torch.float64))
 
 
-def test_disabled_by_environment(fresh_state, monkeypatch):
-    monkeypatch.setenv("KINETEXT_NATIVE", "0")
-    assert native.gates() is None
-    assert native.for_training(torch.zeros(1)) is None
+def test_default_uses_them_only_once_built(monkeypatch):
+    monkeypatch.delenv("KINETEXT_KERNELS", raising=False)
+    for built, expected in ((False, "python"), (True, "native")):
+        monkeypatch.setattr(kernels, "_default", [])
+        monkeypatch.setattr(native, "built", lambda b=built: b)
+        assert kernels.mode() == expected
+    monkeypatch.setattr(native, "_build", lambda: pytest.fail("the default must not build"))
+    monkeypatch.setattr(native, "_loaded", {})
+    monkeypatch.setattr(kernels, "_default", ["python"])
+    assert kernels.gate_steps(torch.zeros(1)) is None
 
 
 def test_build_failure_falls_back_with_one_logged_reason(fresh_state, monkeypatch, caplog):
     def broken():
         raise RuntimeError("Error building extension 'kinetext_gates'\ng++: not found")
 
-    monkeypatch.delenv("KINETEXT_NATIVE", raising=False)
     monkeypatch.setattr(native, "_build", broken)
-    with caplog.at_level(logging.WARNING, logger="kinetext.models.native"):
-        assert native.gates() is None
+    with caplog.at_level(logging.WARNING, logger="kinetext.kernels.native"), kernels.use("native"):
+        assert kernels.gate_steps(torch.zeros(1)) is None
         assert native.gates() is None  # decided once per process
     assert [r.getMessage() for r in caplog.records] == [
         "kinetext: fused gate kernels unavailable, using PyTorch operations (g++: not found)"
     ]
 
 
-def test_only_float32_on_cpu_uses_them():
-    assert native.for_training(torch.zeros(1, dtype=torch.float64)) is None
-    native.set_enabled(False)
-    try:
-        assert native.for_training(torch.zeros(1)) is None
-    finally:
-        native.set_enabled(True)
+def test_only_float32_on_cpu_in_native_mode_uses_them():
+    with kernels.use("native"):
+        assert kernels.gate_steps(torch.zeros(1, dtype=torch.float64)) is None
+    with kernels.use("python"):
+        assert kernels.gate_steps(torch.zeros(1)) is None
 
 
 def test_a_stale_build_lock_is_cleared(fresh_state, tmp_path, monkeypatch):

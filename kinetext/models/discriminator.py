@@ -10,8 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from kinetext.models import native
-from kinetext.models.bptt import fusable, gru_streams
+from kinetext import kernels
 
 
 def last_valid(outputs: Tensor, lengths: Tensor) -> Tensor:
@@ -34,10 +33,6 @@ class PoseDiscriminator(nn.Module):
 
     def forward(self, poses: Tensor, lengths: Tensor) -> Tensor:
         """(B, T, 64) poses, (B,) lengths -> (B,) logits of 'real'."""
-        # training on CPU with the fused gate steps: the hand-written kernel (bptt.py; 5.1 vs 6.3 ms fwd + bwd here,
-        # and 7.4 ms without those steps, so then ATen's)
-        if fusable(self.gru, poses) and native.for_training(poses) is not None:
-            out = gru_streams([self.gru], [poses])[0]
-        else:
-            out, _ = self.gru(poses)
+        fast = kernels.fast_path(self.gru, poses)  # training on CPU with the C++ gate steps only
+        out = fast(poses) if fast is not None else self.gru(poses)[0]
         return self.mlp(last_valid(out, lengths)).squeeze(-1)

@@ -21,11 +21,9 @@ from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor, nn
-from torch.nn import functional as F
 
+from kinetext import kernels
 from kinetext.models.base import Codes, MotionTextModel
-from kinetext.models.bptt import fusable, gru_streams, lstm_layers
-from kinetext.models.decoder_kernel import DecoderSequence, DecoderWeights, run_unit
 from kinetext.models.discriminator import PoseDiscriminator, last_valid
 from kinetext.models.registry import register_model
 from kinetext.motion.representation import part_channels
@@ -67,10 +65,8 @@ class HierarchicalPoseEncoder(nn.Module):
             torch.cat([self.act(self.branch[limb](torch.cat([part[limb], part[TRUNK]], -1))) for limb in s], -1)
             for s in self.streams
         ]
-        if fusable(self.gru[0], x):  # training on CPU: both streams' GRUs in one hand-written kernel
-            outs = gru_streams(list(self.gru), joined)
-        else:
-            outs = [gru(inp)[0] for gru, inp in zip(self.gru, joined, strict=True)]
+        fast = kernels.fast_path(self.gru, x)  # training on CPU: both streams' GRUs in one hand-written kernel
+        outs = fast(joined) if fast else [gru(inp)[0] for gru, inp in zip(self.gru, joined, strict=True)]
         return tuple(last_valid(out, lengths) for out in outs)
 
 
@@ -81,42 +77,10 @@ class SentenceEncoder(nn.Module):
         self.lstm = nn.LSTM(text_dim, sum(code_dims), num_layers=layers, batch_first=True)
 
     def forward(self, words: Tensor, lengths: Tensor) -> Codes:
-        """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state.
-
-        Without autograd the LSTM runs as `lstm_packed` (oneDNN's LSTM kernel costs ~6 ms per call at one
-        sentence of a few words, mostly fixed overhead; the plain recurrence costs well under 1 ms); training on
-        CPU runs `bptt.lstm_layers` (hand-written backward)."""
-        if fusable(self.lstm, words):  # training on CPU
-            out = lstm_layers(self.lstm, words)
-        elif torch.is_grad_enabled() or self.lstm.bidirectional or self.lstm.proj_size or not self.lstm.bias:
-            out, _ = self.lstm(words)
-        else:
-            out = self.lstm_packed(words)
+        """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state."""
+        fast = kernels.fast_path(self.lstm, words)  # kinetext/kernels/recurrent.py
+        out = fast(words) if fast is not None else self.lstm(words)[0]
         return tuple(torch.split(last_valid(out, lengths), list(self.code_dims), dim=-1))
-
-    @torch.no_grad()
-    def lstm_packed(self, words: Tensor) -> Tensor:
-        """`self.lstm(words)[0]` (batch-first, unidirectional, with biases): each layer's input projection for all
-        words in one product, then the recurrence step by step. Equal up to float32 rounding."""
-        x = words
-        b, n_words = x.shape[0], x.shape[1]
-        hs = self.lstm.hidden_size
-        for layer in range(self.lstm.num_layers):
-            w_ih = getattr(self.lstm, f"weight_ih_l{layer}")
-            w_hh = getattr(self.lstm, f"weight_hh_l{layer}").t()
-            bias = getattr(self.lstm, f"bias_ih_l{layer}") + getattr(self.lstm, f"bias_hh_l{layer}")
-            proj = torch.addmm(bias, x.reshape(b * n_words, -1), w_ih.t()).view(b, n_words, 4 * hs)
-            h = x.new_zeros(b, hs)
-            c = x.new_zeros(b, hs)
-            out = x.new_empty(b, n_words, hs)
-            for t in range(n_words):
-                gates = torch.addmm(proj[:, t], h, w_hh)
-                i, f, g, o = gates.chunk(4, -1)
-                c = torch.addcmul(torch.sigmoid(f) * c, torch.sigmoid(i), torch.tanh(g))
-                h = torch.sigmoid(o) * torch.tanh(c)
-                out[:, t] = h
-            x = out
-        return x
 
 
 class HierarchicalPoseDecoder(nn.Module):
@@ -146,9 +110,6 @@ class HierarchicalPoseDecoder(nn.Module):
         inverse = torch.empty(len(order), dtype=torch.long)
         inverse[torch.tensor(order)] = torch.arange(len(order))
         self.register_buffer("inverse", inverse, persistent=False)
-        stream_of = torch.tensor([i for i, s in enumerate(streams) for _ in s], dtype=torch.long)
-        self.register_buffer("stream_of", stream_of, persistent=False)
-        self.fused = True  # training on CPU through DecoderSequence (False: forward_loop + autograd)
 
     def unit(self, pose: Tensor, hidden: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
         """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states."""
@@ -169,24 +130,12 @@ class HierarchicalPoseDecoder(nn.Module):
         """Codes, (B, 64) initial pose -> (B, n_frames, 64): frame t is the unit's output from frame t - 1
         (frame 0 from the initial pose); generated poses are fed back (no teacher forcing).
 
-        Runs the batched unit of kinetext/models/decoder_kernel.py: without autograd (generation, validation)
-        as is, in training on CPU as `DecoderSequence` (hand-written backward); `forward_loop` (module by module,
-        differentiated by autograd) is the reference, used on other devices and when `self.fused` is False."""
-        if not torch.is_grad_enabled():
-            return self.forward_packed(codes, initial_pose, n_frames)
-        if self.fused and initial_pose.device.type == "cpu" and not torch.jit.is_scripting():
-            slope = float(self.act.negative_slope)
-            return DecoderSequence.apply(torch.stack(list(codes)), initial_pose, n_frames, slope, *self.weights())
+        `forward_loop` is the definition; `kinetext.kernels.fast_path` runs the same unit as batched products
+        (kinetext/kernels/decoder.py) when this module has exactly the structure that kernel implements."""
+        fast = kernels.fast_path(self, initial_pose)
+        if fast is not None:
+            return fast(codes, initial_pose, n_frames)
         return self.forward_loop(codes, initial_pose, n_frames)
-
-    @torch.no_grad()
-    def forward_packed(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        """`forward_loop` without autograd as the batched unit (~25 operations per frame instead of ~80), in the
-        initial pose's dtype."""
-        dtype = initial_pose.dtype
-        wts = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in self.weights()))
-        slope = float(self.act.negative_slope)
-        return run_unit(wts, torch.stack(list(codes)).to(dtype), initial_pose, n_frames, slope, None)
 
     def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         """The straightforward decoder: `unit` (module by module) once per frame."""
@@ -197,38 +146,6 @@ class HierarchicalPoseDecoder(nn.Module):
             pose, hidden = self.unit(pose, hidden)
             out.append(pose)
         return torch.stack(out, 1)
-
-    def weights(self) -> DecoderWeights:
-        """The unit's parameters stacked per stream / limb, zero-padded to common widths (differentiable: built
-        from the live parameters on every call, so it is never stale and gradients reach the modules)."""
-        limbs = self.limbs
-        ins = [getattr(self, f"in_{i}") for i in range(len(self.streams))]
-        i_max = max(len(ix) for ix in ins)
-        pose_idx = torch.cat([F.pad(ix, (0, i_max - len(ix))) for ix in ins])  # padding reads channel 0 x weight 0
-        p_sizes = [len(self.parts[limb]) for limb in limbs]
-        p_max = max(p_sizes)
-        n_trunk = len(self.parts[TRUNK])
-        cols = list(range(n_trunk)) + [n_trunk + j * p_max + k for j, n in enumerate(p_sizes) for k in range(n)]
-        first = [self.branch[limb][0] for limb in limbs]
-        second = [self.branch[limb][2] for limb in limbs]
-        out = [self.limb_out[limb] for limb in limbs]
-        return DecoderWeights(
-            pose_idx=pose_idx,
-            w_ih=torch.stack([F.pad(cell.weight_ih, (0, i_max - cell.input_size)) for cell in self.cells]),
-            w_hh=torch.stack([cell.weight_hh for cell in self.cells]),
-            b_ih=torch.stack([cell.bias_ih for cell in self.cells]),
-            b_hh=torch.stack([cell.bias_hh for cell in self.cells]),
-            stream_of=self.stream_of,
-            w1=torch.stack([m.weight for m in first]),
-            b1=torch.stack([m.bias for m in first]),
-            w2=torch.stack([m.weight for m in second]),
-            b2=torch.stack([m.bias for m in second]),
-            w3=torch.stack([F.pad(m.weight, (0, 0, 0, p_max - m.out_features)) for m in out]),
-            b3=torch.stack([F.pad(m.bias, (0, p_max - m.out_features)) for m in out]),
-            wt=self.trunk_out.weight,
-            bt=self.trunk_out.bias,
-            gather=torch.tensor(cols, device=pose_idx.device)[self.inverse],
-        )
 
 
 class HierarchicalTwoStream(MotionTextModel):

@@ -4,27 +4,30 @@ Why by hand: with autograd, a recurrence computes its weight gradients as one sm
 (`[3C, B] x [B, C]`, from a transposed view, ~47 GFLOP/s here) plus an accumulation per step; oneDNN's LSTM
 reaches ~87 GFLOP/s. These Functions keep every step's gate gradients and compute each weight gradient as one
 large product over all steps (~140 GFLOP/s), and the input projections of all steps as one product
-(docs/benchmarks.md, "Training step": with the decoder kernel, fused Adam and the fused C++ gate steps of
-kinetext/models/native.py, the paper preset's step takes 0.67-0.76 of the reference path's time on one thread).
-No library offers this for CPU training (cuDNN does it on GPUs).
+(docs/benchmarks.md, "Training step"). No library offers this for CPU training (cuDNN does it on GPUs).
 
 Each Function takes S independent recurrences of equal shapes at once (the two streams of the pose encoder are one
 call: every product is a batched `bmm` over S). Gate layouts are PyTorch's (`nn.GRU`: r, z, n; `nn.LSTM`: i, f,
 g, o), so the weights are the modules' own parameters, stacked. Results equal `nn.GRU` / `nn.LSTM` up to float32
-rounding (tests/test_bptt.py, gradients included, and `gradcheck` in float64).
+rounding (tests/test_bptt.py, gradients included, and `gradcheck` in float64). Each Function's last argument
+`ops` is the fused C++ gate steps (kinetext/kernels/native.py) or None (the same steps as PyTorch operations).
+
+`lstm_inference` is the LSTM without autograd (generation); `mismatch` / `path` are what `kinetext.kernels.
+fast_path` asks.
 """
 
 from __future__ import annotations
 
-import torch
-from torch import Tensor
+from collections.abc import Callable
 
-from kinetext.models import native
+import torch
+from torch import Tensor, nn
+from torch.nn.utils import parametrize
 
 
 def transposed(w: Tensor, ops: object | None = None) -> Tensor:
     """(S, O, I) -> contiguous (S, I, O). Products with the transposed weight stored contiguously ran 66 -> 96
-    GFLOP/s (GRU, batch 32) against a transposed view. With the fused kernels (`ops`, kinetext/models/native.py) a
+    GFLOP/s (GRU, batch 32) against a transposed view. With the fused kernels (`ops`, kinetext/kernels/native.py) a
     blocked copy (2.4 ms for 4096 x 1024 inside a training step); else one ATen 2-D copy per slab, which ATen
     copies in cache blocks (8-11 ms), where a transposed 3-D batch is copied element by element (46 ms for 16 MB)."""
     out = w.new_empty(w.shape[0], w.shape[2], w.shape[1])
@@ -65,10 +68,10 @@ class GRUSequence(torch.autograd.Function):
     docs/benchmarks.md); steps outermost so that each step reads and writes contiguous slabs."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor) -> Tensor:
+    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor, ops=None) -> Tensor:
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        ops = native.for_training(x)
+        ctx.ops = ops
         # the input-side products step-major, one product per step against the stream's W_ih (which stays in
         # cache: as fast as one product over all steps), so that the fused step, which adds the biases itself,
         # reads contiguous slabs (129 vs 300 us a step for a slab of rows 4 KB apart)
@@ -86,7 +89,7 @@ class GRUSequence(torch.autograd.Function):
         # every step's slabs as views, made in one call each (indexing in the loop cost ~3 us a view)
         gi_, hs_, rz_, n_, ghn_ = (a.unbind(1) for a in (gi, hs, rz_all, n_all, ghn_all))
         for k in range(t):
-            if ops is not None:  # the lines below in one pass (kinetext/models/gates.cpp)
+            if ops is not None:  # the lines below in one pass (kinetext/kernels/gates.cpp)
                 gh = torch.bmm(w_hh, hs_[k])
                 ops.gru_forward(gi_[k], gh, b_ih, b_hh, hs_[k], rz_[k], n_[k], ghn_[k], hs_[k + 1], 1)
                 continue
@@ -104,7 +107,7 @@ class GRUSequence(torch.autograd.Function):
         x, w_ih, w_hh, hs, rz_all, n_all, ghn_all = ctx.saved_tensors
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        ops = native.for_training(hs)
+        ops = ctx.ops
         w_hh_t = transposed(w_hh, ops)  # (S, C, 3C): dh = W^T dg as a plain product
         # d_gh = d(gate pre-activations, hidden side) = [d_r, d_z, d_an * r]; the input side differs only in its
         # last block (d_an), kept apart: no per-step copy, a third less gradient memory
@@ -142,18 +145,18 @@ class GRUSequence(torch.autograd.Function):
         grad_w_hh = torch.bmm(d_gh_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
         grad_b_hh, sum_an = sums if sums is not None else (d_gh_flat.sum(2), d_an_flat.sum(2))
         grad_b_ih = torch.cat([grad_b_hh[:, : 2 * c], sum_an], 1)  # r, z blocks: the same sums
-        return grad_x, grad_w_ih, grad_w_hh, grad_b_ih, grad_b_hh
+        return grad_x, grad_w_ih, grad_w_hh, grad_b_ih, grad_b_hh, None
 
 
 class LSTMSequence(torch.autograd.Function):
     """S LSTMs from zero initial states, laid out like `GRUSequence`: (S, T, I, B) -> (S, T, C, B)."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor) -> Tensor:
+    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor, ops=None) -> Tensor:
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         bias = (b_ih + b_hh).unsqueeze(2)
-        ops = native.for_training(x)
+        ctx.ops = ops
         gi = torch.baddbmm(bias, w_ih, _over_steps(x)).view(s, 4 * c, t, b).transpose(1, 2)  # (S, T, 4C, B)
         # the fused step reads gi in place and writes the activated gates; the operations below activate in place
         gates = x.new_empty(s, t, 4 * c, b) if ops is not None else gi.contiguous()
@@ -181,7 +184,7 @@ class LSTMSequence(torch.autograd.Function):
         x, w_ih, w_hh, hs, cs, gates = ctx.saved_tensors
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        ops = native.for_training(hs)
+        ops = ctx.ops
         w_hh_t = transposed(w_hh, ops)
         d_a = hs.new_empty(s, t, 4 * c, b)
         carry_h = hs.new_zeros(s, c, b)
@@ -215,7 +218,7 @@ class LSTMSequence(torch.autograd.Function):
         grad_w_hh = torch.bmm(d_a_flat, _over_steps(hs[:, :-1]).transpose(1, 2))
         if d_bias is None:
             d_bias = d_a_flat.sum(2)
-        return grad_x, grad_w_ih, grad_w_hh, d_bias, d_bias
+        return grad_x, grad_w_ih, grad_w_hh, d_bias, d_bias, None
 
 
 def batch_inner(x: Tensor) -> Tensor:
@@ -227,42 +230,88 @@ def batch_inner(x: Tensor) -> Tensor:
 _PARAMS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
 
 
-def gru_streams(grus, inputs: list[Tensor]) -> list[Tensor]:
+def gru_streams(grus, inputs: list[Tensor], ops=None) -> list[Tensor]:
     """`[gru(x)[0] for gru, x in zip(grus, inputs)]` for single-layer batch-first `nn.GRU`s with equal shapes,
     as one `GRUSequence` call (the weights stacked, so their gradients reach each module)."""
     w = [torch.stack([getattr(g, f"{name}_l0") for g in grus]) for name in _PARAMS]
-    out = GRUSequence.apply(batch_inner(torch.stack(inputs)), *w)  # (S, T, C, B)
+    out = GRUSequence.apply(batch_inner(torch.stack(inputs)), *w, ops)  # (S, T, C, B)
     return list(out.permute(0, 3, 1, 2).unbind(0))
 
 
-def lstm_layers(lstm: torch.nn.LSTM, x: Tensor) -> Tensor:
+def lstm_layers(lstm: nn.LSTM, x: Tensor, ops=None) -> Tensor:
     """`lstm(x)[0]` for a unidirectional batch-first `nn.LSTM` with biases: one `LSTMSequence` per layer."""
     out = batch_inner(x.unsqueeze(0))
     for layer in range(lstm.num_layers):  # layers chain in the kernels' layout, without transposes between them
         w = [getattr(lstm, f"{name}_l{layer}").unsqueeze(0) for name in _PARAMS]
-        out = LSTMSequence.apply(out, *w)
+        out = LSTMSequence.apply(out, *w, ops)
     return out[0].permute(2, 0, 1)
 
 
-def fusable(module: torch.nn.RNNBase, x: Tensor) -> bool:
-    """Use the hand-written kernels: training (autograd on) on CPU, for the plain module layout they implement.
-    `module.fused = False` (see `set_fused`) keeps the module's own kernel (the reference path)."""
-    return (
-        torch.is_grad_enabled()
-        and x.device.type == "cpu"
-        and getattr(module, "fused", True)
-        and (module.mode == "LSTM" or (module.mode == "GRU" and module.num_layers == 1))
-        and module.batch_first
-        and module.bias
-        and not module.bidirectional
-        and not getattr(module, "proj_size", 0)
-        and not (module.dropout and module.training)
-    )
+@torch.no_grad()
+def lstm_inference(lstm: nn.LSTM, words: Tensor) -> Tensor:
+    """`lstm(words)[0]` without autograd: each layer's input projection for all steps in one product, then the
+    recurrence step by step (oneDNN's LSTM kernel costs ~6 ms per call at one sentence of a few words, mostly
+    fixed overhead; this well under 1 ms). Equal up to float32 rounding."""
+    x = words
+    b, n_words = x.shape[0], x.shape[1]
+    hs = lstm.hidden_size
+    for layer in range(lstm.num_layers):
+        w_ih = getattr(lstm, f"weight_ih_l{layer}")
+        w_hh = getattr(lstm, f"weight_hh_l{layer}").t()
+        bias = getattr(lstm, f"bias_ih_l{layer}") + getattr(lstm, f"bias_hh_l{layer}")
+        proj = torch.addmm(bias, x.reshape(b * n_words, -1), w_ih.t()).view(b, n_words, 4 * hs)
+        h = x.new_zeros(b, hs)
+        c = x.new_zeros(b, hs)
+        out = x.new_empty(b, n_words, hs)
+        for t in range(n_words):
+            gates = torch.addmm(proj[:, t], h, w_hh)
+            i, f, g, o = gates.chunk(4, -1)
+            c = torch.addcmul(torch.sigmoid(f) * c, torch.sigmoid(i), torch.tanh(g))
+            h = torch.sigmoid(o) * torch.tanh(c)
+            out[:, t] = h
+        x = out
+    return x
 
 
-def set_fused(model: torch.nn.Module, enabled: bool) -> None:
-    """Switch every recurrence in `model` between the hand-written kernels (True, the default) and the reference
-    path (the modules' own kernels and autograd), e.g. to compare the two."""
-    for m in model.modules():
-        if isinstance(m, torch.nn.RNNBase) or hasattr(m, "fused"):
-            m.fused = enabled
+def _rnn_mismatch(m: nn.Module) -> str | None:
+    if type(m) not in (nn.GRU, nn.LSTM):
+        return f"{type(m).__name__} is not an nn.GRU / nn.LSTM"
+    if m.mode == "GRU" and m.num_layers != 1:
+        return f"a GRU of {m.num_layers} layers (the kernel is single-layer)"
+    for odd, what in ((not m.batch_first, "time-major"), (m.bidirectional, "bidirectional"), (not m.bias, "no biases")):
+        if odd:
+            return f"a {what} recurrence (the kernel is batch-first, one-way, with biases)"
+    if m.proj_size:
+        return "an LSTM with a projection"
+    if m.dropout and m.training:
+        return "dropout between layers"
+    if m._forward_hooks or m._forward_pre_hooks or parametrize.is_parametrized(m):
+        return "forward hooks or parametrizations"
+    return None
+
+
+def mismatch(module: nn.Module) -> str | None:
+    """Why `module` (an `nn.GRU`, `nn.LSTM` or a `ModuleList` of `nn.GRU`s) is not what these kernels implement,
+    or None."""
+    mods = list(module) if isinstance(module, nn.ModuleList) else [module]
+    if isinstance(module, nn.ModuleList):
+        if not mods or any(type(m) is not nn.GRU for m in mods):
+            return "a ModuleList that is not all nn.GRU"
+        if len({(m.input_size, m.hidden_size) for m in mods}) != 1:
+            return "GRU streams of unequal widths"
+    for m in mods:
+        reason = _rnn_mismatch(m)
+        if reason is not None:
+            return reason
+    return None
+
+
+def path(module: nn.Module, ops, training: bool) -> Callable:
+    """The kernel for a module `mismatch` accepted (see `kinetext.kernels.fast_path`)."""
+    if isinstance(module, nn.ModuleList):
+        return lambda inputs: gru_streams(list(module), inputs, ops)
+    if isinstance(module, nn.GRU):
+        return lambda x: gru_streams([module], [x], ops)[0]
+    if training:
+        return lambda x: lstm_layers(module, x, ops)
+    return lambda x: lstm_inference(module, x)

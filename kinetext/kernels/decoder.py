@@ -1,6 +1,6 @@
 """The hierarchical two-stream decoder's unrolled recurrence as batched products, with a hand-written backward.
 
-`HierarchicalPoseDecoder.forward_loop` (kinetext/models/hierarchical.py) is the reference: per frame, two GRU
+`HierarchicalPoseDecoder.forward_loop` (kinetext/models/hierarchical.py) is the definition: per frame, two GRU
 cells, the limb branches (stream -> h2 -> 2 h1: limb | trunk), the limb and trunk output layers, and the residual
 pose update, module by module (~80 operations per frame). Here the same unit runs as ~25 batched operations per
 frame (both GRU cells as one batched step with zero-padded inputs, each branch layer as one `baddbmm` over the
@@ -11,18 +11,24 @@ small product per frame (autograd's per-frame `[3C, B] x [B, C]` weight products
 (tests/test_bptt.py; `gradcheck` in float64).
 
 Weights are passed in the modules' own layouts, stacked (`DecoderWeights`), so gradients reach the modules.
+`mismatch` is the structural check that guards `decoder_weights`: the kernel implements exactly the unit of
+`HierarchicalPoseDecoder.unit` (GRUCell streams of one width; per limb Linear, LeakyReLU, Linear, then LeakyReLU
+of the same slope; limb and trunk output Linears; no other submodule, no hooks). A decoder built otherwise runs
+module by module (`kinetext.kernels.fast_path`). A change to `unit`'s code alone is not seen here: the equality
+tests (tests/test_fast_paths.py, tests/test_bptt.py) fail until the kernel follows it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 from torch.nn import functional as F
+from torch.nn.utils import parametrize
 
-from kinetext.models import native
-from kinetext.models.bptt import gru_gate_grads, transposed
+from kinetext.kernels.recurrent import gru_gate_grads, transposed
 
 
 class DecoderWeights(NamedTuple):
@@ -51,16 +57,23 @@ def _leaky_grad(grad: Tensor, activated: Tensor, slope: float, out: Tensor) -> N
 
 
 def run_unit(
-    wts: DecoderWeights, codes: Tensor, pose: Tensor, n_frames: int, slope: float, saved: dict[str, Tensor] | None
+    wts: DecoderWeights,
+    codes: Tensor,
+    pose: Tensor,
+    n_frames: int,
+    slope: float,
+    saved: dict[str, Tensor] | None,
+    ops: object | None = None,
 ) -> Tensor:
     """(S, B, C) initial states, (B, F) initial pose -> (B, n_frames, F) poses. With `saved`, every frame's
-    activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .))."""
+    activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .)), and `ops`
+    (the fused C++ gate steps, or None) runs the GRU steps."""
     b, n_feat = pose.shape
     s_n, c3, i_max = wts.w_ih.shape
     c = c3 // 3
     n_limbs, h2, _ = wts.w1.shape
     h1 = wts.w2.shape[1] // 2
-    ops = None if saved is None else native.for_training(pose)  # fused steps when training (saving)
+    ops = None if saved is None else ops  # the fused steps write into `saved`
     w_ih_t, w_hh_t, w1_t, w2_t, w3_t = (transposed(w, ops) for w in (wts.w_ih, wts.w_hh, wts.w1, wts.w2, wts.w3))
     wt_t = wts.wt.t().contiguous()
     b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (wts.b_ih, wts.b_hh, wts.b1, wts.b2, wts.b3))
@@ -84,7 +97,7 @@ def run_unit(
         x = pose.index_select(-1, wts.pose_idx).view(b, s_n, i_max).transpose(0, 1)
         if saved is not None:
             x = views["x"][k].copy_(x)
-        if ops is not None:  # saving: the GRU step, biases included, in one pass (kinetext/models/gates.cpp)
+        if ops is not None:  # saving: the GRU step, biases included, in one pass (kinetext/kernels/gates.cpp)
             gi, gh = torch.bmm(x, w_ih_t), torch.bmm(hidden, w_hh_t)
             hidden, h_prev = views["h"][k + 1], hidden
             args = (views["rz"][k], views["n"][k], views["ghn"][k], hidden, 2)
@@ -115,14 +128,15 @@ _SAVED = ("x", "h", "rz", "n", "ghn", "a1", "a2", "tin")
 
 
 class DecoderSequence(torch.autograd.Function):
-    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), n_frames, slope, *DecoderWeights) -> poses."""
+    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), n_frames, slope, ops, *DecoderWeights) -> poses."""
 
     @staticmethod
-    def forward(ctx, codes: Tensor, pose: Tensor, n_frames: int, slope: float, *weights: Tensor) -> Tensor:
+    def forward(ctx, codes: Tensor, pose: Tensor, n_frames: int, slope: float, ops, *weights: Tensor) -> Tensor:
         wts = DecoderWeights(*weights)
         saved: dict[str, Tensor] = {}
-        out = run_unit(wts, codes, pose, n_frames, slope, saved)
+        out = run_unit(wts, codes, pose, n_frames, slope, saved, ops)
         ctx.slope = slope
+        ctx.ops = ops
         ctx.save_for_backward(*weights, *(saved[k] for k in _SAVED))
         return out
 
@@ -146,7 +160,7 @@ class DecoderSequence(torch.autograd.Function):
         d_cat = grad_out.new_zeros(b, n_trunk + n_limbs * p_max)  # padding columns stay zero
         dp = grad_out.new_zeros(b, n_feat)  # gradient reaching the pose that frame k + 1 reads
         dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
-        ops = native.for_training(grad_out)
+        ops = ctx.ops
         if ops is not None:  # the fused step's dh z, and the GRU bias gradients it sums
             dhz, sums = grad_out.new_empty(s_n, b, c), (grad_out.new_zeros(s_n, 3 * c), grad_out.new_zeros(s_n, c))
         # every frame's slabs as views, one call per buffer (indexing in the loop cost ~3 us a view)
@@ -217,4 +231,112 @@ class DecoderSequence(torch.autograd.Function):
             bt=d_trunk.reshape(tb, n_trunk).sum(0),
             gather=None,
         )
-        return (dh, dp, None, None, *grads)
+        return (dh, dp, None, None, None, *grads)
+
+
+def _exact(m: object, cls: type) -> bool:
+    return type(m) is cls and not (m._forward_hooks or m._forward_pre_hooks or parametrize.is_parametrized(m))
+
+
+def mismatch(dec: nn.Module) -> str | None:
+    """Why `dec` is not the decoder unit this kernel implements, or None (see the module docstring)."""
+    try:
+        cells, branch, limb_out, trunk_out, act = dec.cells, dec.branch, dec.limb_out, dec.trunk_out, dec.act
+        limbs, streams = list(dec.limbs), dec.streams
+    except AttributeError as e:
+        return f"not a hierarchical decoder ({e})"
+    if not (_exact(dec, type(dec)) and _exact(cells, nn.ModuleList) and _exact(branch, nn.ModuleDict)):
+        return "hooks or containers of other types"
+    if len(cells) != len(streams) or not all(_exact(c, nn.GRUCell) and c.bias for c in cells):
+        return "stream cells are not one nn.GRUCell (with biases) per stream"
+    if len({c.hidden_size for c in cells}) != 1:
+        return "stream cells of unequal widths"
+    if not _exact(act, nn.LeakyReLU):
+        return f"the unit's activation is {type(act).__name__}, not LeakyReLU"
+    if list(branch.keys()) != limbs or list(limb_out.keys()) != limbs:
+        return "limb branches / outputs do not follow the streams' limbs"
+    for limb in limbs:
+        seq = branch[limb]
+        kinds = [type(m).__name__ for m in seq] if isinstance(seq, nn.Sequential) else [type(seq).__name__]
+        if not _exact(seq, nn.Sequential) or kinds != ["Linear", "LeakyReLU", "Linear"]:
+            return f"branch {limb!r} is {kinds}, not [Linear, LeakyReLU, Linear]"
+        if not (_exact(seq[0], nn.Linear) and _exact(seq[1], nn.LeakyReLU) and _exact(seq[2], nn.Linear)):
+            return f"branch {limb!r} holds subclasses or hooks"
+        if seq[1].negative_slope != act.negative_slope:
+            return f"branch {limb!r} slope {seq[1].negative_slope} differs from the unit's {act.negative_slope}"
+        if seq[0].in_features != cells[0].hidden_size or seq[2].in_features != seq[0].out_features:
+            return f"branch {limb!r} widths do not chain"
+        if seq[0].bias is None or seq[2].bias is None or seq[2].out_features != 2 * dec.h1:
+            return f"branch {limb!r} lacks biases or is not 2 h1 wide"
+        if not _exact(limb_out[limb], nn.Linear) or limb_out[limb].bias is None:
+            return f"limb output {limb!r} is not a Linear with bias"
+    shapes = {(branch[limb][0].weight.shape, branch[limb][2].weight.shape) for limb in limbs}
+    if len(shapes) != 1:
+        return "limb branches of unequal widths"
+    if not _exact(trunk_out, nn.Linear) or trunk_out.bias is None or trunk_out.in_features != len(limbs) * dec.h1:
+        return "the trunk output is not a Linear with bias over every limb's trunk half"
+    expected = {"", "cells", "branch", "act", "limb_out", "trunk_out"}
+    expected |= {f"cells.{i}" for i in range(len(cells))}
+    expected |= {f"branch.{limb}" for limb in limbs} | {f"limb_out.{limb}" for limb in limbs}
+    expected |= {f"branch.{limb}.{j}" for limb in limbs for j in range(3)}
+    extra = sorted({name for name, _ in dec.named_modules()} - expected)
+    if extra:
+        return f"submodules the kernel does not implement: {', '.join(extra)}"
+    return None
+
+
+def decoder_weights(dec: nn.Module) -> DecoderWeights:
+    """The unit's parameters stacked per stream / limb, zero-padded to common widths (differentiable: built from
+    the live parameters on every call, so it is never stale and gradients reach the modules). Only for a decoder
+    that `mismatch` accepts."""
+    reason = mismatch(dec)
+    if reason is not None:
+        raise ValueError(f"decoder_weights: {reason}")
+    limbs = dec.limbs
+    ins = [getattr(dec, f"in_{i}") for i in range(len(dec.streams))]
+    i_max = max(len(ix) for ix in ins)
+    pose_idx = torch.cat([F.pad(ix, (0, i_max - len(ix))) for ix in ins])  # padding reads channel 0 x weight 0
+    p_sizes = [len(dec.parts[limb]) for limb in limbs]
+    p_max = max(p_sizes)
+    n_trunk = len(dec.parts["trunk"])
+    cols = list(range(n_trunk)) + [n_trunk + j * p_max + k for j, n in enumerate(p_sizes) for k in range(n)]
+    stream_of = [i for i, s in enumerate(dec.streams) for _ in s]
+    first = [dec.branch[limb][0] for limb in limbs]
+    second = [dec.branch[limb][2] for limb in limbs]
+    out = [dec.limb_out[limb] for limb in limbs]
+    return DecoderWeights(
+        pose_idx=pose_idx,
+        w_ih=torch.stack([F.pad(cell.weight_ih, (0, i_max - cell.input_size)) for cell in dec.cells]),
+        w_hh=torch.stack([cell.weight_hh for cell in dec.cells]),
+        b_ih=torch.stack([cell.bias_ih for cell in dec.cells]),
+        b_hh=torch.stack([cell.bias_hh for cell in dec.cells]),
+        stream_of=torch.tensor(stream_of, dtype=torch.long, device=pose_idx.device),
+        w1=torch.stack([m.weight for m in first]),
+        b1=torch.stack([m.bias for m in first]),
+        w2=torch.stack([m.weight for m in second]),
+        b2=torch.stack([m.bias for m in second]),
+        w3=torch.stack([F.pad(m.weight, (0, 0, 0, p_max - m.out_features)) for m in out]),
+        b3=torch.stack([F.pad(m.bias, (0, p_max - m.out_features)) for m in out]),
+        wt=dec.trunk_out.weight,
+        bt=dec.trunk_out.bias,
+        gather=torch.tensor(cols, device=pose_idx.device)[dec.inverse],
+    )
+
+
+def path(dec: nn.Module, ops: object | None, training: bool) -> Callable:
+    """The kernel for a decoder `mismatch` accepted: `f(codes, initial_pose, n_frames) -> (B, n_frames, F)`;
+    with autograd `DecoderSequence` (`ops`: the fused gate steps or None), without it the batched unit in the
+    initial pose's dtype (~25 operations per frame instead of ~80)."""
+    slope = float(dec.act.negative_slope)
+
+    def train(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        wts = decoder_weights(dec)
+        return DecoderSequence.apply(torch.stack(list(codes)), initial_pose, n_frames, slope, ops, *wts)
+
+    @torch.no_grad()
+    def infer(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        dtype = initial_pose.dtype
+        wts = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in decoder_weights(dec)))
+        return run_unit(wts, torch.stack(list(codes)).to(dtype), initial_pose, n_frames, slope, None)
+
+    return train if training else infer

@@ -1,9 +1,10 @@
-"""The fused gate steps of kinetext/models/gates.cpp: compiled once per machine on first use, then loaded.
+"""The optional fused C++ gate steps (kinetext/kernels/gates.cpp), selected by `KINETEXT_KERNELS=native`.
 
-Used by the training kernels (bptt.py, decoder_kernel.py) for float32 on CPU; when the extension cannot be
-built (no C++ compiler, `KINETEXT_NATIVE=0`), `gates()` is None and those kernels run the same steps as PyTorch
-operations (the reference, equal to float32 rounding; the paper step measured both ways in docs/benchmarks.md).
-Generation never builds it (a first build takes ~15-30 s, which would land in the cold start).
+Used by the training kernels (recurrent.py, decoder.py) for float32 on CPU when the switch (kinetext/kernels/
+__init__.py) says `native`: explicitly (`KINETEXT_KERNELS=native`, which builds the extension on first use, ~15-30 s,
+needs a C++ compiler), or by default once it has been built on this machine (`python -m kinetext.kernels.native`
+builds it). Nothing builds it silently. When it cannot be built, `gates()` is None (the reason logged once) and
+the kernels run the same steps as PyTorch operations (`python`, equal to float32 rounding).
 
 Built by `torch.utils.cpp_extension` with `-march=native` into `$KINETEXT_NATIVE_CACHE` (default
 ~/.cache/kinetext/native), one folder per source, torch version and CPU feature set.
@@ -68,29 +69,24 @@ def _build() -> object:
     return torch.ops.kinetext_gates
 
 
+def built() -> bool:
+    """Whether this machine already holds a finished build (loading it then takes milliseconds)."""
+    path = build_dir()
+    return (path / f"{_NAME}.so").exists() and not (path / "lock").exists()
+
+
 def gates() -> object | None:
-    """`torch.ops.kinetext_gates`, built on the first call; None if disabled (`KINETEXT_NATIVE=0`) or unbuildable
-    (the reason logged once)."""
+    """`torch.ops.kinetext_gates`, built on the first call; None if unbuildable (the reason logged once)."""
     if "ops" not in _loaded:
         ops = None
-        if os.environ.get("KINETEXT_NATIVE", "1") != "0":
-            try:
-                ops = _build()
-            except Exception as exc:  # noqa: BLE001 - any build failure means: use the PyTorch operations
-                reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-                log.warning("kinetext: fused gate kernels unavailable, using PyTorch operations (%s)", reason)
+        try:
+            ops = _build()
+        except Exception as exc:  # noqa: BLE001 - any build failure means: use the PyTorch operations
+            reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            log.warning("kinetext: fused gate kernels unavailable, using PyTorch operations (%s)", reason)
         _loaded["ops"] = ops
     return _loaded["ops"]
 
 
-def set_enabled(enabled: bool) -> None:
-    """Switch the training kernels between the fused steps (True, the default) and their PyTorch operations, e.g.
-    to compare the two (tests/test_bptt.py, benchmarks/bench_train.py --without-native)."""
-    _loaded["off"] = not enabled
-
-
-def for_training(x: torch.Tensor) -> object | None:
-    """The fused steps for this tensor's dtype and device (float32 on CPU), else None."""
-    if _loaded.get("off") or x.dtype != torch.float32 or x.device.type != "cpu":
-        return None
-    return gates()
+if __name__ == "__main__":  # python -m kinetext.kernels.native: build it now (then the default uses it)
+    sys.exit(0 if gates() is not None else 1)
