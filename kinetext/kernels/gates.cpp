@@ -1,9 +1,9 @@
-// Fused elementwise steps of the GRU / LSTM recurrences in kinetext/models/bptt.py and decoder_kernel.py.
+// Fused elementwise steps of the GRU / LSTM recurrences in kinetext/kernels/recurrent.py and decoder.py.
 //
 // Why by hand: each step's gate arithmetic is ~10-20 separate ATen operations on small slabs, each one a dispatch
 // and a pass over memory (docs/benchmarks.md, "Training step"); here it is one pass. No library offers these
-// fused steps for CPU training. Built on first use by kinetext/models/native.py; the Python code beside it stays
-// the reference and the fallback (results equal to float32 rounding, tests/test_bptt.py).
+// fused steps for CPU training. Optional (KINETEXT_KERNELS=native), built by kinetext/kernels/native.py; the
+// Python steps beside it are the fallback (results equal to float32 rounding, tests/test_bptt.py).
 //
 // Every tensor argument is a 3-D float32 view (S, R, Q) with a unit inner stride; a gated tensor holds its gate
 // blocks along dimension `gate_dim` (1: the kernels' (S, gates x C, B) layout; 2: the decoder's (S, B, gates x C)).
