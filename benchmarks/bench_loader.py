@@ -26,10 +26,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     set_threads(1)
 
+    from kinetext.config import make_config
     from kinetext.data.batches import BatchSampler, PairDataset
     from kinetext.data.store import DatasetStore
-    from kinetext.training.config import make_config
-    from kinetext.training.trainer import _prefetch, text_features
+    from kinetext.text.cache import text_features
+    from kinetext.training.trainer import _prefetch
 
     cfg = make_config(args.preset, None)
     store = DatasetStore.open(args.store)

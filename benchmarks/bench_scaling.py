@@ -26,8 +26,8 @@ WORDS = 12
 def build(preset: str, k: int, seed: int = 0):
     import torch
 
+    from kinetext.config import make_config
     from kinetext.models.registry import build_model
-    from kinetext.training.config import make_config
 
     cfg = make_config(preset, None)
     cfg.model.text_dim = k

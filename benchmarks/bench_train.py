@@ -154,9 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(0)
 
     from kinetext import kernels
+    from kinetext.config import make_config
     from kinetext.data.batches import Batch
     from kinetext.models.registry import build_model
-    from kinetext.training.config import make_config
     from kinetext.training.trainer import make_optimizer, train_step
 
     k = args.text_dim

@@ -7,12 +7,9 @@ when their subcommand runs, so `kinetext generate` never pays for the trainer's 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import importlib.util
 import sys
-import warnings
-from collections.abc import Iterator
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "prepare": ("kinetext.data.prepare_cmd", "motion files -> dataset store (bandai, kitml, kitml-h3d)"),
@@ -34,18 +31,6 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         sub.add_parser(name, help=help_text, add_help=False)
     return parser
-
-
-@contextlib.contextmanager
-def one_line_warnings(command: str) -> Iterator[None]:
-    """Inside, a warning prints as one line `kinetext COMMAND: warning: MESSAGE` on stderr (no file and line)."""
-
-    def show(message, category, filename, lineno, file=None, line=None) -> None:
-        print(f"kinetext {command}: warning: {message}", file=sys.stderr)
-
-    with warnings.catch_warnings():
-        warnings.showwarning = show
-        yield
 
 
 def _version() -> str:

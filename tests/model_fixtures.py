@@ -52,7 +52,7 @@ ENCODER_INFO = {"spec": "synthetic-hash", "identity": "synthetic-hash-24", "dim"
 
 def tiny_config(ablation: str | None = None, **optim):
     """The paper's structure at toy sizes, fast enough for unit tests."""
-    from kinetext.training.config import ModelConfig, make_config
+    from kinetext.config import ModelConfig, make_config
 
     cfg = make_config("cpu", None)
     cfg.model = ModelConfig(h1=4, h2=8, h=16, disc_hidden=8, disc_mlp=(8,))
@@ -61,7 +61,7 @@ def tiny_config(ablation: str | None = None, **optim):
     for k, v in optim.items():
         setattr(cfg.optim, k, v)
     cfg.data.max_frames = 32
-    from kinetext.training.config import apply_ablation
+    from kinetext.config import apply_ablation
 
     return apply_ablation(cfg, ablation)
 

@@ -11,11 +11,12 @@ import pytest
 import torch
 from model_fixtures import real_store, synthetic_store
 
+from kinetext.config import ModelConfig, make_config, preset
+from kinetext.models.checkpoint import load_checkpoint
 from kinetext.models.jl2p import curriculum_length
 from kinetext.models.registry import available_models, build_model
-from kinetext.training.checkpoint import load_checkpoint
-from kinetext.training.config import ModelConfig, make_config, preset
-from kinetext.training.trainer import Trainer, text_features
+from kinetext.text.cache import text_features
+from kinetext.training.trainer import Trainer
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import numpy as np
 
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator
 from kinetext.io.bvh import parse_bvh
+from kinetext.models.checkpoint import load_checkpoint
 from kinetext.skeleton import NUM_JOINTS
-from kinetext.training.checkpoint import load_checkpoint
 
 README_SENTENCE = "a person walks forward, then waves with the right hand"
 

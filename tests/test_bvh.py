@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from synthetic_data import bvh_text, write_kit_bvh
 
 from kinetext.io.bvh import euler_to_quat, parse_bvh, read_bvh
-from kinetext.io.motion import MotionFormatError
+from kinetext.motion.types import MotionFormatError
 from kinetext.skeleton import JOINT_INDEX, KIT
 
 POS = ["Xposition", "Yposition", "Zposition"]

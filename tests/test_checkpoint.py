@@ -12,8 +12,8 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from kinetext import __version__
+from kinetext.models.checkpoint import CheckpointError, load_checkpoint, read_header, save_checkpoint
 from kinetext.models.registry import build_model
-from kinetext.training.checkpoint import CheckpointError, load_checkpoint, read_header, save_checkpoint
 
 K = 24
 

@@ -19,10 +19,10 @@ import torch
 from safetensors import safe_open
 from safetensors.torch import save_file
 
+from kinetext.config import make_config
+from kinetext.models import checkpoint as ckpt_mod
+from kinetext.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from kinetext.models.registry import build_model
-from kinetext.training import checkpoint as ckpt_mod
-from kinetext.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from kinetext.training.config import make_config
 
 ENCODER = {"spec": "minilm", "identity": "minilm-test-identity", "dim": 1536}
 

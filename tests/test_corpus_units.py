@@ -9,7 +9,7 @@ from kinetext.data.corpus import compose, rules, sentences
 from kinetext.data.corpus.bandai import build_corpus
 from kinetext.data.corpus.measure import headings, measure
 from kinetext.data.corpus.types import CorpusConfig, SourceClip
-from kinetext.io.motion import Motion
+from kinetext.motion.types import Motion
 from kinetext.skeleton import JOINT_INDEX, KIT
 
 FPS = 12.5

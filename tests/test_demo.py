@@ -20,7 +20,7 @@ from kinetext import cli
 from kinetext.demo import demo_cmd
 from kinetext.demo.app import DemoBackend, DemoConfig, DemoInputError, build_app, clean_sentence, view_iframe
 from kinetext.io.bvh import parse_bvh
-from kinetext.io.export import read_motion_file
+from kinetext.render.export import read_motion_file
 
 
 @pytest.fixture(scope="module")

@@ -15,9 +15,9 @@ from model_fixtures import tiny_config
 from kinetext import cli
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.evaluation import pipeline
+from kinetext.models.checkpoint import load_checkpoint, save_checkpoint
 from kinetext.models.registry import build_model
-from kinetext.training.checkpoint import load_checkpoint, save_checkpoint
-from kinetext.training.trainer import text_features
+from kinetext.text.cache import text_features
 
 
 def _store(path):

@@ -10,7 +10,7 @@ from PIL import Image
 from synthetic_motion import walking_turning
 
 from kinetext.io.bvh import parse_bvh
-from kinetext.io.export import ExportOptions, atomic_path, read_motion_file, write_motion, write_outputs
+from kinetext.render.export import ExportOptions, atomic_path, read_motion_file, write_motion, write_outputs
 from kinetext.render.stick import StickConfig, find_ffmpeg
 
 FPS = 12.5

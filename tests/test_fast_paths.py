@@ -11,9 +11,9 @@ import torch
 from model_fixtures import tiny_config
 
 from kinetext import kernels
+from kinetext.config import make_config
 from kinetext.kernels.recurrent import lstm_inference
 from kinetext.models.registry import build_model
-from kinetext.training.config import make_config
 
 K = 24
 

@@ -35,7 +35,7 @@ from synthetic_data import write_h3d_folder, write_kit_bvh, write_mmm_model, wri
 from kinetext.io.bvh import MAX_FRAMES, RigMap, parse_bvh, read_bvh
 from kinetext.io.humanml3d import h3d_clips, read_joints, read_splits, read_texts
 from kinetext.io.mmm import KIT_TO_MMM, MMMModel, read_annotations, read_meta, read_mmm
-from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.motion.types import Motion, MotionFormatError
 
 N_EXAMPLES = int(os.environ.get("KINETEXT_FUZZ_EXAMPLES", "120"))
 FUZZ = settings(

@@ -15,14 +15,14 @@ from synthetic_motion import walking_turning
 from kinetext import cli
 from kinetext.generation import generate as generate_mod
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator, resolve_checkpoint
-from kinetext.generation.length import fit_length_model, pool_words
 from kinetext.io.bvh import parse_bvh, read_bvh
-from kinetext.io.export import read_motion_file
+from kinetext.models.checkpoint import save_checkpoint
+from kinetext.models.length import fit_length_model, pool_words
 from kinetext.models.registry import build_model
 from kinetext.motion.representation import to_features
+from kinetext.render.export import read_motion_file
 from kinetext.render.stick import find_ffmpeg
 from kinetext.skeleton import PARENTS
-from kinetext.training.checkpoint import save_checkpoint
 
 FPS = 12.5
 SHORT = "a person waves"
@@ -199,8 +199,9 @@ def test_render_item_beside_its_ground_truth(tmp_path, checkpoint):
 
 
 def test_split_against_whole_on_composed_clips(tmp_path, gen):
+    from compare_split_whole import compare_split_whole  # experiments/
+
     from kinetext.data.store import ClipRecord, DatasetStore
-    from kinetext.generation.compare import compare_split_whole
 
     segs = [{"start": 0, "end": 10, "sentence": "a person walks forward"}, {"start": 10, "end": 20, "sentence": SHORT}]
     records = [
@@ -219,8 +220,8 @@ def test_split_against_whole_on_composed_clips(tmp_path, gen):
 
 
 def test_while_on_a_single_stream_model_mixes_body_parts(tmp_path, checkpoint):
+    from kinetext.models.checkpoint import load_checkpoint
     from kinetext.motion.representation import part_channels
-    from kinetext.training.checkpoint import load_checkpoint
 
     base = load_checkpoint(checkpoint)
     cfg = tiny_config("wo-2st")
@@ -245,7 +246,7 @@ def test_while_on_a_single_stream_model_mixes_body_parts(tmp_path, checkpoint):
 
 
 def test_a_broken_length_model_only_matters_without_a_length(tmp_path, checkpoint):
-    from kinetext.training.checkpoint import load_checkpoint
+    from kinetext.models.checkpoint import load_checkpoint
 
     ck = load_checkpoint(checkpoint)
     ck.length_model = {"version": 1, "kind": "ridge-log-frames", "bias": 3.0}  # fields missing

@@ -7,7 +7,7 @@ import pytest
 from synthetic_data import write_h3d_folder
 
 from kinetext.io.humanml3d import h3d_clips, read_joints, read_splits, read_texts
-from kinetext.io.motion import MotionFormatError
+from kinetext.motion.types import MotionFormatError
 
 
 def test_folder_reads_into_clips(tmp_path):

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from kinetext.generation.length import LengthModel, corpus_lengths, fit_length_model, pool_words
+from kinetext.models.length import LengthModel, corpus_lengths, fit_length_model, pool_words
 
 # Actions and their typical duration in frames at 12.5 fps; sentences are composed from them by code.
 ACTIONS = {

@@ -7,9 +7,9 @@ import pytest
 from synthetic_data import MMM_OFFSETS, write_mmm_model, write_mmm_motion
 
 from kinetext.io.mmm import MMMModel, parse_mmm_motion, read_annotations, read_mmm
-from kinetext.io.motion import MotionFormatError
 from kinetext.motion.representation import put_on_floor, to_features
 from kinetext.motion.resample import resample
+from kinetext.motion.types import MotionFormatError
 from kinetext.skeleton import JOINT_INDEX as J
 from kinetext.skeleton import JOINT_NAMES, KIT, PARENTS
 

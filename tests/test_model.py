@@ -6,10 +6,10 @@ import pytest
 import torch
 from model_fixtures import tiny_config
 
+from kinetext.config import make_config
 from kinetext.data.batches import Batch
 from kinetext.models.registry import available_models, build_model
 from kinetext.motion.representation import part_channels
-from kinetext.training.config import make_config
 
 K = 24
 

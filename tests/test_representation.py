@@ -8,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic_motion import t_pose, walking_turning, yaw
 
-from kinetext.io.motion import Motion
 from kinetext.motion.contacts import foot_contacts
 from kinetext.motion.representation import (
     FEATURE_DIM,
@@ -20,6 +19,7 @@ from kinetext.motion.representation import (
     to_features,
 )
 from kinetext.motion.resample import integer_ratio, resample, resample_positions
+from kinetext.motion.types import Motion
 from kinetext.skeleton import JOINT_INDEX
 
 

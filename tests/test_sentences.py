@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from model_fixtures import ENCODER_INFO, tiny_config, word_features
 
 from kinetext.generation.generate import Generator
+from kinetext.models.checkpoint import save_checkpoint
 from kinetext.models.registry import build_model
 from kinetext.text.words import (
     MAX_SENTENCE_CHARS,
@@ -23,7 +24,6 @@ from kinetext.text.words import (
     split_words,
     validate_sentence,
 )
-from kinetext.training.checkpoint import save_checkpoint
 
 REFUSED = {
     "": (EmptySentenceError, "empty sentence"),

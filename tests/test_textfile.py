@@ -7,8 +7,8 @@ import re
 import pytest
 
 import kinetext.io.mmm as mmm
-from kinetext.io.motion import MotionFormatError
 from kinetext.io.textfile import read_utf8
+from kinetext.motion.types import MotionFormatError
 
 
 def test_reads_utf8_text(tmp_path):

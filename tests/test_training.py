@@ -8,8 +8,8 @@ import pytest
 import torch
 from model_fixtures import ENCODER_INFO, real_store, synthetic_store, tiny_config, word_features
 
-from kinetext.training.checkpoint import load_checkpoint, read_header
-from kinetext.training.config import ABLATIONS, ModelConfig
+from kinetext.config import ABLATIONS, ModelConfig
+from kinetext.models.checkpoint import load_checkpoint, read_header
 from kinetext.training.trainer import Trainer
 
 
@@ -111,7 +111,7 @@ def test_default_initial_pose_is_a_training_first_frame(store, tmp_path):
 
 
 def test_length_model_is_stored(store, tmp_path):
-    pytest.importorskip("kinetext.generation.length")
+    pytest.importorskip("kinetext.models.length")
     _trainer(store, tmp_path / "run", tiny_config()).fit(max_steps=1)
     ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
     assert ck.length_model is not None and ck.length_model["kind"] == "ridge-log-frames"

@@ -7,9 +7,9 @@ import pytest
 import torch
 from model_fixtures import synthetic_store, word_features
 
+from kinetext.config import DataConfig
 from kinetext.data.batches import BatchSampler, PairDataset, pad_batch
 from kinetext.data.store import ClipRecord, DatasetStore
-from kinetext.training.config import DataConfig
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from kinetext.training.config import DataConfig
+from kinetext.config import DataConfig
 
 
 @dataclass

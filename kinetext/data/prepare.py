@@ -29,10 +29,10 @@ from tqdm import tqdm
 from kinetext.atomic import atomic_write_text
 from kinetext.data.splits import assign_splits
 from kinetext.data.store import ClipRecord, DatasetStore
-from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.motion.checks import CheckConfig, check_motion
 from kinetext.motion.representation import put_on_floor
 from kinetext.motion.resample import DEFAULT_FPS, resample
+from kinetext.motion.types import Motion, MotionFormatError
 
 SOURCES = ("bandai", "kitml", "kitml-h3d")
 

@@ -175,7 +175,7 @@ class DemoBackend:
             return g
 
     def run(self, sentence: object, seconds: object = None, seed: object = 0) -> DemoResult:
-        from kinetext.io.export import ExportOptions, write_outputs
+        from kinetext.render.export import ExportOptions, write_outputs
 
         text = clean_sentence(sentence, self.config.max_chars)
         secs = clean_seconds(self.config.default_seconds if seconds is None else seconds, self.config.max_seconds)

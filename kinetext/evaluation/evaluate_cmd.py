@@ -85,9 +85,8 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluator_words(evaluator, cache_root):
-    from kinetext.text.cache import FeatureCache
+    from kinetext.text.cache import FeatureCache, default_cache_dir
     from kinetext.text.encoders import make_encoder
-    from kinetext.text.features_cmd import default_cache_dir
 
     enc = make_encoder(evaluator.config.text_encoder)
     if enc.identity != evaluator.text_identity:
@@ -137,8 +136,8 @@ def run(args: argparse.Namespace) -> int:
     from kinetext.data.store import DatasetStore
     from kinetext.evaluation import pipeline, report
     from kinetext.evaluation.evaluator import TextMotionEvaluator
-    from kinetext.training.checkpoint import load_checkpoint
-    from kinetext.training.trainer import text_features
+    from kinetext.models.checkpoint import load_checkpoint
+    from kinetext.text.cache import text_features
 
     store = DatasetStore.open(args.data)
     splits = [args.split]

@@ -317,9 +317,8 @@ def train_from_store(
     log: Callable[[str], None] | None = print,
 ) -> TextMotionEvaluator:
     """Train the evaluator on a DatasetStore's training split, word features from the shared cache."""
-    from kinetext.text.cache import FeatureCache
+    from kinetext.text.cache import FeatureCache, default_cache_dir
     from kinetext.text.encoders import make_encoder
-    from kinetext.text.features_cmd import default_cache_dir
 
     cfg = config or EvaluatorConfig()
     encoder = make_encoder(cfg.text_encoder)

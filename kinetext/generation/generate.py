@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
-from kinetext.generation.length import LengthModel, pool_words
+from kinetext.models.length import LengthModel, pool_words
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
 from kinetext.text.words import validate_sentence
 
@@ -150,7 +150,7 @@ class Generator:
         """`threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
         its matrix products are tiny, and a second thread only waits, 10x slower on a busy machine; see
         docs/benchmarks.md)."""
-        from kinetext.training.checkpoint import load_checkpoint
+        from kinetext.models.checkpoint import load_checkpoint
 
         if threads is not None:
             if threads < 1:

@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 from kinetext.atomic import atomic_write_text
-from kinetext.cli import one_line_warnings
-from kinetext.io.export import FORMATS, ExportOptions, check_output_path, write_outputs
+from kinetext.console import one_line_warnings
+from kinetext.render.export import FORMATS, ExportOptions, check_output_path, write_outputs
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

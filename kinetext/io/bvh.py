@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.motion.types import Motion, MotionFormatError
 from kinetext.skeleton import JOINT_NAMES
 
 MAX_JOINTS = 1024

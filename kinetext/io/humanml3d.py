@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.io.textfile import read_utf8
+from kinetext.motion.types import Motion, MotionFormatError
 from kinetext.skeleton import NUM_JOINTS
 from kinetext.text.words import EmptySentenceError, validate_sentence
 

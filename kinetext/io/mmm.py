@@ -22,8 +22,8 @@ import numpy as np
 from defusedxml import DefusedXmlException
 from scipy.spatial.transform import Rotation
 
-from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.io.textfile import read_utf8
+from kinetext.motion.types import Motion, MotionFormatError
 from kinetext.skeleton import JOINT_NAMES
 from kinetext.text.words import EmptySentenceError, validate_sentence
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from kinetext.io.motion import MotionFormatError
+from kinetext.motion.types import MotionFormatError
 
 
 def read_utf8(path: str | os.PathLike, what: str, max_bytes: int) -> str:

@@ -25,13 +25,13 @@ from torch import Tensor, nn
 from kinetext import kernels
 from kinetext.models.base import Codes, MotionTextModel
 from kinetext.models.discriminator import PoseDiscriminator, last_valid
+from kinetext.models.losses import bce_logits, code_loss, masked_smooth_l1, velocity_loss
 from kinetext.models.registry import register_model
 from kinetext.motion.representation import part_channels
-from kinetext.training.losses import bce_logits, code_loss, masked_smooth_l1, velocity_loss
 
 if TYPE_CHECKING:
+    from kinetext.config import LossConfig, ModelConfig, TrainConfig
     from kinetext.data.batches import Batch
-    from kinetext.training.config import LossConfig, ModelConfig, TrainConfig
 
 TRUNK = "trunk"
 UPPER_LIMBS = ("left_arm", "right_arm")

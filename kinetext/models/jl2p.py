@@ -24,12 +24,12 @@ from torch import Tensor, nn
 
 from kinetext.models.base import Codes, MotionTextModel
 from kinetext.models.discriminator import last_valid
+from kinetext.models.losses import masked_smooth_l1
 from kinetext.models.registry import register_model
-from kinetext.training.losses import masked_smooth_l1
 
 if TYPE_CHECKING:
+    from kinetext.config import LossConfig, ModelConfig, TrainConfig
     from kinetext.data.batches import Batch
-    from kinetext.training.config import LossConfig, ModelConfig, TrainConfig
 
 CURRICULUM_START = 2  # frames predicted at the first curriculum level
 

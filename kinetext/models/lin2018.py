@@ -28,8 +28,8 @@ from kinetext.models.jl2p import GRUPoseDecoder, GRUPoseEncoder, LSTMSentenceEnc
 from kinetext.models.registry import register_model
 
 if TYPE_CHECKING:
+    from kinetext.config import ModelConfig, TrainConfig
     from kinetext.data.batches import Batch
-    from kinetext.training.config import ModelConfig, TrainConfig
 
 
 def masked_mse(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:

@@ -12,8 +12,8 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from kinetext.config import TrainConfig
     from kinetext.models.base import MotionTextModel
-    from kinetext.training.config import TrainConfig
 
 Builder = Callable[["TrainConfig"], "MotionTextModel"]
 _REGISTRY: dict[str, Builder] = {}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinetext.io.motion import Motion
+from kinetext.motion.types import Motion
 
 DEFAULT_FPS = 12.5
 _RATIO_TOL = 1e-6

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetext.cli import one_line_warnings
+from kinetext.console import one_line_warnings
 
 SIDE_BY_SIDE = (".mp4", ".gif", ".png")
 
@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from kinetext.io.export import ExportOptions, check_output_path, read_motion_file, write_outputs
+    from kinetext.render.export import ExportOptions, check_output_path, read_motion_file, write_outputs
     from kinetext.render.stick import StickConfig
 
     outputs = [check_output_path(o) for o in args.output]

@@ -145,3 +145,24 @@ class FeatureCache:
             data = {"identity": self.encoder.identity, "entries": {s: list(e) for s, e in self._entries.items()}}
             atomic_write_text(self._index_file, json.dumps(data, ensure_ascii=False), mode=PRIVATE, fsync=True)
             self._index_mtime = self._index_file.stat().st_mtime_ns
+
+
+def default_cache_dir() -> Path:
+    """$KINETEXT_TEXT_CACHE, else ~/.cache/kinetext/text-features: keyed by sentence, so shared by all stores
+    (not inside a store, which `prepare` replaces as a whole)."""
+    env = os.environ.get("KINETEXT_TEXT_CACHE")
+    return Path(env).expanduser() if env else Path.home() / ".cache" / "kinetext" / "text-features"
+
+
+WordFeatures = Callable[[list[str]], list[np.ndarray]]  # sentences -> one (words, K) array each
+
+
+def text_features(spec: str, cache_dir: str | os.PathLike | None) -> tuple[WordFeatures, dict]:
+    """The cached word features of the encoder a spec names, and the encoder's description for checkpoints."""
+    from kinetext.text.encoders import make_encoder
+
+    if cache_dir is None:
+        cache_dir = default_cache_dir()
+    encoder = make_encoder(spec)
+    cache = FeatureCache(cache_dir, encoder)
+    return cache.get, {"spec": spec, "identity": encoder.identity, "dim": int(encoder.dim)}

@@ -12,13 +12,6 @@ from pathlib import Path
 from kinetext.text.encoders import DEFAULT_ENCODER
 
 
-def default_cache_dir() -> Path:
-    """$KINETEXT_TEXT_CACHE, else ~/.cache/kinetext/text-features: keyed by sentence, so shared by all stores
-    (not inside a store, which `prepare` replaces as a whole)."""
-    env = os.environ.get("KINETEXT_TEXT_CACHE")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "kinetext" / "text-features"
-
-
 def store_sentences(store: str | Path) -> list[str]:
     """All distinct sentences of a store (clips' sentences, test_sentences and segment sentences), in store order."""
     index_file = Path(store) / "index.json"
@@ -73,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from kinetext.text.cache import FeatureCache
+    from kinetext.text.cache import FeatureCache, default_cache_dir
     from kinetext.text.encoders import make_encoder
 
     threads = args.threads if args.threads is not None else default_threads()

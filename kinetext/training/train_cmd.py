@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from kinetext.training.config import ABLATIONS, PRESETS
+from kinetext.config import ABLATIONS, PRESETS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build_config(args: argparse.Namespace):
-    from kinetext.training.config import make_config
+    from kinetext.config import make_config
 
     cfg = make_config(args.preset, args.ablation, args.model)
     if args.epochs is not None:

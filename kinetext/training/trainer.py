@@ -16,7 +16,6 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,16 +24,16 @@ import torch
 from torch import nn
 
 from kinetext.atomic import atomic_write_text
+from kinetext.config import OptimConfig, TrainConfig
 from kinetext.data.batches import BatchSampler, PairDataset
 from kinetext.models.base import MotionTextModel
+from kinetext.models.checkpoint import load_training_state, read_header, save_checkpoint
 from kinetext.models.registry import build_model
+from kinetext.text.cache import WordFeatures, text_features
 from kinetext.training import distributed as D
-from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint
-from kinetext.training.config import OptimConfig, TrainConfig
 
 LOSS_KEYS = ("total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss")
 CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
-WordFeatures = Callable[[list[str]], list[np.ndarray]]
 
 
 def make_optimizer(model: MotionTextModel, cfg: OptimConfig) -> torch.optim.Adam:
@@ -61,20 +60,6 @@ class TrainResult:
     best_epoch: int
     stopped_early: bool
     history: list[dict] = field(default_factory=list)
-
-
-def text_features(spec: str, cache_dir: str | os.PathLike | None) -> tuple[WordFeatures, dict]:
-    """The cached word features of the encoder a spec names, and the encoder's description for checkpoints."""
-    from kinetext.text.cache import FeatureCache
-    from kinetext.text.encoders import make_encoder
-
-    if cache_dir is None:
-        from kinetext.text.features_cmd import default_cache_dir
-
-        cache_dir = default_cache_dir()
-    encoder = make_encoder(spec)
-    cache = FeatureCache(cache_dir, encoder)
-    return cache.get, {"spec": spec, "identity": encoder.identity, "dim": int(encoder.dim)}
 
 
 STANDING_SPEED_MM_S = 60.0  # a first frame whose root moves slower than this over the ground counts as standing
@@ -111,10 +96,10 @@ LENGTH_FIT_MAX_PAIRS = 4000  # SVD cost vs LOO log-RMSE on Bandai: 0.316 (1,000)
 
 
 def fit_length(train: PairDataset, fps: float | None, seed: int = 0) -> dict | None:
-    """The length model (kinetext.generation.length) on the training (sentence, clip frames) pairs, if that module
+    """The length model (kinetext.models.length) on the training (sentence, clip frames) pairs, if that module
     is present; at most LENGTH_FIT_MAX_PAIRS pairs, a seeded random subset beyond that."""
     try:
-        from kinetext.generation.length import fit_length_model, pool_words
+        from kinetext.models.length import fit_length_model, pool_words
     except ImportError:
         return None
     pairs = sorted({(si, it.clip) for it in train.items for si in it.sentences})

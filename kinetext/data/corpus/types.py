@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kinetext.io.motion import Motion
+from kinetext.motion.types import Motion
 from kinetext.skeleton import NUM_JOINTS
 
 SPLITS: tuple[str, ...] = ("train", "val", "test", "test_novel")

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.atomic import atomic_path, atomic_write_text
-from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.io.positions import check_positions
+from kinetext.motion.types import Motion, MotionFormatError
 from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 JSON_FORMAT = "kinetext-motion"

@@ -24,8 +24,8 @@ from safetensors.torch import save_file
 
 from kinetext import __version__
 from kinetext.atomic import atomic_path
+from kinetext.config import TrainConfig
 from kinetext.models.base import MotionTextModel
-from kinetext.training.config import TrainConfig
 
 FORMAT = "kinetext-checkpoint"
 FORMAT_VERSION = 1
