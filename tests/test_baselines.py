@@ -110,7 +110,7 @@ def test_curriculum_doubles_then_covers_the_clip():
     cfg = make_config("cpu", None, "jl2p")
     cfg.model = ModelConfig(kind="jl2p", h=8, text_dim=6, curriculum_steps=2)
     m = build_model(cfg)
-    assert m.has_joint_codes and m.predicted_frames(40) == 2
+    assert m.predicted_frames(40) == 2
     m.steps_seen.fill_(5)
     assert m.predicted_frames(40) == 8
 
@@ -146,8 +146,9 @@ def test_lin_two_stages_train_freeze_save_load_generate(tmp_path, store, glove):
     torch.manual_seed(0)
     tr = Trainer(cfg, store, tmp_path / "run", words, enc, progress=False)
     model = tr.model
-    assert model.has_joint_codes is False
     batch = tr.train_ds.batch(list(range(len(tr.train_ds))), 0)
+    assert model.encode_pose(batch.features, batch.mask) is None  # no joint codes: CEE/SEE are n/a
+    assert model.encode_text(batch.words, batch.word_lengths) is None
     ae0 = _eval(model, batch, "pose")["rec"]
     sentence0 = [p.detach().clone() for p in model.sentence_encoder.parameters()]
     tr.fit(epochs=cfg.pose_stage_epochs)  # stage 1: the motion autoencoder, motion alone

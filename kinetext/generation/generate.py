@@ -69,7 +69,7 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
     if path is None:
         if not BUNDLED_CHECKPOINT.exists():
             raise FileNotFoundError(
-                f"{BUNDLED_CHECKPOINT}: the bundled checkpoint is not installed (it is not shipped yet); "
+                f"{BUNDLED_CHECKPOINT}: the bundled checkpoint is not installed; "
                 "train one with `kinetext train` and pass --checkpoint PATH"
             )
         return BUNDLED_CHECKPOINT

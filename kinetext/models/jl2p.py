@@ -96,7 +96,6 @@ def _touch_unused(params: list[nn.Parameter]) -> Tensor:
 
 class JL2P(MotionTextModel):
     kind = "jl2p"
-    has_joint_codes = True  # Z^p and Z^s live in one space: CEE/SEE are defined for this model
 
     def __init__(self, model: ModelConfig, loss: LossConfig):
         super().__init__(model.feature_dim)

@@ -10,7 +10,7 @@ Two stages, driven by the trainer's `pose_stage_epochs` (set for this kind by `m
   the sentence code is decoded by the frozen motion decoder.
 In the text stage "rec" (logged, not trained on) is the error of the motion decoded from the sentence code (the
 test-time path), so early stopping selects on what the model generates.
-The model has no jointly trained pose/sentence embedding (`has_joint_codes = False`): `encode_pose`/`encode_text`
+The model has no jointly trained pose/sentence embedding: `encode_pose`/`encode_text`
 return None, so the evaluation reports CEE and SEE as "n/a" for it; the codes themselves are `motion_code` and
 `sentence_code` (see docs/baselines.md).
 """
@@ -41,7 +41,6 @@ def masked_mse(pred: Tensor, target: Tensor, mask: Tensor) -> Tensor:
 
 class Lin2018(MotionTextModel):
     kind = "lin"
-    has_joint_codes = False  # codes are not a joint embedding: CEE/SEE are reported as n/a
 
     def __init__(self, model: ModelConfig):
         super().__init__(model.feature_dim)
