@@ -8,15 +8,9 @@ kinetext evaluate --train-evaluator --data STORE --out PATH [--steps N] [--seed 
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
-import sys
-import time
-from pathlib import Path
 
-import numpy as np
-
-DEFAULT_EVALUATOR_NAME = "evaluator.safetensors"
+from kinetext.evaluation.evaluate import DEFAULT_EVALUATOR_NAME
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,42 +56,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--text-encoder", help="evaluator word features (default: glove)")
 
 
-def _train(args: argparse.Namespace) -> int:
-    from kinetext.data.store import DatasetStore
-    from kinetext.evaluation.evaluator import EvaluatorConfig, train_from_store
-
-    if args.checkpoints:
-        raise ValueError("--train-evaluator takes no CHECKPOINT arguments")
-    out = Path(args.out or args.evaluator or Path(args.data) / DEFAULT_EVALUATOR_NAME)
-    store = DatasetStore.open(args.data)
-    cfg = EvaluatorConfig(seed=args.seed)
-    if args.steps is not None:
-        if args.steps < 1:
-            raise ValueError(f"--steps must be positive, got {args.steps}")
-        cfg.steps = args.steps
-    if args.text_encoder:
-        cfg.text_encoder = args.text_encoder
-    t0 = time.time()
-    model = train_from_store(store, cfg, args.text_cache, progress=not args.no_progress, log=print)
-    model.save(out)
-    print(f"evaluator -> {out} ({model.meta['pairs']} pairs, {cfg.steps} steps, {time.time() - t0:.0f} s)")
-    return 0
-
-
-def _evaluator_words(evaluator, cache_root):
-    from kinetext.text.cache import FeatureCache, default_cache_dir
-    from kinetext.text.encoders import make_encoder
-
-    enc = make_encoder(evaluator.config.text_encoder)
-    if enc.identity != evaluator.text_identity:
-        raise ValueError(
-            f"evaluator was trained on word features {evaluator.text_identity!r}, this installation gives "
-            f"{enc.identity!r}: retrain it with --train-evaluator"
-        )
-    cache = FeatureCache(cache_root or default_cache_dir(), enc)
-    return lambda s: [np.array(x) for x in cache.get(s)]
-
-
 def _command_line(args: argparse.Namespace) -> str:
     """The command that reproduces this evaluation, every option that changes a number spelled out."""
     parts = ["kinetext", "evaluate", *args.checkpoints, "--data", args.data, "--split", args.split]
@@ -122,7 +80,20 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.train_evaluator:
-        return _train(args)
+        from kinetext.evaluation.evaluate import train_evaluator
+
+        if args.checkpoints:
+            raise ValueError("--train-evaluator takes no CHECKPOINT arguments")
+        train_evaluator(
+            args.data,
+            args.out or args.evaluator,
+            args.seed,
+            args.steps,
+            args.text_encoder,
+            args.text_cache,
+            progress=not args.no_progress,
+        )
+        return 0
     if not args.checkpoints:
         raise ValueError("give at least one CHECKPOINT (or --train-evaluator)")
     if args.names and len(args.names) != len(args.checkpoints):
@@ -133,51 +104,10 @@ def run(args: argparse.Namespace) -> int:
     if args.max_items is not None and args.max_items < 2:
         raise ValueError(f"--max-items must be at least 2, got {args.max_items}")
 
-    from kinetext.data.store import DatasetStore
-    from kinetext.evaluation import pipeline, report
-    from kinetext.evaluation.evaluator import TextMotionEvaluator
-    from kinetext.models.checkpoint import load_checkpoint
-    from kinetext.text.cache import text_features
+    from kinetext.evaluation.evaluate import evaluate_checkpoints
+    from kinetext.evaluation.pipeline import EvaluationConfig
 
-    store = DatasetStore.open(args.data)
-    splits = [args.split]
-    if args.novel_split and args.novel_split != "none" and args.novel_split != args.split:
-        if store.split(args.novel_split):
-            splits.append(args.novel_split)
-        else:
-            print(f"note: split {args.novel_split!r} is empty in {store.path}; not evaluated", file=sys.stderr)
-    if not store.split(args.split):
-        raise ValueError(f"{store.path}: split {args.split!r} has no clips")
-
-    checkpoints, words = {}, {}
-    for k, path in enumerate(args.checkpoints):
-        ckpt = load_checkpoint(path)
-        name = args.names[k] if args.names else pipeline.method_name(ckpt)
-        base, n = name, 2
-        while name in checkpoints:
-            name, n = f"{base} ({n})", n + 1
-        spec = ckpt.text_encoder.get("spec") or ckpt.config.data.text_encoder
-        w, enc = text_features(spec, args.text_cache)
-        if enc["identity"] != ckpt.text_encoder.get("identity"):
-            raise ValueError(
-                f"{path}: trained on word features {ckpt.text_encoder.get('identity')!r}, "
-                f"this installation gives {enc['identity']!r}"
-            )
-        checkpoints[name], words[name] = ckpt, w
-
-    evaluator = evaluator_words = None
-    evaluator_path = Path(args.evaluator) if args.evaluator else store.path / DEFAULT_EVALUATOR_NAME
-    if args.evaluator or evaluator_path.is_file():
-        evaluator = TextMotionEvaluator.load(evaluator_path)
-        evaluator_words = _evaluator_words(evaluator, args.text_cache)
-    else:
-        print(
-            f"note: no evaluator ({evaluator_path} absent): modern metrics skipped; "
-            "train one with `kinetext evaluate --train-evaluator --data STORE`",
-            file=sys.stderr,
-        )
-
-    cfg = pipeline.EvaluationConfig(
+    cfg = EvaluationConfig(
         protocol=args.protocol,
         sentences=args.sentences,
         initial_pose=args.initial_pose,
@@ -187,36 +117,17 @@ def run(args: argparse.Namespace) -> int:
         mm_texts=args.mm_texts,
         mm_samples=args.mm_samples,
     )
-    t0 = time.time()
-    results = [
-        pipeline.evaluate_split(
-            store, s, checkpoints, words, cfg, evaluator, evaluator_words, progress=not args.no_progress
-        )
-        for s in splits
-    ]
-    elapsed = time.time() - t0
-
-    out = Path(args.out or "evaluation")
-    ev_note = None
-    if evaluator is not None:
-        meta = evaluator.meta
-        ev_note = (
-            f"Evaluator: {evaluator_path} ({meta.get('pairs', '?')} training pairs from split "
-            f"{meta.get('split', '?')!r}, {meta.get('steps', '?')} steps)."
-        )
-    command = _command_line(args)
-    extra = ["- checkpoints: " + ", ".join(f"{n} = {p}" for n, p in zip(checkpoints, args.checkpoints, strict=True))]
-    extra.append(f"- evaluation time: {elapsed:.0f} s")
-    header = pipeline.header_lines(command, str(store.path), args.protocol, cfg, extra)
-    tables = pipeline.report_tables(results, args.protocol, ev_note)
-    written = report.write_report(out, tables, header)
-    for r in results:
-        png = report.plot_figure5(r.paper, out / f"figure5_{r.split}.png")
-        written[png.name] = png
-    report.atomic_write_text(
-        out / "results.json",
-        json.dumps({"header": header, "splits": [r.to_dict() for r in results]}, indent=1, default=str),
+    evaluate_checkpoints(
+        args.data,
+        args.checkpoints,
+        cfg,
+        split=args.split,
+        novel_split=args.novel_split,
+        names=args.names,
+        evaluator=args.evaluator,
+        text_cache=args.text_cache,
+        out=args.out or "evaluation",
+        command=_command_line(args),
+        progress=not args.no_progress,
     )
-    print(report.render_markdown(tables, header))
-    print(f"wrote {out}/: " + ", ".join(sorted([*written, "results.json"])))
     return 0

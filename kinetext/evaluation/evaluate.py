@@ -1,0 +1,164 @@
+"""Evaluate checkpoints on a dataset store, or train the text–motion evaluator: the work behind `kinetext evaluate`.
+
+`evaluate_checkpoints` loads each checkpoint with its word features (refusing one whose text encoder differs from
+this installation's), loads the evaluator when there is one, runs `pipeline.evaluate_split` on each split and
+writes the report (tables in Markdown/CSV/LaTeX, Figure 5 per split, results.json) into `out`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_EVALUATOR_NAME = "evaluator.safetensors"
+
+
+def train_evaluator(
+    data: str | os.PathLike,
+    out: str | os.PathLike | None,
+    seed: int,
+    steps: int | None = None,
+    text_encoder: str | None = None,
+    text_cache: str | os.PathLike | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> Path:
+    """Train the evaluator on a store's training split and save it (default: STORE/evaluator.safetensors)."""
+    from kinetext.data.store import DatasetStore
+    from kinetext.evaluation.evaluator import EvaluatorConfig, train_from_store
+
+    path = Path(out or Path(data) / DEFAULT_EVALUATOR_NAME)
+    store = DatasetStore.open(data)
+    cfg = EvaluatorConfig(seed=seed)
+    if steps is not None:
+        if steps < 1:
+            raise ValueError(f"--steps must be positive, got {steps}")
+        cfg.steps = steps
+    if text_encoder:
+        cfg.text_encoder = text_encoder
+    t0 = time.time()
+    model = train_from_store(store, cfg, text_cache, progress=progress, log=log)
+    model.save(path)
+    log(f"evaluator -> {path} ({model.meta['pairs']} pairs, {cfg.steps} steps, {time.time() - t0:.0f} s)")
+    return path
+
+
+def evaluator_words(evaluator, cache_root: str | os.PathLike | None):
+    """The evaluator's word features from this installation's cache; refused when the encoder changed since."""
+    from kinetext.text.cache import FeatureCache, default_cache_dir
+    from kinetext.text.encoders import make_encoder
+
+    enc = make_encoder(evaluator.config.text_encoder)
+    if enc.identity != evaluator.text_identity:
+        raise ValueError(
+            f"evaluator was trained on word features {evaluator.text_identity!r}, this installation gives "
+            f"{enc.identity!r}: retrain it with --train-evaluator"
+        )
+    cache = FeatureCache(cache_root or default_cache_dir(), enc)
+    return lambda s: [np.array(x) for x in cache.get(s)]
+
+
+def load_methods(paths: Sequence[str], names: Sequence[str] | None, text_cache) -> tuple[dict, dict]:
+    """Checkpoints by method name (repeated names get " (2)", " (3)" ...) and each one's word features."""
+    from kinetext.evaluation import pipeline
+    from kinetext.models.checkpoint import load_checkpoint
+    from kinetext.text.cache import text_features
+
+    if names and len(names) != len(paths):
+        raise ValueError(f"--names has {len(names)} names for {len(paths)} checkpoints")
+    checkpoints, words = {}, {}
+    for k, path in enumerate(paths):
+        ckpt = load_checkpoint(path)
+        name = names[k] if names else pipeline.method_name(ckpt)
+        base, n = name, 2
+        while name in checkpoints:
+            name, n = f"{base} ({n})", n + 1
+        spec = ckpt.text_encoder.get("spec") or ckpt.config.data.text_encoder
+        w, enc = text_features(spec, text_cache)
+        if enc["identity"] != ckpt.text_encoder.get("identity"):
+            raise ValueError(
+                f"{path}: trained on word features {ckpt.text_encoder.get('identity')!r}, "
+                f"this installation gives {enc['identity']!r}"
+            )
+        checkpoints[name], words[name] = ckpt, w
+    return checkpoints, words
+
+
+def evaluate_checkpoints(
+    data: str | os.PathLike,
+    paths: Sequence[str],
+    cfg,
+    split: str = "test",
+    novel_split: str | None = None,
+    names: Sequence[str] | None = None,
+    evaluator: str | os.PathLike | None = None,
+    text_cache: str | os.PathLike | None = None,
+    out: str | os.PathLike = "evaluation",
+    command: str = "",
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+) -> list:
+    """Evaluate checkpoints (`paths`) on `split` (and `novel_split` when it has clips) of the store `data` with
+    `cfg` (a `pipeline.EvaluationConfig`), write the report into `out`, and return the `SplitResult`s. Without
+    `evaluator`, STORE/evaluator.safetensors is used when present; else the modern metrics are skipped."""
+    from kinetext.data.store import DatasetStore
+    from kinetext.evaluation import pipeline, report
+    from kinetext.evaluation.evaluator import TextMotionEvaluator
+
+    store = DatasetStore.open(data)
+    splits = [split]
+    if novel_split and novel_split != "none" and novel_split != split:
+        if store.split(novel_split):
+            splits.append(novel_split)
+        else:
+            print(f"note: split {novel_split!r} is empty in {store.path}; not evaluated", file=sys.stderr)
+    if not store.split(split):
+        raise ValueError(f"{store.path}: split {split!r} has no clips")
+    checkpoints, words = load_methods(paths, names, text_cache)
+
+    model = ev_words = None
+    evaluator_path = Path(evaluator) if evaluator else store.path / DEFAULT_EVALUATOR_NAME
+    if evaluator or evaluator_path.is_file():
+        model = TextMotionEvaluator.load(evaluator_path)
+        ev_words = evaluator_words(model, text_cache)
+    else:
+        print(
+            f"note: no evaluator ({evaluator_path} absent): modern metrics skipped; "
+            "train one with `kinetext evaluate --train-evaluator --data STORE`",
+            file=sys.stderr,
+        )
+    t0 = time.time()
+    results = [
+        pipeline.evaluate_split(store, s, checkpoints, words, cfg, model, ev_words, progress=progress) for s in splits
+    ]
+    elapsed = time.time() - t0
+
+    out = Path(out)
+    ev_note = None
+    if model is not None:
+        meta = model.meta
+        ev_note = (
+            f"Evaluator: {evaluator_path} ({meta.get('pairs', '?')} training pairs from split "
+            f"{meta.get('split', '?')!r}, {meta.get('steps', '?')} steps)."
+        )
+    extra = ["- checkpoints: " + ", ".join(f"{n} = {p}" for n, p in zip(checkpoints, paths, strict=True))]
+    extra.append(f"- evaluation time: {elapsed:.0f} s")
+    header = pipeline.header_lines(command, str(store.path), cfg.protocol, cfg, extra)
+    tables = pipeline.report_tables(results, cfg.protocol, ev_note)
+    written = report.write_report(out, tables, header)
+    for r in results:
+        png = report.plot_figure5(r.paper, out / f"figure5_{r.split}.png")
+        written[png.name] = png
+    report.atomic_write_text(
+        out / "results.json",
+        json.dumps({"header": header, "splits": [r.to_dict() for r in results]}, indent=1, default=str),
+    )
+    log(report.render_markdown(tables, header))
+    log(f"wrote {out}/: " + ", ".join(sorted([*written, "results.json"])))
+    return results
