@@ -23,10 +23,10 @@ from kinetext.evaluation.pipeline import _generate_default, select_items
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, _encoder_fn
 from kinetext.io.bvh import read_bvh
 from kinetext.io.bvh_write import positions_to_bvh
+from kinetext.models.checkpoint import load_checkpoint
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import initial_state
 from kinetext.training.body import checkpoint_bone_lengths
-from kinetext.training.checkpoint import load_checkpoint
 
 
 def bvh_error(p: np.ndarray, fps: float, tmp: str) -> float:

@@ -8,15 +8,15 @@ import pytest
 import torch
 from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
 
+from kinetext.config import preset, set_option
 from kinetext.data.batches import BatchSampler, PairDataset
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.generation.generate import Generator
+from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.losses import masked_smooth_l1, trajectory_loss
 from kinetext.motion.mirror import mirror_features
 from kinetext.motion.representation import TRAJECTORY
 from kinetext.text.words import mirror_sentence
-from kinetext.training.checkpoint import load_checkpoint
-from kinetext.training.config import preset, set_option
-from kinetext.training.losses import masked_smooth_l1, trajectory_loss
 from kinetext.training.trainer import Trainer
 
 

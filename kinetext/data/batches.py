@@ -27,9 +27,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from kinetext.config import DataConfig
 from kinetext.motion.mirror import mirror_features
 from kinetext.text.words import mirror_sentence
-from kinetext.training.config import DataConfig
 
 
 @dataclass
