@@ -115,7 +115,9 @@ def test_ghosh2021_code_protocol_and_seeded_items(setup):
         cli.main([*args, "--no-progress"]) == 1
     )  # an evaluator that was asked for but is absent is an error, not a silent skip
     args = args[:-2]
-    assert cli.main([*args, "--no-progress", "--mm-samples", "0", "--replications", "2"]) == 0
+    # the fixture's clips have 24-47 frames: none has a whole window of the official 64 frames
+    assert cli.main([*args, "--no-progress", "--mm-samples", "0", "--replications", "2"]) == 1
+    assert cli.main([*args, "--no-progress", "--mm-samples", "0", "--replications", "2", "--code-window", "16"]) == 0
     assert "z-normalised" in (out / "report.md").read_text()
     assert not (out / "test_novel_ape.csv").exists()
     a = pipeline.select_items(store, "test", "one", seed=3)

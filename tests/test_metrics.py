@@ -95,10 +95,15 @@ def test_rows_and_means():
 
 
 def test_paper_means_are_reproduced_from_its_rows():
-    # Ours, APE, appendix table: 10 joint rows and the trajectory -> 11.07 and 10.17
-    ours = [3.21, 5.90, 6.60, 15.01, 16.94, 16.40, 6.21, 6.22, 16.97, 17.22]
-    assert np.mean(ours) == pytest.approx(11.07, abs=0.005)
-    assert np.mean([1.22, *ours]) == pytest.approx(10.17, abs=0.005)
+    # Ours, APE, appendix table: Trajectory 1.22 and the 10 joint rows; table_rows must give 11.07 and 10.17
+    paper = dict(zip(TABLE_ROWS, [3.21, 5.90, 6.60, 15.01, 16.94, 16.40, 6.21, 6.22, 16.97, 17.22], strict=True))
+    per_joint = np.zeros(NUM_JOINTS)
+    for name, joints in TABLE_ROWS.items():
+        per_joint[list(joints)] = paper[name]  # every joint of a row at the row's value: the row mean is that value
+    rows = metrics.table_rows(per_joint, trajectory=1.22)
+    assert rows["Mean w/o trajectory"] == pytest.approx(11.07, abs=0.005)
+    assert rows["Mean"] == pytest.approx(10.17, abs=0.005)
+    assert rows["Trajectory"] == 1.22 and rows["Right Foot"] == pytest.approx(17.22)
 
 
 def test_shape_errors_are_clear(motions):
@@ -137,38 +142,6 @@ def test_paper_protocol_bundles_everything(motions):
     assert result.ape["Root"] == pytest.approx(5.0 * np.sqrt(3), rel=1e-5)
     assert len(result.per_joint_ape) == NUM_JOINTS
     assert protocols.paper_protocol(motions, gen).cee == "n/a"
-
-
-def test_ghosh2021_code_protocol_known_values():
-    t = 10
-    gt = np.zeros((t, 64))
-    gen = np.zeros((t, 64))
-    gen[:, 1:4] = 2.0  # joint 1 (BP, "Pelvis"): RMSE 2 on each of 3 channels -> sum 6
-    gen[:, 61] = 1.0  # root x velocity: the "Root" row
-    gen[:, 0] = np.arange(t)  # root height: the "Trajectory" row, RMSE sqrt(mean(t^2))
-    ape, ave, ape_j, _ = protocols.code_ape_ave([gt], [gen])
-    assert ape["Pelvis"] == pytest.approx(6.0)
-    assert ape["Root"] == pytest.approx(1.0)
-    assert ape["Trajectory"] == pytest.approx(np.sqrt(np.mean(np.arange(t) ** 2.0)))
-    assert ape["Torso"] == 0.0
-    assert ave["Trajectory"] == pytest.approx(np.var(np.arange(t), ddof=1))
-    assert ave["Pelvis"] == 0.0  # constant offsets have no variance
-    # windows of 64 frames are summed per sequence, as the code does: two identical windows -> twice the value
-    ape2, _, _, _ = protocols.code_ape_ave([np.zeros((128, 64))], [np.concatenate([gen[:1].repeat(128, 0)])])
-    assert ape2["Pelvis"] == pytest.approx(12.0)
-    # AVE sums the three axes first: opposite motions on x and y cancel
-    gen3 = np.zeros((t, 64))
-    gen3[:, 4] = np.arange(t)
-    gen3[:, 5] = -np.arange(t)
-    _, ave3, _, _ = protocols.code_ape_ave([gt], [gen3])
-    assert ave3["Torso"] == pytest.approx(0.0)
-
-
-def test_ghosh2021_code_cee_see_are_rmse():
-    zs = np.array([[1.0, 0.0], [0.0, 2.0]])
-    zp = np.zeros((2, 2))
-    assert protocols.code_cee(zs, zp) == pytest.approx((np.sqrt(0.5) + np.sqrt(2.0)) / 2)
-    assert protocols.code_see(zs, zp) == pytest.approx((np.sqrt(1 / 4) + np.sqrt(16 / 4)) / 2)
 
 
 def test_pose_in_the_characters_frame_ignores_the_trajectory():

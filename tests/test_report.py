@@ -65,7 +65,7 @@ def test_estimate_table_csv_has_ci_columns():
 
 def test_mixed_protocols_are_refused(results):
     gt = [np.zeros((4, 64))]
-    other = protocols.ghosh2021_code_protocol(gt, gt)
+    other = protocols.ghosh2021_code_protocol(gt, gt, window=4)
     with pytest.raises(ValueError, match="different protocols"):
         report.paper_tables({**results, "x": other})
 

@@ -30,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--protocol", default="paper", choices=("paper", "ghosh2021-code"), help="default: paper")
     p.add_argument(
+        "--code-window", type=int, default=64, help="ghosh2021-code: window (frames, default 64 as the official code)"
+    )
+    p.add_argument(
         "--evaluator",
         help=f"text–motion evaluator checkpoint (default: STORE/{DEFAULT_EVALUATOR_NAME} if present; "
         "without one the modern metrics are skipped). With --train-evaluator: where to write it (or --out)",
@@ -187,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
         replications=args.replications,
         mm_texts=args.mm_texts,
         mm_samples=args.mm_samples,
+        code_window=args.code_window,
     )
     t0 = time.time()
     results = [

@@ -152,6 +152,71 @@ def generate_items(
 
 
 @torch.no_grad()
+def generate_windows(
+    checkpoint,
+    words: Callable[[list[str]], list[np.ndarray]],
+    sentences: Sequence[str],
+    n_windows: Sequence[int],
+    first_poses: np.ndarray,
+    window: int = protocols.CODE_WINDOW,
+    batch: int = 32,
+) -> list[np.ndarray]:
+    """The official evaluation's decoding (eval_APE.py's loop): per sequence, `n_windows[i]` windows of `window`
+    frames, each a fresh `model.generate` call (a fresh hidden state from the sentence) started from the ground
+    truth's first frame (window 0, `first_poses[i]`, raw) or the previous window's last generated frame.
+
+    -> raw features (n_windows[i] * window, 64) per sequence ((0, 64) for a sequence without a whole window)."""
+    from kinetext.data.batches import pad_batch
+
+    model, mean, std = checkpoint.model, checkpoint.mean, checkpoint.std
+    feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
+    start = torch.from_numpy(((np.asarray(first_poses) - mean) / std).astype(np.float32))  # normalised (N, 64)
+    pieces: list[list[torch.Tensor]] = [[] for _ in sentences]
+    for k in range(max((int(n) for n in n_windows), default=0)):
+        active = [i for i, n in enumerate(n_windows) if int(n) > k]
+        for s in range(0, len(active), batch):
+            idx = active[s : s + batch]
+            b = pad_batch([np.zeros((1, 1), np.float32)] * len(idx), [feats[i] for i in idx])
+            y = model.generate(b.words, b.word_lengths, window, start[idx])
+            for j, i in enumerate(idx):
+                pieces[i].append(y[j])
+            start[idx] = y[:, -1].to(start.dtype)  # the next window starts from this window's last frame
+    out = []
+    for p in pieces:
+        if not p:
+            out.append(np.zeros((0, len(mean)), np.float32))
+            continue
+        out.append((torch.cat(p).double().cpu().numpy() * std + mean).astype(np.float32))
+    return out
+
+
+@torch.no_grad()
+def encode_window_codes(checkpoint, words, items: Sequence[EvalItem], window: int = protocols.CODE_WINDOW):
+    """eval_CEE_SEE.py's codes: one row per whole window of each item's ground truth -> (sentence codes, pose codes
+    of the window) as (W, M) arrays (the sentence code repeated per window), or (None, None) without codes."""
+    from kinetext.data.batches import pad_batch
+
+    model = checkpoint.model
+    zs, zp = [], []
+    for it in items:
+        n = protocols.code_windows(len(it.features), window)
+        if n == 0:
+            continue
+        x = ((it.features[: n * window] - checkpoint.mean) / checkpoint.std).astype(np.float32)
+        w = np.asarray(words([it.sentence])[0], np.float32)
+        b = pad_batch(list(x.reshape(n, window, -1)), [w] * n)
+        cs = _codes(model.encode_text(b.words, b.word_lengths))
+        cp = _codes(model.encode_pose(b.features, b.mask))
+        if cs is None or cp is None:
+            return None, None
+        zs.append(cs)
+        zp.append(cp)
+    if not zs:
+        return None, None
+    return np.concatenate(zs), np.concatenate(zp)
+
+
+@torch.no_grad()
 def encode_codes(checkpoint, words, items: Sequence[EvalItem], batch: int = 32):
     """(sentence codes, pose codes) as (N, M) arrays, or (None, None) for a model without codes."""
     from kinetext.data.batches import pad_batch
@@ -216,6 +281,7 @@ class EvaluationConfig:
     mm_texts: int = 100
     mm_samples: int = 10
     batch: int = 32
+    code_window: int = protocols.CODE_WINDOW  # protocol ghosh2021-code: the official `time = 64`
 
 
 def evaluate_split(
@@ -289,10 +355,15 @@ def evaluate_split(
             zs, zp = encode_codes(ckpt, words, items, cfg.batch)
             if cfg.protocol == "paper":
                 result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp, [it.features for it in items], feats)
-            else:
-                gt_n = [store.normalise(it.features) for it in items]
-                gen_n = [store.normalise(f) for f in feats]
-                result.paper[name] = protocols.ghosh2021_code_protocol(gt_n, gen_n, zs, zp)
+            else:  # the official code's loop: whole windows, decoding restarted per window, codes per window
+                w = cfg.code_window
+                n_win = [protocols.code_windows(len(it.features), w) for it in items]
+                first = np.stack([it.features[0] for it in items])
+                gen_w = generate_windows(ckpt, words, sentences, n_win, first, w, cfg.batch)
+                gt_n = [store.normalise(it.features[: n * w]) for it, n in zip(items, n_win, strict=True)]
+                gen_n = [store.normalise(f) for f in gen_w]
+                zs_w, zp_w = encode_window_codes(ckpt, words, items, w)
+                result.paper[name] = protocols.ghosh2021_code_protocol(gt_n, gen_n, zs_w, zp_w, w)
             if emb is None:
                 continue
             gen_emb = evaluator.embed_positions(pos)

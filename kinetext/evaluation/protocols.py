@@ -1,18 +1,33 @@
 """The two ways of computing the paper's tables: "paper" (the formulas) and "ghosh2021-code" (the official code).
 
 "paper" is `kinetext.evaluation.metrics` on global joint positions in mm. "ghosh2021-code" reproduces what the
-official evaluation scripts compute (eval_APE.py, eval_AVE.py, eval_CEE_SEE.py), so numbers can be put next to
-the paper's with that caveat:
+official evaluation scripts compute (eval_APE.py, eval_AVE.py, eval_CEE_SEE.py of Complextext2animation), so
+that numbers can be put next to the paper's:
 - inputs are z-normalised feature vectors (the 64-channel representation), not positions;
-- a joint's APE is the SUM over its three channels of the per-channel RMSE over the frames of a window;
-- the "Root" row is the three root-velocity channels (61-63), the "Trajectory" row is root height (channel 0);
+- each sequence is cut into WHOLE windows of 64 frames (the code's `time = 64`; its loader makes
+  `(frames - 1) // 64` windows per motion and drops the remainder); a sequence shorter than one window contributes
+  nothing but still counts in the divisor, as in the code (`x / len(test)`);
+- generation (`kinetext.evaluation.pipeline.generate_windows`): the decoder is restarted at every window, with a
+  fresh hidden state (the sentence code) and, from the second window on, the previous window's last generated frame
+  as its start pose (`start = y_cap[:, -1, :]`); the first window starts from the ground truth's first frame;
+- a joint's APE is the SUM over its three channels of the per-channel RMSE over the window's frames;
+- the "Root" row is the three root-velocity channels (61-63); the "Trajectory" APE is the RMSE over ALL channels
+  of the window's FIRST frame (the code's `mse_loss(y_cap[:, 0], y[:, 0])` on (batch, frames, channels) arrays);
+  the "Trajectory" AVE is the variance of root height (channel 0) over the window's frames (`y[..., 0]`);
 - AVE sums a joint's three channels into one signal before taking its variance (1/(T-1)), then |var - var^|;
-- sequences are cut into windows of 64 frames; per-window values are SUMMED over a sequence's windows and the
-  total divided by the number of sequences (so long sequences weigh more, as in the code);
-- CEE/SEE are per-sample RMSEs of the codes and of their outer products, averaged over samples.
-Two slips of the code are not reproduced: the lower-neck APE compares generated channel 7 with ground-truth
-channel 8 (here: 7 with 7); the code has no APE for the balls of the feet (LMrot/RMrot), which here belong to
-the feet rows of TABLE_ROWS as in "paper".
+- CEE/SEE: per window, the RMSE between the sentence code and the pose code of the window's ground truth, and
+  between their outer products (`z * z.T` of one sample);
+- every per-window value is SUMMED over a sequence's windows and the total divided by the number of sequences
+  (so long sequences weigh more, as in the code).
+Remaining differences (named, not reproduced):
+1. the Trajectory APE's mean runs over our 64 channels; the code's arrays have 68 (4 foot-contact channels, which its
+   generator fills with zeros): where the normalised ground-truth contacts are 0 (the contact thresholds are in the
+   wrong units, so they nearly always are) the code's value is sqrt(64/68) = 0.970 times ours;
+2. the lower-neck APE slip (generated channel 7 against ground-truth channel 8) is not copied: 7 against 7;
+3. the code has no APE for the balls of the feet (LMrot/RMrot); here they belong to the feet rows of TABLE_ROWS;
+4. the code swaps the sentence code's halves between the decoder and L_E; here codes are compared as the model
+   returns them ([upper, lower] against [upper, lower]);
+5. a window here is 64 frames of the store (12.5 Hz by default); the code's are 64 frames at 8.33 Hz.
 Written by hand: it re-implements that particular code's arithmetic.
 """
 
@@ -82,20 +97,25 @@ def _feature_pairs(gt: Sequence[np.ndarray], gen: Sequence[np.ndarray]) -> list[
     return out
 
 
+def code_windows(n_frames: int, window: int = CODE_WINDOW) -> int:
+    """How many whole windows the official loader cuts from a sequence (the remainder is dropped)."""
+    return int(n_frames) // int(window)
+
+
 def _windows(n_frames: int, window: int) -> list[slice]:
-    out = [slice(s, min(s + window, n_frames)) for s in range(0, n_frames, window)]
-    if len(out) > 1 and out[-1].stop - out[-1].start < 2:
-        out.pop()  # a 1-frame remainder has no variance; the code's loader never makes one
-    return out
+    return [slice(k * window, (k + 1) * window) for k in range(code_windows(n_frames, window))]
 
 
 def _window_ape(a: np.ndarray, b: np.ndarray, channels: list[int]) -> float:
     return float(np.sqrt(((a[:, channels] - b[:, channels]) ** 2).mean(axis=0)).sum())
 
 
+def _window_first_frame_rmse(a: np.ndarray, b: np.ndarray) -> float:
+    """eval_APE.py's "trajectory": RMSE over every channel of the window's first frame (`y[:, 0]`)."""
+    return float(np.sqrt(((a[0] - b[0]) ** 2).mean()))
+
+
 def _window_ave(a: np.ndarray, b: np.ndarray, channels: list[int]) -> float:
-    if a.shape[0] < 2:
-        return 0.0
     va = np.var(a[:, channels].sum(axis=1), ddof=1)
     vb = np.var(b[:, channels].sum(axis=1), ddof=1)
     return float(abs(va - vb))
@@ -104,18 +124,23 @@ def _window_ave(a: np.ndarray, b: np.ndarray, channels: list[int]) -> float:
 def code_ape_ave(
     gt_features: Sequence[np.ndarray], gen_features: Sequence[np.ndarray], window: int = CODE_WINDOW
 ) -> tuple[dict[str, float], dict[str, float], np.ndarray, np.ndarray]:
-    """The official code's APE and AVE on z-normalised features -> (ape rows, ave rows, per-joint ape, ave)."""
+    """The official code's APE and AVE on z-normalised features -> (ape rows, ave rows, per-joint ape, ave).
+
+    Whole windows only (a sequence's last `frames % window` frames are not scored); the sums are divided by the
+    number of sequences, those without a whole window included."""
     if window < 2:
         raise ValueError(f"window must be at least 2 frames, got {window}")
     traj, joints = _code_groups()
     pairs = _feature_pairs(gt_features, gen_features)
+    if not any(code_windows(a.shape[0], window) for a, _ in pairs):
+        raise ValueError(f"no sequence has a whole window of {window} frames (the official code scores only those)")
     ape = np.zeros(NUM_JOINTS)
     ave = np.zeros(NUM_JOINTS)
     ape_t = ave_t = 0.0
     for a, b in pairs:
         for w in _windows(a.shape[0], window):
             aw, bw = a[w], b[w]
-            ape_t += _window_ape(aw, bw, traj)
+            ape_t += _window_first_frame_rmse(aw, bw)
             ave_t += _window_ave(aw, bw, traj)
             for j, ch in enumerate(joints):
                 ape[j] += _window_ape(aw, bw, ch)
@@ -130,17 +155,24 @@ def code_ape_ave(
     )
 
 
-def code_cee(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> float:
-    """eval_CEE_SEE.py: mean over samples of RMSE(z^p, z^s)."""
+def _divisor(rows: int, n_sequences: int | None) -> int:
+    n = rows if n_sequences is None else int(n_sequences)
+    if n < 1:
+        raise ValueError(f"n_sequences must be at least 1, got {n}")
+    return n
+
+
+def code_cee(sentence_codes: np.ndarray, pose_codes: np.ndarray, n_sequences: int | None = None) -> float:
+    """eval_CEE_SEE.py: sum over rows (windows) of RMSE(z^p, z^s), divided by `n_sequences` (default: the rows)."""
     zs, zp = metrics._codes(sentence_codes, pose_codes)
-    return float(np.sqrt(((zs - zp) ** 2).mean(axis=1)).mean())
+    return float(np.sqrt(((zs - zp) ** 2).mean(axis=1)).sum() / _divisor(len(zs), n_sequences))
 
 
-def code_see(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> float:
-    """eval_CEE_SEE.py: mean over samples of RMSE(z^p z^p^T, z^s z^s^T)."""
+def code_see(sentence_codes: np.ndarray, pose_codes: np.ndarray, n_sequences: int | None = None) -> float:
+    """eval_CEE_SEE.py: sum over rows (windows) of RMSE(z^p z^p^T, z^s z^s^T), divided by `n_sequences`."""
     zs, zp = metrics._codes(sentence_codes, pose_codes)
     vals = [np.sqrt(((np.outer(s, s) - np.outer(p, p)) ** 2).mean()) for s, p in zip(zs, zp, strict=True)]
-    return float(np.mean(vals))
+    return float(np.sum(vals) / _divisor(len(zs), n_sequences))
 
 
 def local_positions(features: np.ndarray) -> np.ndarray:
@@ -195,12 +227,16 @@ def ghosh2021_code_protocol(
     pose_codes: np.ndarray | None = None,
     window: int = CODE_WINDOW,
 ) -> PaperMetrics:
-    """The official code's computation on z-normalised features (see the module docstring)."""
+    """The official code's computation on z-normalised features (see the module docstring).
+
+    `gen_features[n]` is the windowed generation of sequence n (`pipeline.generate_windows`); the codes have one
+    row per scored window (`pipeline.encode_window_codes`), and CEE/SEE are divided by the number of sequences."""
     ape, ave, ape_j, ave_j = code_ape_ave(gt_features, gen_features, window)
+    n = len(gt_features)
     if sentence_codes is None or pose_codes is None:
         c = s = metrics.NOT_AVAILABLE
     else:
-        c, s = code_cee(sentence_codes, pose_codes), code_see(sentence_codes, pose_codes)
+        c, s = code_cee(sentence_codes, pose_codes, n), code_see(sentence_codes, pose_codes, n)
     return PaperMetrics(
         protocol="ghosh2021-code",
         ape=ape,
