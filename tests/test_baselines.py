@@ -187,12 +187,22 @@ def test_cli_trains_each_baseline(tmp_path, store):
         assert main(argv) == 0
         ck = load_checkpoint(out / "best.safetensors", expected_kind=kind)
         assert ck.text_encoder["spec"] == "glove" and ck.config.model.h == preset("cpu").model.h
-        x = ck.model.generate(torch.zeros(1, 3, ck.text_encoder["dim"]), torch.tensor([3]), 5)
-        assert x.shape == (1, 5, 64) and np.isfinite(x.numpy()).all()
-        # sentences -> global positions through the same Generator as our model (a two-clause prompt included)
+        # sentences -> global positions through the same Generator as our model: one clause is the model's own
+        # generation from its default pose, integrated from the origin
         from kinetext.generation.generate import Generator
+        from kinetext.motion.representation import from_features
 
         gen = Generator.load(out / "best.safetensors")
-        for sentence in ("a person walks forward", "a person walks and then waves"):
-            g = gen.generate(sentence, frames=12)
-            assert g.positions.shape == (12, 21, 3) and np.isfinite(g.positions).all()
+        one = gen.generate("a person walks forward", frames=12)
+        words, lengths = gen._pad(["a person walks forward"])
+        raw = ck.model.generate(words, lengths, 12)[0].double().numpy() * ck.std + ck.mean
+        np.testing.assert_allclose(one.features, raw, rtol=1e-5, atol=1e-3)
+        np.testing.assert_allclose(one.positions, from_features(raw), rtol=0, atol=0.5)
+        # two clauses: the second is the model's generation of its clause from the first clause's last pose
+        two = gen.generate("a person walks, then waves", frames=12)
+        a, b = two.segments
+        norm = (two.features - gen.mean) / gen.std
+        w2, l2 = gen._pad([b["upper"]])
+        start = torch.from_numpy(norm[a["end"] - 1].astype(np.float32))[None]
+        alone = ck.model.generate(w2, l2, b["end"] - b["start"], start)[0].numpy()
+        np.testing.assert_allclose(alone, norm[b["start"] :], rtol=0, atol=1e-3)

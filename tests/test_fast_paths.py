@@ -46,13 +46,43 @@ def test_packed_decoder_equals_loop(preset, ablation, batch):
     assert torch.equal(via_forward, fast)  # without autograd, forward is the packed path
 
 
-def test_decoder_with_autograd_is_the_differentiable_loop():
+def test_decoder_with_autograd_has_the_differentiable_loops_gradients():
+    """With autograd on CPU, forward is the fused DecoderSequence (hand-written backward): its output and its
+    gradients (codes, initial pose, every parameter) equal those of forward_loop differentiated by autograd."""
     model = randomised(None)
-    codes = tuple(torch.randn(2, d, requires_grad=True) for d in model.code_dims)
-    out = model.decoder(codes, torch.randn(2, 64), 6)
-    assert out.requires_grad
-    out.sum().backward()
-    assert all(c.grad is not None and c.grad.abs().sum() > 0 for c in codes)
+    dec = model.decoder
+    g = torch.Generator().manual_seed(3)
+    codes0 = [torch.randn(2, d, generator=g) for d in model.code_dims]
+    p00 = torch.randn(2, 64, generator=g)
+    weight = torch.randn(2, 6, 64, generator=g)  # a random linear loss: every output element matters
+
+    def grads(run):
+        dec.zero_grad()
+        codes = tuple(c.clone().requires_grad_(True) for c in codes0)
+        p0 = p00.clone().requires_grad_(True)
+        out = run(codes, p0)
+        assert out.requires_grad
+        (out * weight).sum().backward()
+        params = {n: p.grad.clone() for n, p in dec.named_parameters() if p.grad is not None}
+        return out.detach(), [c.grad for c in codes], p0.grad, params
+
+    dec.fused = True
+    fused = grads(lambda c, p: dec(c, p, 6))
+    ref = grads(lambda c, p: dec.forward_loop(c, p, 6))
+    torch.testing.assert_close(fused[0], ref[0], rtol=1e-4, atol=1e-5)
+    for a, b in zip(fused[1], ref[1], strict=True):
+        assert b.abs().sum() > 0
+        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-5)
+    torch.testing.assert_close(fused[2], ref[2], rtol=1e-3, atol=1e-5)
+    assert fused[3].keys() == ref[3].keys() == {n for n, _ in dec.named_parameters()}
+    for name in ref[3]:
+        torch.testing.assert_close(fused[3][name], ref[3][name], rtol=1e-3, atol=1e-5, msg=name)
+    dec.fused = False  # the switch: forward is then the loop itself
+    with torch.no_grad():
+        pass
+    loop_out = dec(tuple(c.requires_grad_(True) for c in [x.clone() for x in codes0]), p00, 6)
+    torch.testing.assert_close(loop_out.detach(), ref[0], rtol=0, atol=0)
+    dec.fused = True
 
 
 @pytest.mark.parametrize("preset", [None, "cpu"])

@@ -3,6 +3,7 @@ output format from one generation, BVH round trip, clauses joined, seeds, batch 
 
 from __future__ import annotations
 
+import copy
 import json
 
 import numpy as np
@@ -19,7 +20,7 @@ from kinetext.generation.length import fit_length_model, pool_words
 from kinetext.io.bvh import parse_bvh, read_bvh
 from kinetext.io.export import read_motion_file
 from kinetext.models.registry import build_model
-from kinetext.motion.representation import to_features
+from kinetext.motion.representation import part_channels, to_features
 from kinetext.render.stick import find_ffmpeg
 from kinetext.skeleton import PARENTS
 from kinetext.training.checkpoint import save_checkpoint
@@ -123,8 +124,32 @@ def test_while_is_composed_on_the_two_streams(gen):
     swapped = gen.generate("a person waves both hands while walking forward", frames=20)
     (seg2,) = swapped.segments
     assert seg2["upper"] == "a person waves both hands" and seg2["lower"] == "a person is walking forward"
-    lower_only = gen.generate("a person walks forward", frames=20)
-    assert not np.allclose(r.features, lower_only.features)  # the arms' code changed the motion
+    # the toy model's outputs start near "hold the pose"; random weights make the two clauses' motions differ
+    g2 = copy.copy(gen)
+    g2.model = copy.deepcopy(gen.model)
+    torch.manual_seed(5)
+    with torch.no_grad():
+        for prm in g2.model.parameters():
+            prm.copy_(torch.randn_like(prm) * (3.0 / max(1, prm.shape[-1]) ** 0.5))
+    r = g2.generate("a person walks forward while waving both hands", frames=20)
+    up = g2.generate("a person is waving both hands", frames=20, split=False).features
+    lo = g2.generate("a person walks forward", frames=20, split=False).features
+    parts = part_channels()
+    arms = np.concatenate([parts["left_arm"], parts["right_arm"]])
+    legs = np.concatenate([parts["left_leg"], parts["right_leg"]])
+    # frame 0 is one decoder step from the shared start pose: the arm channels' change comes from the upper
+    # stream alone (its code: the upper clause's), the legs' from the lower stream alone
+    for ch, own, other in ((arms, up, lo), (legs, lo, up)):
+        err = np.abs(r.features[0, ch] - own[0, ch]).max()  # float32 rounding only
+        assert err < 0.01 * np.abs(own[0, ch] - other[0, ch]).max()  # ... against the two clauses' difference
+
+    def dist(a, b, ch):
+        return float(np.abs(a[:, ch] - b[:, ch]).mean())
+
+    # over the whole motion (the streams then interact through the fed-back trunk channels): the arms stay
+    # nearer the upper clause decoded alone, the legs nearer the lower clause
+    assert dist(r.features, up, arms) < dist(r.features, lo, arms)
+    assert dist(r.features, lo, legs) < dist(r.features, up, legs)
 
 
 def test_seeds_reproduce_and_batches_match_single_runs(gen):

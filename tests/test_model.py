@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from model_fixtures import tiny_config
@@ -30,24 +31,67 @@ def model_for(ablation=None):
     return build_model(cfg), cfg
 
 
-def test_shapes_two_stream():
+def test_codes_ignore_padding_and_generation_is_decoding_the_sentence_code():
     model, cfg = model_for()
+    model.eval()
     b = make_batch()
     z_p = model.encode_pose(b.features, b.mask)
     z_s = model.encode_text(b.words, b.word_lengths)
-    assert [z.shape for z in z_p] == [(3, cfg.model.h)] * 2
-    assert [z.shape for z in z_s] == [(3, cfg.model.h)] * 2
-    assert model.decode(z_s, b.features[:, 0], 7).shape == (3, 7, 64)
-    assert model.generate(b.words, b.word_lengths, 9).shape == (3, 9, 64)
-    assert model.generate(b.words, b.word_lengths, 4, b.features[:, 0]).shape == (3, 4, 64)
+    assert [z.shape for z in z_p] == [z.shape for z in z_s] == [(3, cfg.model.h)] * 2
+    # padding is invisible: garbage after each item's length changes no code
+    f, w = b.features.clone(), b.words.clone()
+    f[~b.mask] = 1e3
+    w[torch.arange(w.shape[1])[None, :] >= b.word_lengths[:, None]] = -1e3
+    for a, c in zip(model.encode_pose(f, b.mask) + model.encode_text(w, b.word_lengths), z_p + z_s, strict=True):
+        torch.testing.assert_close(a, c)
+    # a batch item's codes are its own: encoded alone, item 1 gets the same codes
+    alone = model.encode_text(b.words[1:2, :3], b.word_lengths[1:2])
+    for a, c in zip(alone, z_s, strict=True):
+        torch.testing.assert_close(a[0], c[1], rtol=1e-5, atol=1e-6)
+    # generate = decode(sentence codes) from the default pose (or the one given); the decoder is causal
+    with torch.no_grad():
+        gen = model.generate(b.words, b.word_lengths, 9)
+        torch.testing.assert_close(gen, model.decode(z_s, model.default_initial_pose.expand(3, -1), 9))
+        from_gt = model.generate(b.words, b.word_lengths, 4, b.features[:, 0])
+        torch.testing.assert_close(from_gt, model.decode(z_s, b.features[:, 0], 9)[:, :4])
+    assert not torch.allclose(from_gt, gen[:, :4])  # the start pose matters
 
 
-def test_shapes_single_stream_ablation():
+def test_each_stream_code_drives_its_own_limbs():
+    model, _ = model_for()
+    model.eval()
+    b = make_batch()
+    parts = part_channels()
+    arms = torch.from_numpy(np.concatenate([parts["left_arm"], parts["right_arm"]]))
+    legs = torch.from_numpy(np.concatenate([parts["left_leg"], parts["right_leg"]]))
+    up, lo = model.encode_text(b.words, b.word_lengths)
+    p0 = b.features[:, 0]
+    with torch.no_grad():
+        ref = model.decode((up, lo), p0, 1)[:, 0]
+        new_up = model.decode((up + 1.0, lo), p0, 1)[:, 0]  # only the upper-body code changed
+        new_lo = model.decode((up, lo + 1.0), p0, 1)[:, 0]
+    # one step from the same pose: the arms' change comes from the upper stream only, the legs' from the lower
+    torch.testing.assert_close(new_up[:, legs], ref[:, legs])
+    torch.testing.assert_close(new_lo[:, arms], ref[:, arms])
+    assert (new_up[:, arms] - ref[:, arms]).abs().max() > 1e-4
+    assert (new_lo[:, legs] - ref[:, legs]).abs().max() > 1e-4
+
+
+def test_single_stream_ablation_has_one_code_for_the_whole_body():
     model, cfg = model_for("wo-2st")
+    model.eval()
     b = make_batch()
     z_p = model.encode_pose(b.features, b.mask)
+    (z_s,) = model.encode_text(b.words, b.word_lengths)
     assert [z.shape for z in z_p] == [(3, 2 * cfg.model.h)]
-    assert model.generate(b.words, b.word_lengths, 5).shape == (3, 5, 64)
+    with torch.no_grad():
+        p_default = model.default_initial_pose.expand(3, -1)
+        torch.testing.assert_close(model.generate(b.words, b.word_lengths, 5), model.decode((z_s,), p_default, 5))
+        ref = model.decode((z_s,), b.features[:, 0], 1)[:, 0]
+        moved = model.decode((z_s + 1.0,), b.features[:, 0], 1)[:, 0]
+    parts = part_channels()
+    for limb in ("left_arm", "right_arm", "left_leg", "right_leg"):  # one code moves every limb
+        assert (moved[:, parts[limb]] - ref[:, parts[limb]]).abs().max() > 1e-4, limb
 
 
 def test_paper_preset_sizes():
@@ -62,14 +106,34 @@ def test_paper_preset_sizes():
     assert all(lin.out_features == 128 for lin in model.pose_encoder.branch.values())
 
 
-def test_every_module_receives_gradient():
+@pytest.mark.parametrize(
+    ("term", "reaches", "spares"),
+    [
+        ("rec_pose", {"pose_encoder", "decoder"}, {"sentence_encoder", "discriminator"}),
+        ("rec_text", {"sentence_encoder", "decoder"}, {"pose_encoder", "discriminator"}),
+        ("embed", {"pose_encoder", "sentence_encoder"}, {"decoder", "discriminator"}),
+        ("velocity", {"sentence_encoder", "decoder"}, {"pose_encoder", "discriminator"}),
+        ("manifold", {"pose_encoder", "sentence_encoder", "decoder"}, {"discriminator"}),  # target z_p detached
+        ("g_loss", {"sentence_encoder", "decoder"}, {"pose_encoder", "discriminator"}),
+        ("d_loss", {"discriminator"}, {"pose_encoder", "sentence_encoder", "decoder"}),  # P^ detached for D
+    ],
+)
+def test_each_loss_term_reaches_exactly_its_modules(term, reaches, spares):
+    model, _ = model_for()
+    losses = model.training_losses(make_batch())
+    losses[term].backward()
+    got = {n.split(".")[0] for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert reaches <= got, f"{term} does not reach {reaches - got}"
+    assert not (spares & got), f"{term} reaches {spares & got}"
+
+
+def test_every_parameter_is_trained_by_the_total():
     model, _ = model_for()
     losses = model.training_losses(make_batch())
     assert {"total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss"} <= set(losses)
     (losses["total"] + losses["disc"]).backward()
-    for name, p in model.named_parameters():
-        assert p.grad is not None, name
-        assert p.grad.abs().sum() > 0, name
+    dead = [n for n, p in model.named_parameters() if p.grad is None or p.grad.abs().sum() == 0]
+    assert not dead, f"parameters without gradient: {dead}"
 
 
 def test_generator_loss_does_not_reach_discriminator_and_back():

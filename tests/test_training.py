@@ -22,20 +22,25 @@ def _trainer(store, out, cfg):
     return Trainer(cfg, store, out, word_features(), ENCODER_INFO, progress=False)
 
 
-def _weights(model):
-    return {k: v.clone() for k, v in model.state_dict().items()}
-
-
 @pytest.mark.parametrize("ablation", [None, *ABLATIONS])
 def test_each_configuration_trains_one_step(store, tmp_path, ablation):
     t = _trainer(store, tmp_path / "run", tiny_config(ablation))
-    before = _weights(t.model)
+    before = {k: v.detach().clone() for k, v in t.model.named_parameters()}
+    lr = t.config.optim.lr
     result = t.fit(max_steps=1)
     assert result.steps == 1
-    changed = [k for k, v in t.model.state_dict().items() if not torch.equal(v, before[k])]
-    assert changed, "one optimiser step changed no weight"
-    if ablation == "wo-jt":  # first stage: the sentence encoder is not trained yet
-        assert not any(k.startswith("sentence_encoder.") for k in changed)
+    delta = {k: (v.detach() - before[k]).abs() for k, v in t.model.named_parameters()}
+    changed = {k for k, d in delta.items() if d.max() > 0}
+    # Adam's first step moves a weight by lr * g / (|g| + eps): never more than lr, and lr wherever |g| >> eps
+    assert max(float(d.max()) for d in delta.values()) <= lr * (1 + 1e-4)
+    moved = torch.cat([delta[k].flatten() for k in changed])
+    assert (moved > 0.9 * lr).float().mean() > 0.5
+    trained = {k.split(".")[0] for k in changed}
+    if ablation == "wo-jt":  # first stage: the pose autoencoder only; the sentence encoder is not trained yet
+        assert "sentence_encoder" not in trained and {"pose_encoder", "decoder"} <= trained
+    else:
+        assert {"pose_encoder", "sentence_encoder", "decoder"} <= trained
+    assert ("discriminator" in trained) == (ablation != "wo-lo")  # w/o Lo has no adversarial pair
     ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
     assert ck.config.ablation == ablation
     assert (tmp_path / "run" / "config.json").exists() and (tmp_path / "run" / "metrics.csv").exists()
