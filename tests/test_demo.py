@@ -185,9 +185,9 @@ def test_twenty_concurrent_requests_over_loopback(checkpoint, tmp_path):
         assert threading.active_count() < 200
 
 
-def test_parallel_backend_calls_keep_seeds_reproducible(backend):
+def test_parallel_backend_calls_give_the_same_motion(backend):
     with ThreadPoolExecutor(4) as pool:
         runs = list(pool.map(lambda s: backend.run("a person kicks", 1.0, s), [3, 3, 4, 4]))
     arrays = [np.load(r.files[1]) for r in runs]
-    np.testing.assert_array_equal(arrays[0], arrays[1])
-    np.testing.assert_array_equal(arrays[2], arrays[3])
+    for other in arrays[1:]:  # no race between threads; the seed has no effect on this deterministic model
+        np.testing.assert_array_equal(arrays[0], other)

@@ -1,5 +1,5 @@
 """Generation end to end on a small checkpoint made here (the paper's model at toy size, GloVe words): every
-output format from one generation, BVH round trip, clauses joined, seeds, batch mode, lengths."""
+output format from one generation, BVH round trip, clauses joined, seeds without effect, batch mode, lengths."""
 
 from __future__ import annotations
 
@@ -152,9 +152,9 @@ def test_while_is_composed_on_the_two_streams(gen):
     assert dist(r.features, lo, legs) < dist(r.features, up, legs)
 
 
-def test_seeds_reproduce_and_batches_match_single_runs(gen):
+def test_seed_has_no_effect_and_batches_match_single_runs(gen):
     a = gen.generate(LONG, frames=16, seed=7).positions
-    assert np.array_equal(a, gen.generate(LONG, frames=16, seed=7).positions)
+    assert np.array_equal(a, gen.generate(LONG, frames=16, seed=0).positions)  # as documented: deterministic
     batch = gen.generate_batch([SHORT, LONG, TWO], frames=16, seed=7, batch_size=2)
     assert np.abs(batch[1].positions - a).max() < 0.05
     assert [g.frames for g in batch] == [16, 16, 16]

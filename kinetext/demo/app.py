@@ -7,7 +7,7 @@ inputs, bounds the work, and keeps every request's files in its own folder under
 - Inputs: the sentence follows `kinetext.text.words.validate_sentence` (invisible control/format characters
   dropped, whitespace collapsed, at least one letter) with at most `max_chars` characters; the length is 0
   (predicted from the sentence, capped at `max_seconds`) or up to `max_seconds`; the seed is a whole number in
-  0..2**31-1.
+  0..2**31-1 (recorded; no effect on the deterministic models shipped here).
 - Errors in the input or in generation are shown in the page (`gr.Error`); unexpected ones are logged on the
   server and the page says only that generation failed, never a traceback.
 - Concurrency: Gradio's queue runs `concurrency` requests at a time and holds up to `max_queue` waiting; the

@@ -11,7 +11,8 @@
   lower one. With a total length given, it is shared between segments in proportion to their predicted lengths.
 - Batching: every sentence's k-th segment is generated in one batch (sorted by length, `batch_size` at a time);
   the recurrent decoder is causal, so generating the batch's longest length and cutting is exact.
-- Seeds: `torch.manual_seed(seed)` before every batch, so the same seed gives the same motions.
+- Seeds: the models here are deterministic, so `seed` has no effect on them (it is recorded in the metadata;
+  `torch.manual_seed(seed)` is still called before every batch, for a future stochastic generator).
 """
 
 from __future__ import annotations

@@ -29,7 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--seconds", type=float, help="total length in seconds (default: predicted from the sentence)")
     g.add_argument("--frames", type=int, help="total length in frames at the checkpoint's fps")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed", type=int, default=0, help="recorded in the outputs; no effect on these (deterministic) models"
+    )
     p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once (no clause splitting)")
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--device", default="cpu")
