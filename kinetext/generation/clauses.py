@@ -1,8 +1,11 @@
 """Multi-action prompts: split a sentence into action clauses and plan how to generate them.
 
 A plan is a list of sequential segments; a segment is either one clause for the whole body, or a superimposed
-pair: one clause drives the upper-body stream, the other the lower-body stream (paper 4.3: the two streams are
-decoded separately, so a "while" clause can be composed on the other stream).
+pair: one clause drives the upper-body stream, the other the lower-body stream. This inference-time composition
+is kinetext's, not the paper's (the paper trains and generates from whole sentences; it has no clause splitting):
+it uses the paper's two-stream decoder (Section 3), whose upper- and lower-body streams each take their own code.
+The streams are not independent: the trunk output (root height and the trajectory channels) reads all four limb
+branches, so in "A while B" the arm clause also steers the path (measured in docs/generation.md).
 
 Rules (in this order; matching is case-insensitive, the words themselves are kept):
 1. Sentences (". ", ";") and sequential connectors split in order: "then", "and then", ", then", "after that",

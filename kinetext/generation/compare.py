@@ -2,7 +2,8 @@
 
 For every sequential / superimposed clip of a split: its first sentence is generated both ways with the clip's
 length, from the clip's first pose and start (as `kinetext evaluate` does with --initial-pose gt); the paper's APE
-and AVE tables (`kinetext.evaluation.metrics`) compare each to the ground truth, and, with a trained evaluator
+and AVE tables (`kinetext.evaluation.metrics`) compare each to the ground truth (APE also on the pose in the
+character's frame, `ape_local`, as protocol "paper" reports it), and, with a trained evaluator
 (`kinetext.evaluation.evaluator`), the compositional scores rate each ground-truth segment of the generated motion
 against its own sub-sentence (R-precision, own-clause accuracy).
 """
@@ -24,6 +25,7 @@ class Comparison:
     kinds: dict[str, int]
     ape: dict[str, dict[str, float]] = field(default_factory=dict)  # mode -> table row -> mm
     ave: dict[str, dict[str, float]] = field(default_factory=dict)
+    ape_local: dict[str, dict[str, float]] = field(default_factory=dict)  # pose in the character's frame (mm)
     compositional: dict[str, dict] = field(default_factory=dict)  # mode -> score -> Estimate
     split_fraction: float = 0.0  # share of prompts the splitter actually split
 
@@ -41,7 +43,8 @@ def compare_split_whole(
     replications: int = 20,
 ) -> Comparison:
     from kinetext.evaluation import evaluator as ev
-    from kinetext.evaluation.metrics import ape_table, ave_table
+    from kinetext.evaluation.metrics import TRAJECTORY_ROW, ape_per_joint, ape_table, ave_table, table_rows
+    from kinetext.evaluation.protocols import local_positions
     from kinetext.generation.clauses import split_clauses
     from kinetext.motion.representation import initial_state, to_features
     from kinetext.motion.resample import resample_positions
@@ -86,6 +89,9 @@ def compare_split_whole(
         pos = [r.positions for _, r in sorted(gens, key=lambda t: t[0])]
         out.ape[mode] = ape_table(truth, pos)
         out.ave[mode] = ave_table(truth, pos)
+        local = [local_positions(to_features(p)) for p in (*truth, *pos)]
+        joints = ape_per_joint(local[: len(truth)], local[len(truth) :])
+        out.ape_local[mode] = table_rows(joints, out.ape[mode][TRAJECTORY_ROW])  # Trajectory: the global one
         if segs and seg_text is not None:
             seg_gen = evaluator.embed_positions([pos[g][a:b] for g, _, a, b in segs])
             groups = np.array([g for g, _, _, _ in segs])
