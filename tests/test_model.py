@@ -215,3 +215,33 @@ def test_registry():
     cfg.model.kind = "ours"
     with pytest.raises(ValueError, match="text_dim"):
         build_model(cfg)
+
+
+@pytest.mark.parametrize("preset", ["cpu", "paper"])
+def test_wo_bert_sized_matches_our_sentence_encoder_within_one_percent(preset):
+    from kinetext.training.config import GLOVE_TEXT_DIM, REFERENCE_TEXT_DIM
+
+    def sentence_params(ablation, k):
+        cfg = make_config(preset, ablation)
+        cfg.model.text_dim = k
+        return sum(p.numel() for p in build_model(cfg).sentence_encoder.parameters()), cfg
+
+    ours, _ = sentence_params(None, REFERENCE_TEXT_DIM)
+    small, _ = sentence_params("wo-bert", GLOVE_TEXT_DIM)
+    sized, cfg = sentence_params("wo-bert-sized", GLOVE_TEXT_DIM)
+    assert cfg.data.text_encoder == "glove" and cfg.model.text_proj > 0
+    assert abs(sized - ours) / ours < 0.01
+    assert small < 0.7 * ours  # plain w/o BERT: the sentence encoder shrinks (cpu: 0.84 M against 2.36 M)
+    if preset == "cpu":
+        assert (ours, small) == (2_363_392, 842_752) and cfg.model.text_proj == 1462
+
+
+def test_wo_bert_sized_projection_is_in_the_gradient_path():
+    cfg = tiny_config("wo-bert-sized")
+    cfg.model.text_dim = K
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    assert model.sentence_encoder.proj is not None
+    losses = model.training_losses(make_batch())
+    losses["rec_text"].backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in model.sentence_encoder.proj.parameters())

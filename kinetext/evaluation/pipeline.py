@@ -27,7 +27,13 @@ from kinetext.motion.representation import from_features, initial_state
 SENTENCE_CHOICES = ("one", "all", "held-out")
 INITIAL_POSES = ("gt", "default")
 DISPLAY_NAMES = {"ours": "Ours", "jl2p": "JL2P", "lin": "Lin et al."}
-ABLATION_NAMES = {"wo-bert": "w/o BERT", "wo-jt": "w/o JT", "wo-2st": "w/o 2-St", "wo-lo": "w/o Lo"}
+ABLATION_NAMES = {
+    "wo-bert": "w/o BERT",
+    "wo-bert-sized": "w/o BERT (sized)",
+    "wo-jt": "w/o JT",
+    "wo-2st": "w/o 2-St",
+    "wo-lo": "w/o Lo",
+}
 GROUND_TRUTH = "Ground truth"
 
 

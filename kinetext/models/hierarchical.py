@@ -75,10 +75,12 @@ class HierarchicalPoseEncoder(nn.Module):
 
 
 class SentenceEncoder(nn.Module):
-    def __init__(self, text_dim: int, code_dims: tuple[int, ...], layers: int):
+    def __init__(self, text_dim: int, code_dims: tuple[int, ...], layers: int, proj: int = 0, slope: float = 0.2):
         super().__init__()
         self.code_dims = code_dims
-        self.lstm = nn.LSTM(text_dim, sum(code_dims), num_layers=layers, batch_first=True)
+        # proj > 0 (wo-bert-sized): a word-wise Linear + LeakyReLU in front of the LSTM
+        self.proj = nn.Sequential(nn.Linear(text_dim, proj), nn.LeakyReLU(slope)) if proj > 0 else None
+        self.lstm = nn.LSTM(proj or text_dim, sum(code_dims), num_layers=layers, batch_first=True)
 
     def forward(self, words: Tensor, lengths: Tensor) -> Codes:
         """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state.
@@ -86,6 +88,8 @@ class SentenceEncoder(nn.Module):
         Without autograd the LSTM runs as `lstm_packed` (oneDNN's LSTM kernel costs ~6 ms per call at one
         sentence of a few words, mostly fixed overhead; the plain recurrence costs well under 1 ms); training on
         CPU runs `bptt.lstm_layers` (hand-written backward)."""
+        if self.proj is not None:
+            words = self.proj(words)
         if fusable(self.lstm, words):  # training on CPU
             out = lstm_layers(self.lstm, words)
         elif torch.is_grad_enabled() or self.lstm.bidirectional or self.lstm.proj_size or not self.lstm.bias:
@@ -249,7 +253,9 @@ class HierarchicalTwoStream(MotionTextModel):
         code_dim = model.h if model.two_stream else 2 * model.h
         self.code_dims = tuple(code_dim for _ in streams)
         self.pose_encoder = HierarchicalPoseEncoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
-        self.sentence_encoder = SentenceEncoder(model.text_dim, self.code_dims, model.lstm_layers)
+        self.sentence_encoder = SentenceEncoder(
+            model.text_dim, self.code_dims, model.lstm_layers, model.text_proj, model.leaky_slope
+        )
         self.decoder = HierarchicalPoseDecoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
         self.discriminator = (
             PoseDiscriminator(model.feature_dim, model.disc_hidden, tuple(model.disc_mlp), model.leaky_slope)

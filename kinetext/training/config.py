@@ -11,7 +11,9 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
 PRESETS = ("paper", "cpu")
-ABLATIONS = ("wo-jt", "wo-2st", "wo-lo", "wo-bert")
+ABLATIONS = ("wo-jt", "wo-2st", "wo-lo", "wo-bert", "wo-bert-sized")
+REFERENCE_TEXT_DIM = 1536  # K of the default text features (MiniLM, 4 layers x 384), which wo-bert-sized matches
+GLOVE_TEXT_DIM = 51
 INITIAL_POSES = ("standing_medoid_first_frame", "medoid_first_frame", "mean_first_frame")
 
 
@@ -31,6 +33,7 @@ class ModelConfig:
     leaky_slope: float = 0.2
     feature_dim: int = 64
     text_dim: int = 0  # K; filled in from the text encoder when training starts
+    text_proj: int = 0  # > 0: Linear(K, text_proj) + LeakyReLU before the sentence LSTM (the wo-bert-sized ablation)
     curriculum_steps: int = 200  # JL2P only: optimiser steps per curriculum level (docs/baselines.md)
 
 
@@ -103,6 +106,8 @@ class TrainConfig:
         for name in ("h1", "h2", "h"):
             if getattr(self.model, name) < 1:
                 raise ValueError(f"config model.{name} must be positive, got {getattr(self.model, name)}")
+        if self.model.text_proj < 0:
+            raise ValueError(f"config model.text_proj must be 0 or positive, got {self.model.text_proj}")
         if self.optim.batch_size < 1:
             raise ValueError(f"config optim.batch_size must be positive, got {self.optim.batch_size}")
         if self.data.max_frames < 2 or self.data.window < 2:
@@ -156,10 +161,20 @@ def apply_ablation(config: TrainConfig, name: str | None) -> TrainConfig:
         cfg.model.adversarial = False
     elif name == "wo-bert":
         cfg.data.text_encoder = "glove"
+    elif name == "wo-bert-sized":  # GloVe, with the sentence encoder as large as ours on the default features
+        cfg.data.text_encoder = "glove"
+        cfg.model.text_proj = sized_text_proj(2 * cfg.model.h)
     else:
         raise ValueError(f"unknown ablation {name!r} (known: {', '.join(ABLATIONS)})")
     cfg.ablation = name
     return cfg.validate()
+
+
+def sized_text_proj(hidden: int, reference_dim: int = REFERENCE_TEXT_DIM, dim: int = GLOVE_TEXT_DIM) -> int:
+    """Width P of the input projection that gives a `dim`-feature sentence encoder the parameter count of a
+    `reference_dim`-feature one: (dim + 1) P + 4 hidden P (projection + the LSTM's first input matrix) equals
+    4 hidden reference_dim; the rest of the LSTM is the same. cpu preset (hidden 256): P = 1462."""
+    return int(round(4 * hidden * reference_dim / (dim + 1 + 4 * hidden)))
 
 
 def make_config(preset_name: str = "paper", ablation: str | None = None, model: str = "ours") -> TrainConfig:
