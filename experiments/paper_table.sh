@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The results of docs/results.md: ours, the paper's four ablations and both baselines, trained with the same
+# The results of docs/results.md: ours, the paper's four ablations (+ w/o BERT at our sentence encoder's size)
+# and both baselines, trained with the same
 # budget on the Bandai corpus and evaluated with one command.
 #
 #   experiments/paper_table.sh STORE OUT [EPOCHS] [JOBS]
@@ -37,22 +38,23 @@ evaluator() {
 }
 
 runs=("evaluator" "train ours" "train wo-jt --ablation wo-jt" "train wo-2st --ablation wo-2st" "train wo-lo --ablation wo-lo"
-      "train wo-bert --ablation wo-bert" "train jl2p --model jl2p" "train lin --model lin")
+      "train wo-bert --ablation wo-bert" "train wo-bert-sized --ablation wo-bert-sized"
+      "train jl2p --model jl2p" "train lin --model lin")
 for spec in "${runs[@]}"; do
   # shellcheck disable=SC2086
   $spec &
   while (( $(jobs -rp | wc -l) >= jobs )); do sleep 5; done
 done
 wait
-for r in ours wo-jt wo-2st wo-lo wo-bert jl2p lin; do
+for r in ours wo-jt wo-2st wo-lo wo-bert wo-bert-sized jl2p lin; do
   [[ -f "$out/$r/DONE" ]] || { echo "run $r did not finish: see $out/logs/$r.log" >&2; exit 1; }
 done
 
-kinetext evaluate "$out"/{ours,wo-jt,wo-2st,wo-lo,wo-bert,jl2p,lin}/best.safetensors \
-  --names "Ours" "w/o JT" "w/o 2-St" "w/o Lo" "w/o BERT" "JL2P" "Lin et al." \
+kinetext evaluate "$out"/{ours,wo-jt,wo-2st,wo-lo,wo-bert,wo-bert-sized,jl2p,lin}/best.safetensors \
+  --names "Ours" "w/o JT" "w/o 2-St" "w/o Lo" "w/o BERT" "w/o BERT (sized)" "JL2P" "Lin et al." \
   --data "$store" --split test --evaluator "$out/evaluator.safetensors" --text-cache "$cache" --out "$out/report"
 # the same checkpoints with the official code's arithmetic, for placing next to the paper's numbers
-kinetext evaluate "$out"/{ours,wo-jt,wo-2st,wo-lo,wo-bert,jl2p,lin}/best.safetensors \
-  --names "Ours" "w/o JT" "w/o 2-St" "w/o Lo" "w/o BERT" "JL2P" "Lin et al." --protocol ghosh2021-code \
+kinetext evaluate "$out"/{ours,wo-jt,wo-2st,wo-lo,wo-bert,wo-bert-sized,jl2p,lin}/best.safetensors \
+  --names "Ours" "w/o JT" "w/o 2-St" "w/o Lo" "w/o BERT" "w/o BERT (sized)" "JL2P" "Lin et al." --protocol ghosh2021-code \
   --mm-samples 0 --data "$store" --split test --evaluator "$out/evaluator.safetensors" --text-cache "$cache" \
   --out "$out/report-code"
