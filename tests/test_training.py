@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from model_fixtures import ENCODER_INFO, real_store, synthetic_store, tiny_config, word_features
@@ -94,6 +95,56 @@ def test_resume_reproduces_an_uninterrupted_run(store, tmp_path):
         a = load_checkpoint(tmp_path / "full" / name).model.state_dict()
         b = load_checkpoint(tmp_path / "part" / name).model.state_dict()
         assert all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_checkpoints_carry_the_runs_summary(store, tmp_path):
+    import csv
+    import hashlib
+
+    cfg = tiny_config(epochs=3)
+    result = _trainer(store, tmp_path / "run", cfg).fit()
+    best = load_checkpoint(tmp_path / "run" / "best.safetensors").training
+    with open(tmp_path / "run" / "metrics.csv") as fh:
+        val = {int(r["epoch"]): r for r in csv.DictReader(fh) if r["phase"] == "val"}
+    # the finished run, stamped on best.safetensors after the last epoch
+    assert (best["epochs"], best["steps"], best["stopped_early"]) == (3, 9, False)
+    assert best["best_epoch"] == result.best_epoch
+    assert best["best_val"]["rec"] == pytest.approx(float(val[result.best_epoch]["rec"]), rel=1e-6)
+    assert best["best_val"]["rec"] == pytest.approx(min(float(r["rec"]) for r in val.values()), rel=1e-6)
+    assert set(best["best_val"]) >= {"rec", "total"}
+    assert 0 < best["wall_seconds"] < 600
+    index = (store.path / "index.json").read_bytes()
+    assert best["store"]["index_sha256"] == hashlib.sha256(index).hexdigest()
+    assert best["store"]["clips"] == len(store.clips)
+    latest = load_checkpoint(tmp_path / "run" / "latest.safetensors").training
+    assert latest["epochs"] == 3 and latest["best_epoch"] == best["best_epoch"]
+    # the summary survives a resume: wall time adds up, epochs continue
+    cfg5 = tiny_config(epochs=3)
+    part = _trainer(store, tmp_path / "part", cfg5)
+    part.fit(max_steps=4)
+    first = read_header(tmp_path / "part" / "latest.safetensors")["training_state"]["wall_seconds"]
+    _trainer(store, tmp_path / "part", cfg5).fit(resume=True)
+    resumed = load_checkpoint(tmp_path / "part" / "best.safetensors").training
+    assert resumed["epochs"] == 3 and resumed["steps"] == 9 and resumed["wall_seconds"] >= first
+
+
+def test_checkpoints_without_a_summary_still_load(tmp_path):
+    from model_fixtures import tiny_config as tc
+
+    from kinetext.models.registry import build_model
+    from kinetext.training.checkpoint import save_checkpoint, update_training_summary
+
+    cfg = tc()
+    cfg.model.text_dim = 8
+    model = build_model(cfg)
+    info = {"spec": "glove", "identity": "x", "dim": 8}
+    path = save_checkpoint(tmp_path / "old.safetensors", model, cfg, np.zeros(64), np.ones(64), info, "zeros")
+    ck = load_checkpoint(path)
+    assert ck.training is None and "training" not in ck.metadata
+    update_training_summary(path, {"epochs": 82, "best_epoch": 78, "best_val": {"rec": 0.334}})
+    again = load_checkpoint(path)
+    assert again.training["best_val"]["rec"] == 0.334
+    assert all(torch.equal(v, again.model.state_dict()[k]) for k, v in ck.model.state_dict().items())
 
 
 def test_resume_refuses_a_different_config(store, tmp_path):

@@ -261,6 +261,27 @@ class DatasetStore:
         return DatasetStore.open(out)
 
 
+def store_identity(store: DatasetStore) -> dict:
+    """What identifies a store's content for provenance: its path, fps, clip and frame counts, and SHA-256 of
+    index.json and stats.npz (the clips, sentences, splits and normalisation)."""
+    import hashlib
+
+    def digest(name: str) -> str | None:
+        try:
+            return hashlib.sha256((Path(store.path) / name).read_bytes()).hexdigest()
+        except OSError:  # a store object without its files (tests, in-memory stores)
+            return None
+
+    return {
+        "path": str(store.path),
+        "fps": float(store.fps),
+        "clips": len(store.clips),
+        "frames": int(store.features.shape[0]),
+        "index_sha256": digest("index.json"),
+        "stats_sha256": digest("stats.npz"),
+    }
+
+
 def _swap_in(tmp: Path, out: Path) -> None:
     """Replace directory `out` by `tmp`: the old store stays complete until the new one is in place."""
     if not out.exists():

@@ -50,6 +50,9 @@ class Checkpoint:
     kinetext_version: str
     fps: float | None = None
     metadata: dict = field(default_factory=dict)  # the whole decoded header
+    # the run's summary (`save_checkpoint(training_summary=...)`): epochs, steps, best_epoch, best_val (the
+    # validation losses at the best epoch), wall_seconds, stopped_early, store identity; None in older files
+    training: dict | None = None
 
     @property
     def kind(self) -> str:
@@ -78,8 +81,10 @@ def save_checkpoint(
     fps: float | None = None,
     training_state: dict | None = None,
     optimizer: torch.optim.Optimizer | None = None,
+    training_summary: dict | None = None,
 ) -> Path:
-    """Write a checkpoint atomically; with `training_state`/`optimizer` it can also resume training."""
+    """Write a checkpoint atomically; with `training_state`/`optimizer` it can also resume training.
+    `training_summary` (JSON-able) is stored as the header field "training" (`Checkpoint.training`)."""
     path = Path(path)
     tensors = {MODEL_PREFIX + k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
     meta: dict[str, Any] = {
@@ -98,6 +103,8 @@ def save_checkpoint(
         "fps": fps,
         "weights_sha256": weights_digest({k[len(MODEL_PREFIX) :]: v for k, v in tensors.items()}),
     }
+    if training_summary is not None:
+        meta["training"] = training_summary
     if training_state is not None:
         state = dict(training_state)
         if optimizer is not None:
@@ -200,7 +207,22 @@ def load_checkpoint(
         kinetext_version=meta.get("kinetext_version", "?"),
         fps=meta.get("fps"),
         metadata=meta,
+        training=meta.get("training"),
     )
+
+
+def update_training_summary(path: str | os.PathLike, summary: dict) -> Path:
+    """Replace the header field "training" of an existing checkpoint (tensors and every other field kept; the
+    file rewritten atomically): the trainer stamps best.safetensors with the finished run's summary."""
+    path = Path(path)
+    read_header(path)  # a usable kinetext checkpoint, or CheckpointError
+    with safe_open(str(path), framework="pt") as f:
+        raw = dict(f.metadata() or {})
+    tensors = read_tensors(path)
+    raw["training"] = json.dumps(summary)
+    with atomic_path(path, suffix=".tmp", mode=None) as tmp:
+        save_file(tensors, tmp, metadata=raw)
+    return path
 
 
 def _check_shapes(path: Path, config: TrainConfig) -> None:

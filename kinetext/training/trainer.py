@@ -26,10 +26,11 @@ from torch import nn
 
 from kinetext.atomic import atomic_write_text
 from kinetext.data.batches import BatchSampler, PairDataset
+from kinetext.data.store import store_identity
 from kinetext.models.base import MotionTextModel
 from kinetext.models.registry import build_model
 from kinetext.training import distributed as D
-from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint
+from kinetext.training.checkpoint import load_training_state, read_header, save_checkpoint, update_training_summary
 from kinetext.training.config import OptimConfig, TrainConfig
 
 LOSS_KEYS = ("total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss")
@@ -243,6 +244,7 @@ class Trainer:
             self.fps,
             training_state=state,
             optimizer=self.optimizer if state is not None else None,
+            training_summary=getattr(self, "summary", None),
         )
 
     # ---- validation --------------------------------------------------------------------------------------
@@ -289,7 +291,8 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         main = self.dist.is_main
         st = {"epoch": 0, "batch": 0, "step": 0, "best_val": math.inf, "best_epoch": -1, "bad_epochs": 0,
-              "history": [], "stopped_early": False}  # fmt: skip
+              "history": [], "stopped_early": False, "wall_seconds": 0.0, "best_val_losses": {}}  # fmt: skip
+        t_fit = time.time()
         latest = self.out / "latest.safetensors"
         if resume and latest.exists():
             if _comparable(read_header(latest)["config"]) != _comparable(cfg.to_dict()):
@@ -300,6 +303,7 @@ class Trainer:
             st.pop("optimizer_groups", None)
         elif main:
             atomic_write_text(self.out / "config.json", json.dumps(cfg.to_dict(), indent=1))
+        wall0 = st["wall_seconds"]  # wall time of earlier sessions of this run (resume)
         tb = None
         if main:
             from torch.utils.tensorboard import SummaryWriter
@@ -368,12 +372,14 @@ class Trainer:
                 final_stage = stage != "pose"
                 improved = final_stage and metric < st["best_val"] - cfg.min_delta
                 if improved:
-                    st.update(best_val=metric, best_epoch=epoch, bad_epochs=0)
+                    st.update(best_val=metric, best_epoch=epoch, bad_epochs=0, best_val_losses=dict(val))
                 elif final_stage:
                     st["bad_epochs"] += 1
                 st["history"].append({"epoch": epoch, "train_rec": row.get("rec"), "val_rec": val.get("rec")})
                 st["epoch"] = epoch + 1
                 st["batch"] = 0
+                st["wall_seconds"] = round(wall0 + time.time() - t_fit, 1)
+                self.summary = self._run_summary(st)
                 if improved:
                     self._save("best.safetensors", None)
                 if final_stage and st["bad_epochs"] >= cfg.patience:
@@ -387,8 +393,12 @@ class Trainer:
                     )
                 if st["stopped_early"]:
                     stop = True
+            st["wall_seconds"] = round(wall0 + time.time() - t_fit, 1)
+            self.summary = self._run_summary(st)
             if main and not (self.out / "best.safetensors").exists() and (self.out / "latest.safetensors").exists():
                 self._save("best.safetensors", None)  # e.g. a --max-steps smoke run that never validated
+            elif main and (self.out / "best.safetensors").exists():
+                update_training_summary(self.out / "best.safetensors", self.summary)  # the finished run's numbers
         finally:
             if flushed:
                 torch.set_flush_denormal(False)  # a process-wide CPU flag: leave the caller's process as it was
@@ -396,6 +406,18 @@ class Trainer:
                 tb.close()
         return TrainResult(self.out, st["epoch"], st["step"], st["best_val"], st["best_epoch"],
                            st["stopped_early"], st["history"])  # fmt: skip
+
+    def _run_summary(self, st: dict) -> dict:
+        """The run so far, for checkpoint headers: epochs, steps, the best epoch and its validation losses, wall
+        time (summed over resumed sessions), the store's identity."""
+        if not hasattr(self, "_store_identity"):
+            self._store_identity = store_identity(self.store)
+        return {
+            "epochs": st["epoch"], "steps": st["step"], "best_epoch": st["best_epoch"],
+            "best_val": st.get("best_val_losses", {}), "stopped_early": bool(st["stopped_early"]),
+            "wall_seconds": st["wall_seconds"],
+            "store": self._store_identity,
+        }  # fmt: skip
 
     def _step(self, batch) -> dict[str, float]:
         losses = train_step(self.net, self.optimizer, batch, self.config.optim.grad_clip, self._autocast())
