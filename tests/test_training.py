@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from model_fixtures import ENCODER_INFO, real_store, synthetic_store, tiny_config, word_features
@@ -22,20 +23,25 @@ def _trainer(store, out, cfg):
     return Trainer(cfg, store, out, word_features(), ENCODER_INFO, progress=False)
 
 
-def _weights(model):
-    return {k: v.clone() for k, v in model.state_dict().items()}
-
-
 @pytest.mark.parametrize("ablation", [None, *ABLATIONS])
 def test_each_configuration_trains_one_step(store, tmp_path, ablation):
     t = _trainer(store, tmp_path / "run", tiny_config(ablation))
-    before = _weights(t.model)
+    before = {k: v.detach().clone() for k, v in t.model.named_parameters()}
+    lr = t.config.optim.lr
     result = t.fit(max_steps=1)
     assert result.steps == 1
-    changed = [k for k, v in t.model.state_dict().items() if not torch.equal(v, before[k])]
-    assert changed, "one optimiser step changed no weight"
-    if ablation == "wo-jt":  # first stage: the sentence encoder is not trained yet
-        assert not any(k.startswith("sentence_encoder.") for k in changed)
+    delta = {k: (v.detach() - before[k]).abs() for k, v in t.model.named_parameters()}
+    changed = {k for k, d in delta.items() if d.max() > 0}
+    # Adam's first step moves a weight by lr * g / (|g| + eps): never more than lr, and lr wherever |g| >> eps
+    assert max(float(d.max()) for d in delta.values()) <= lr * (1 + 1e-4)
+    moved = torch.cat([delta[k].flatten() for k in changed])
+    assert (moved > 0.9 * lr).float().mean() > 0.5
+    trained = {k.split(".")[0] for k in changed}
+    if ablation == "wo-jt":  # first stage: the pose autoencoder only; the sentence encoder is not trained yet
+        assert "sentence_encoder" not in trained and {"pose_encoder", "decoder"} <= trained
+    else:
+        assert {"pose_encoder", "sentence_encoder", "decoder"} <= trained
+    assert ("discriminator" in trained) == (ablation != "wo-lo")  # w/o Lo has no adversarial pair
     ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
     assert ck.config.ablation == ablation
     assert (tmp_path / "run" / "config.json").exists() and (tmp_path / "run" / "metrics.csv").exists()
@@ -89,6 +95,56 @@ def test_resume_reproduces_an_uninterrupted_run(store, tmp_path):
         a = load_checkpoint(tmp_path / "full" / name).model.state_dict()
         b = load_checkpoint(tmp_path / "part" / name).model.state_dict()
         assert all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_checkpoints_carry_the_runs_summary(store, tmp_path):
+    import csv
+    import hashlib
+
+    cfg = tiny_config(epochs=3)
+    result = _trainer(store, tmp_path / "run", cfg).fit()
+    best = load_checkpoint(tmp_path / "run" / "best.safetensors").training
+    with open(tmp_path / "run" / "metrics.csv") as fh:
+        val = {int(r["epoch"]): r for r in csv.DictReader(fh) if r["phase"] == "val"}
+    # the finished run, stamped on best.safetensors after the last epoch
+    assert (best["epochs"], best["steps"], best["stopped_early"]) == (3, 9, False)
+    assert best["best_epoch"] == result.best_epoch
+    assert best["best_val"]["rec"] == pytest.approx(float(val[result.best_epoch]["rec"]), rel=1e-6)
+    assert best["best_val"]["rec"] == pytest.approx(min(float(r["rec"]) for r in val.values()), rel=1e-6)
+    assert set(best["best_val"]) >= {"rec", "total"}
+    assert 0 < best["wall_seconds"] < 600
+    index = (store.path / "index.json").read_bytes()
+    assert best["store"]["index_sha256"] == hashlib.sha256(index).hexdigest()
+    assert best["store"]["clips"] == len(store.clips)
+    latest = load_checkpoint(tmp_path / "run" / "latest.safetensors").training
+    assert latest["epochs"] == 3 and latest["best_epoch"] == best["best_epoch"]
+    # the summary survives a resume: wall time adds up, epochs continue
+    cfg5 = tiny_config(epochs=3)
+    part = _trainer(store, tmp_path / "part", cfg5)
+    part.fit(max_steps=4)
+    first = read_header(tmp_path / "part" / "latest.safetensors")["training_state"]["wall_seconds"]
+    _trainer(store, tmp_path / "part", cfg5).fit(resume=True)
+    resumed = load_checkpoint(tmp_path / "part" / "best.safetensors").training
+    assert resumed["epochs"] == 3 and resumed["steps"] == 9 and resumed["wall_seconds"] >= first
+
+
+def test_checkpoints_without_a_summary_still_load(tmp_path):
+    from model_fixtures import tiny_config as tc
+
+    from kinetext.models.checkpoint import save_checkpoint, update_training_summary
+    from kinetext.models.registry import build_model
+
+    cfg = tc()
+    cfg.model.text_dim = 8
+    model = build_model(cfg)
+    info = {"spec": "glove", "identity": "x", "dim": 8}
+    path = save_checkpoint(tmp_path / "old.safetensors", model, cfg, np.zeros(64), np.ones(64), info, "zeros")
+    ck = load_checkpoint(path)
+    assert ck.training is None and "training" not in ck.metadata
+    update_training_summary(path, {"epochs": 82, "best_epoch": 78, "best_val": {"rec": 0.334}})
+    again = load_checkpoint(path)
+    assert again.training["best_val"]["rec"] == 0.334
+    assert all(torch.equal(v, again.model.state_dict()[k]) for k, v in ck.model.state_dict().items())
 
 
 def test_resume_refuses_a_different_config(store, tmp_path):

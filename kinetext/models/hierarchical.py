@@ -72,13 +72,17 @@ class HierarchicalPoseEncoder(nn.Module):
 
 
 class SentenceEncoder(nn.Module):
-    def __init__(self, text_dim: int, code_dims: tuple[int, ...], layers: int):
+    def __init__(self, text_dim: int, code_dims: tuple[int, ...], layers: int, proj: int = 0, slope: float = 0.2):
         super().__init__()
         self.code_dims = code_dims
-        self.lstm = nn.LSTM(text_dim, sum(code_dims), num_layers=layers, batch_first=True)
+        # proj > 0 (wo-bert-sized): a word-wise Linear + LeakyReLU in front of the LSTM
+        self.proj = nn.Sequential(nn.Linear(text_dim, proj), nn.LeakyReLU(slope)) if proj > 0 else None
+        self.lstm = nn.LSTM(proj or text_dim, sum(code_dims), num_layers=layers, batch_first=True)
 
     def forward(self, words: Tensor, lengths: Tensor) -> Codes:
         """(B, W, K) word features, (B,) word counts -> codes split from the last word's top-layer state."""
+        if self.proj is not None:
+            words = self.proj(words)
         fast = kernels.fast_path(self.lstm, words)  # kinetext/kernels/recurrent.py
         out = fast(words) if fast is not None else self.lstm(words)[0]
         return tuple(torch.split(last_valid(out, lengths), list(self.code_dims), dim=-1))
@@ -182,7 +186,9 @@ class HierarchicalTwoStream(MotionTextModel):
         code_dim = model.h if model.two_stream else 2 * model.h
         self.code_dims = tuple(code_dim for _ in streams)
         self.pose_encoder = HierarchicalPoseEncoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
-        self.sentence_encoder = SentenceEncoder(model.text_dim, self.code_dims, model.lstm_layers)
+        self.sentence_encoder = SentenceEncoder(
+            model.text_dim, self.code_dims, model.lstm_layers, model.text_proj, model.leaky_slope
+        )
         self.decoder = HierarchicalPoseDecoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
         self.start_head = (
             StartPoseHead(sum(self.code_dims), model.feature_dim, model.leaky_slope)
