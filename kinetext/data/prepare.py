@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
+import stat
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -28,13 +30,16 @@ from tqdm import tqdm
 
 from kinetext.atomic import atomic_write_text
 from kinetext.data.splits import assign_splits
-from kinetext.data.store import ClipRecord, DatasetStore
+from kinetext.data.store import ClipRecord, DatasetStore, check_replaceable
 from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.motion.checks import CheckConfig, check_motion
 from kinetext.motion.representation import put_on_floor
 from kinetext.motion.resample import DEFAULT_FPS, resample
 
 SOURCES = ("bandai", "kitml", "kitml-h3d")
+
+
+MIN_FPS, MAX_FPS = 1.0, 240.0  # store rates: the sources are captured at 30-120 fps; the model uses 12.5
 
 
 @dataclass(frozen=True)
@@ -54,8 +59,12 @@ class PrepareConfig:
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
             raise ValueError(f"unknown source {self.source!r} (known: {', '.join(SOURCES)})")
-        if not self.fps > 0:
-            raise ValueError(f"fps must be positive, got {self.fps}")
+        if not (math.isfinite(self.fps) and MIN_FPS <= self.fps <= MAX_FPS):
+            raise ValueError(f"fps must be in {MIN_FPS:g}..{MAX_FPS:g}, got {self.fps}")
+        if self.limit is not None and self.limit < 1:
+            raise ValueError(f"limit must be at least 1 (leave it out for all files), got {self.limit}")
+        if self.workers is not None and not 1 <= self.workers <= 256:
+            raise ValueError(f"workers must be in 1..256 (leave it out for all cores), got {self.workers}")
 
 
 @dataclass
@@ -217,16 +226,24 @@ def _run_chunk(fn_name: str, items: list[str], cfg: PrepareConfig) -> tuple[list
 # ---- discovery -----------------------------------------------------------------------------------------
 
 
+def _regular(p: Path) -> bool:
+    """A regular file (a symlink counts by its target): a FIFO, a device (/dev/zero) or a folder is not read."""
+    try:
+        return stat.S_ISREG(p.stat().st_mode)
+    except OSError:  # a dangling link, no permission
+        return False
+
+
 def discover(cfg: PrepareConfig) -> list[str]:
     """The work items of a source, sorted: file paths (bandai, kitml) or 'id<TAB>split' (kitml-h3d)."""
     root = Path(cfg.input)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: input folder not found")
     if cfg.source == "bandai":
-        items = sorted(str(p) for p in root.rglob("*.bvh") if (p.parent.parent / "cfg").is_dir())
+        items = sorted(str(p) for p in root.rglob("*.bvh") if (p.parent.parent / "cfg").is_dir() and _regular(p))
         what = "Bandai BVH files (*/data/*.bvh beside a cfg/ folder)"
     elif cfg.source == "kitml":
-        items = sorted(str(p) for p in root.rglob("*_mmm.xml"))
+        items = sorted(str(p) for p in root.rglob("*_mmm.xml") if _regular(p))
         what = "KIT-ML motions (*_mmm.xml)"
         model = Path(cfg.mmm_model or root / "mmm.xml")
         if not model.exists():
@@ -241,7 +258,7 @@ def discover(cfg: PrepareConfig) -> list[str]:
         what = "HumanML3D ids in train/val/test.txt"
     if not items:
         raise FileNotFoundError(f"{root}: no {what} found")
-    return items[: cfg.limit] if cfg.limit else items
+    return items[: cfg.limit] if cfg.limit is not None else items
 
 
 def load_all(cfg: PrepareConfig, items: list[str]) -> tuple[list[LoadedClip], list[Skipped], int]:
@@ -348,6 +365,7 @@ def prepare(cfg: PrepareConfig) -> PrepareSummary:
     t0 = time.perf_counter()
     cpu0 = time.process_time()
     items = discover(cfg)
+    check_replaceable(Path(cfg.out))  # before minutes of reading, not after
     loaded, skipped, workers, worker_cpu = _load_all(cfg, items)
     if not loaded:
         reasons = "; ".join(f"{s.id}: {s.reason}" for s in skipped[:5])

@@ -13,7 +13,10 @@ from kinetext.motion.resample import DEFAULT_FPS
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--source", required=True, choices=SOURCES, help="the kind of data in --input")
     parser.add_argument("--input", required=True, type=Path, help="folder holding the source data")
-    parser.add_argument("--out", required=True, type=Path, help="the dataset store folder to write (replaced)")
+    parser.add_argument("--out", required=True, type=Path, help="the dataset store folder to write")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing dataset store at --out (only a store's files)"
+    )
     parser.add_argument("--fps", type=float, default=DEFAULT_FPS, help="store frame rate (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the splits and the corpus (default: 0)")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
@@ -24,6 +27,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from kinetext.atomic import describe_existing
+    from kinetext.data.store import check_replaceable
+
+    out = args.out
+    if (out.exists() or out.is_symlink()) and not (out.is_dir() and not any(out.iterdir())):
+        check_replaceable(out)  # a folder that is not a store, or a store with other files: refused even so
+        if not args.overwrite:
+            raise FileExistsError(
+                f"{out}: holds a dataset store ({describe_existing(out)}); pass --overwrite to replace it, "
+                "or choose another --out"
+            )
     cfg = PrepareConfig(
         source=args.source,
         input=args.input,

@@ -244,7 +244,9 @@ class DatasetStore:
         index = {"version": STORE_VERSION, "fps": float(fps), "source": source, **(extra or {}), "clips": recs}
 
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+        check_replaceable(out)
+        remove_stale_work(out)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=out.parent))
         try:
             _save_npy(tmp / "features.npy", all_f)
             _save_npy(tmp / "positions.npy", np.concatenate(pos, axis=0))
@@ -261,13 +263,78 @@ class DatasetStore:
         return DatasetStore.open(out)
 
 
+STORE_FILES = ("features.npy", "positions.npy", "contacts.npy", "index.json", "stats.npz", "skipped.json")
+
+
+def check_replaceable(out: Path) -> None:
+    """Refuse (FileExistsError) to replace `out` unless it is absent, an empty folder, or a dataset store holding
+    nothing but a store's own files: replacing a folder deletes everything in it."""
+    if not (out.exists() or out.is_symlink()):
+        return
+    if out.is_symlink() or not out.is_dir():
+        raise FileExistsError(f"{out}: exists and is not a folder; refusing to replace it")
+    entries = sorted(p.name for p in out.iterdir())
+    if not entries:
+        return
+    try:
+        index = json.loads((out / "index.json").read_text(encoding="utf-8"))
+        is_store = isinstance(index, dict) and {"version", "fps", "clips"} <= set(index)
+    except (OSError, ValueError):
+        is_store = False
+    if not is_store:
+        raise FileExistsError(
+            f"{out}: exists and is not a dataset store ({len(entries)} entries, e.g. {', '.join(entries[:3])}); "
+            "refusing to replace it: choose another --out or empty it"
+        )
+    other = [n for n in entries if n not in STORE_FILES]
+    if other:
+        raise FileExistsError(
+            f"{out}: is a dataset store but also holds {len(other)} other file(s) ({', '.join(other[:5])}) that "
+            "replacing it would delete; move them away or choose another --out"
+        )
+
+
+def remove_stale_work(out: Path) -> list[Path]:
+    """Remove the half-written `.<name>.tmp-<pid>-*` / `.<name>.old-<pid>` folders that an earlier `write` of
+    `out` left when it was killed (SIGKILL runs no cleanup); those of a process still running are kept."""
+    import re
+
+    pattern = re.compile(rf"^\.{re.escape(out.name)}\.(?:tmp-(\d+)-[A-Za-z0-9_]+|old-(\d+))$")
+    removed = []
+    if not out.parent.is_dir():
+        return removed
+    for p in out.parent.iterdir():
+        m = pattern.match(p.name)
+        if not m or not p.is_dir() or p.is_symlink():
+            continue
+        pid = int(m.group(1) or m.group(2))
+        if pid != os.getpid() and _alive(pid):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def _swap_in(tmp: Path, out: Path) -> None:
     """Replace directory `out` by `tmp`: the old store stays complete until the new one is in place."""
     if not out.exists():
         os.replace(tmp, out)
         return
-    if not (out / "index.json").exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out}: exists and is not a dataset store; refusing to replace it")
+    check_replaceable(out)
+    if not any(out.iterdir()):
+        out.rmdir()
+        os.replace(tmp, out)
+        return
     old = out.parent / f".{out.name}.old-{os.getpid()}"
     os.replace(out, old)
     os.replace(tmp, out)

@@ -60,6 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
     g.add_argument("--text-encoder", help="evaluator word features (default: glove)")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing file at the evaluator's path")
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -69,6 +70,7 @@ def _train(args: argparse.Namespace) -> int:
     if args.checkpoints:
         raise ValueError("--train-evaluator takes no CHECKPOINT arguments")
     out = Path(args.out or args.evaluator or Path(args.data) / DEFAULT_EVALUATOR_NAME)
+    _refuse_existing_evaluator(out, args.overwrite)
     store = DatasetStore.open(args.data)
     cfg = EvaluatorConfig(seed=args.seed)
     if args.steps is not None:
@@ -82,6 +84,32 @@ def _train(args: argparse.Namespace) -> int:
     model.save(out)
     print(f"evaluator -> {out} ({model.meta['pairs']} pairs, {cfg.steps} steps, {time.time() - t0:.0f} s)")
     return 0
+
+
+def _refuse_existing_evaluator(out: Path, overwrite: bool) -> None:
+    """Before any training: never replace a file the user has (a trained model, say) unless --overwrite."""
+    from kinetext.atomic import describe_existing
+
+    if out.is_dir():
+        raise ValueError(f"{out}: is a folder; --train-evaluator --out names the evaluator file to write")
+    if not (out.exists() or out.is_symlink()) or overwrite:
+        return
+    what = describe_existing(out)
+    try:
+        from kinetext.training.checkpoint import read_header
+
+        what += f", a kinetext {read_header(out)['kind']!r} model checkpoint"
+    except ValueError:
+        try:
+            from safetensors import safe_open
+
+            with safe_open(str(out), framework="pt") as f:
+                what += f", a safetensors file of kind {(f.metadata() or {}).get('kind', '?')!r}"
+        except Exception:  # not a safetensors file at all: the size says enough
+            pass
+    raise FileExistsError(
+        f"{out}: exists ({what}); refusing to replace it with an evaluator: choose another --out or pass --overwrite"
+    )
 
 
 def _evaluator_words(evaluator, cache_root):

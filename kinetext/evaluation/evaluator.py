@@ -176,10 +176,11 @@ class TextMotionEvaluator(nn.Module):
             "kinetext_version": __version__,
             "training": json.dumps(self.meta),
         }
-        tmp = path.with_name(f".{path.name}.tmp")
         state = {k: v.detach().contiguous() for k, v in self.state_dict().items()}
-        save_file(state, str(tmp), metadata=meta)
-        tmp.replace(path)
+        from kinetext.atomic import atomic_path
+
+        with atomic_path(path, suffix=".tmp") as tmp:  # removed again if the write fails (disk full)
+            save_file(state, str(tmp), metadata=meta)
         return path
 
     @staticmethod

@@ -113,7 +113,12 @@ def save_checkpoint(
                 tensors[f"{RNG_PREFIX}cuda{i}"] = s
         meta["training_state"] = state
     with atomic_path(path, suffix=".tmp", mode=None) as tmp:  # mode None: mkstemp's 0o600, as always
-        save_file(tensors, tmp, metadata={k: json.dumps(v) for k, v in meta.items()})
+        try:
+            save_file(tensors, tmp, metadata={k: json.dumps(v) for k, v in meta.items()})
+        except Exception as e:  # safetensors' own SafetensorError (disk full, no permission) is not an OSError
+            if isinstance(e, OSError):
+                raise
+            raise OSError(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else '?'}") from None
     return path
 
 

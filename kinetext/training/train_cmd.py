@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
+from pathlib import Path
 
 from kinetext.training.config import ABLATIONS, PRESETS
 
@@ -28,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--resume", action="store_true", help="continue RUN_DIR/latest.safetensors")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="start afresh in a run directory that holds another run's files"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -57,16 +62,65 @@ def build_config(args: argparse.Namespace):
     return cfg.validate()
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.device.startswith("cuda"):
-        import torch
+RUN_FILES = ("latest.safetensors", "best.safetensors", "config.json", "metrics.csv")
 
+
+def check_run_dir(out: Path, resume: bool, overwrite: bool) -> None:
+    """Refuse to start a fresh run over another run's files (they would be replaced and metrics.csv mixed) unless
+    --overwrite; refuse --resume without a `latest.safetensors` to resume."""
+    from kinetext.atomic import describe_existing
+
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: exists ({describe_existing(out)}); --out names a run directory")
+    present = [n for n in RUN_FILES if (out / n).exists()]
+    if resume:
+        if not (out / "latest.safetensors").is_file():
+            found = f" (it holds {', '.join(present)})" if present else ""
+            raise FileNotFoundError(f"{out}: no latest.safetensors to --resume{found}; leave out --resume to start")
+        return
+    if present and not overwrite:
+        raise FileExistsError(
+            f"{out}: holds another run ({', '.join(present)}); pass --resume to continue it, --overwrite to start "
+            "afresh there (its checkpoints and metrics.csv are replaced), or choose another --out"
+        )
+
+
+def check_device(device: str) -> None:
+    """`cpu`, `cuda` or `cuda:N` that exists here, else one line naming it."""
+    import re
+
+    import torch
+
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise ValueError(f"--device {device!r}: use cpu, cuda or cuda:N")
+    if device.startswith("cuda"):
         if not torch.cuda.is_available():
-            raise ValueError(f"--device {args.device}: no CUDA device is available")
+            raise ValueError(f"--device {device}: no CUDA device is available")
+        index = int(device.split(":")[1]) if ":" in device else 0
+        if index >= torch.cuda.device_count():
+            raise ValueError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    check_device(args.device)
     if args.threads is not None:
         import torch
 
+        if not 1 <= args.threads <= 1024:
+            raise ValueError(f"--threads must be in 1..1024, got {args.threads}")
         torch.set_num_threads(args.threads)
+    for name, value in (("--epochs", args.epochs), ("--max-steps", args.max_steps), ("--batch-size", args.batch_size),
+                        ("--patience", args.patience), ("--max-frames", args.max_frames)):  # fmt: skip
+        if value is not None and value < 1:
+            raise ValueError(f"{name} must be at least 1, got {value}")
+    if args.lr is not None and not (math.isfinite(args.lr) and args.lr > 0):
+        raise ValueError(f"--lr must be a positive number, got {args.lr}")
+    out = Path(args.out)
+    main_rank = int(os.environ.get("RANK", "0")) == 0  # under torchrun rank 0 checks (the others would race it)
+    if main_rank:
+        check_run_dir(out, args.resume, args.overwrite)
+    if main_rank and args.overwrite and not args.resume:
+        (out / "metrics.csv").unlink(missing_ok=True)  # the user asked: the new run's history starts afresh
     from kinetext.training.trainer import train
 
     cfg = build_config(args)

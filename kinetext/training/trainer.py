@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from kinetext.atomic import atomic_write_text
+from kinetext.atomic import atomic_write_text, remove_stale_temps
 from kinetext.data.batches import BatchSampler, PairDataset
 from kinetext.models.base import MotionTextModel
 from kinetext.models.registry import build_model
@@ -141,10 +141,34 @@ class _CsvLog:
             with open(path, "w", newline="") as fh:
                 csv.DictWriter(fh, CSV_FIELDS).writeheader()
 
+    def drop_after(self, step: int) -> None:
+        """Keep only the rows up to optimiser step `step` (rewritten atomically)."""
+        if not (self.enabled and self.path.exists()):
+            return
+        with open(self.path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        keep = [r for r in rows if _int_or_none(r.get("step")) is not None and int(r["step"]) <= step]
+        if len(keep) == len(rows):
+            return
+        import io
+
+        buf = io.StringIO(newline="")
+        w = csv.DictWriter(buf, CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(keep)
+        atomic_write_text(self.path, buf.getvalue())
+
     def write(self, row: dict) -> None:
         if self.enabled:
             with open(self.path, "a", newline="") as fh:
                 csv.DictWriter(fh, CSV_FIELDS, extrasaction="ignore").writerow(row)
+
+
+def _int_or_none(v: str | None) -> int | None:
+    try:
+        return int(v) if v is not None else None
+    except ValueError:
+        return None
 
 
 def _clip(params: list[nn.Parameter], max_norm: float) -> None:
@@ -288,6 +312,8 @@ class Trainer:
         epochs = epochs if epochs is not None else cfg.optim.epochs
         self.out.mkdir(parents=True, exist_ok=True)
         main = self.dist.is_main
+        if main:  # what a killed (SIGKILL) run of this directory left half-written
+            remove_stale_temps(self.out, ("latest.safetensors", "best.safetensors", "config.json", "metrics.csv"))
         st = {"epoch": 0, "batch": 0, "step": 0, "best_val": math.inf, "best_epoch": -1, "bad_epochs": 0,
               "history": [], "stopped_early": False}  # fmt: skip
         latest = self.out / "latest.safetensors"
@@ -306,6 +332,8 @@ class Trainer:
 
             tb = SummaryWriter(str(self.out / "tb"))
         log = _CsvLog(self.out / "metrics.csv", main)
+        if main and st["step"]:
+            log.drop_after(st["step"])  # rows a killed run wrote after its last checkpoint: rerun, not repeated
         self.model.train()
         stop = st["stopped_early"] or (max_steps is not None and st["step"] >= max_steps)
         # subnormal floats in the recurrent gradients made long (256-frame) CPU steps 4x slower
