@@ -35,6 +35,7 @@ BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cpu.safetensors"
 DEFAULT_FPS = 12.5
 DEFAULT_SECONDS = 4.0
 MAX_SECONDS = 120.0
+WORD_CACHE_SENTENCES = 2048  # word features kept per Generator (~60 kB each with MiniLM)
 
 WordFn = Callable[[list[str]], list[np.ndarray]]
 
@@ -164,6 +165,8 @@ class Generator:
 
     # ---- words and lengths ---------------------------------------------------------------------------------
     def word_features(self, sentences: Sequence[str]) -> list[np.ndarray]:
+        if len(self._word_cache) > WORD_CACHE_SENTENCES:  # bounded: a long batch or the demo sees many sentences
+            self._word_cache.clear()
         missing = list(dict.fromkeys(s for s in sentences if s not in self._word_cache))
         if missing:
             for s, w in zip(missing, self._words_fn(missing), strict=True):

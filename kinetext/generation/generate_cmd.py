@@ -2,7 +2,10 @@
 
   kinetext generate "TEXT" [--checkpoint PATH] [--seconds S | --frames N] [--seed N] -o OUT [-o OUT2 ...]
   kinetext generate --from-file sentences.txt -o OUT_DIR [--format npy,bvh,...] [--batch-size B]
-Batch mode writes OUT_DIR/NNNN_<words>.<ext> per sentence and format plus OUT_DIR/manifest.json.
+Batch mode writes OUT_DIR/NNNN_<words>.<ext> per sentence and format as it goes (CHUNK_SENTENCES at a time, a
+line per sentence in OUT_DIR/.manifest.partial.jsonl), then OUT_DIR/manifest.json. A rerun of the same batch
+continues after the last whole chunk; another batch, or files this batch did not write, are refused without
+--overwrite.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: fastest for generation)")
-    p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders")
+    p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders (10..600)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")  # fmt: skip
 
 
@@ -43,14 +47,29 @@ def _slug(sentence: str, n: int = 48) -> str:
     return s[:n].rstrip("-") or "sentence"
 
 
+MAX_SENTENCE_FILE_BYTES = 64 * 1024 * 1024  # 64 MiB: a million ordinary sentences
+CHUNK_SENTENCES = 256  # batch mode generates and writes this many sentences at a time: memory stays bounded
+MANIFEST = "manifest.json"
+JOURNAL = ".manifest.partial.jsonl"  # batch progress: one line per finished sentence, appended as files are written
+MAX_DPI = 600
+
+
 def read_sentences(path: Path) -> list[str]:
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except OSError as e:
-        raise FileNotFoundError(f"{path}: cannot read sentences ({e.strerror})") from None
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: not UTF-8 text at byte {e.start}") from None
-    out = [ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+    """The sentences of a --from-file file (blank and `#` lines skipped), each checked by `validate_sentence`;
+    a refusal names the file and the line."""
+    from kinetext.io.textfile import read_utf8
+    from kinetext.text.words import SentenceError, validate_sentence
+
+    text = read_utf8(path, "sentence file", MAX_SENTENCE_FILE_BYTES)
+    out = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        try:
+            validate_sentence(line.strip())
+        except SentenceError as e:
+            raise ValueError(f"{path}: line {number}: {e}") from None
+        out.append(line.strip())
     if not out:
         raise ValueError(f"{path}: no sentences (one per line)")
     return out
@@ -59,6 +78,20 @@ def read_sentences(path: Path) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     with one_line_warnings("generate"):
         return _run(args)
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    if not 10 <= args.dpi <= MAX_DPI:
+        raise ValueError(f"--dpi must be in 10..{MAX_DPI}, got {args.dpi}")
+    if not 0 <= args.seed < 2**63:
+        raise ValueError(f"--seed must be a whole number in 0..2**63-1, got {args.seed}")
+    if not 1 <= args.batch_size <= 4096:
+        raise ValueError(f"--batch-size must be in 1..4096, got {args.batch_size}")
+    if not 1 <= args.threads <= 1024:
+        raise ValueError(f"--threads must be in 1..1024, got {args.threads}")
+    from kinetext.training.train_cmd import check_device
+
+    check_device(args.device)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -71,9 +104,12 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError("give a sentence or --from-file, not both")
     if not args.output:
         raise ValueError("give at least one output with -o (e.g. -o walk.mp4)")
+    _check_options(args)
     stick = StickConfig(dpi=args.dpi)
     if args.from_file is None:
         outputs = [check_output_path(o) for o in args.output]  # refuse unknown formats before loading anything
+        if not args.overwrite:
+            _refuse_existing(outputs)
         gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
         result = gen.generate(
             args.text, seconds=args.seconds, frames=args.frames, seed=args.seed, split=not args.no_split
@@ -82,6 +118,54 @@ def _run(args: argparse.Namespace) -> int:
         for path in write_outputs(outputs, result.positions, result.fps, opts):
             print(f"{path}  ({result.frames} frames, {result.frames / result.fps:.2f} s at {result.fps:g} fps)")
         return 0
+    return _run_batch(args, stick)
+
+
+def _refuse_existing(paths: list[Path], what: str = "") -> None:
+    from kinetext.atomic import describe_existing
+
+    there = [p for p in paths if p.exists() or p.is_symlink()]
+    if there:
+        more = f" and {len(there) - 1} more" if len(there) > 1 else ""
+        raise FileExistsError(
+            f"{there[0]}: exists ({describe_existing(there[0])}){more}{what}; pass --overwrite to replace, "
+            "or choose another output"
+        )
+
+
+def _job(args: argparse.Namespace, sentences: list[str], formats: list[str], gen) -> dict:
+    """What makes a batch's files: a rerun with the same job continues it, another job is refused."""
+    import hashlib
+
+    digest = hashlib.sha256("\n".join(sentences).encode()).hexdigest()
+    weights = gen.ckpt.metadata.get("weights_sha256") or gen.model_id
+    return {"sentences_sha256": digest, "count": len(sentences), "weights": weights, "seed": args.seed,
+            "split": not args.no_split, "seconds": args.seconds, "frames": args.frames, "formats": formats,
+            "batch_size": args.batch_size, "dpi": args.dpi}  # fmt: skip
+
+
+def _read_journal(path: Path) -> tuple[dict | None, list[dict], set[int]]:
+    """(job, finished items, started chunks) of a batch journal; a last line cut short by a kill is ignored."""
+    job, items, started = None, [], set()
+    with open(path, encoding="utf-8") as fh:
+        for k, line in enumerate(fh):
+            try:
+                row = json.loads(line)
+            except ValueError:
+                break
+            if not isinstance(row, dict):
+                break
+            if k == 0:
+                job = row.get("job")
+            elif isinstance(row.get("chunk"), int):
+                started.add(row["chunk"])
+            elif isinstance(row.get("files"), list):
+                items.append(row)
+    return job, items, started
+
+
+def _run_batch(args: argparse.Namespace, stick) -> int:
+    from kinetext.generation.generate import Generator
 
     if len(args.output) != 1:
         raise ValueError("with --from-file, give one output folder: -o OUT_DIR")
@@ -89,30 +173,114 @@ def _run(args: argparse.Namespace) -> int:
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"{out_dir}: is a file; with --from-file -o names a folder")
     formats = [f.strip().lower().lstrip(".") for f in args.format.split(",") if f.strip()]
+    if not formats:
+        raise ValueError("--format names no format")
     for f in formats:
         check_output_path(out_dir / f"x.{f}")
+    source = args.from_file.resolve()
+    if source.parent == out_dir.resolve() and (source.name in (MANIFEST, JOURNAL) or re.match(r"\d{4,}_", source.name)):
+        raise ValueError(f"{args.from_file}: is inside -o {out_dir} and would be overwritten; choose another -o")
     sentences = read_sentences(args.from_file)
     gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
-    results = gen.generate_batch(
-        sentences,
-        seconds=args.seconds,
-        frames=args.frames,
-        seed=args.seed,
-        split=not args.no_split,
-        batch_size=args.batch_size,
-        progress=not args.quiet,
-    )
+    job = _job(args, sentences, formats, gen)
+    manifest, journal = out_dir / MANIFEST, out_dir / JOURNAL
+    done: list[dict] = []
+    started: set[int] = set()
+    if manifest.exists() and not args.overwrite:
+        try:
+            old = json.loads(manifest.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict) and old.get("job") == job:
+            print(f"{out_dir}: already complete ({len(sentences)} sentences; {manifest})", file=sys.stderr)
+            return 0
+        raise FileExistsError(
+            f"{manifest}: exists (from another batch or not a kinetext manifest); pass --overwrite to replace that "
+            "batch's files, or choose another -o"
+        )
+    if journal.exists() and not args.overwrite:
+        old_job, done, started = _read_journal(journal)
+        if old_job != job:
+            raise FileExistsError(
+                f"{journal}: an unfinished batch with other sentences or options is in {out_dir}; rerun it as it was "
+                "to continue, pass --overwrite to start this one there, or choose another -o"
+            )
+    stems = [f"{i:04d}_{_slug(s)}" for i, s in enumerate(sentences)]
+    chunk = max(CHUNK_SENTENCES // args.batch_size, 1) * args.batch_size
+    first = (len(done) // chunk) * chunk  # only whole chunks are kept: a rerun makes the same motions
+    done = done[:first]
+    if not args.overwrite:
+        # ours: the files of a chunk an earlier run of this batch started (its journal says so)
+        ours = {f"{stems[i]}.{f}" for c in started for i in range(c, min(c + chunk, len(sentences))) for f in formats}
+        ours |= {name for item in done for name in item["files"]}
+        planned = [out_dir / f"{stems[i]}.{f}" for i in range(first, len(sentences)) for f in formats]
+        _refuse_existing([p for p in planned if p.name not in ours], f" in -o {out_dir}, not written by this batch")
     out_dir.mkdir(parents=True, exist_ok=True)
-    manifest = []
-    for i, r in enumerate(results):
-        stem = f"{i:04d}_{_slug(r.sentence)}"
-        opts = ExportOptions(sentence=r.sentence, model_id=gen.model_id, stick=stick, extra=_extra(r))
-        paths = write_outputs([out_dir / f"{stem}.{f}" for f in formats], r.positions, r.fps, opts)
-        manifest.append({"sentence": r.sentence, "frames": r.frames, "files": [p.name for p in paths]})
-    info = {"model_id": gen.model_id, "fps": gen.fps, "seed": args.seed, "split": not args.no_split, "items": manifest}
-    atomic_write_text(out_dir / "manifest.json", json.dumps(info, indent=1))
-    print(f"{out_dir}: {len(results)} sentences x {len(formats)} formats", file=sys.stderr)
+    if first == 0:
+        atomic_write_text(journal, json.dumps({"job": job}) + "\n")
+    else:  # drop the lines of a chunk cut short; it is made again
+        rows = [{"job": job}] + [r for c in range(0, first, chunk) for r in ({"chunk": c}, *done[c : c + chunk])]
+        atomic_write_text(journal, "".join(json.dumps(r) + "\n" for r in rows))
+    if first:
+        print(f"{out_dir}: continuing after {first} of {len(sentences)} sentences", file=sys.stderr)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(sentences), initial=first, unit="sentence", desc="generate")
+    try:
+        for c in range(first, len(sentences), chunk):
+            results = gen.generate_batch(
+                sentences[c : c + chunk], seconds=args.seconds, frames=args.frames, seed=args.seed,
+                split=not args.no_split, batch_size=args.batch_size,
+            )  # fmt: skip
+            _append(journal, [json.dumps({"chunk": c})])  # before its files: a rerun knows they are this batch's
+            lines = []
+            for i, r in enumerate(results, start=c):
+                opts = ExportOptions(sentence=r.sentence, model_id=gen.model_id, stick=stick, extra=_extra(r))
+                paths = write_outputs([out_dir / f"{stems[i]}.{f}" for f in formats], r.positions, r.fps, opts)
+                lines.append(json.dumps({"sentence": r.sentence, "frames": r.frames, "files": [p.name for p in paths]}))
+            del results
+            _append(journal, lines)
+            if bar is not None:
+                bar.update(len(lines))
+    finally:
+        if bar is not None:
+            bar.close()
+    _write_manifest(manifest, journal, job, gen, args)
+    journal.unlink()
+    print(f"{out_dir}: {len(sentences)} sentences x {len(formats)} formats", file=sys.stderr)
     return 0
+
+
+def _append(journal: Path, lines: list[str]) -> None:
+    import os
+
+    try:
+        with open(journal, "a", encoding="utf-8") as fh:
+            fh.write("".join(ln + "\n" for ln in lines))
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as e:
+        raise OSError(e.errno, f"cannot write {journal}: {e.strerror}") from None
+
+
+def _write_manifest(manifest: Path, journal: Path, job: dict, gen, args: argparse.Namespace) -> None:
+    """manifest.json from the journal, atomically, item by item (nothing of the batch is held in memory)."""
+    from kinetext.atomic import atomic_path
+
+    head = {"model_id": gen.model_id, "fps": gen.fps, "seed": args.seed, "split": not args.no_split, "job": job}
+    with atomic_path(manifest, suffix=".tmp") as tmp, open(tmp, "w", encoding="utf-8") as out:
+        out.write(json.dumps(head, indent=1)[:-2] + ',\n "items": [')
+        with open(journal, encoding="utf-8") as fh:
+            next(fh)
+            k = 0
+            for line in fh:
+                if line.startswith('{"chunk"'):
+                    continue
+                out.write(("," if k else "") + "\n  " + line.strip())
+                k += 1
+        out.write("\n ]\n}\n")
 
 
 def _extra(result) -> dict:
