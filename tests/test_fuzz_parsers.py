@@ -322,7 +322,7 @@ def test_bvh_named_places(tmp_path):
     rig = RigMap("r", {n: "j2" for n in KIT_TO_MMM}, 1e10)
     with pytest.raises(MotionFormatError, match=r"x.bvh: frame 0: joint positions overflow"):
         read_bvh(p, rig)
-    with pytest.raises(MotionFormatError, match=r"missing.bvh: cannot read BVH file"):
+    with pytest.raises(MotionFormatError, match=r"missing.bvh: BVH file not found"):
         parse_bvh(tmp_path / "missing.bvh")
     with pytest.raises(MotionFormatError, match=r"cannot read BVH file"):
         parse_bvh(tmp_path)  # a folder

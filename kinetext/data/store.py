@@ -12,6 +12,7 @@ Opening memory-maps the arrays.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -35,6 +36,54 @@ class StoreFormatError(ValueError):
     """A dataset store is missing, incomplete or inconsistent; the message names the file and field."""
 
 
+_FIELD_TYPES: dict[str, type] = {"id": str, "source_file": str, "sentences": list, "split": str, "start": int,
+                                 "frames": int, "test_sentences": list, "labels": dict, "synthesised": bool,
+                                 "kind": str, "segments": list, "source_ids": list}  # fmt: skip
+_TYPE_NAMES = {str: "a string", list: "a list", int: "a whole number", dict: "an object", bool: "true or false"}
+MAX_INDEX_BYTES = 1 << 30  # index.json of 100,000 clips is ~100 MB
+
+
+def _first_line(e: BaseException) -> str:
+    return (str(e).splitlines() or [type(e).__name__])[0][:200]
+
+
+def _regular(path: Path, max_bytes: int | None = None) -> None:
+    from kinetext.io.textfile import require_regular
+
+    try:
+        require_regular(path, "store file", max_bytes)
+    except ValueError as e:
+        raise StoreFormatError(str(e)) from None
+
+
+def _read_json(path: Path, max_bytes: int):
+    from kinetext.io.textfile import read_utf8
+
+    try:
+        return json.loads(read_utf8(path, "store file", max_bytes))
+    except json.JSONDecodeError as e:
+        raise StoreFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    except RecursionError:
+        raise StoreFormatError(f"{path}: JSON nested too deeply") from None
+    except ValueError as e:  # not UTF-8, too large, not a regular file, a 5,000-digit number
+        raise StoreFormatError(_first_line(e) if str(path) in str(e) else f"{path}: {_first_line(e)}") from None
+
+
+def _load_array(path: Path, mode: str | None) -> np.ndarray:
+    """A store array, memory-mapped; a truncated file or a bad header is one StoreFormatError naming it."""
+    _regular(path)
+    try:
+        a = np.load(path, mmap_mode=mode, allow_pickle=False)
+    except Exception as e:  # numpy: ValueError ("mmap length is greater than file size"), OSError, EOFError...
+        msg = _first_line(e)
+        if "mmap length" in msg or "cannot reshape" in msg:
+            msg = "the file is shorter than its header says (truncated?)"
+        raise StoreFormatError(f"{path}: not a readable .npy array: {msg}") from None
+    if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiub":
+        raise StoreFormatError(f"{path}: not a numeric .npy array")
+    return a
+
+
 @dataclass
 class ClipRecord:
     """One clip of the store. `start`/`frames` locate its rows in the arrays (filled in by `write`)."""
@@ -54,10 +103,22 @@ class ClipRecord:
 
     @staticmethod
     def from_dict(d: dict, where: str = "index.json") -> ClipRecord:
+        if not isinstance(d, dict):
+            raise StoreFormatError(f"{where}: a clip must be a JSON object, got {type(d).__name__}")
         names = {f.name for f in fields(ClipRecord)}
         for key in ("id", "source_file", "sentences", "split", "start", "frames"):
             if key not in d:
-                raise StoreFormatError(f"{where}: clip {d.get('id', '?')!r} lacks field {key!r}")
+                raise StoreFormatError(f"{where}: clip {str(d.get('id', '?'))[:60]!r} lacks field {key!r}")
+        for key, kind in _FIELD_TYPES.items():
+            v = d.get(key)
+            if key in d and (not isinstance(v, kind) or (kind is int and isinstance(v, bool))):
+                raise StoreFormatError(
+                    f"{where}: clip {str(d['id'])[:60]!r}: field {key!r} must be {_TYPE_NAMES[kind]}, "
+                    f"got {str(v)[:40]!r}"
+                )
+        for key in ("sentences", "test_sentences"):
+            if key in d and not all(isinstance(x, str) for x in d[key]):
+                raise StoreFormatError(f"{where}: clip {d['id'][:60]!r}: field {key!r} must be a list of strings")
         return ClipRecord(**{k: v for k, v in d.items() if k in names})
 
 
@@ -109,29 +170,49 @@ class DatasetStore:
         index_file = p / "index.json"
         if not index_file.exists():
             raise StoreFormatError(f"{p}: not a dataset store (no index.json; run `kinetext prepare`)")
-        try:
-            index = json.loads(index_file.read_text())
-        except json.JSONDecodeError as e:
-            raise StoreFormatError(f"{index_file}: line {e.lineno}: invalid JSON ({e.msg})") from None
+        index = _read_json(index_file, MAX_INDEX_BYTES)
+        if not isinstance(index, dict):
+            raise StoreFormatError(f"{index_file}: must hold a JSON object, got {type(index).__name__}")
         for key in ("version", "fps", "clips"):
             if key not in index:
                 raise StoreFormatError(f"{index_file}: lacks field {key!r}")
-        if int(index["version"]) > STORE_VERSION:
-            raise StoreFormatError(f"{index_file}: store version {index['version']} is newer than {STORE_VERSION}")
+        version, fps = index["version"], index["fps"]
+        if isinstance(version, bool) or not isinstance(version, int):
+            raise StoreFormatError(f"{index_file}: field 'version' must be a whole number, got {str(version)[:40]!r}")
+        if version > STORE_VERSION:
+            raise StoreFormatError(f"{index_file}: store version {version} is newer than {STORE_VERSION}")
+        if isinstance(fps, bool) or not isinstance(fps, int | float) or not (math.isfinite(fps) and 0 < fps <= 1000):
+            raise StoreFormatError(f"{index_file}: field 'fps' must be a number in (0, 1000], got {str(fps)[:40]!r}")
+        if not isinstance(index["clips"], list):
+            raise StoreFormatError(f"{index_file}: field 'clips' must be a list, got {type(index['clips']).__name__}")
         mode = "r" if mmap else None
         arrays = {}
         for name in ("features", "positions", "contacts"):
             f = p / f"{name}.npy"
             if not f.exists():
                 raise StoreFormatError(f"{p}: missing {name}.npy")
-            arrays[name] = np.load(f, mmap_mode=mode)
+            arrays[name] = _load_array(f, mode)
+        stats_file = p / "stats.npz"
+        if not stats_file.exists():
+            raise StoreFormatError(f"{p}: missing stats.npz")
         try:
-            with np.load(p / "stats.npz") as z:
-                stats = Stats(z["mean"], z["std"], str(z["split"]) if "split" in z else "train")
-        except FileNotFoundError:
-            raise StoreFormatError(f"{p}: missing stats.npz") from None
+            _regular(stats_file, MAX_INDEX_BYTES)
+            with np.load(stats_file, allow_pickle=False) as z:
+                stats = Stats(
+                    np.asarray(z["mean"], np.float32), np.asarray(z["std"], np.float32),
+                    str(z["split"]) if "split" in z else "train",
+                )  # fmt: skip
+        except (OSError, ValueError, KeyError, EOFError) as e:
+            raise StoreFormatError(f"{stats_file}: not a readable statistics file ({_first_line(e)})") from None
+        for name, v in (("mean", stats.mean), ("std", stats.std)):
+            if v.shape != (FEATURE_DIM,):
+                raise StoreFormatError(f"{stats_file}: '{name}' has shape {v.shape}, expected ({FEATURE_DIM},)")
+            if not np.isfinite(v).all():
+                raise StoreFormatError(f"{stats_file}: '{name}' holds non-finite values")
+        if not (stats.std > 0).all():
+            raise StoreFormatError(f"{stats_file}: 'std' must be positive")
         skipped_file = p / "skipped.json"
-        skipped = json.loads(skipped_file.read_text()) if skipped_file.exists() else []
+        skipped = _read_json(skipped_file, MAX_INDEX_BYTES) if skipped_file.exists() else []
         store = DatasetStore(p, index, arrays["features"], arrays["positions"], arrays["contacts"], stats, skipped)
         store._validate()
         return store

@@ -56,6 +56,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--text-cache", help="word-feature cache root (default: $KINETEXT_TEXT_CACHE or ~/.cache/...)")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
+        "or has no weights_sha256 (docs/reliability.md)",
+    )
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
@@ -165,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
     from kinetext.data.store import DatasetStore
     from kinetext.evaluation import pipeline, report
     from kinetext.evaluation.evaluator import TextMotionEvaluator
+    from kinetext.text.encoders import checkpoint_encoder_spec
     from kinetext.training.checkpoint import load_checkpoint
     from kinetext.training.trainer import text_features
 
@@ -180,12 +187,13 @@ def run(args: argparse.Namespace) -> int:
 
     checkpoints, words = {}, {}
     for k, path in enumerate(args.checkpoints):
-        ckpt = load_checkpoint(path)
+        ckpt = load_checkpoint(path, trust=args.trust_checkpoint)
         name = args.names[k] if args.names else pipeline.method_name(ckpt)
         base, n = name, 2
         while name in checkpoints:
             name, n = f"{base} ({n})", n + 1
         spec = ckpt.text_encoder.get("spec") or ckpt.config.data.text_encoder
+        checkpoint_encoder_spec(spec, args.trust_checkpoint, str(path))  # bert:DIR only with --trust-checkpoint
         w, enc = text_features(spec, args.text_cache)
         if enc["identity"] != ckpt.text_encoder.get("identity"):
             raise ValueError(

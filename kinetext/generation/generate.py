@@ -91,17 +91,20 @@ def _seed(seed: int, device: torch.device) -> None:
 _ENCODERS: dict[str, object] = {}  # spec -> encoder: every Generator of a process shares one loaded text model
 
 
-def _encoder_fn(text_encoder: dict) -> WordFn:
-    from kinetext.text.encoders import make_encoder
+def _encoder_fn(text_encoder: dict, trusted: bool = False) -> WordFn:
+    from kinetext.text.encoders import checkpoint_encoder_spec, make_encoder
 
-    spec = text_encoder.get("spec")
-    if not spec:
-        raise ValueError("checkpoint: header field 'text_encoder' has no 'spec'")
+    spec = checkpoint_encoder_spec(text_encoder.get("spec"), trusted)  # bert:DIR only with --trust-checkpoint
     enc = _ENCODERS.get(spec)
     if enc is None:
         enc = _ENCODERS.setdefault(spec, make_encoder(spec))
     want = text_encoder.get("identity")
-    if want and enc.identity != want:  # e.g. a newer encoder code version: usable, but say so
+    if want and enc.identity != want and not trusted:
+        raise ValueError(
+            f"checkpoint was trained with text encoder {want!r}, but {spec!r} here is {enc.identity!r}: its word "
+            "features differ; pass --trust-checkpoint to use it anyway"
+        )
+    if want and enc.identity != want:  # trusted: usable, but say so
         warnings.warn(
             f"checkpoint was trained with text encoder {want!r}, but {spec!r} here is {enc.identity!r}; "
             "its word features may differ",
@@ -123,7 +126,9 @@ class Generator:
         self.ckpt = checkpoint
         self.model = checkpoint.model.to(device).eval()
         self.device = torch.device(device)
-        self._words_fn = words if words is not None else _encoder_fn(checkpoint.text_encoder)
+        self._words_fn = (
+            words if words is not None else _encoder_fn(checkpoint.text_encoder, getattr(checkpoint, "trusted", False))
+        )
         self._word_cache: dict[str, np.ndarray] = {}
         self.fps = float(checkpoint.fps or DEFAULT_FPS)
         self.mean = np.asarray(checkpoint.mean, dtype=np.float32)
@@ -147,6 +152,7 @@ class Generator:
         device: str = "cpu",
         words: WordFn | None = None,
         threads: int | None = None,
+        trust: bool = False,
     ):
         """`threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
         its matrix products are tiny, and a second thread only waits, 10x slower on a busy machine; see
@@ -159,7 +165,7 @@ class Generator:
             torch.set_num_threads(threads)
 
         p = resolve_checkpoint(path)
-        ck = load_checkpoint(p, device=device)
+        ck = load_checkpoint(p, device=device, trust=trust)
         version = ck.kinetext_version
         return cls(ck, words=words, device=device, model_id=f"{p.name} ({ck.kind}, kinetext {version})")
 

@@ -39,6 +39,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: fastest for generation)")
     p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders (10..600)")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
+        "or has no weights_sha256 (docs/reliability.md)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")  # fmt: skip
 
 
@@ -110,7 +116,7 @@ def _run(args: argparse.Namespace) -> int:
         outputs = [check_output_path(o) for o in args.output]  # refuse unknown formats before loading anything
         if not args.overwrite:
             _refuse_existing(outputs)
-        gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
+        gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads, trust=args.trust_checkpoint)
         result = gen.generate(
             args.text, seconds=args.seconds, frames=args.frames, seed=args.seed, split=not args.no_split
         )
@@ -181,7 +187,7 @@ def _run_batch(args: argparse.Namespace, stick) -> int:
     if source.parent == out_dir.resolve() and (source.name in (MANIFEST, JOURNAL) or re.match(r"\d{4,}_", source.name)):
         raise ValueError(f"{args.from_file}: is inside -o {out_dir} and would be overwritten; choose another -o")
     sentences = read_sentences(args.from_file)
-    gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads)
+    gen = Generator.load(args.checkpoint, device=args.device, threads=args.threads, trust=args.trust_checkpoint)
     job = _job(args, sentences, formats, gen)
     manifest, journal = out_dir / MANIFEST, out_dir / JOURNAL
     done: list[dict] = []

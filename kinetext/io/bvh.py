@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.io.textfile import read_bytes_limited
 from kinetext.skeleton import JOINT_NAMES
 
 MAX_JOINTS = 1024
@@ -188,13 +189,7 @@ def _tokens(path: str, text: str):
 def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
     """Parse a BVH file. Raises MotionFormatError naming the file, line and field on bad input."""
     path = str(path)
-    try:
-        size = Path(path).stat().st_size
-        if size > MAX_BYTES:
-            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_BYTES} a BVH file may have")
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise MotionFormatError(f"{path}: cannot read BVH file ({e.strerror or e})") from None
+    raw = read_bytes_limited(path, "BVH file", MAX_BYTES)  # regular files only, at most MAX_BYTES
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:

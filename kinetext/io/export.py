@@ -14,6 +14,7 @@ Every file is written atomically (`kinetext.atomic`: a temp file in the same fol
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy as np
 from kinetext.atomic import atomic_path, atomic_write_text
 from kinetext.io.motion import Motion, MotionFormatError
 from kinetext.io.positions import check_positions
+from kinetext.io.textfile import read_utf8, require_regular
 from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 JSON_FORMAT = "kinetext-motion"
@@ -130,6 +132,9 @@ def write_outputs(
     return [WRITERS[q.suffix.lower()](q, p, float(fps), options) for q in checked]
 
 
+MAX_MOTION_BYTES = 512 * 2**20  # a 120 s motion at 100 fps is 3 MB as .npy and ~15 MB as .json
+
+
 def read_motion_file(path: str | Path, fps: float | None = None, rig: str = "kinetext") -> Motion:
     """Read .npy (needs `fps`), .json (kinetext-motion) or .bvh (with `rig`) as a Motion."""
     path = Path(path)
@@ -141,16 +146,17 @@ def read_motion_file(path: str | Path, fps: float | None = None, rig: str = "kin
     if ext == ".npy":
         if fps is None:
             raise ValueError(f"{path}: a .npy motion has no frame rate inside; give fps")
+        require_regular(path, ".npy motion", MAX_MOTION_BYTES)  # a FIFO would hang np.load
         try:
             arr = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError, EOFError) as e:
             raise MotionFormatError(f"{path}: not a readable .npy array ({e})") from None
         if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
             raise MotionFormatError(f"{path}: array must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
         return Motion(arr, fps=fps, name=path.stem)
     if ext == ".json":
         try:
-            d = json.loads(path.read_text(encoding="utf-8"))
+            d = json.loads(read_utf8(path, ".json motion", MAX_MOTION_BYTES))
         except json.JSONDecodeError as e:
             raise MotionFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
         if not isinstance(d, dict) or d.get("format") != JSON_FORMAT:
@@ -166,6 +172,9 @@ def read_motion_file(path: str | Path, fps: float | None = None, rig: str = "kin
             raise MotionFormatError(f"{path}: field 'positions' is not a numeric array") from None
         if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
             raise MotionFormatError(f"{path}: field 'positions' must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
+        fps_ = d["fps"]
+        if isinstance(fps_, bool) or not isinstance(fps_, int | float) or not (math.isfinite(fps_) and fps_ > 0):
+            raise MotionFormatError(f"{path}: field 'fps' must be a positive number, got {str(fps_)[:40]!r}")
         meta = {k: d[k] for k in ("sentence", "model_id") if k in d}
-        return Motion(arr, fps=float(d["fps"]), name=path.stem, meta=meta)
+        return Motion(arr, fps=float(fps_), name=path.stem, meta=meta)
     raise ValueError(f"{path}: cannot read motions from {ext or '(no extension)'!r} (readable: .npy, .json, .bvh)")

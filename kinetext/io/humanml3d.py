@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.io.motion import Motion, MotionFormatError
-from kinetext.io.textfile import read_utf8
+from kinetext.io.textfile import read_utf8, require_regular
 from kinetext.skeleton import NUM_JOINTS
 from kinetext.text.words import EmptySentenceError, validate_sentence
 
@@ -122,6 +122,7 @@ def read_joints(path: str | Path, fps: float = H3D_FPS) -> Motion:
     """new_joints/NNNNN.npy -> Motion (mm, y-up). Never unpickles; the header is checked (numeric dtype, shape,
     at most MAX_FRAMES frames) through a memory map before any data is read."""
     p = Path(path)
+    require_regular(p, "joints file")  # a FIFO would hang np.load; the size is bounded by the frame check
     try:
         a = np.load(p, mmap_mode="r", allow_pickle=False)
     except Exception as e:  # numpy raises OSError, ValueError, EOFError, SyntaxError, TokenError... on bad headers

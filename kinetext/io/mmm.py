@@ -23,7 +23,7 @@ from defusedxml import DefusedXmlException
 from scipy.spatial.transform import Rotation
 
 from kinetext.io.motion import Motion, MotionFormatError
-from kinetext.io.textfile import read_utf8
+from kinetext.io.textfile import read_bytes_limited, read_utf8
 from kinetext.skeleton import JOINT_NAMES
 from kinetext.text.words import EmptySentenceError, validate_sentence
 
@@ -149,10 +149,7 @@ def _parse_xml(path: str, what: str):
     """The root element of an untrusted XML file; entity declarations, external references and files over
     MAX_BYTES are refused (defusedxml), every failure is one MotionFormatError naming the file."""
     try:
-        size = Path(path).stat().st_size
-        if size > MAX_BYTES:
-            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_BYTES} an MMM file may have")
-        return ET.parse(path).getroot()
+        return ET.fromstring(read_bytes_limited(path, what, MAX_BYTES))  # regular files only, at most MAX_BYTES
     except FileNotFoundError:
         raise MotionFormatError(f"{path}: {what} not found") from None
     except OSError as e:

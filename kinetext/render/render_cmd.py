@@ -9,6 +9,7 @@ generated motion has the item's length (the ground truth resampled to the checkp
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--title", default=None, help="title of an --input render (default: its sentence, if any)")
     p.add_argument("--dpi", type=int, default=100)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--overwrite", action="store_true", help="replace existing output files")
+    p.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
+        "or has no weights_sha256 (docs/reliability.md)",
+    )
     p.add_argument("-o", "--output", action="append", default=[], required=True, help="output file (repeatable)")
 
 
@@ -41,10 +49,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from kinetext.generation.generate_cmd import MAX_DPI, _refuse_existing
     from kinetext.io.export import ExportOptions, check_output_path, read_motion_file, write_outputs
     from kinetext.render.stick import StickConfig
+    from kinetext.training.train_cmd import check_device
 
     outputs = [check_output_path(o) for o in args.output]
+    if not 10 <= args.dpi <= MAX_DPI:
+        raise ValueError(f"--dpi must be in 10..{MAX_DPI}, got {args.dpi}")
+    if args.fps is not None and not (math.isfinite(args.fps) and 1 <= args.fps <= 1000):
+        raise ValueError(f"--fps must be in 1..1000, got {args.fps}")
+    if not 0 <= args.seed < 2**63:
+        raise ValueError(f"--seed must be a whole number in 0..2**63-1, got {args.seed}")
+    check_device(args.device)
+    if not args.overwrite:
+        _refuse_existing(outputs)
     stick = StickConfig(dpi=args.dpi)
     if args.input is not None:
         m = read_motion_file(args.input, fps=args.fps or 12.5, rig=args.rig)
@@ -79,7 +98,7 @@ def _run(args: argparse.Namespace) -> int:
             f"clip {record.id!r} has {len(sentences)} sentences; --sentence {args.sentence} is out of range"
         )
     sentence = sentences[args.sentence]
-    gen = Generator.load(args.checkpoint, device=args.device)
+    gen = Generator.load(args.checkpoint, device=args.device, trust=args.trust_checkpoint)
     truth = np.asarray(store.clip_positions(item), dtype=np.float32)
     if abs(store.fps - gen.fps) > 1e-6:
         truth = resample_positions(truth, store.fps, gen.fps)

@@ -109,6 +109,24 @@ class EncoderSpec:
         return f"{head}:{layers}:{self.pooling}"
 
 
+OFFLINE_ENCODERS = ("minilm", "glove")  # shipped as PyPI packages: nothing outside the installation is read
+
+
+def checkpoint_encoder_spec(spec: object, trust: bool = False, where: str = "checkpoint") -> str:
+    """The text encoder spec a checkpoint header names, if kinetext may follow it: the offline encoders
+    (OFFLINE_ENCODERS) always; a `bert:DIR` spec (any local folder) only with `trust` (`--trust-checkpoint`), as
+    a downloaded file must not make the program load models from arbitrary paths."""
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"{where}: header field 'text_encoder' has no 'spec'")
+    parsed = EncoderSpec.parse(spec)
+    if parsed.kind not in OFFLINE_ENCODERS and not trust:
+        raise ValueError(
+            f"{where}: names text encoder {spec[:80]!r}, a local model folder; kinetext follows only "
+            f"{', '.join(OFFLINE_ENCODERS)} from a checkpoint unless you pass --trust-checkpoint"
+        )
+    return spec
+
+
 def make_encoder(spec: str | EncoderSpec = DEFAULT_ENCODER, *, batch_size: int = 64) -> TextEncoder:
     """The encoder a spec names (see `EncoderSpec`); models load lazily, on the first `encode`."""
     s = EncoderSpec.parse(spec) if isinstance(spec, str) else spec

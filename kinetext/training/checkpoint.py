@@ -50,6 +50,7 @@ class Checkpoint:
     kinetext_version: str
     fps: float | None = None
     metadata: dict = field(default_factory=dict)  # the whole decoded header
+    trusted: bool = False  # loaded with trust=True (--trust-checkpoint): see load_checkpoint
 
     @property
     def kind(self) -> str:
@@ -127,6 +128,12 @@ def read_header(path: str | os.PathLike) -> dict:
     path = Path(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint")
+    from kinetext.io.textfile import require_regular
+
+    try:
+        require_regular(path, "checkpoint")  # a FIFO would make safetensors wait for ever
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
     try:
         with safe_open(str(path), framework="pt") as f:
             raw = f.metadata() or {}
@@ -138,6 +145,10 @@ def read_header(path: str | os.PathLike) -> dict:
         meta = {k: json.loads(v) for k, v in raw.items()}
     except json.JSONDecodeError as e:
         raise CheckpointError(f"{path}: header is not valid JSON ({e.msg})") from None
+    except RecursionError:
+        raise CheckpointError(f"{path}: header JSON is nested too deeply") from None
+    except ValueError as e:  # e.g. a 5,000-digit number
+        raise CheckpointError(f"{path}: header is not valid JSON ({str(e)[:80]})") from None
     if meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(
             f"{path}: checkpoint format version {meta.get('format_version')!r} (kinetext "
@@ -158,9 +169,18 @@ def read_tensors(path: str | os.PathLike, prefix: str = "") -> dict[str, torch.T
 
 
 def load_checkpoint(
-    path: str | os.PathLike, device: str | torch.device = "cpu", expected_kind: str | None = None
+    path: str | os.PathLike,
+    device: str | torch.device = "cpu",
+    expected_kind: str | None = None,
+    trust: bool = False,
 ) -> Checkpoint:
-    """Rebuild the model (in eval mode) and everything needed to use it from one checkpoint file."""
+    """Rebuild the model (in eval mode) and everything needed to use it from one checkpoint file.
+
+    What a checkpoint (perhaps downloaded) may make kinetext do: build a model of a known kind whose every tensor
+    shape matches the header, with weights matching the header's `weights_sha256`, and name one of the offline
+    text encoders (`kinetext.text.encoders.OFFLINE_ENCODERS`). Without `trust` (`--trust-checkpoint`) a file
+    with no `weights_sha256` is refused, and users of the checkpoint (`Generator`) refuse a `bert:DIR` text
+    encoder (a local folder) and a text encoder identity other than this installation's."""
     from kinetext.models.registry import build_model
 
     path = Path(path)
@@ -170,7 +190,9 @@ def load_checkpoint(
         raise CheckpointError(f"{path}: holds a {kind!r} model, expected {expected_kind!r}")
     try:
         config = TrainConfig.from_dict(meta["config"])
-    except (TypeError, ValueError) as e:
+    except RecursionError:
+        raise CheckpointError(f"{path}: config in the header is nested too deeply") from None
+    except (TypeError, ValueError, AttributeError) as e:
         raise CheckpointError(f"{path}: config in the header is not understood: {e}") from None
     if config.model.kind != kind:
         raise CheckpointError(f"{path}: header kind {kind!r} disagrees with config kind {config.model.kind!r}")
@@ -191,6 +213,11 @@ def load_checkpoint(
             f"{path}: weights do not fit a {kind!r} model of this config: {' '.join(first)}"
         ) from None
     digest = meta.get("weights_sha256")
+    if digest is None and not trust:
+        raise CheckpointError(
+            f"{path}: has no weights_sha256 (older or edited file), so its weights cannot be checked; pass "
+            "--trust-checkpoint to load it anyway"
+        )
     if digest is not None and weights_digest(weights) != digest:
         raise CheckpointError(f"{path}: weights do not match the header's checksum (corrupted or tampered)")
     model.to(device).eval()
@@ -205,6 +232,7 @@ def load_checkpoint(
         kinetext_version=meta.get("kinetext_version", "?"),
         fps=meta.get("fps"),
         metadata=meta,
+        trusted=trust,
     )
 
 
@@ -247,11 +275,18 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
         raise CheckpointError(f"{path}: stats in the header must hold {dim} means and {dim} stds")
     try:
         std = np.asarray(stats["std"], dtype=np.float64)
-        np.asarray(stats["mean"], dtype=np.float64)
+        mean = np.asarray(stats["mean"], dtype=np.float64)
     except (TypeError, ValueError):
         raise CheckpointError(f"{path}: stats in the header are not numbers") from None
     if not (np.isfinite(std).all() and (std > 0).all()):
         raise CheckpointError(f"{path}: stats in the header have a non-finite or non-positive std")
+    if not np.isfinite(mean).all():
+        raise CheckpointError(f"{path}: stats in the header have a non-finite mean")
+    fps = meta.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= 1000):
+        raise CheckpointError(f"{path}: header field 'fps' must be a number in (0, 1000], got {str(fps)[:40]!r}")
+    if meta.get("length_model") is not None and not _finite_numbers(meta["length_model"]):
+        raise CheckpointError(f"{path}: the length model in the header holds non-finite or non-numeric values")
     enc = meta["text_encoder"]
     if not isinstance(enc, dict) or not {"spec", "identity", "dim"} <= set(enc):
         raise CheckpointError(f"{path}: text encoder in the header needs spec, identity and dim")
@@ -263,6 +298,28 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
     pose = meta["initial_pose"]
     if not isinstance(pose, dict) or not isinstance(pose.get("values"), list) or len(pose["values"]) != dim:
         raise CheckpointError(f"{path}: initial pose in the header must hold {dim} values")
+    if not all(
+        isinstance(v, int | float) and not isinstance(v, bool) and abs(v) <= MAX_NORMALISED for v in pose["values"]
+    ):
+        raise CheckpointError(
+            f"{path}: initial pose in the header must hold finite normalised values of at most {MAX_NORMALISED:g}"
+        )
+
+
+MAX_NORMALISED = 1e3  # a normalised feature (in training-set stds) beyond this is not a pose
+
+
+def _finite_numbers(d: Any, depth: int = 0) -> bool:
+    """Every number in a JSON value (except under "meta") is finite; bools and strings are allowed."""
+    if depth > 8:
+        return False
+    if isinstance(d, dict):
+        return all(k == "meta" or _finite_numbers(v, depth + 1) for k, v in d.items())
+    if isinstance(d, list):
+        return all(_finite_numbers(v, depth + 1) for v in d)
+    if isinstance(d, float):
+        return bool(np.isfinite(d))
+    return isinstance(d, int | str | bool) or d is None
 
 
 def load_training_state(path: str | os.PathLike, model: MotionTextModel, optimizer: torch.optim.Optimizer) -> dict:

@@ -7,6 +7,7 @@ Configs round-trip through plain dicts (`to_dict`/`from_dict`) so that every che
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -123,8 +124,19 @@ def _from_dict(cls, d: dict[str, Any]):
         elif isinstance(default, tuple) and isinstance(value, list):
             kwargs[name] = tuple(value)
         else:
+            _check_type(cls, name, default, value)
             kwargs[name] = value
     return cls(**kwargs)
+
+
+def _check_type(cls, name: str, default: Any, value: Any) -> None:
+    """A stored value of the default's type (bool, int, finite float, str); None defaults take anything."""
+    ok = {bool: lambda v: isinstance(v, bool), int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+          float: lambda v: isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v),
+          str: lambda v: isinstance(v, str)}.get(type(default))  # fmt: skip
+    if ok is not None and not ok(value):
+        shown = repr(value)[:40]
+        raise ValueError(f"config {cls.__name__}.{name} must be a {type(default).__name__}, got {shown}")
 
 
 def preset(name: str) -> TrainConfig:
