@@ -268,3 +268,18 @@ def test_checkpoint_identity_mismatch_is_an_error_unless_trusted(tmp_path, capsy
     assert "word features differ; pass --trust-checkpoint" in err and len(err.strip().splitlines()) == 1
     assert cli.main([*argv, "--trust-checkpoint"]) == 0
     assert "warning" in capsys.readouterr().err
+
+
+def test_bvh_channels_of_1e30_are_refused_not_read_as_positions(tmp_path):
+    from synthetic_data import write_kit_bvh
+
+    from kinetext.io.bvh import read_bvh
+
+    rig, _ = write_kit_bvh(tmp_path / "kit.bvh")
+    lines = (tmp_path / "kit.bvh").read_text().splitlines()
+    row = lines[-2].split()
+    row[0] = "1e30"  # root x position of frame 1
+    lines[-2] = " ".join(row)
+    (tmp_path / "kit.bvh").write_text("\n".join(lines) + "\n")
+    with pytest.raises(MotionFormatError, match=r"kit.bvh: frame 1: joint positions beyond 1e\+07 mm"):
+        read_bvh(tmp_path / "kit.bvh", rig=str(rig))

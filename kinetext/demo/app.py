@@ -16,7 +16,10 @@ inputs, bounds the work, and keeps every request's files in its own folder under
   from the request, and checked to resolve inside the request folder. Only the newest `keep_requests` folders
   are kept. Gradio copies what it serves into `<workdir>/gradio-cache` (GRADIO_TEMP_DIR), pruned hourly.
 - Request size: an ASGI middleware (`BodyLimit`, hand-written: Starlette has no body-size limit) answers 413 to
-  any HTTP body over `max_body_bytes`.
+  any HTTP body over `max_body_bytes`. Uploads are off (`NoUploads`: the page has no file input).
+- Memory: Gradio keeps every session's last outputs (the 3D view page is a few MB) for the newest `max_sessions`
+  sessions only, and after each request `release_memory` collects its figures and trims the heap, so a server's
+  memory stays bounded however many requests it serves (tests/test_demo_memory.py).
 """
 
 from __future__ import annotations
@@ -64,6 +67,8 @@ class DemoConfig:
     concurrency: int = 2
     max_queue: int = 64
     keep_requests: int = 64
+    max_sessions: int = 16  # Gradio keeps each browser session's last outputs (MBs: the 3D view) in memory
+    trust_checkpoint: bool = False  # see kinetext.training.checkpoint.load_checkpoint
     max_body_bytes: int = 64 * 1024  # any HTTP request body (the page sends a few hundred bytes)
     device: str = "cpu"
     # small and low-dpi: a 4 s clip (50 frames at 12.5 Hz) renders in about a second
@@ -76,8 +81,10 @@ class DemoConfig:
             raise ValueError(f"demo: max_seconds must be in (0, 120], got {self.max_seconds}")
         if not 0 <= self.default_seconds <= self.max_seconds:
             raise ValueError(f"demo: default_seconds must be in [0, {self.max_seconds}], got {self.default_seconds}")
-        if min(self.concurrency, self.max_queue, self.keep_requests) < 1 or self.max_body_bytes < 1024:
-            raise ValueError("demo: concurrency, max_queue, keep_requests must be >= 1 and max_body_bytes >= 1024")
+        if min(self.concurrency, self.max_queue, self.keep_requests, self.max_sessions) < 1:
+            raise ValueError("demo: concurrency, max_queue, keep_requests and max_sessions must be >= 1")
+        if self.max_body_bytes < 1024:
+            raise ValueError(f"demo: max_body_bytes must be >= 1024, got {self.max_body_bytes}")
         return self
 
 
@@ -133,7 +140,7 @@ class DemoBackend:
         if generator is None:
             from kinetext.generation.generate import Generator
 
-            generator = Generator.load(config.checkpoint, device=config.device)
+            generator = Generator.load(config.checkpoint, device=config.device, trust=config.trust_checkpoint)
         self.generator = generator
         root = Path(config.workdir) if config.workdir else Path(tempfile.mkdtemp(prefix="kinetext-demo-"))
         self.workdir = root.resolve()
@@ -175,6 +182,12 @@ class DemoBackend:
             return g
 
     def run(self, sentence: object, seconds: object = None, seed: object = 0) -> DemoResult:
+        try:
+            return self._run(sentence, seconds, seed)
+        finally:
+            release_memory()
+
+    def _run(self, sentence: object, seconds: object, seed: object) -> DemoResult:
         from kinetext.io.export import ExportOptions, write_outputs
 
         text = clean_sentence(sentence, self.config.max_chars)
@@ -196,6 +209,26 @@ class DemoBackend:
             f"{len(g.segments)} segment(s); generated in {t1 - t0:.2f} s, rendered in {t2 - t1:.2f} s"
         )
         return DemoResult(video, view.read_text(encoding="utf-8"), written[2:], status, folder)
+
+
+_release_lock = threading.Lock()
+
+
+def release_memory() -> None:
+    """After a request: collect the reference cycles it left (matplotlib figures, plotly dicts) and hand freed
+    heap pages back to the system (glibc `malloc_trim`; threads get their own malloc arenas, which otherwise keep
+    what a request used). Without this the server's RSS grew request after request. ~30 ms."""
+    import ctypes
+    import ctypes.util
+    import gc
+
+    with _release_lock:
+        gc.collect()
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            libc.malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc (macOS, musl): the collection alone
+            pass
 
 
 def view_iframe(page: str, height: int = 520) -> str:
@@ -248,16 +281,58 @@ def build_app(backend: DemoBackend):
                 seed = gr.Number(value=0, precision=0, minimum=0, maximum=MAX_SEED, label="seed", elem_id="seed")
                 button = gr.Button("Generate", variant="primary", elem_id="generate")
                 status = gr.Textbox(label="status", interactive=False, elem_id="status")
-                files = gr.File(label="downloads (BVH, npy, json)", file_count="multiple", elem_id="downloads")
+                files = gr.File(
+                    label="downloads (BVH, npy, json)", file_count="multiple", interactive=False, elem_id="downloads"
+                )
             with gr.Column(scale=2):
                 video = gr.Video(
                     label="animation", autoplay=True, loop=True, interactive=False, height=400, elem_id="video"
                 )
                 view = gr.HTML(label="interactive 3D view", elem_id="view", js_on_load=None)
+        for component in (sentence, seconds, seed):
+            # the raw value reaches clean_sentence / clean_seconds / clean_seed, which refuse it with a message
+            # (Gradio's own conversion fails on "abc" or a JSON list with an empty error and a server traceback)
+            component.preprocess = _raw_value
         button.click(respond, [sentence, seconds, seed], [video, view, files, status], api_name="generate")
         sentence.submit(respond, [sentence, seconds, seed], [video, view, files, status], api_name=False)
     demo.queue(max_size=cfg.max_queue, default_concurrency_limit=cfg.concurrency)
+    demo.validate_inputs = _validate_inputs  # a request with missing values: one message, no traceback
     return demo
+
+
+def _raw_value(payload):
+    return payload
+
+
+def _validate_inputs(block_fn, inputs: list) -> None:
+    import gradio as gr
+
+    if len(inputs) < len(block_fn.inputs):
+        raise gr.Error(
+            f"the request has {len(inputs)} of the {len(block_fn.inputs)} inputs (sentence, length, seed)",
+            print_exception=False,
+        )
+
+
+class NoUploads:
+    """ASGI middleware: the page has no file inputs, so Gradio's upload routes (`POST .../upload`, which stores
+    any file for an hour) answer 404."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if (
+            scope["type"] == "http"
+            and scope.get("method") == "POST"
+            and scope.get("path", "").rstrip("/").endswith("/upload")
+        ):
+            body = b"uploads are not accepted"
+            headers = [(b"content-type", b"text/plain"), (b"content-length", str(len(body)).encode())]
+            await send({"type": "http.response.start", "status": 404, "headers": headers})
+            await send({"type": "http.response.body", "body": body})
+            return None
+        return await self.app(scope, receive, send)
 
 
 class BodyLimit:
@@ -319,7 +394,11 @@ def serve(backend: DemoBackend, host: str = "127.0.0.1", port: int | None = 7860
         mcp_server=False,
         pwa=False,
         inbrowser=False,
-        app_kwargs={"middleware": [Middleware(BodyLimit, max_bytes=backend.config.max_body_bytes)]},
+        state_session_capacity=backend.config.max_sessions,
+        max_file_size=1024,  # nothing is uploaded (NoUploads refuses the route); a bound all the same
+        app_kwargs={
+            "middleware": [Middleware(NoUploads), Middleware(BodyLimit, max_bytes=backend.config.max_body_bytes)]
+        },
     )
     return demo, url
 

@@ -17,6 +17,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-chars", type=int, default=300, help="longest sentence a request may send")
     parser.add_argument("--concurrency", type=int, default=2, help="requests rendered at once (default 2)")
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    parser.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
+        "or has no weights_sha256 (docs/reliability.md)",
+    )
 
 
 def _is_loopback(host: str) -> bool:
@@ -30,7 +36,9 @@ def _is_loopback(host: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from kinetext.demo.app import DemoConfig, launch
+    from kinetext.training.train_cmd import check_device
 
+    check_device(args.device)
     if not 1 <= args.port <= 65535:
         raise ValueError(f"--port must be in 1..65535, got {args.port}")
     cfg = DemoConfig(
@@ -41,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         default_seconds=min(4.0, args.max_seconds),
         concurrency=args.concurrency,
         device=args.device,
+        trust_checkpoint=args.trust_checkpoint,
     ).validate()
     if not _is_loopback(args.host):
         print(f"kinetext demo: warning: serving on {args.host}, reachable from other machines", file=sys.stderr)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.io.motion import Motion, MotionFormatError, check_extent
 from kinetext.io.textfile import read_bytes_limited
 from kinetext.skeleton import JOINT_NAMES
 
@@ -411,6 +411,7 @@ def bvh_to_motion(data: BVHData, rig: RigMap, fps: float | None = None) -> Motio
     if not np.isfinite(out).all():
         k = int(np.argwhere(~np.isfinite(out))[0, 0])
         raise MotionFormatError(f"{data.path}: frame {k}: joint positions overflow (values too large)")
+    check_extent(out, data.path)
     meta = {"rig": rig.name, "source_fps": data.fps}
     return Motion(out, fps=fps or data.fps, name=Path(data.path).stem, meta=meta)
 

@@ -22,7 +22,7 @@ import numpy as np
 from defusedxml import DefusedXmlException
 from scipy.spatial.transform import Rotation
 
-from kinetext.io.motion import Motion, MotionFormatError
+from kinetext.io.motion import Motion, MotionFormatError, check_extent
 from kinetext.io.textfile import read_bytes_limited, read_utf8
 from kinetext.skeleton import JOINT_NAMES
 from kinetext.text.words import EmptySentenceError, validate_sentence
@@ -306,6 +306,7 @@ def read_mmm(path: str | Path, model: MMMModel | str | Path) -> Motion:
     if not np.isfinite(pos).all():
         k = int(np.argwhere(~np.isfinite(pos))[0, 0])
         raise MotionFormatError(f"{path}: frame {k}: joint positions overflow (values too large)")
+    check_extent(pos, path)
     name = Path(path).name.removesuffix("_mmm.xml").removesuffix(".xml")
     return Motion(pos, fps=raw.fps, name=name, meta={"height_m": raw.height, "subject": raw.name})
 

@@ -13,6 +13,20 @@ class MotionFormatError(ValueError):
     """A motion file could not be read; the message names the file and the place."""
 
 
+MAX_POSITION_MM = 1e7  # 10 km from the origin: no capture volume is that large (BVH channels of 1e30 were read)
+
+
+def check_extent(positions: np.ndarray, path: object) -> None:
+    """Refuse joint positions (mm) farther than MAX_POSITION_MM from the origin, naming the first such frame."""
+    far = np.abs(positions) > MAX_POSITION_MM
+    if far.any():
+        k = int(np.argwhere(far)[0, 0])
+        raise MotionFormatError(
+            f"{path}: frame {k}: joint positions beyond {MAX_POSITION_MM:g} mm (10 km): not a human motion"
+            " (wrong units?)"
+        )
+
+
 @dataclass
 class Motion:
     positions: np.ndarray  # (frames, 21, 3) float32, mm, y-up

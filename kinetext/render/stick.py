@@ -206,11 +206,17 @@ def render_stick(
         motions, fps = _gif_rate(motions, fps)
     fig, panels = _figure(motions, fps, titles, sentence, config)
     n_frames = max(len(m) for m in motions)
-    with atomic_path(path, suffix=suffix) as tmp:
-        if suffix == ".mp4":
-            _write_mp4(ffmpeg, tmp, _frames_rgb(fig, panels, n_frames), fps, config)
-        else:
-            _write_gif(tmp, _frames_rgb(fig, panels, n_frames), fps)
+    try:
+        with atomic_path(path, suffix=suffix) as tmp:
+            if suffix == ".mp4":
+                _write_mp4(ffmpeg, tmp, _frames_rgb(fig, panels, n_frames), fps, config)
+            else:
+                _write_gif(tmp, _frames_rgb(fig, panels, n_frames), fps)
+    finally:
+        # a Figure is a web of reference cycles holding native Agg buffers: left to the cyclic collector it
+        # lives until a rare full collection (the demo's memory grew by MBs per request); clear it now
+        fig.clear()
+        panels.clear()
     return path
 
 

@@ -1,0 +1,121 @@
+"""The demo's memory stays bounded (issue 21): a loopback loop of requests, each from a new session (as from many
+clients), that stops by itself; the server's RSS growth per request must stay well under 2 MB. Also: uploads
+are off, and requests with garbage or missing values get a message (not `{"error": null}` and a traceback)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+import torch
+from demo_fixtures import served_demo
+from model_fixtures import tiny_config
+
+from kinetext.demo.app import DemoConfig
+from kinetext.models.registry import build_model
+from kinetext.render.stick import StickConfig
+from kinetext.training.checkpoint import save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    from kinetext.text.encoders import make_encoder
+
+    torch.set_num_threads(1)
+    enc = make_encoder("glove")
+    cfg = tiny_config()
+    cfg.model.text_dim = enc.dim
+    torch.manual_seed(0)
+    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
+    path = tmp_path_factory.mktemp("ckpt") / "toy.safetensors"
+    return save_checkpoint(
+        path, build_model(cfg), cfg, np.zeros(64), np.ones(64) * 50, info, "medoid_first_frame", None, 12.5
+    )
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) for line in fh if line.startswith("VmRSS")) / 1024
+
+
+def _call(url: str, data: list, timeout: float = 120) -> tuple[str, object]:
+    """One request through Gradio's REST API (POST, then read the event stream): a new session each time.
+    Returns (event, payload) of the final event: ("complete", outputs) or ("error", message)."""
+    req = urllib.request.Request(
+        f"{url}gradio_api/call/generate", data=json.dumps({"data": data}).encode(), method="POST",
+        headers={"Content-Type": "application/json"},
+    )  # fmt: skip
+    with urllib.request.urlopen(req, timeout=timeout) as r:
+        event_id = json.loads(r.read())["event_id"]
+    event, payload = "", None
+    with urllib.request.urlopen(f"{url}gradio_api/call/generate/{event_id}", timeout=timeout) as r:
+        for raw in r:
+            line = raw.decode().strip()
+            if line.startswith("event:"):
+                event = line.split(":", 1)[1].strip()
+            elif line.startswith("data:") and event in ("complete", "error"):
+                payload = json.loads(line.split(":", 1)[1])
+                break
+    return event, payload
+
+
+def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float]]:
+    cfg = DemoConfig(
+        checkpoint=checkpoint, workdir=tmp_path / "demo", max_seconds=2.0, default_seconds=1.0, keep_requests=4,
+        max_sessions=4,
+        stick=StickConfig(width_in=2.4, height_in=1.8, dpi=40),
+    )  # fmt: skip
+    with served_demo(cfg) as (_, url):
+        samples = []
+        warmup = 4
+        for i in range(warmup + n):  # a bounded loop: it stops by itself
+            event, out = _call(url, ["a person walks forward, then waves", 0.5, i % 3])
+            assert event == "complete", (event, out)
+            if i >= warmup - 1:
+                samples.append(_rss_mb())
+    return (samples[-1] - samples[0]) / n, samples
+
+
+def test_demo_memory_is_bounded_fast(checkpoint, tmp_path):
+    per_request, samples = _growth_per_request(checkpoint, tmp_path, 12)
+    print(f"RSS over 12 requests: {samples[0]:.1f} -> {samples[-1]:.1f} MB ({per_request:.2f} MB per request)")
+    assert per_request < 1.0, samples
+
+
+@pytest.mark.slow
+def test_demo_memory_is_bounded_60_requests(checkpoint, tmp_path):
+    per_request, samples = _growth_per_request(checkpoint, tmp_path, 60)
+    print(f"RSS over 60 requests: {samples[0]:.1f} -> {samples[-1]:.1f} MB ({per_request:.2f} MB per request)")
+    assert per_request < 0.5, samples
+
+
+def test_uploads_are_off_and_bad_values_get_a_message(checkpoint, tmp_path, caplog):
+    cfg = DemoConfig(checkpoint=checkpoint, workdir=tmp_path / "demo", max_seconds=2.0, default_seconds=1.0)
+    with served_demo(cfg) as (backend, url):
+        for path in ("gradio_api/upload", "upload"):
+            boundary = "xx"
+            body = f'--{boundary}\r\nContent-Disposition: form-data; name="files"; filename="a.txt"\r\n\r\nhi\r\n'
+            body += f"--{boundary}--\r\n"
+            headers = {"Content-Type": f"multipart/form-data; boundary={boundary}"}
+            req = urllib.request.Request(f"{url}{path}", data=body.encode(), method="POST", headers=headers)
+            with pytest.raises(urllib.error.HTTPError) as e:
+                urllib.request.urlopen(req, timeout=10)
+            assert e.value.code == 404, path
+        assert not list((backend.workdir / "gradio-cache").rglob("a.txt"))
+        with caplog.at_level(logging.ERROR):
+            cases = [
+                (["a person walks", 1.0, "abc"], "seed must be a whole number"),
+                ([["a person walks"], 1.0, 0], "sentence must be a str"),
+                (["a person walks", "long", 0], "length must be a number of seconds"),
+                (["a person walks", 1.0], "the request has 2 of the 3 inputs"),
+                ([None, 1.0, 0], "type a sentence"),
+            ]
+            for data, message in cases:
+                event, payload = _call(url, data)
+                assert event == "error" and payload is not None and message in str(payload), (data, payload)
+        assert not [r for r in caplog.records if r.exc_info], "a traceback was logged"
+        assert _call(url, ["a person bows", 1.0, 5])[0] == "complete"  # and it keeps serving
