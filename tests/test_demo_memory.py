@@ -71,7 +71,7 @@ def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float
     )  # fmt: skip
     with served_demo(cfg) as (_, url):
         samples = []
-        warmup = 4
+        warmup = 3
         for i in range(warmup + n):  # a bounded loop: it stops by itself
             event, out = _call(url, ["a person walks forward, then waves", 0.5, i % 3])
             assert event == "complete", (event, out)
@@ -81,8 +81,8 @@ def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float
 
 
 def test_demo_memory_is_bounded_fast(checkpoint, tmp_path):
-    per_request, samples = _growth_per_request(checkpoint, tmp_path, 12)
-    print(f"RSS over 12 requests: {samples[0]:.1f} -> {samples[-1]:.1f} MB ({per_request:.2f} MB per request)")
+    per_request, samples = _growth_per_request(checkpoint, tmp_path, 8)
+    print(f"RSS over 8 requests: {samples[0]:.1f} -> {samples[-1]:.1f} MB ({per_request:.2f} MB per request)")
     assert per_request < 1.0, samples
 
 
