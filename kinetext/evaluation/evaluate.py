@@ -28,12 +28,15 @@ def train_evaluator(
     text_cache: str | os.PathLike | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
+    overwrite: bool = False,
 ) -> Path:
-    """Train the evaluator on a store's training split and save it (default: STORE/evaluator.safetensors)."""
+    """Train the evaluator on a store's training split and save it (default: STORE/evaluator.safetensors); an
+    existing file there is refused before any training unless `overwrite`."""
     from kinetext.data.store import DatasetStore
     from kinetext.evaluation.evaluator import EvaluatorConfig, train_from_store
 
     path = Path(out or Path(data) / DEFAULT_EVALUATOR_NAME)
+    refuse_existing_evaluator(path, overwrite)
     store = DatasetStore.open(data)
     cfg = EvaluatorConfig(seed=seed)
     if steps is not None:
@@ -47,6 +50,32 @@ def train_evaluator(
     model.save(path)
     log(f"evaluator -> {path} ({model.meta['pairs']} pairs, {cfg.steps} steps, {time.time() - t0:.0f} s)")
     return path
+
+
+def refuse_existing_evaluator(out: Path, overwrite: bool) -> None:
+    """Before any training: never replace a file the user has (a trained model, say) unless --overwrite."""
+    from kinetext.atomic import describe_existing
+
+    if out.is_dir():
+        raise ValueError(f"{out}: is a folder; --train-evaluator --out names the evaluator file to write")
+    if not (out.exists() or out.is_symlink()) or overwrite:
+        return
+    what = describe_existing(out)
+    try:
+        from kinetext.models.checkpoint import read_header
+
+        what += f", a kinetext {read_header(out)['kind']!r} model checkpoint"
+    except ValueError:
+        try:
+            from safetensors import safe_open
+
+            with safe_open(str(out), framework="pt") as f:
+                what += f", a safetensors file of kind {(f.metadata() or {}).get('kind', '?')!r}"
+        except Exception:  # not a safetensors file at all: the size says enough
+            pass
+    raise FileExistsError(
+        f"{out}: exists ({what}); refusing to replace it with an evaluator: choose another --out or pass --overwrite"
+    )
 
 
 def evaluator_words(evaluator, cache_root: str | os.PathLike | None):
@@ -64,22 +93,27 @@ def evaluator_words(evaluator, cache_root: str | os.PathLike | None):
     return lambda s: [np.array(x) for x in cache.get(s)]
 
 
-def load_methods(paths: Sequence[str], names: Sequence[str] | None, text_cache) -> tuple[dict, dict]:
-    """Checkpoints by method name (repeated names get " (2)", " (3)" ...) and each one's word features."""
+def load_methods(
+    paths: Sequence[str], names: Sequence[str] | None, text_cache, trust: bool = False
+) -> tuple[dict, dict]:
+    """Checkpoints by method name (repeated names get " (2)", " (3)" ...) and each one's word features;
+    `trust`: --trust-checkpoint (docs/reliability.md)."""
     from kinetext.evaluation import pipeline
     from kinetext.models.checkpoint import load_checkpoint
     from kinetext.text.cache import text_features
+    from kinetext.text.encoders import checkpoint_encoder_spec
 
     if names and len(names) != len(paths):
         raise ValueError(f"--names has {len(names)} names for {len(paths)} checkpoints")
     checkpoints, words = {}, {}
     for k, path in enumerate(paths):
-        ckpt = load_checkpoint(path)
+        ckpt = load_checkpoint(path, trust=trust)
         name = names[k] if names else pipeline.method_name(ckpt)
         base, n = name, 2
         while name in checkpoints:
             name, n = f"{base} ({n})", n + 1
         spec = ckpt.text_encoder.get("spec") or ckpt.config.data.text_encoder
+        checkpoint_encoder_spec(spec, trust, str(path))  # bert:DIR only with --trust-checkpoint
         w, enc = text_features(spec, text_cache)
         if enc["identity"] != ckpt.text_encoder.get("identity"):
             raise ValueError(
@@ -103,6 +137,7 @@ def evaluate_checkpoints(
     command: str = "",
     progress: bool = True,
     log: Callable[[str], None] = print,
+    trust: bool = False,
 ) -> list:
     """Evaluate checkpoints (`paths`) on `split` (and `novel_split` when it has clips) of the store `data` with
     `cfg` (a `pipeline.EvaluationConfig`), write the report into `out`, and return the `SplitResult`s. Without
@@ -120,7 +155,7 @@ def evaluate_checkpoints(
             print(f"note: split {novel_split!r} is empty in {store.path}; not evaluated", file=sys.stderr)
     if not store.split(split):
         raise ValueError(f"{store.path}: split {split!r} has no clips")
-    checkpoints, words = load_methods(paths, names, text_cache)
+    checkpoints, words = load_methods(paths, names, text_cache, trust)
 
     model = ev_words = None
     evaluator_path = Path(evaluator) if evaluator else store.path / DEFAULT_EVALUATOR_NAME

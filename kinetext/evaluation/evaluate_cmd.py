@@ -67,10 +67,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="fidelity sentences: each item's first held-out phrasing (default) or first training phrasing",
     )
     f.add_argument("--no-fit", action="store_true", help="fidelity of the unfitted positions (default: as written)")
+    p.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
+        "or has no weights_sha256 (docs/reliability.md)",
+    )
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
     g.add_argument("--text-encoder", help="evaluator word features (default: glove)")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing file at the evaluator's path")
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -100,7 +107,7 @@ def _fidelity(args: argparse.Namespace) -> int:
         raise ValueError(f"--paths: unknown path(s) {bad or paths} (known: {', '.join(PATHS)})")
     text, written = run_fidelity(
         args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
-        args.seed, args.phrasing, not args.no_fit,
+        args.seed, args.phrasing, not args.no_fit, args.trust_checkpoint,
     )  # fmt: skip
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))
@@ -125,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
             args.text_encoder,
             args.text_cache,
             progress=not args.no_progress,
+            overwrite=args.overwrite,
         )
         return 0
     if not args.checkpoints:
@@ -165,5 +173,6 @@ def run(args: argparse.Namespace) -> int:
         out=args.out or "evaluation",
         command=_command_line(args),
         progress=not args.no_progress,
+        trust=args.trust_checkpoint,
     )
     return 0

@@ -487,6 +487,7 @@ def run_fidelity(
     seed: int = 0,
     phrasing: str = "held-out",
     fit: bool = True,
+    trust: bool = False,
 ) -> tuple[str, list[Path]]:
     """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files). `fit`:
     judge the generations as written (fitted to the rigid body with planted feet, the default) or unfitted."""
@@ -502,7 +503,7 @@ def run_fidelity(
         base, n = name, 2
         while name in gens:
             name, n = f"{base} ({n})", n + 1
-        gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None)
+        gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None, trust=trust)
     results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing)
     meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
     meta["store"] = str(store_path)

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from kinetext.motion.types import Motion, MotionFormatError
+from kinetext.io.textfile import read_bytes_limited
+from kinetext.motion.types import Motion, MotionFormatError, check_extent
 from kinetext.skeleton import JOINT_NAMES
 
 MAX_JOINTS = 1024
@@ -188,13 +189,7 @@ def _tokens(path: str, text: str):
 def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
     """Parse a BVH file. Raises MotionFormatError naming the file, line and field on bad input."""
     path = str(path)
-    try:
-        size = Path(path).stat().st_size
-        if size > MAX_BYTES:
-            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_BYTES} a BVH file may have")
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise MotionFormatError(f"{path}: cannot read BVH file ({e.strerror or e})") from None
+    raw = read_bytes_limited(path, "BVH file", MAX_BYTES)  # regular files only, at most MAX_BYTES
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -416,6 +411,7 @@ def bvh_to_motion(data: BVHData, rig: RigMap, fps: float | None = None) -> Motio
     if not np.isfinite(out).all():
         k = int(np.argwhere(~np.isfinite(out))[0, 0])
         raise MotionFormatError(f"{data.path}: frame {k}: joint positions overflow (values too large)")
+    check_extent(out, data.path)
     meta = {"rig": rig.name, "source_fps": data.fps}
     return Motion(out, fps=fps or data.fps, name=Path(data.path).stem, meta=meta)
 

@@ -22,8 +22,8 @@ import numpy as np
 from defusedxml import DefusedXmlException
 from scipy.spatial.transform import Rotation
 
-from kinetext.io.textfile import read_utf8
-from kinetext.motion.types import Motion, MotionFormatError
+from kinetext.io.textfile import read_bytes_limited, read_utf8
+from kinetext.motion.types import Motion, MotionFormatError, check_extent
 from kinetext.skeleton import JOINT_NAMES
 from kinetext.text.words import EmptySentenceError, validate_sentence
 
@@ -149,10 +149,7 @@ def _parse_xml(path: str, what: str):
     """The root element of an untrusted XML file; entity declarations, external references and files over
     MAX_BYTES are refused (defusedxml), every failure is one MotionFormatError naming the file."""
     try:
-        size = Path(path).stat().st_size
-        if size > MAX_BYTES:
-            raise MotionFormatError(f"{path}: file is {size} bytes, more than the {MAX_BYTES} an MMM file may have")
-        return ET.parse(path).getroot()
+        return ET.fromstring(read_bytes_limited(path, what, MAX_BYTES))  # regular files only, at most MAX_BYTES
     except FileNotFoundError:
         raise MotionFormatError(f"{path}: {what} not found") from None
     except OSError as e:
@@ -309,6 +306,7 @@ def read_mmm(path: str | Path, model: MMMModel | str | Path) -> Motion:
     if not np.isfinite(pos).all():
         k = int(np.argwhere(~np.isfinite(pos))[0, 0])
         raise MotionFormatError(f"{path}: frame {k}: joint positions overflow (values too large)")
+    check_extent(pos, path)
     name = Path(path).name.removesuffix("_mmm.xml").removesuffix(".xml")
     return Motion(pos, fps=raw.fps, name=name, meta={"height_m": raw.height, "subject": raw.name})
 
