@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from kinetext.skeleton import HIPS, JOINT_INDEX, SHOULDERS
+from kinetext.skeleton import FEET, HIPS, JOINT_INDEX, SHOULDERS
 
 ROOT = JOINT_INDEX["root"]
 CHEST = JOINT_INDEX["BT"]
@@ -20,6 +20,9 @@ RIGHT_WRIST = JOINT_INDEX["RW"]
 LEFT_SHOULDER = JOINT_INDEX["LS"]
 RIGHT_SHOULDER = JOINT_INDEX["RS"]
 HEAD = JOINT_INDEX["BUN"]
+LEFT_ANKLE = JOINT_INDEX["LA"]
+RIGHT_ANKLE = JOINT_INDEX["RA"]
+FOOT_JOINTS = list(FEET)
 HEADING_WINDOW_S = 1.0
 
 
@@ -88,9 +91,43 @@ class ClipMeasurement:
     right_hand_raise_mm: float
     pose_motion_mm: float  # mean per-joint path length in the local frame: 0 for a frozen pose
     head_lowering_mm: float  # how far the head drops towards the pelvis from its height at the start (a bow)
+    # Vertical measurements (the CMU actions: jump, sit, squat, kick, stairs). Not in as_dict() unless full=True,
+    # so that the Bandai store's skipped.json keeps its fields.
+    standing_root_mm: float = 0.0  # the root's standing height: its 90th-percentile height above the floor
+    root_rise_mm: float = 0.0  # highest the root gets above its standing height
+    airborne_s: float = 0.0  # longest run of frames with every foot joint above AIRBORNE_MM (both feet off)
+    root_drop_mm: float = 0.0  # how far below standing height the root stays for >= HOLD_S (sliding minimum)
+    low_s: float = 0.0  # longest run of frames with the root more than LOW_MM below its standing height
+    foot_lift_mm: float = 0.0  # highest an ankle gets above the floor
+    vertical_travel_mm: float = 0.0  # root height over the floor at the end minus at the start (1 s windows)
 
-    def as_dict(self) -> dict[str, float]:
-        return {k: round(float(v), 2) for k, v in asdict(self).items()}
+    def as_dict(self, full: bool = False) -> dict[str, float]:
+        d = asdict(self)
+        if not full:
+            d = {k: v for k, v in d.items() if k not in VERTICAL_FIELDS}
+        return {k: round(float(v), 2) for k, v in d.items()}
+
+
+VERTICAL_FIELDS = (
+    "standing_root_mm",
+    "root_rise_mm",
+    "airborne_s",
+    "root_drop_mm",
+    "low_s",
+    "foot_lift_mm",
+    "vertical_travel_mm",
+)
+AIRBORNE_MM = 60.0  # every foot joint higher than this above the floor: the body is in the air
+LOW_MM = 200.0  # the root this far below its standing height: sitting or squatting
+HOLD_S = 0.5  # a drop that stays: held at least this long
+
+
+def _longest_run(mask: np.ndarray) -> int:
+    best = run = 0
+    for v in mask:
+        run = run + 1 if v else 0
+        best = max(best, run)
+    return best
 
 
 def end_headings(positions: np.ndarray, fps: float, window_s: float = HEADING_WINDOW_S) -> tuple[float, float]:
@@ -128,6 +165,13 @@ def measure(positions: np.ndarray, fps: float) -> ClipMeasurement:
     n_ref = int(round(HEADING_WINDOW_S * fps / 2))
     joint_paths = np.linalg.norm(np.diff(local, axis=0), axis=-1).sum(axis=0)
     net_norm = float(np.hypot(net[0], net[1]))
+    floor = float(p[:, FOOT_JOINTS, 1].min())
+    root_y = p[:, ROOT, 1] - floor
+    standing = float(np.percentile(root_y, 90))
+    hold = int(max(1, min(round(HOLD_S * fps), T)))
+    held = np.lib.stride_tricks.sliding_window_view(root_y, hold).max(axis=-1)  # the lowest level held `hold` frames
+    lowest_foot = p[:, FOOT_JOINTS, 1].min(axis=1) - floor
+    n_end = int(max(1, min(round(HEADING_WINDOW_S * fps), T // 4 if T >= 4 else 1)))
     return ClipMeasurement(
         seconds=seconds,
         forward_mm=float(net[1]),
@@ -144,4 +188,11 @@ def measure(positions: np.ndarray, fps: float) -> ClipMeasurement:
         right_hand_raise_mm=raise_height(RIGHT_WRIST, RIGHT_SHOULDER),
         pose_motion_mm=float(joint_paths.mean()),
         head_lowering_mm=float(head_above_root[: max(1, n_ref)].mean() - head_above_root.min()),
+        standing_root_mm=standing,
+        root_rise_mm=float(root_y.max() - standing),
+        airborne_s=_longest_run(lowest_foot > AIRBORNE_MM) / fps,
+        root_drop_mm=float(standing - held.min()),
+        low_s=_longest_run(root_y < standing - LOW_MM) / fps,
+        foot_lift_mm=float((p[:, [LEFT_ANKLE, RIGHT_ANKLE], 1] - floor).max()),
+        vertical_travel_mm=float(root_y[-n_end:].mean() - root_y[:n_end].mean()),
     )

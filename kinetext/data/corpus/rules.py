@@ -25,6 +25,29 @@ HAND_ACTIONS = (
 )
 OTHER_ACTIONS = ("bow", "punch", "kick", "slash", "dance-short", "dance-long")
 KNOWN_CONTENTS = LOCOMOTION + HAND_ACTIONS + OTHER_ACTIONS
+# Contents that only the CMU corpus uses (kinetext.data.corpus.cmu); judged by `vertical_contradiction` and the
+# direction rules below. Bandai's contents keep their rules unchanged.
+CMU_CONTENTS = (
+    "jump",
+    "sit",
+    "squat",
+    "sidestep",
+    "walk-up-stairs",
+    "walk-down-stairs",
+    "turn",
+    "climb",
+    "stretch",
+    "jumping-jacks",
+    "cartwheel",
+    "throw",
+    "pick-up",
+    "wave",
+    "dance",
+    "balance",
+    "other",
+)
+RULED_CMU_CONTENTS = ("jump", "sit", "squat", "sidestep", "walk-up-stairs", "walk-down-stairs", "turn")
+ALL_CONTENTS = KNOWN_CONTENTS + CMU_CONTENTS
 # Hand actions whose upper body can be put onto a locomotion clip (the two streams of the paper).
 SUPERIMPOSABLE_HANDS = HAND_ACTIONS[:6]
 
@@ -43,6 +66,15 @@ BOTH_HANDS_RATIO = 0.5  # a two-hand action: the lesser hand moves at least this
 MIN_RAISE_MM = -100.0  # a raised hand gets at least this high relative to its shoulder
 MIN_BOW_MM = 50.0  # a bow lowers the head towards the pelvis by at least this
 MIN_POSE_MOTION_MM = 50.0  # below this mean joint path the clip is a frozen pose
+# CMU actions (read off the CMU trials' measurements, docs/data-card.md "Fidelity rules").
+MIN_JUMP_RISE_MM = 60.0  # a jump lifts the root this far above its standing height ...
+MIN_AIRBORNE_S = 0.08  # ... or has both feet off the floor for at least one frame at 12.5 Hz
+MIN_SIT_DROP_MM = 250.0  # sitting: the root stays this far below its standing height for >= HOLD_S
+MIN_SQUAT_DROP_MM = 200.0  # squatting: likewise
+MIN_STAIRS_MM = 150.0  # stairs: the root ends at least this much higher (up) or lower (down) than it starts
+MIN_SIDESTEP_MM = 400.0  # a sidestep travels at least this far, sideways
+SIDESTEP_DEG = (50.0, 130.0)  # |travel direction| in this band is sideways (turns allowed: the trials turn back)
+MIN_KICK_LIFT_MM = 300.0  # a kick lifts an ankle at least this high above the floor
 
 
 @dataclass(frozen=True)
@@ -94,8 +126,41 @@ def moving_hand(m: ClipMeasurement) -> str:
     return ""
 
 
+def cmu_contradiction(content: str, m: ClipMeasurement) -> str | None:
+    """The rules of the CMU-only contents (RULED_CMU_CONTENTS); None for the others (no rule: not judged)."""
+    if content == "jump":
+        if m.root_rise_mm < MIN_JUMP_RISE_MM and m.airborne_s < MIN_AIRBORNE_S:
+            return (
+                f"jump: the root rises only {m.root_rise_mm:.0f} mm above standing and the feet never leave the "
+                f"floor together (needs {MIN_JUMP_RISE_MM:.0f} mm or {MIN_AIRBORNE_S} s in the air)"
+            )
+    elif content in ("sit", "squat"):
+        need = MIN_SIT_DROP_MM if content == "sit" else MIN_SQUAT_DROP_MM
+        if m.root_drop_mm < need:
+            return f"{content}: the root stays at most {m.root_drop_mm:.0f} mm below standing height (< {need:.0f})"
+    elif content in ("walk-up-stairs", "walk-down-stairs"):
+        sign = 1.0 if content == "walk-up-stairs" else -1.0
+        if sign * m.vertical_travel_mm < MIN_STAIRS_MM:
+            need = sign * MIN_STAIRS_MM
+            return f"{content}: the root ends {m.vertical_travel_mm:+.0f} mm from where it starts (needs {need:+.0f})"
+    elif content == "sidestep":
+        a = abs(m.travel_heading_deg)
+        if m.net_mm < MIN_SIDESTEP_MM or not SIDESTEP_DEG[0] <= a <= SIDESTEP_DEG[1]:
+            return f"sidestep travels {m.net_mm:.0f} mm at {m.travel_heading_deg:+.0f} deg, not sideways"
+    elif content == "turn" and m.max_abs_heading_deg < TURN_DEG:
+        return f"turn: the facing changes at most {m.max_abs_heading_deg:.0f} deg (< {TURN_DEG:.0f})"
+    return None
+
+
 def contradiction(content: str, m: ClipMeasurement, min_seconds: float) -> str | None:
-    """Why a clip's motion contradicts its content label (a one-line reason with the measured number), or None."""
+    """Why a clip's motion contradicts its content label (a one-line reason with the measured number), or None.
+
+    Bandai's contents (KNOWN_CONTENTS) have the rules below; the CMU-only contents (CMU_CONTENTS) have
+    `cmu_contradiction` (no rule, None, for those outside RULED_CMU_CONTENTS); anything else is unknown."""
+    if content in CMU_CONTENTS:
+        if m.seconds < min_seconds:
+            return f"too short: {m.seconds:.2f} s < {min_seconds} s"
+        return cmu_contradiction(content, m)
     if content not in KNOWN_CONTENTS:
         return f"unknown content label {content!r}"
     if m.seconds < min_seconds:
