@@ -15,7 +15,10 @@ import warnings
 from collections.abc import Iterator
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "prepare": ("kinetext.data.prepare_cmd", "motion files -> dataset store (bandai, kitml, kitml-h3d)"),
+    "prepare": (
+        "kinetext.data.prepare_cmd",
+        "motion files -> dataset store (bandai, kitml, kitml-h3d, cmu; several: bandai,cmu)",
+    ),
     "features": ("kinetext.text.features_cmd", "precompute the word-feature cache for a store"),
     "train": ("kinetext.training.train_cmd", "train a model (ours, an ablation, or a baseline)"),
     "evaluate": ("kinetext.evaluation.evaluate_cmd", "the paper's metrics and tables for checkpoints"),

@@ -10,6 +10,11 @@ Sources:
              labels, sentences, splits and compositions come from `kinetext.data.corpus.bandai`.
   kitml      KIT-ML raw (`NNNNN_mmm.xml` + `NNNNN_annotations.json`), FK on the MMM reference model.
   kitml-h3d  HumanML3D-processed KIT-ML (`new_joints/`, `texts/`, `train.txt`/`val.txt`/`test.txt`).
+  cmu        CMU motion capture as 3D joints (`mocap_3djoints/SS_TT.npy` + `cmu-trials.csv` [+ `pose_clip.csv`]),
+             with KIT-ML's `annotations.json` (--annotations) for the human sentences; the per-trial frame rate
+             and the skeleton mapping are kinetext.io.cmu's; labels, sentences and splits kinetext.data.corpus.cmu's.
+Several sources (`--source bandai,cmu` with one --input each): each is read and made into its corpus as alone,
+its clips get `source`, and one store is written (statistics from the combined training split).
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from kinetext.motion.checks import CheckConfig, check_motion
 from kinetext.motion.representation import put_on_floor
 from kinetext.motion.resample import DEFAULT_FPS, resample
 
-SOURCES = ("bandai", "kitml", "kitml-h3d")
+SOURCES = ("bandai", "kitml", "kitml-h3d", "cmu")
 
 
 @dataclass(frozen=True)
@@ -50,10 +55,12 @@ class PrepareConfig:
     progress: bool = True
     files_per_task: int = 16
     limit: int | None = None  # only the first N files (sorted), for quick runs
+    annotations: Path | None = None  # cmu: KIT-ML annotations.json (human sentences; default INPUT/annotations.json)
 
     def __post_init__(self) -> None:
-        if self.source not in SOURCES:
-            raise ValueError(f"unknown source {self.source!r} (known: {', '.join(SOURCES)})")
+        for src in self.source.split(","):
+            if src not in SOURCES:
+                raise ValueError(f"unknown source {src!r} (known: {', '.join(SOURCES)})")
         if not self.fps > 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
 
@@ -203,10 +210,73 @@ def _load_h3d(item: str, cfg: PrepareConfig) -> list[LoadedClip | Skipped]:
     return out
 
 
+@functools.lru_cache(maxsize=2)
+def _cmu_tables(root: str, annotations: str | None):
+    """(trials, pose classes, KIT-ML sentences per trial, subject rate overrides), once per process."""
+    from kinetext.io import cmu
+
+    r = Path(root)
+    trials = cmu.read_trials(r / "cmu-trials.csv")
+    classes = cmu.read_pose_classes(r / "pose_clip.csv")
+    ann = Path(annotations) if annotations else r / "annotations.json"
+    kit = cmu.read_kitml_cmu(ann) if (annotations or ann.exists()) else {}
+    frames = {}
+    for tid in kit:
+        f = r / "mocap_3djoints" / f"{tid}.npy"
+        if f.exists():
+            frames[tid] = int(np.load(f, mmap_mode="r").shape[0])
+    return trials, classes, kit, cmu.subject_rates(trials, kit, frames)
+
+
+def _load_cmu(path: str, cfg: PrepareConfig) -> LoadedClip | Skipped:
+    from kinetext.io import cmu
+
+    p = Path(path)
+    tid = p.stem
+    cid = f"cmu_{tid}"
+    try:
+        trials, classes, kit, subj = _cmu_tables(str(cfg.input), str(cfg.annotations) if cfg.annotations else None)
+        joints = cmu.read_joints(p)
+        trial = trials.get(tid)
+        sents = kit.get(tid, [])
+        subject = int(tid.split("_")[0]) if cmu.TRIAL_RE.match(tid) else -1
+        fps, fps_source = cmu.trial_fps(trial, len(joints), sents, subj.get(subject))
+        if fps is None:
+            return Skipped(cid, path, fps_source)
+        if trial is None:
+            return Skipped(cid, path, "not listed in cmu-trials.csv (no description)")
+        pos = cmu.to_canonical(joints)
+        if len(pos) >= 2:
+            from kinetext.motion.resample import resample_positions
+
+            pos = cmu.rigid_bones(resample_positions(pos, fps, cfg.fps))
+        m = Motion(pos, cfg.fps, cid)
+        floored = put_on_floor(m.positions)
+        res = check_motion(floored, cfg.fps, cfg.checks)
+    except (MotionFormatError, ValueError) as e:
+        return Skipped(cid, path, str(e))
+    if not res.ok:
+        return Skipped(cid, path, res.reason, res.measurements)
+    labels = {
+        "trial": tid,
+        "description": trial.description,
+        "style": "normal",
+        "content": "",
+        "capture_fps": f"{fps * cmu.STORED_EVERY:g}",
+        "fps_source": fps_source,
+    }
+    if tid in classes:
+        labels["pose_class"] = classes[tid]
+    if sents:
+        labels["kitml"] = " | ".join(s.text for s in sents)
+        labels["kitml_ids"] = ",".join(sorted({s.kit_id for s in sents}))
+    return LoadedClip(cid, path, floored, [], labels, None, res.measurements)
+
+
 def _run_chunk(fn_name: str, items: list[str], cfg: PrepareConfig) -> tuple[list[LoadedClip | Skipped], float]:
     """Load a chunk of items; returns the results and the CPU seconds this took."""
     cpu0 = time.process_time()
-    fn: Callable = {"bandai": _load_bandai, "kitml": _load_kitml, "kitml-h3d": _load_h3d}[fn_name]
+    fn: Callable = {"bandai": _load_bandai, "kitml": _load_kitml, "kitml-h3d": _load_h3d, "cmu": _load_cmu}[fn_name]
     out: list[LoadedClip | Skipped] = []
     for it in items:
         r = fn(it, cfg)
@@ -231,6 +301,13 @@ def discover(cfg: PrepareConfig) -> list[str]:
         model = Path(cfg.mmm_model or root / "mmm.xml")
         if not model.exists():
             raise FileNotFoundError(f"{model}: MMM reference model not found (pass --mmm-model)")
+    elif cfg.source == "cmu":
+        if not (root / "cmu-trials.csv").exists():
+            raise FileNotFoundError(f"{root}: no cmu-trials.csv (the unpacked cmu-mocap folder is expected)")
+        items = sorted(str(p) for p in (root / "mocap_3djoints").glob("*.npy"))
+        what = "CMU trials (mocap_3djoints/*.npy)"
+        if cfg.annotations is not None and not Path(cfg.annotations).exists():
+            raise FileNotFoundError(f"{cfg.annotations}: KIT-ML annotations not found")
     else:
         from kinetext.io.humanml3d import read_splits
 
@@ -325,6 +402,32 @@ def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
     return records, positions, excluded, extra
 
 
+def _records_for_cmu(loaded: list[LoadedClip], cfg: PrepareConfig):
+    from kinetext.data.corpus.cmu import build_corpus
+    from kinetext.data.corpus.types import SourceClip
+
+    clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
+    corpus = build_corpus(clips, cfg.seed)
+    records = [
+        ClipRecord(
+            id=it.id,
+            source_file=it.source_file,
+            sentences=list(it.sentences),
+            split=it.split,
+            test_sentences=list(it.test_sentences),
+            labels=dict(it.labels),
+            synthesised=bool(it.synthesised),
+            kind=it.kind,
+            segments=list(it.segments),
+            source_ids=list(it.source_ids),
+        )
+        for it in corpus
+    ]
+    excluded = [Skipped(e.id, e.source_file, e.reason, dict(e.measurements)) for e in corpus.excluded]
+    extra = {"builder": "kinetext.data.corpus.cmu.build_corpus", "seed": cfg.seed, "split_ids": corpus.split_ids}
+    return records, [it.positions for it in corpus], excluded, extra
+
+
 def _records_plain(loaded: list[LoadedClip], cfg: PrepareConfig):
     missing = [c.id for c in loaded if c.split is None]
     seeded = assign_splits(missing, cfg.seed) if missing else {}
@@ -343,10 +446,7 @@ def _records_plain(loaded: list[LoadedClip], cfg: PrepareConfig):
     return records, [c.positions for c in loaded], [], {"seed": cfg.seed}
 
 
-def prepare(cfg: PrepareConfig) -> PrepareSummary:
-    """Run the whole pipeline and write the store; returns the summary (also saved in index.json)."""
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
+def _prepare_one(cfg: PrepareConfig):
     items = discover(cfg)
     loaded, skipped, workers, worker_cpu = _load_all(cfg, items)
     if not loaded:
@@ -354,8 +454,88 @@ def prepare(cfg: PrepareConfig) -> PrepareSummary:
         raise ValueError(f"{cfg.input}: no clip passed reading and the checks ({len(skipped)} skipped: {reasons})")
     if cfg.source == "bandai":
         records, positions, excluded, extra = _records_for_bandai(loaded, cfg)
+    elif cfg.source == "cmu":
+        records, positions, excluded, extra = _records_for_cmu(loaded, cfg)
     else:
         records, positions, excluded, extra = _records_plain(loaded, cfg)
+    return items, loaded, skipped, workers, worker_cpu, records, positions, excluded, extra
+
+
+def prepare(cfg: PrepareConfig) -> PrepareSummary:
+    """Run the whole pipeline and write the store; returns the summary (also saved in index.json)."""
+    if "," in cfg.source:
+        raise ValueError(f"prepare: {cfg.source!r} names several sources; call prepare_many with one config each")
+    return _prepare(cfg)
+
+
+def prepare_many(cfgs: list[PrepareConfig]) -> PrepareSummary:
+    """Several sources into one store (the first config's out, fps and seed): each source's corpus is built as
+    alone (its own splits by source clip), its records get `source`, and the store's statistics come from the
+    combined training split. Clip ids must not clash across sources."""
+    if not cfgs:
+        raise ValueError("prepare: no source given")
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    records: list[ClipRecord] = []
+    positions: list[np.ndarray] = []
+    skipped_all: list[dict] = []
+    extras: dict[str, dict] = {}
+    n_items = n_loaded = n_loaded_frames = 0
+    workers = 1
+    worker_cpu = 0.0
+    for c in cfgs:
+        if c.fps != cfgs[0].fps:
+            raise ValueError(f"prepare: every source must use one fps ({c.source}: {c.fps} != {cfgs[0].fps})")
+        items, loaded, skipped, w, wc, recs, pos, excluded, extra = _prepare_one(c)
+        for r in recs:
+            r.source = c.source
+        records += recs
+        positions += pos
+        skipped_all += [{**s.to_dict(), "source": c.source} for s in skipped + excluded]
+        extras[c.source] = {k: v for k, v in extra.items() if k != "seed"}
+        n_items += len(items)
+        n_loaded += len(loaded)
+        n_loaded_frames += int(sum(len(x.positions) for x in loaded))
+        workers = max(workers, w)
+        worker_cpu += wc
+    seen: dict[str, str] = {}
+    for r in records:
+        if r.id in seen:
+            raise ValueError(f"prepare: clip id {r.id!r} comes from both {seen[r.id]} and {r.source}")
+        seen[r.id] = r.source
+    source = ",".join(c.source for c in cfgs)
+    splits: dict[str, int] = {}
+    for r in records:
+        splits[r.split] = splits.get(r.split, 0) + 1
+    out = cfgs[0].out
+    summary = PrepareSummary(
+        source=source,
+        out=str(out),
+        fps=cfgs[0].fps,
+        clips=len(records),
+        frames=int(sum(len(p) for p in positions)),
+        source_files=n_items,
+        skipped=skipped_all,
+        seconds_taken=0.0,
+        workers=workers,
+        splits=dict(sorted(splits.items())),
+        builder="; ".join(str(e.get("builder", "")) for e in extras.values() if e.get("builder")),
+        source_clips=n_loaded,
+        source_frames=n_loaded_frames,
+    )
+    extra = {"seed": cfgs[0].seed, "sources": extras, "summary": {}}
+    DatasetStore.write(out, records, positions, cfgs[0].fps, source, skipped_all, extra=extra)
+    summary.seconds_taken = time.perf_counter() - t0
+    summary.cpu_seconds = time.process_time() - cpu0 + worker_cpu
+    summary.load_average = os.getloadavg()[0]
+    _write_summary(Path(out) / "index.json", summary)
+    return summary
+
+
+def _prepare(cfg: PrepareConfig) -> PrepareSummary:
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    items, loaded, skipped, workers, worker_cpu, records, positions, excluded, extra = _prepare_one(cfg)
     skipped_all = [s.to_dict() for s in skipped + excluded]
     frames = int(sum(len(p) for p in positions))
     splits: dict[str, int] = {}

@@ -6,36 +6,53 @@ import argparse
 import json
 from pathlib import Path
 
-from kinetext.data.prepare import SOURCES, PrepareConfig, prepare
+from kinetext.data.prepare import SOURCES, PrepareConfig, prepare, prepare_many
 from kinetext.motion.resample import DEFAULT_FPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--source", required=True, choices=SOURCES, help="the kind of data in --input")
-    parser.add_argument("--input", required=True, type=Path, help="folder holding the source data")
+    parser.add_argument(
+        "--source",
+        required=True,
+        help=f"the kind of data in --input: one of {', '.join(SOURCES)}, or several joined by commas "
+        "(e.g. bandai,cmu: one store, one --input per source in the same order)",
+    )
+    parser.add_argument(
+        "--input", required=True, type=Path, action="append", help="folder holding the source data (one per source)"
+    )
     parser.add_argument("--out", required=True, type=Path, help="the dataset store folder to write (replaced)")
     parser.add_argument("--fps", type=float, default=DEFAULT_FPS, help="store frame rate (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the splits and the corpus (default: 0)")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     parser.add_argument("--mmm-model", type=Path, default=None, help="kitml: MMM reference model (INPUT/mmm.xml)")
+    parser.add_argument(
+        "--annotations", type=Path, default=None, help="cmu: KIT-ML annotations.json (default: INPUT/annotations.json)"
+    )
     parser.add_argument("--limit", type=int, default=None, help="only the first N files (for a quick look)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = PrepareConfig(
-        source=args.source,
-        input=args.input,
-        out=args.out,
-        fps=args.fps,
-        seed=args.seed,
-        workers=args.workers,
-        mmm_model=args.mmm_model,
-        progress=not args.no_progress,
-        limit=args.limit,
-    )
-    summary = prepare(cfg)
+    sources = [s.strip() for s in args.source.split(",")]
+    if len(sources) != len(args.input):
+        raise ValueError(f"--source names {len(sources)} source(s) but {len(args.input)} --input folder(s) are given")
+    cfgs = [
+        PrepareConfig(
+            source=src,
+            input=inp,
+            out=args.out,
+            fps=args.fps,
+            seed=args.seed,
+            workers=args.workers,
+            mmm_model=args.mmm_model,
+            progress=not args.no_progress,
+            limit=args.limit,
+            annotations=args.annotations if src == "cmu" else None,
+        )
+        for src, inp in zip(sources, args.input, strict=True)
+    ]
+    summary = prepare(cfgs[0]) if len(cfgs) == 1 else prepare_many(cfgs)
     if args.json:
         print(json.dumps({**summary.to_dict(), "skipped": summary.skipped}, indent=1))
     else:

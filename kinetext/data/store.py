@@ -26,7 +26,7 @@ from kinetext.motion.representation import FEATURE_DIM, to_features
 from kinetext.skeleton import NUM_JOINTS
 
 STORE_VERSION = 1
-VALID_SPLITS = ("train", "val", "test", "test_novel")
+VALID_SPLITS = ("train", "val", "test", "test_novel", "test_kitml")  # test_kitml: KIT-ML human sentences
 VALID_KINDS = ("single", "sequential", "superimposed")
 MIN_STD = 1e-3  # channels flatter than this (e.g. constant) are normalised with std 1
 
@@ -51,6 +51,7 @@ class ClipRecord:
     kind: str = "single"
     segments: list[dict] = field(default_factory=list)  # {start, end, sentence} in clip frames
     source_ids: list[str] = field(default_factory=list)  # source clips it is made of (itself if empty)
+    source: str = ""  # the dataset it comes from ("bandai", "cmu", ...); older stores: the store's source
 
     @staticmethod
     def from_dict(d: dict, where: str = "index.json") -> ClipRecord:
@@ -95,6 +96,9 @@ class DatasetStore:
         self.source = str(index.get("source", ""))
         self.meta = {k: v for k, v in index.items() if k not in ("clips",)}
         self.clips: list[ClipRecord] = [ClipRecord.from_dict(c, str(path / "index.json")) for c in index["clips"]]
+        for c in self.clips:
+            if not c.source and "," not in self.source:
+                c.source = self.source
         self.features = features
         self.positions = positions
         self.contacts = contacts
@@ -179,7 +183,7 @@ class DatasetStore:
         return self.contacts[self._rows(clip)]
 
     def split(self, name: str) -> list[int]:
-        """Indices of the clips in a split (train/val/test/test_novel)."""
+        """Indices of the clips in a split (train/val/test/test_novel/test_kitml)."""
         if name not in VALID_SPLITS:
             raise ValueError(f"unknown split {name!r} (known: {', '.join(VALID_SPLITS)})")
         return [i for i, c in enumerate(self.clips) if c.split == name]
@@ -233,6 +237,8 @@ class DatasetStore:
             if p.shape[1:] != (NUM_JOINTS, 3) or f.shape != (len(p), FEATURE_DIM) or len(c) != len(p):
                 raise ValueError(f"clip {r.id!r}: inconsistent shapes {p.shape}, {f.shape}, {np.shape(c)}")
             d = asdict(r)
+            if not d["source"]:
+                del d["source"]  # single-source stores: the store's source (keeps older stores' bytes)
             d["start"], d["frames"] = start, int(len(p))
             recs.append(d)
             start += len(p)

@@ -8,15 +8,18 @@ KIT-ML's `annotations.json` (TMR layout) names CMU trials as "CMU/SUBJECT/SS_TT_
 
 The 20 CMU joints (0 root, 1 upper spine, 2 neck, 3 head, 4-7 left shoulder/elbow/wrist/hand, 8-11 right arm,
 12-15 left hip/knee/ankle/toe, 16-19 right leg) become the 21 canonical joints by `to_canonical`:
-  root, BT, BLN, BUN, the shoulders, elbows, wrists, hips, knees and ankles are the CMU joints of that name
-  (upper spine -> BT, neck -> BLN, head -> BUN); the hands (7, 11) are dropped;
+  root, BT, BUN, the shoulders, elbows, wrists, hips, knees and ankles are the CMU joints of that name
+  (upper spine -> BT, head -> BUN); the hands (7, 11) are dropped;
+  BLN (lower neck) is the CMU neck joint's median position in the chest frame (upper spine and shoulders) over
+  the trial, so the thorax -> neck and neck -> shoulder distances are rigid; the CMU neck point itself is dropped;
   BP (lower back), absent, lies on the root -> upper-spine line, BP_FRACTION of the way up;
   LF/RF (toe tip) are the CMU toe joints; LMrot/RMrot (ball of foot), absent, lie on the ankle -> toe line,
   BALL_FRACTION of the way.
 `rigid_bones` then gives every bone of the tree (except the shoulders', which the check treats as non-rigid) its
-median length over the trial, keeping each bone's direction: the CMU spine points (root -> upper spine -> neck)
-span several captured articulations and the toe joint lies beyond the toe articulation, so their distances
-change by a few per cent as the body bends; after `rigid_bones` every checked bone is exactly rigid.
+median length over the trial, keeping each bone's direction: the CMU spine points (root -> upper spine, chest ->
+head) span several captured articulations and the toe joint lies beyond the toe articulation, so their distances
+change by a few per cent as the body bends; after `rigid_bones` every bone is exactly rigid (the head then lies
+on the captured neck-to-head line, at the trial's median distance).
 Units: CMU's ASF files declare `length 0.45` (inches), so one unit is 1/0.45 in = 56.444 mm (CMU_UNIT_MM);
 a standing subject's head joint is ~29 units = ~1.65 m above the toes (tested).
 Axes: the file is y-up and right-handed with +x on the subject's left when it faces +z (tested on 132_23,
@@ -47,7 +50,6 @@ TRIAL_RE = re.compile(r"^(\d+)_(\d+)$")
 _DIRECT = {
     "root": 0,
     "BT": 1,
-    "BLN": 2,
     "BUN": 3,
     "LS": 4,
     "LE": 5,
@@ -64,7 +66,6 @@ _DIRECT = {
     "RA": 18,
     "RF": 19,
 }
-NONRIGID = ("LS", "RS")  # the shoulders' distance to the neck changes with a shrug (see motion.checks)
 
 
 def trial_id(subject: int | str, trial: int | str) -> str:
@@ -195,12 +196,28 @@ def read_joints(path: str | Path) -> np.ndarray:
     return a.astype(np.float64)
 
 
+def chest_frames(j: np.ndarray) -> np.ndarray:
+    """(T, 20, 3) CMU joints -> (T, 3, 3) rotations (columns x, y, z) of the chest: x from the right to the left
+    shoulder, y towards the shoulders' midpoint from the upper spine (made orthogonal to x), z = x cross y."""
+    x = j[:, 4] - j[:, 8]
+    x /= np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-9)
+    v = (j[:, 4] + j[:, 8]) / 2 - j[:, 1]
+    y = v - (v * x).sum(-1, keepdims=True) * x
+    y /= np.maximum(np.linalg.norm(y, axis=-1, keepdims=True), 1e-9)
+    return np.stack([x, y, np.cross(x, y)], axis=-1)
+
+
 def to_canonical(joints: np.ndarray) -> np.ndarray:
     """(T, 20, 3) CMU units -> (T, 21, 3) float64 mm on the canonical skeleton (placement rules: module doc)."""
     j = np.asarray(joints, dtype=np.float64)
     out = np.empty((j.shape[0], NUM_JOINTS, 3))
     for name, k in _DIRECT.items():
         out[:, JOINT_INDEX[name]] = j[:, k]
+    # BLN: the neck joint's median place in the chest frame, so that the shoulders and the thorax keep their
+    # distance to it (CMU's shoulders hang rigidly off the upper spine, its neck point does not).
+    r = chest_frames(j)
+    local = np.einsum("tji,tj->ti", r, j[:, 2] - j[:, 1])
+    out[:, JOINT_INDEX["BLN"]] = j[:, 1] + np.einsum("tij,j->ti", r, np.median(local, axis=0))
     out[:, JOINT_INDEX["BP"]] = j[:, 0] + BP_FRACTION * (j[:, 1] - j[:, 0])
     out[:, JOINT_INDEX["LMrot"]] = j[:, 14] + BALL_FRACTION * (j[:, 15] - j[:, 14])
     out[:, JOINT_INDEX["RMrot"]] = j[:, 18] + BALL_FRACTION * (j[:, 19] - j[:, 18])
@@ -209,8 +226,8 @@ def to_canonical(joints: np.ndarray) -> np.ndarray:
 
 def rigid_bones(positions: np.ndarray, lengths: np.ndarray | None = None) -> np.ndarray:
     """Give every bone (parent -> joint) its median length over the clip (or `lengths[j]`), keeping its
-    direction; walked from the root down, so each joint moves with its re-placed parent. The shoulders (NONRIGID)
-    keep their offset from the neck as captured. Returns (T, 21, 3) float64."""
+    direction; walked from the root down, so each joint moves with its re-placed parent. Returns (T, 21, 3)
+    float64."""
     p = np.asarray(positions, dtype=np.float64)
     par = np.asarray(PARENTS)
     vec = p[:, 1:] - p[:, par[1:]]
@@ -220,14 +237,8 @@ def rigid_bones(positions: np.ndarray, lengths: np.ndarray | None = None) -> np.
     unit = vec / np.maximum(norm, 1e-9)[..., None]
     out = p.copy()
     for j in range(1, NUM_JOINTS):
-        if JOINT_NAMES_NONRIGID[j]:
-            out[:, j] = out[:, par[j]] + vec[:, j - 1]
-        else:
-            out[:, j] = out[:, par[j]] + lengths[j] * unit[:, j - 1]
+        out[:, j] = out[:, par[j]] + lengths[j] * unit[:, j - 1]
     return out
-
-
-JOINT_NAMES_NONRIGID = tuple(name in NONRIGID for name in JOINT_INDEX)
 
 
 def trial_fps(

@@ -15,7 +15,7 @@ import numpy as np
 from kinetext.io.motion import Motion
 from kinetext.skeleton import NUM_JOINTS
 
-SPLITS: tuple[str, ...] = ("train", "val", "test", "test_novel")
+SPLITS: tuple[str, ...] = ("train", "val", "test", "test_novel", "test_kitml")
 KINDS: tuple[str, ...] = ("single", "sequential", "superimposed")
 
 

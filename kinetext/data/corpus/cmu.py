@@ -1,0 +1,381 @@
+"""The CMU text-motion corpus: CMU's own trial descriptions turned into content labels and sentences, KIT-ML's
+human sentences where a trial has them, exclusions, splits by trial and the human-sentence test split.
+
+`build_corpus(clips, seed, config) -> Corpus` is what `kinetext prepare --source cmu` calls. Each SourceClip's
+labels carry "description" (CMU's text) and, for trials KIT-ML annotates, "kitml" (its sentences, joined by
+" | "). `parse_description` maps a description onto the content vocabulary of kinetext.data.corpus.rules
+(docs/data-card.md, "CMU"): one content per action clause, joined by ">" for multi-action descriptions.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinetext.data.corpus import rules, sentences
+from kinetext.data.corpus.bandai import _parts, _stable_hash
+from kinetext.data.corpus.measure import measure
+from kinetext.data.corpus.types import Corpus, CorpusConfig, CorpusItem, ExcludedClip, SourceClip
+from kinetext.data.splits import assign_splits
+
+SPLIT_NAMES = ("train", "val", "test")
+KITML_TEST_SHARE = 0.25  # of the kept trials with a KIT-ML sentence, this share forms the test_kitml split
+MAX_MULTI_SECONDS = 40.0  # a multi-action trial (its actions not aligned in time) longer than this is left out
+MAX_ACTIONS = 4
+# A "walk" whose motion contradicts a straight walk takes the first of these labels its motion fits.
+WALK_REFINEMENTS = (
+    "walk-turn-left",
+    "walk-turn-right",
+    "walk-left",
+    "walk-right",
+    "walk-back",
+)  # descriptions with more action clauses keep their first four
+
+# Whole-description exclusions: (pattern, reason).
+EXCLUDE: tuple[tuple[str, str], ...] = (
+    (r"^(clean|unknown|none|misc|test)?$", "the description says nothing about the motion"),
+    (r"\(2 subjects", "two-person interaction: the partner is not in the data"),
+    (r"motorcycle", "motorcycle pose (a calibration move)"),
+    (r"range ?of ?motion|rom\b", "range of motion (a calibration move)"),
+    (r"\bt-? ?pose\b|static pose|calibrat", "T-pose / static pose (calibration)"),
+)
+# Compound words of the table, split before matching.
+_COMPOUNDS = {
+    "normalwalk": "normal walk",
+    "slowwalk": "slow walk",
+    "walkstraight": "walk straight",
+    "jumpforward": "jump forward",
+    "jumpturn": "jump turn",
+    "jumpsmallforward": "jump small forward",
+    "startrun": "start run",
+    "up and down stairs": "up stairs, down stairs",
+    "up and down": "up, down",
+}
+# Clause -> content, first match wins.
+CLAUSE_RULES: tuple[tuple[str, str], ...] = (
+    (r"jumping ?jacks?", "jumping-jacks"),
+    (r"cartwheel", "cartwheel"),
+    (r"\b(up|climb\w*|ascend\w*)\b.*\b(stairs?|steps?)\b|stepping up|\bstep up\b", "walk-up-stairs"),
+    (r"\b(down|descend\w*)\b.*\bstairs?\b", "walk-down-stairs"),
+    (r"side ?steps?|sideways|shuffle", "sidestep"),
+    (r"backwards?", "walk-back"),
+    (r"kick", "kick"),
+    (r"punch|\bbox(ing)?\b|\bjab", "punch"),
+    (r"\bjump|\bhop|\bleap|\bskip", "jump"),
+    (r"\bsit|\bseated", "sit"),
+    (r"squat|crouch|kneel", "squat"),
+    (r"climb|ladder", "climb"),
+    (r"stretch|yoga", "stretch"),
+    (r"throw|toss|\bpitch", "throw"),
+    (r"\bpick\w*\b.*\bup\b|\bpick up\b", "pick-up"),
+    (r"\bwav(e|es|ing)\b", "wave"),
+    (r"\bbow\b|curtsey", "bow"),
+    (r"danc|salsa|charleston|waltz|tango|ballet|arabesque|pirouette", "dance"),
+    (r"balanc", "balance"),
+    (r"\bturn|\bpivot|\bspin|\b(90|180|270|360)\b", "turn"),
+    (r"\b(run|runs|running|jog|jogging|sprint\w*|dash\w*)\b", "run"),
+    (r"walk|march|stroll|stride|wander|limp|sneak|tiptoe|stagger|strut", "walk"),
+)
+# Phrasings of the contents Bandai's bank (sentences.VERB_PHRASES) lacks, as present-tense verb phrases.
+CMU_VERBS: dict[str, dict[str, list[str]]] = {
+    "jump": {
+        "train": ["jumps", "jumps up", "leaps", "hops", "jumps in the air", "takes a jump"],
+        "test": ["springs up", "bounds into the air"],
+    },
+    "sit": {
+        "train": ["sits down", "takes a seat", "sits", "lowers into a seat", "sits down on a chair"],
+        "test": ["seats themselves", "settles into a seat"],
+    },
+    "squat": {
+        "train": ["squats", "squats down", "crouches down", "bends the knees into a squat", "crouches"],
+        "test": ["drops into a squat", "hunkers down"],
+    },
+    "sidestep": {
+        "train": ["steps sideways", "sidesteps", "shuffles sideways", "moves sideways", "takes side steps"],
+        "test": ["steps to the side", "edges sideways"],
+    },
+    "walk-up-stairs": {
+        "train": ["walks up the stairs", "climbs the stairs", "goes up some steps", "steps up the stairs"],
+        "test": ["ascends a staircase", "heads upstairs"],
+    },
+    "walk-down-stairs": {
+        "train": ["walks down the stairs", "goes down some steps", "steps down the stairs", "descends the stairs"],
+        "test": ["heads downstairs", "comes down a staircase"],
+    },
+    "turn": {
+        "train": ["turns", "turns around", "turns on the spot", "spins around", "pivots"],
+        "test": ["rotates in place", "swivels round"],
+    },
+    "climb": {
+        "train": ["climbs", "climbs up", "clambers up", "climbs onto something"],
+        "test": ["scrambles up", "scales something"],
+    },
+    "stretch": {
+        "train": ["stretches", "does some stretches", "stretches the body", "limbers up"],
+        "test": ["does stretching exercises", "loosens up"],
+    },
+    "jumping-jacks": {
+        "train": ["does jumping jacks", "performs jumping jacks", "does star jumps"],
+        "test": ["does a set of jumping jacks", "jumps with arms and legs spread"],
+    },
+    "cartwheel": {
+        "train": ["does a cartwheel", "turns a cartwheel", "performs a cartwheel"],
+        "test": ["wheels over sideways on the hands", "flips in a cartwheel"],
+    },
+    "throw": {
+        "train": ["throws something", "throws a ball", "makes a throw", "tosses something"],
+        "test": ["hurls an object", "pitches a ball"],
+    },
+    "pick-up": {
+        "train": ["picks something up", "picks up an object", "bends down and picks something up"],
+        "test": ["lifts an object off the floor", "grabs something from the ground"],
+    },
+    "wave": {
+        "train": ["waves", "waves a hand", "gives a wave", "waves hello"],
+        "test": ["signals with a wave", "greets someone with a wave"],
+    },
+    "dance": {
+        "train": ["dances", "does a dance", "performs a dance", "dances to music"],
+        "test": ["grooves to a beat", "moves to the rhythm"],
+    },
+    "balance": {
+        "train": ["balances", "keeps balance", "balances on one leg", "holds a balance"],
+        "test": ["steadies themselves", "stays balanced"],
+    },
+    "walk": {"train": ["walks", "strolls", "takes a walk", "goes on foot"], "test": ["ambles", "paces along"]},
+    "run": {"train": ["runs", "jogs", "runs along", "moves at a run"], "test": ["trots", "hurries at a jog"]},
+    "walk-back": {
+        "train": ["walks backwards", "steps backwards", "walks in reverse"],
+        "test": ["backs away", "retreats backwards"],
+    },
+    "walk-turn-left": {"train": ["walks and turns left", "walks and turns to the left"], "test": ["veers left"]},
+    "walk-turn-right": {"train": ["walks and turns right", "walks and turns to the right"], "test": ["veers right"]},
+    "kick": {"train": ["kicks", "kicks with a leg", "throws a kick"], "test": ["lashes out with a foot"]},
+    "punch": {"train": ["punches", "throws punches", "boxes"], "test": ["swings punches"]},
+    "bow": {"train": ["bows", "takes a bow"], "test": ["bows down respectfully"]},
+}
+_IRREGULAR = {"go": "goes", "do": "does", "have": "has", "be": "is"}
+
+
+@dataclass(frozen=True)
+class Action:
+    content: str  # a label of rules.ALL_CONTENTS ("other": not in the vocabulary, `text` says what)
+    text: str  # the clause as written (cleaned)
+    side: str = ""  # "left"/"right" where the clause names a turn side
+
+
+def _clean(desc: str) -> str:
+    d = " ".join(desc.lower().replace("_", " ").split())
+    for k, v in _COMPOUNDS.items():
+        d = d.replace(k, v)
+    return d
+
+
+def exclusion(desc: str) -> str | None:
+    """Why a description leaves its trial out (calibration, two people, says nothing), or None."""
+    d = _clean(desc)
+    for pat, why in EXCLUDE:
+        if re.search(pat, d):
+            return why
+    return None
+
+
+def parse_description(desc: str) -> list[Action]:
+    """CMU's description -> its action clauses in order, each with a content label. A prefix before " - " is a
+    topic ("playground - climb, sit") unless nothing follows it. Clauses of words we cannot phrase are dropped."""
+    d = _clean(desc)
+    if " - " in d:
+        head, _, tail = d.partition(" - ")
+        d = tail if tail.strip() else head
+        if "danc" in head and not re.search(r"danc", tail):
+            d = f"dance, {tail}" if not tail.startswith("dance") else tail
+    d = re.sub(r"\([^)]*\)", " ", d)
+    parts = [p.strip() for p in re.split(r",|;|/| then | and |\bwhile\b", d) if p.strip()]
+    out: list[Action] = []
+    for p in parts:
+        p = re.sub(r"[^a-z0-9 ]", " ", p)
+        p = " ".join(p.split())
+        if not p:
+            continue
+        side = "left" if re.search(r"\bleft\b", p) else "right" if re.search(r"\bright\b", p) else ""
+        content = "other"
+        for pat, c in CLAUSE_RULES:
+            if re.search(pat, p):
+                content = c
+                break
+        if content == "walk" and re.search(r"\bturn|\bveer|\bcurve", p) and side:
+            content = f"walk-turn-{side}"
+        if content == "other" and not re.fullmatch(r"[a-z]+( [a-z]+){0,5}", p):
+            continue
+        if out and out[-1].content == "walk" and content == "turn" and side:
+            out[-1] = Action(f"walk-turn-{side}", f"{out[-1].text} {p}", side)
+            continue
+        if out and out[-1].content == content and content != "other":
+            continue  # "walk, walk slow" -> one walk
+        out.append(Action(content, p, side))
+    return out[:MAX_ACTIONS]
+
+
+def _third_person(clause: str) -> str:
+    words = clause.split()
+    w = words[0]
+    if w in _IRREGULAR:
+        v = _IRREGULAR[w]
+    elif w.endswith(("s", "sh", "ch", "x", "z", "o")):
+        v = w + "es"
+    elif w.endswith("y") and len(w) > 1 and w[-2] not in "aeiou":
+        v = w[:-1] + "ies"
+    elif w.endswith("ing"):
+        v = "is " + w
+    else:
+        v = w + "s"
+    return " ".join([v, *words[1:]]).replace(" self ", " themselves ").replace(" self", " themselves")
+
+
+def _verb(a: Action, part: str, rng: np.random.Generator) -> str:
+    bank = CMU_VERBS.get(a.content)
+    if bank is None:
+        return _third_person(a.text)
+    pool = bank[part]
+    v = pool[rng.integers(len(pool))]
+    if a.content == "turn" and a.side:
+        v = f"{v} to the {a.side}"
+    return v
+
+
+def description_sentences(actions: list[Action], part: str, n: int, rng: np.random.Generator) -> list[str]:
+    """n distinct sentences for a sequence of actions ("a person climbs, then sits down, then ...")."""
+    subjects = sentences.SUBJECTS_PLAIN[part] + (sentences.SUBJECTS_PLAIN["train"] if part == "test" else [])
+    connectors = {"train": [", then ", " and then ", ", after that "], "test": [", next ", ", afterwards "]}[part]
+    out: list[str] = []
+    for _ in range(n * 20):
+        if len(out) >= n:
+            break
+        verbs = [_verb(a, part, rng) for a in actions]
+        s = verbs[0]
+        for v in verbs[1:]:
+            s += connectors[rng.integers(len(connectors))] + v
+        s = f"{subjects[rng.integers(len(subjects))]} {s}"
+        s = " ".join(s.split()).replace(" ,", ",")
+        if sentences.ALLOWED.match(s) and s not in out:
+            out.append(s)
+    return out
+
+
+def _single_bandai_sentences(content: str, m, part: str, n: int, rng: np.random.Generator) -> list[str]:
+    motif = sentences.Motif(content, "normal", rules.direction_of(m), rules.moving_hand(m))
+    return sentences.single_sentences(motif, part, n, rng)
+
+
+class _Kept:
+    def __init__(self, clip: SourceClip, part_id: str, positions: np.ndarray, actions: list[Action], kit: list[str]):
+        self.clip = clip
+        self.id = part_id
+        self.positions = positions
+        self.actions = actions
+        self.kit = kit
+        self.content = ">".join(a.content for a in actions) if actions else "other"
+
+
+def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None = None) -> Corpus:
+    """Describe, check, split (by trial) and hold out the KIT-ML test split. Deterministic for a seed."""
+    config = config or CorpusConfig()
+    if not clips:
+        raise ValueError("build_corpus (cmu): no source clips")
+    clips = sorted(clips, key=lambda c: c.id)
+    fps = float(clips[0].motion.fps)
+    excluded: list[ExcludedClip] = []
+    kept: list[_Kept] = []
+    for c in clips:
+        desc = c.labels.get("description", "")
+        kit = [s for s in c.labels.get("kitml", "").split(" | ") if s]
+        m = measure(c.motion.positions, fps)
+        why = exclusion(desc)
+        actions = [] if why else parse_description(desc)
+        if why is None and not actions and not kit:
+            why = f"the description names no action we can phrase: {desc!r}"
+        if why is None and m.seconds < config.min_seconds:
+            why = f"too short: {m.seconds:.2f} s < {config.min_seconds} s"
+        if why is None and m.pose_motion_mm < rules.MIN_POSE_MOTION_MM:
+            why = f"static: mean joint path {m.pose_motion_mm:.0f} mm < {rules.MIN_POSE_MOTION_MM:.0f} mm"
+        if why is None and len(actions) == 1:
+            bad = rules.contradiction(actions[0].content, m, config.min_seconds)
+            if bad is not None and actions[0].content == "walk":
+                # CMU's "walk" trials veer and turn: the measured direction names the walk (first label that fits)
+                for alt in WALK_REFINEMENTS:
+                    if rules.contradiction(alt, m, config.min_seconds) is None:
+                        actions, bad = [Action(alt, actions[0].text, actions[0].side)], None
+                        break
+            if bad is not None:
+                if not kit:
+                    why = f"{desc!r}: {bad}"
+                else:
+                    actions = []  # the human sentence stays; the label the motion contradicts does not
+        if why is None and len(actions) > 1 and m.seconds > MAX_MULTI_SECONDS and not kit:
+            why = f"{len(actions)} actions over {m.seconds:.0f} s (> {MAX_MULTI_SECONDS:.0f} s) cannot be aligned"
+        if why is not None:
+            excluded.append(ExcludedClip(c.id, c.source_file, why, m.as_dict(full=True)))
+            continue
+        if len(actions) == 1 and not kit:
+            parts = _parts(c.motion.positions, fps, config.max_clip_seconds)
+        else:
+            parts = [c.motion.positions]
+        for i, p in enumerate(parts):
+            kept.append(_Kept(c, c.id if len(parts) == 1 else f"{c.id}_part{i + 1}", p, actions, kit))
+    if not kept:
+        raise ValueError(f"build_corpus (cmu): every one of the {len(clips)} trials was excluded")
+
+    # Splits by trial: KITML_TEST_SHARE of the KIT-ML trials -> test_kitml; the rest 0.6/0.2/0.2 per content.
+    split_of: dict[str, str] = {}
+    kit_trials = sorted({k.clip.id for k in kept if k.kit})
+    order = np.random.default_rng([int(seed) & 0xFFFFFFFF, 77]).permutation(len(kit_trials))
+    for i in order[: int(round(KITML_TEST_SHARE * len(kit_trials)))]:
+        split_of[kit_trials[i]] = "test_kitml"
+    groups: dict[str, set[str]] = defaultdict(set)
+    for k in kept:
+        if k.clip.id not in split_of:
+            groups[k.actions[0].content if k.actions else "other"].add(k.clip.id)
+    for key in sorted(groups):
+        group_seed = (int(seed) * 1_000_003 + _stable_hash("cmu/" + key)) & 0xFFFFFFFF
+        split_of.update(assign_splits(sorted(groups[key]), group_seed, config.ratios, SPLIT_NAMES))
+
+    items: list[CorpusItem] = []
+    for k in kept:
+        split = split_of[k.clip.id]
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 78, _stable_hash(k.id)])
+        if k.kit:
+            sents, tests = list(k.kit), (list(k.kit) if split != "train" else [])
+        else:
+            one = k.actions[0].content if len(k.actions) == 1 else ""
+            m = measure(k.positions, fps) if one in sentences.VERB_PHRASES else None
+            n, nt = config.phrasings_per_clip, config.test_phrasings_per_clip
+            if m is not None:
+                sents = _single_bandai_sentences(one, m, "train", n, rng)
+                tests = _single_bandai_sentences(one, m, "test", nt, rng) if split != "train" else []
+            else:
+                sents = description_sentences(k.actions, "train", n, rng)
+                tests = description_sentences(k.actions, "test", nt, rng) if split != "train" else []
+        labels = {kk: v for kk, v in k.clip.labels.items() if kk != "kitml"}
+        labels["content"] = k.content
+        items.append(
+            CorpusItem(
+                id=k.id,
+                positions=k.positions,
+                sentences=sents,
+                test_sentences=tests,
+                labels=labels,
+                split=split,
+                kind="single",
+                synthesised=False,
+                segments=[{"start": 0, "end": len(k.positions), "sentence": sents[0], "source_id": k.id}],
+                source_ids=[k.id],
+                source_file=k.clip.source_file,
+            )
+        )
+    split_ids: dict[str, list[str]] = defaultdict(list)
+    for tid, s in sorted(split_of.items()):
+        split_ids[s].append(tid)
+    return Corpus(items=items, excluded=excluded, seed=seed, fps=fps, split_ids=dict(split_ids), novel_pairs={})
