@@ -158,6 +158,16 @@ CMU_VERBS: dict[str, dict[str, list[str]]] = {
     "bow": {"train": ["bows", "takes a bow"], "test": ["bows down respectfully"]},
 }
 _IRREGULAR = {"go": "goes", "do": "does", "have": "has", "be": "is"}
+# Verbs a clause outside the vocabulary may start with (as written, or as "-ing"); it is then phrased from its
+# own words ("wash windows" -> "a person washes windows", content "other"). Other clauses are dropped.
+_FREE_VERBS_TEXT = (
+    "wash sweep mop laugh cry paint wait look poke play swing push pull carry lift reach drink eat point clap shake "
+    "stand get lie crawl roll fall lean bend twist salute direct conduct swim hang drop dangle rock lower go stumble "
+    "slip trip duck dodge hit catch dribble shoot putt swat scratch brush comb stir open close vacuum sneeze cough "
+    "yawn shrug nod shiver hug type write sew chop hammer saw screw unscrew coil pour step skip crawl flip "
+    "tumble roll dive rotate raise lift grab hold move bounce sway rest lay place"
+)
+FREE_VERBS = frozenset(_FREE_VERBS_TEXT.split())
 
 
 @dataclass(frozen=True)
@@ -192,6 +202,11 @@ def parse_description(desc: str) -> list[Action]:
         d = tail if tail.strip() else head
         if "danc" in head and not re.search(r"danc", tail):
             d = f"dance, {tail}" if not tail.startswith("dance") else tail
+    animal = re.fullmatch(r"([a-z][a-z ]*?) \(human subject\)", d)
+    if animal:
+        name = animal.group(1).split(" - ")[0].strip()
+        text = "imitates various animals" if "animals" in name else f"moves like {sentences._article(name)} {name}"
+        return [Action("other", text)] if re.fullmatch(r"[a-z ]+", text) else []
     d = re.sub(r"\([^)]*\)", " ", d)
     parts = [p.strip() for p in re.split(r",|;|/| then | and |\bwhile\b", d) if p.strip()]
     out: list[Action] = []
@@ -208,8 +223,10 @@ def parse_description(desc: str) -> list[Action]:
                 break
         if content == "walk" and re.search(r"\bturn|\bveer|\bcurve", p) and side:
             content = f"walk-turn-{side}"
-        if content == "other" and not re.fullmatch(r"[a-z]+( [a-z]+){0,5}", p):
-            continue
+        if content == "other":
+            p = _free_clause(p)
+            if p is None:
+                continue
         if out and out[-1].content == "walk" and content == "turn" and side:
             out[-1] = Action(f"walk-turn-{side}", f"{out[-1].text} {p}", side)
             continue
@@ -219,7 +236,24 @@ def parse_description(desc: str) -> list[Action]:
     return out[:MAX_ACTIONS]
 
 
+def _free_clause(p: str) -> str | None:
+    """A clause outside the vocabulary, kept (as "-ing" or base form) when it starts with a FREE_VERBS verb."""
+    if not re.fullmatch(r"[a-z]+( [a-z]+){0,5}", p):
+        return None
+    w = p.split()[0]
+    if w in FREE_VERBS:
+        return p
+    if w.endswith("ing"):
+        stem = w[:-3]
+        for base in (stem, stem + "e", stem[:-1] if len(stem) > 2 and stem[-1] == stem[-2] else stem):
+            if base in FREE_VERBS:
+                return p
+    return None
+
+
 def _third_person(clause: str) -> str:
+    if clause.startswith(("moves like", "imitates")):
+        return clause
     words = clause.split()
     w = words[0]
     if w in _IRREGULAR:
@@ -243,6 +277,10 @@ def _verb(a: Action, part: str, rng: np.random.Generator) -> str:
     v = pool[rng.integers(len(pool))]
     if a.content == "turn" and a.side:
         v = f"{v} to the {a.side}"
+    elif a.content == "jump" and a.side and re.search(r"\bhop|\bfoot\b|\bleg\b", a.text):
+        v = ["hops on the {s} foot", "hops on the {s} leg", "jumps on the {s} foot"][rng.integers(3)].format(s=a.side)
+    elif a.content == "kick" and a.side:
+        v = f"kicks with the {a.side} leg"
     return v
 
 
