@@ -66,6 +66,7 @@ CLAUSE_RULES: tuple[tuple[str, str], ...] = (
     (r"punch|\bbox(ing)?\b|\bjab", "punch"),
     (r"\bjump|\bhop|\bleap|\bskip", "jump"),
     (r"\bsit|\bseated", "sit"),
+    (r"walk\w* .*crouch|crouch\w* .*walk", "walk"),
     (r"squat|crouch|kneel", "squat"),
     (r"climb|ladder", "climb"),
     (r"stretch|yoga", "stretch"),

@@ -100,6 +100,10 @@ class ClipMeasurement:
     low_s: float = 0.0  # longest run of frames with the root more than LOW_MM below its standing height
     foot_lift_mm: float = 0.0  # highest an ankle gets above the floor
     vertical_travel_mm: float = 0.0  # root height over the floor at the end minus at the start (1 s windows)
+    # The root's ground path split by each frame's own facing (so back-and-forth and turning do not cancel out):
+    lateral_path_mm: float = 0.0  # sum of |sideways steps|
+    forward_path_mm: float = 0.0  # sum of forward steps
+    backward_path_mm: float = 0.0  # sum of backward steps
 
     def as_dict(self, full: bool = False) -> dict[str, float]:
         d = asdict(self)
@@ -116,10 +120,24 @@ VERTICAL_FIELDS = (
     "low_s",
     "foot_lift_mm",
     "vertical_travel_mm",
+    "lateral_path_mm",
+    "forward_path_mm",
+    "backward_path_mm",
 )
 AIRBORNE_MM = 60.0  # every foot joint higher than this above the floor: the body is in the air
 LOW_MM = 200.0  # the root this far below its standing height: sitting or squatting
 HOLD_S = 0.5  # a drop that stays: held at least this long
+
+
+def _path_by_facing(root_xz: np.ndarray, h: np.ndarray) -> tuple[float, float, float]:
+    """(lateral, forward, backward) path lengths of the root's steps, each step in its frame's facing."""
+    if len(root_xz) < 2:
+        return 0.0, 0.0, 0.0
+    d = np.diff(root_xz, axis=0)
+    hm = (h[1:] + h[:-1]) / 2
+    local = to_initial_frame(d, hm)  # per-step (left, forward)
+    fwd = local[:, 1]
+    return float(np.abs(local[:, 0]).sum()), float(fwd[fwd > 0].sum()), float(-fwd[fwd < 0].sum())
 
 
 def _longest_run(mask: np.ndarray) -> int:
@@ -172,6 +190,7 @@ def measure(positions: np.ndarray, fps: float) -> ClipMeasurement:
     held = np.lib.stride_tricks.sliding_window_view(root_y, hold).max(axis=-1)  # the lowest level held `hold` frames
     lowest_foot = p[:, FOOT_JOINTS, 1].min(axis=1) - floor
     n_end = int(max(1, min(round(HEADING_WINDOW_S * fps), T // 4 if T >= 4 else 1)))
+    lateral, forward, backward = _path_by_facing(root_xz, h)
     return ClipMeasurement(
         seconds=seconds,
         forward_mm=float(net[1]),
@@ -195,4 +214,7 @@ def measure(positions: np.ndarray, fps: float) -> ClipMeasurement:
         low_s=_longest_run(root_y < standing - LOW_MM) / fps,
         foot_lift_mm=float((p[:, [LEFT_ANKLE, RIGHT_ANKLE], 1] - floor).max()),
         vertical_travel_mm=float(root_y[-n_end:].mean() - root_y[:n_end].mean()),
+        lateral_path_mm=lateral,
+        forward_path_mm=forward,
+        backward_path_mm=backward,
     )

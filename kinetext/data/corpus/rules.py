@@ -67,14 +67,13 @@ MIN_RAISE_MM = -100.0  # a raised hand gets at least this high relative to its s
 MIN_BOW_MM = 50.0  # a bow lowers the head towards the pelvis by at least this
 MIN_POSE_MOTION_MM = 50.0  # below this mean joint path the clip is a frozen pose
 # CMU actions (read off the CMU trials' measurements, docs/data-card.md "Fidelity rules").
-MIN_JUMP_RISE_MM = 60.0  # a jump lifts the root this far above its standing height ...
-MIN_AIRBORNE_S = 0.08  # ... or has both feet off the floor for at least one frame at 12.5 Hz
+MIN_JUMP_RISE_MM = 50.0  # a jump lifts the root this far above its standing height
 MIN_SIT_DROP_MM = 250.0  # sitting: the root stays this far below its standing height for >= HOLD_S
 MIN_SQUAT_DROP_MM = 200.0  # squatting: likewise
 MIN_STAIRS_MM = 150.0  # stairs: the root ends at least this much higher (up) or lower (down) than it starts
-MIN_SIDESTEP_MM = 400.0  # a sidestep travels at least this far, sideways
-SIDESTEP_DEG = (50.0, 130.0)  # |travel direction| in this band is sideways (turns allowed: the trials turn back)
-MIN_KICK_LIFT_MM = 300.0  # a kick lifts an ankle at least this high above the floor
+MIN_SIDESTEP_MM = 400.0  # a sidestep's sideways path (steps in each frame's facing) is at least this long ...
+SIDESTEP_RATIO = 1.0  # ... and at least this many times its forward plus backward path
+MIN_KICK_LIFT_MM = 300.0  # a kick lifts an ankle at least this high above the floor (Bandai's kick: 1025 mm)
 
 
 @dataclass(frozen=True)
@@ -129,11 +128,8 @@ def moving_hand(m: ClipMeasurement) -> str:
 def cmu_contradiction(content: str, m: ClipMeasurement) -> str | None:
     """The rules of the CMU-only contents (RULED_CMU_CONTENTS); None for the others (no rule: not judged)."""
     if content == "jump":
-        if m.root_rise_mm < MIN_JUMP_RISE_MM and m.airborne_s < MIN_AIRBORNE_S:
-            return (
-                f"jump: the root rises only {m.root_rise_mm:.0f} mm above standing and the feet never leave the "
-                f"floor together (needs {MIN_JUMP_RISE_MM:.0f} mm or {MIN_AIRBORNE_S} s in the air)"
-            )
+        if m.root_rise_mm < MIN_JUMP_RISE_MM:
+            return f"jump: the root rises only {m.root_rise_mm:.0f} mm above standing (< {MIN_JUMP_RISE_MM:.0f})"
     elif content in ("sit", "squat"):
         need = MIN_SIT_DROP_MM if content == "sit" else MIN_SQUAT_DROP_MM
         if m.root_drop_mm < need:
@@ -144,9 +140,9 @@ def cmu_contradiction(content: str, m: ClipMeasurement) -> str | None:
             need = sign * MIN_STAIRS_MM
             return f"{content}: the root ends {m.vertical_travel_mm:+.0f} mm from where it starts (needs {need:+.0f})"
     elif content == "sidestep":
-        a = abs(m.travel_heading_deg)
-        if m.net_mm < MIN_SIDESTEP_MM or not SIDESTEP_DEG[0] <= a <= SIDESTEP_DEG[1]:
-            return f"sidestep travels {m.net_mm:.0f} mm at {m.travel_heading_deg:+.0f} deg, not sideways"
+        along = m.forward_path_mm + m.backward_path_mm
+        if m.lateral_path_mm < MIN_SIDESTEP_MM or m.lateral_path_mm < SIDESTEP_RATIO * along:
+            return f"sidestep: {m.lateral_path_mm:.0f} mm sideways against {along:.0f} mm forward and back"
     elif content == "turn" and m.max_abs_heading_deg < TURN_DEG:
         return f"turn: the facing changes at most {m.max_abs_heading_deg:.0f} deg (< {TURN_DEG:.0f})"
     return None
@@ -204,4 +200,6 @@ def contradiction(content: str, m: ClipMeasurement, min_seconds: float) -> str |
         return None
     if content == "bow" and m.head_lowering_mm < MIN_BOW_MM:
         return f"bow: the head drops only {m.head_lowering_mm:.0f} mm"
+    if content == "kick" and m.foot_lift_mm < MIN_KICK_LIFT_MM:
+        return f"kick: no ankle gets higher than {m.foot_lift_mm:.0f} mm (< {MIN_KICK_LIFT_MM:.0f})"
     return None
