@@ -22,7 +22,7 @@ def cache_dir() -> Path:
 
 
 def _missing(what: str) -> None:
-    msg = f"{what} not found (set KINETEXT_SHARED or KINETEXT_BANDAI_DIR)"
+    msg = f"{what} not found (set KINETEXT_SHARED, KINETEXT_BANDAI_DIR or KINETEXT_CMU_DIR)"
     if os.environ.get("KINETEXT_REQUIRE_DATA"):
         pytest.fail(msg + " and KINETEXT_REQUIRE_DATA is set", pytrace=False)
     pytest.skip(msg)
@@ -63,6 +63,32 @@ def bandai_loaded(bandai_dir):
     items = discover(cfg)
     loaded, skipped, _ = load_all(cfg, items)
     return items, loaded, skipped
+
+
+@pytest.fixture(scope="session")
+def cmu_dir() -> Path:
+    """The unpacked CMU archive (the cmu-mocap folder): $KINETEXT_CMU_DIR, else unpacked once from
+    ../shared/data/cmu-mocap-3djoints.tar.xz into the cache."""
+    if "KINETEXT_CMU_DIR" in os.environ:
+        d = Path(os.environ["KINETEXT_CMU_DIR"])
+    else:
+        d = cache_dir() / "cmu-mocap"
+        if not (d / "cmu-trials.csv").exists():
+            tar = shared_dir() / "data" / "cmu-mocap-3djoints.tar.xz"
+            if not tar.exists():
+                _missing(str(tar))
+            subprocess.run(["tar", "xJf", str(tar), "-C", str(cache_dir())], check=True)
+    if not (d / "cmu-trials.csv").exists() or not (d / "mocap_3djoints").is_dir():
+        _missing(f"CMU archive under {d}")
+    return d
+
+
+@pytest.fixture(scope="session")
+def kitml_annotations() -> Path:
+    f = shared_dir() / "data" / "kit-ml" / "annotations.json"
+    if not f.exists():
+        _missing(str(f))
+    return f
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -1,0 +1,228 @@
+"""The CMU reader (kinetext.io.cmu), its corpus (kinetext.data.corpus.cmu) and `prepare --source cmu`, on the real
+archive where the test says so (a handful of trials) and on inputs made here."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from kinetext.data.corpus import rules
+from kinetext.data.corpus.cmu import description_sentences, exclusion, parse_description
+from kinetext.data.corpus.measure import forward_vectors, measure
+from kinetext.data.prepare import PrepareConfig, _cmu_tables, _load_cmu, prepare
+from kinetext.data.store import DatasetStore
+from kinetext.io import cmu
+from kinetext.io.motion import MotionFormatError
+from kinetext.motion.checks import check_motion
+from kinetext.skeleton import JOINT_INDEX, KIT
+
+J = JOINT_INDEX
+FPS = 12.5
+
+
+def _load(cmu_dir, tid, annotations=None):
+    _cmu_tables.cache_clear()
+    cfg = PrepareConfig(source="cmu", input=cmu_dir, out=cmu_dir / "unused", annotations=annotations, progress=False)
+    return _load_cmu(str(cmu_dir / "mocap_3djoints" / f"{tid}.npy"), cfg)
+
+
+# ---- on the real archive ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("tid", ["132_23", "132_24", "132_25"])
+def test_hop_on_left_foot_is_on_the_left_foot(cmu_dir, tid):
+    clip = _load(cmu_dir, tid)
+    assert clip.labels["description"].lower() == "hop on left foot"
+    p = clip.positions
+    left, right = np.median(p[:, J["LA"], 1]), np.median(p[:, J["RA"], 1])
+    assert right - left > 60.0, (left, right)  # the left foot bears the weight, the right one is held up
+    # handedness: the facing from hips and shoulders (left minus right, crossed with up) is where the toes point
+    toes = p[:, J["LF"], :][:, [0, 2]] - p[:, J["LA"], :][:, [0, 2]]
+    toes /= np.linalg.norm(toes, axis=-1, keepdims=True)
+    assert (forward_vectors(p) * toes).sum(-1).mean() > 0.8
+    # and the label this hop gets names the foot
+    (action,) = parse_description(clip.labels["description"])
+    assert action.content == "jump" and action.side == "left"
+
+
+@pytest.mark.parametrize("tid", ["02_01", "07_01", "35_01"])
+def test_units_give_a_human_height_and_rigid_bones(cmu_dir, tid):
+    clip = _load(cmu_dir, tid)
+    p = clip.positions.astype(np.float64)
+    head = np.median(p[:, J["BUN"], 1])  # the head joint of a walking adult, floor at 0
+    assert 1450.0 < head < 1900.0, head
+    femur = np.linalg.norm(p[:, J["LK"]] - p[:, J["LH"]], axis=-1)
+    assert 330.0 < femur.mean() < 520.0, femur.mean()
+    lengths = KIT.bone_lengths(p)
+    var = (lengths.max(0) - lengths.min(0)) / np.maximum(np.median(lengths, 0), 1e-9)
+    assert var.max() < 1e-3, dict(zip(KIT.names[1:], var.round(4), strict=True))
+    assert check_motion(p, FPS).ok
+    assert abs(p[:, [J["LA"], J["LF"], J["RA"], J["RF"]], 1].min()) < 1e-3  # on the floor
+    assert clip.labels["capture_fps"] == "120" and clip.labels["fps_source"] == "table"
+    # 12 stored frames per second resampled to 12.5
+    raw = np.load(cmu_dir / "mocap_3djoints" / f"{tid}.npy")
+    assert len(p) == int(np.floor((len(raw) - 1) / 12 * FPS + 1e-9)) + 1
+
+
+def test_frame_rate_from_kitml_durations(cmu_dir, kitml_annotations):
+    trials, _, kit, subj = _cmu_tables(str(cmu_dir), str(kitml_annotations))
+    # the table lists subject 141 at 120 fps, but KIT-ML's durations give 60 for every annotated trial of it
+    assert trials["141_19"].capture_fps == 120.0 and subj.get(141) == 60.0
+    assert 2 not in subj
+    fps, why = cmu.trial_fps(trials["141_19"], 120, kit.get("141_19", []), subj.get(141))
+    assert fps == 6.0 and why in ("kit-ml duration", "subject's kit-ml durations")
+    assert cmu.trial_fps(None, 10, [], None)[0] is None  # not listed: skipped, with the reason
+    clip = _load(cmu_dir, "117_01")
+    assert "not listed in cmu-trials.csv" in clip.reason
+
+
+def test_real_trials_meet_their_rules(cmu_dir):
+    # a sit, two jumps, a turn in place, a sideways dribble (ground truth the rules were read off)
+    cases = {"114_05": "sit", "02_04": "jump", "132_23": "jump", "69_16": "turn", "06_08": "sidestep"}
+    for tid, content in cases.items():
+        clip = _load(cmu_dir, tid)
+        m = measure(clip.positions, FPS)
+        assert parse_description(clip.labels["description"])[0].content == content
+        assert rules.contradiction(content, m, 1.0) is None, (tid, clip.labels["description"])
+    walk = measure(_load(cmu_dir, "02_01").positions, FPS)
+    assert rules.contradiction("jump", walk, 1.0) and rules.contradiction("sit", walk, 1.0)
+    assert rules.contradiction("walk-up-stairs", walk, 1.0) and rules.contradiction("sidestep", walk, 1.0)
+
+
+def _subset(cmu_dir, tmp_path, tids):
+    dst = tmp_path / "cmu"
+    (dst / "mocap_3djoints").mkdir(parents=True)
+    for t in tids:
+        shutil.copy(cmu_dir / "mocap_3djoints" / f"{t}.npy", dst / "mocap_3djoints" / f"{t}.npy")
+    shutil.copy(cmu_dir / "cmu-trials.csv", dst / "cmu-trials.csv")
+    shutil.copy(cmu_dir / "pose_clip.csv", dst / "pose_clip.csv")
+    return dst
+
+
+SUBSET = ["02_01", "02_02", "02_03", "02_04", "07_01", "13_01", "114_05", "69_16", "132_23", "132_24", "35_01", "35_02", "86_01"]
+SUBSET += ["01_01", "128_03", "128_05", "141_19", "94_09", "18_01", "117_01", "141_05", "16_01", "16_08"]
+
+
+def test_prepare_cmu_subset(cmu_dir, kitml_annotations, tmp_path):
+    src = _subset(cmu_dir, tmp_path, SUBSET)
+    s = prepare(
+        PrepareConfig(
+            source="cmu", input=src, out=tmp_path / "store", annotations=kitml_annotations, progress=False, workers=1
+        )
+    )
+    store = DatasetStore.open(tmp_path / "store")
+    trials = {c.labels["trial"] for c in store.clips}
+    skipped = {x["id"] for x in store.skipped}
+    assert {f"cmu_{t}" for t in SUBSET} == {f"cmu_{t}" for t in trials} | skipped  # every trial: kept or reported
+    assert all(x["reason"] for x in store.skipped)
+    assert "cmu_94_09" in skipped and "cmu_117_01" in skipped and "cmu_18_01" in skipped
+    for c in store.clips:
+        assert c.sentences and c.source == "cmu" and c.labels["content"]
+        if "kitml_ids" in c.labels:
+            assert c.sentences[0][0].isupper()  # KIT-ML's own sentence, as written
+        if c.split != "train":
+            assert c.test_sentences
+    by_trial: dict[str, set[str]] = {}
+    for c in store.clips:
+        by_trial.setdefault(c.labels["trial"], set()).add(c.split)
+    assert all(len(v) == 1 for v in by_trial.values())  # no trial in two splits
+    assert s.clips == len(store)
+
+
+# ---- descriptions -------------------------------------------------------------------------------------------------
+def test_descriptions_become_actions_and_sentences():
+    rng = np.random.default_rng(0)
+    acts = parse_description("playground - climb, sit, dangle legs, descend")
+    assert [a.content for a in acts] == ["climb", "sit", "other"]
+    sents = description_sentences(acts, "train", 4, rng)
+    assert len(sents) == 4 and all(", then " in s or " and then " in s or "after that" in s for s in sents)
+    assert [a.content for a in parse_description("walk, 90-degree left turn")] == ["walk-turn-left"]
+    assert [a.content for a in parse_description("Walking up and down stairs")] == [
+        "walk-up-stairs",
+        "walk-down-stairs",
+    ]
+    assert [a.content for a in parse_description("SlowWalk")] == ["walk"]
+    assert [a.content for a in parse_description("Walk Crouched")] == ["walk"]
+    assert parse_description("story") == [] and parse_description("nursery rhyme - cock robin") == []
+    assert parse_description("monkey (human subject)")[0].text == "moves like a monkey"
+    for d in ("clean", "", "Unknown", "motorcycle", "range of motion", "T-pose", "walk (2 subjects - subject a)"):
+        assert exclusion(d), d
+    assert exclusion("walk") is None
+    for a in ("jump", "sit", "squat", "sidestep", "walk-up-stairs", "turn"):
+        assert a in rules.RULED_CMU_CONTENTS
+
+
+# ---- malformed inputs -----------------------------------------------------------------------------------------
+def _write_table(path, rows, header=("Subject", "Trial #", "Motion Description", "framerate")):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+    return path
+
+
+def test_malformed_table_rows_are_one_line_errors(tmp_path):
+    ok = cmu.read_trials(_write_table(tmp_path / "a.csv", [[1, 2, "walk", 120], [3, 4, "run", ""]]))
+    assert ok["01_02"].capture_fps == 120.0 and ok["03_04"].capture_fps is None
+    with pytest.raises(MotionFormatError, match=r"line 2: framerate '90' is not one of 60, 120"):
+        cmu.read_trials(_write_table(tmp_path / "b.csv", [[1, 2, "walk", 90]]))
+    with pytest.raises(MotionFormatError, match=r"line 3: Subject/Trial # must be integers"):
+        cmu.read_trials(_write_table(tmp_path / "c.csv", [[1, 2, "walk", 120], ["x", 2, "walk", 120]]))
+    with pytest.raises(MotionFormatError, match=r"line 3: trial 01_02 listed twice"):
+        cmu.read_trials(_write_table(tmp_path / "d.csv", [[1, 2, "walk", 120], [1, 2, "run", 120]]))
+    with pytest.raises(MotionFormatError, match=r"header lacks column\(s\) \['framerate'\]"):
+        cmu.read_trials(_write_table(tmp_path / "e.csv", [[1, 2, "w"]], ("Subject", "Trial #", "Motion Description")))
+    with pytest.raises(FileNotFoundError, match="CMU trial table not found"):
+        cmu.read_trials(tmp_path / "missing.csv")
+
+
+def test_malformed_joint_files_and_annotations(tmp_path):
+    np.save(tmp_path / "shape.npy", np.zeros((5, 19, 3), np.float32))
+    with pytest.raises(MotionFormatError, match=r"shape.npy: shape \(5, 19, 3\), expected \(frames, 20, 3\)"):
+        cmu.read_joints(tmp_path / "shape.npy")
+    a = np.zeros((5, 20, 3), np.float32)
+    a[3, 2, 1] = np.nan
+    np.save(tmp_path / "nan.npy", a)
+    with pytest.raises(MotionFormatError, match="frame 3: non-finite value"):
+        cmu.read_joints(tmp_path / "nan.npy")
+    (tmp_path / "junk.npy").write_bytes(b"not numpy")
+    with pytest.raises(MotionFormatError, match="not a readable .npy array"):
+        cmu.read_joints(tmp_path / "junk.npy")
+    (tmp_path / "ann.json").write_text('{"1": {"path": "CMU/1/1_2_poses", "duration": 1}}')
+    with pytest.raises(MotionFormatError, match=r"id 1: malformed entry \(KeyError"):
+        cmu.read_kitml_cmu(tmp_path / "ann.json")
+    (tmp_path / "ann2.json").write_text('{"1": {"path": "CMU/1/walk_poses", "duration": 1, "annotations": []}}')
+    with pytest.raises(MotionFormatError, match="does not name a CMU trial"):
+        cmu.read_kitml_cmu(tmp_path / "ann2.json")
+    (tmp_path / "ann3.json").write_text("[1, 2")
+    with pytest.raises(MotionFormatError, match="line 1: invalid JSON"):
+        cmu.read_kitml_cmu(tmp_path / "ann3.json")
+
+
+def test_a_broken_trial_is_skipped_with_its_reason(tmp_path):
+    src = tmp_path / "cmu"
+    (src / "mocap_3djoints").mkdir(parents=True)
+    _write_table(src / "cmu-trials.csv", [[1, 1, "walk", 120], [1, 2, "walk", 120]])
+    np.save(src / "mocap_3djoints" / "01_01.npy", np.zeros((4, 18, 3), np.float32))
+    (src / "mocap_3djoints" / "01_02.npy").write_bytes(b"x")
+    with pytest.raises(ValueError, match="no clip passed reading") as e:
+        prepare(PrepareConfig(source="cmu", input=src, out=tmp_path / "o", progress=False, workers=1))
+    assert "cmu_01_01" in str(e.value) and "expected (frames, 20, 3)" in str(e.value)
+    with pytest.raises(FileNotFoundError, match="no cmu-trials.csv"):
+        prepare(PrepareConfig(source="cmu", input=tmp_path, out=tmp_path / "o", progress=False))
+
+
+def test_kitml_layout_reader(tmp_path):
+    ann = {
+        "00002": {
+            "path": "CMU/02/02_01_poses",
+            "duration": 2.9,
+            "annotations": [{"text": " A  man walks. ", "start": 0, "end": 2.9}],
+        },
+        "00003": {"path": "KIT/3/x", "duration": 1.0, "annotations": [{"text": "b", "start": 0, "end": 1}]},
+    }
+    (tmp_path / "a.json").write_text(json.dumps(ann))
+    out = cmu.read_kitml_cmu(tmp_path / "a.json")
+    assert list(out) == ["02_01"] and out["02_01"][0].text == "A man walks." and out["02_01"][0].kit_id == "00002"
