@@ -101,7 +101,21 @@ def _subset(cmu_dir, tmp_path, tids):
     return dst
 
 
-SUBSET = ["02_01", "02_02", "02_03", "02_04", "07_01", "13_01", "114_05", "69_16", "132_23", "132_24", "35_01", "35_02", "86_01"]
+SUBSET = [
+    "02_01",
+    "02_02",
+    "02_03",
+    "02_04",
+    "07_01",
+    "13_01",
+    "114_05",
+    "69_16",
+    "132_23",
+    "132_24",
+    "35_01",
+    "35_02",
+    "86_01",
+]
 SUBSET += ["01_01", "128_03", "128_05", "141_19", "94_09", "18_01", "117_01", "141_05", "16_01", "16_08"]
 
 
@@ -226,3 +240,53 @@ def test_kitml_layout_reader(tmp_path):
     (tmp_path / "a.json").write_text(json.dumps(ann))
     out = cmu.read_kitml_cmu(tmp_path / "a.json")
     assert list(out) == ["02_01"] and out["02_01"][0].text == "A man walks." and out["02_01"][0].kit_id == "00002"
+
+
+# ---- several sources in one store ----------------------------------------------------------------------------
+def test_bandai_and_cmu_in_one_store(bandai_dir, cmu_dir, kitml_annotations, tmp_path):
+    from kinetext.data.prepare import prepare_many
+    from kinetext.data.store import compute_stats
+
+    for ds in ("1", "2"):
+        src = bandai_dir / f"Bandai-Namco-Research-Motiondataset-{ds}"
+        dst = tmp_path / "bandai" / src.name
+        shutil.copytree(src / "cfg", dst / "cfg")
+        (dst / "data").mkdir(parents=True)
+        for f in sorted((src / "data").glob("*.bvh"))[::60]:
+            shutil.copy(f, dst / "data" / f.name)
+            shutil.copy(f.with_suffix(".json"), dst / "data" / f.with_suffix(".json").name)
+    kit_trials = sorted(cmu.read_kitml_cmu(kitml_annotations))[:12]
+    cmu_src = _subset(
+        cmu_dir, tmp_path, SUBSET + [t for t in kit_trials if (cmu_dir / "mocap_3djoints" / f"{t}.npy").exists()]
+    )
+    out = tmp_path / "store"
+    common = {"out": out, "progress": False, "workers": 2}
+    s = prepare_many(
+        [
+            PrepareConfig(source="bandai", input=tmp_path / "bandai", **common),
+            PrepareConfig(source="cmu", input=cmu_src, annotations=kitml_annotations, **common),
+        ]
+    )
+    store = DatasetStore.open(out)
+    assert store.source == "bandai,cmu" and s.source == "bandai,cmu"
+    raw = json.loads((out / "index.json").read_text())
+    assert all(c["source"] in ("bandai", "cmu") for c in raw["clips"])  # every item says where it comes from
+    assert {c.source for c in store.clips} == {"bandai", "cmu"}
+    assert set(raw["sources"]) == {"bandai", "cmu"}
+    # no source clip in two splits (compositions are made of their split's clips)
+    split_of: dict[str, set[str]] = {}
+    for c in store.clips:
+        for sid in c.source_ids:
+            split_of.setdefault(sid.rsplit("_part", 1)[0], set()).add("test" if c.split == "test_novel" else c.split)
+    assert all(len(v) == 1 for v in split_of.values()), {k: v for k, v in split_of.items() if len(v) > 1}
+    # statistics from the combined training split
+    rows = np.concatenate([np.arange(c.start, c.start + c.frames) for c in store.clips if c.split == "train"])
+    assert {store.clips[i].source for i in store.split("train")} == {"bandai", "cmu"}
+    ref = compute_stats(np.asarray(store.features), rows)
+    np.testing.assert_allclose(store.stats.mean, ref.mean, rtol=1e-6, atol=1e-6)
+    # the human-sentence split: CMU trials only, KIT-ML's sentences as the test phrasings
+    kitml = [store.clips[i] for i in store.split("test_kitml")]
+    assert kitml and all(c.source == "cmu" and "kitml_ids" in c.labels for c in kitml)
+    assert all(c.test_sentences == c.sentences and c.sentences[0][0].isupper() for c in kitml)
+    with pytest.raises(ValueError, match="comes from both"):
+        prepare_many([PrepareConfig(source="cmu", input=cmu_src, **common)] * 2)
