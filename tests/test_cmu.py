@@ -243,9 +243,65 @@ def test_kitml_layout_reader(tmp_path):
 
 
 # ---- several sources in one store ----------------------------------------------------------------------------
+def _check_combined(out, sources):
+    from kinetext.data.store import compute_stats
+
+    store = DatasetStore.open(out)
+    assert store.source == ",".join(sources)
+    raw = json.loads((out / "index.json").read_text())
+    assert all(c["source"] in sources for c in raw["clips"])  # every item says where it comes from
+    assert {c.source for c in store.clips} == set(sources) == set(raw["sources"])
+    # no source clip in two splits (compositions are made of their split's clips)
+    split_of: dict[str, set[str]] = {}
+    for c in store.clips:
+        for sid in c.source_ids:
+            split_of.setdefault(sid.rsplit("_part", 1)[0], set()).add("test" if c.split == "test_novel" else c.split)
+    assert all(len(v) == 1 for v in split_of.values()), {k: v for k, v in split_of.items() if len(v) > 1}
+    # statistics from the combined training split
+    assert {store.clips[i].source for i in store.split("train")} == set(sources)
+    rows = np.concatenate([np.arange(c.start, c.start + c.frames) for c in store.clips if c.split == "train"])
+    ref = compute_stats(np.asarray(store.features), rows)
+    np.testing.assert_allclose(store.stats.mean, ref.mean, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(store.stats.std, ref.std, rtol=1e-6, atol=1e-6)
+    # the human-sentence split: CMU trials only, KIT-ML's sentences as the test phrasings
+    kitml = [store.clips[i] for i in store.split("test_kitml")]
+    assert kitml and all(c.source == "cmu" and "kitml_ids" in c.labels for c in kitml)
+    assert all(c.test_sentences == c.sentences and c.sentences[0][0].isupper() for c in kitml)
+    return store
+
+
+def _cmu_with_kitml(cmu_dir, kitml_annotations, tmp_path):
+    kit_trials = [t for t in sorted(cmu.read_kitml_cmu(kitml_annotations))[:12]]
+    return _subset(
+        cmu_dir, tmp_path, SUBSET + [t for t in kit_trials if (cmu_dir / "mocap_3djoints" / f"{t}.npy").exists()]
+    )
+
+
+def test_two_sources_in_one_store(cmu_dir, kitml_annotations, tmp_path, capsys):
+    from synthetic_data import write_kitml_folder
+
+    from kinetext.cli import main
+
+    kit_src = write_kitml_folder(tmp_path / "kit", n=4, frames=60)
+    cmu_src = _cmu_with_kitml(cmu_dir, kitml_annotations, tmp_path)
+    out = tmp_path / "store"
+    args = ["prepare", "--source", "kitml,cmu", "--input", str(kit_src), "--input", str(cmu_src)]
+    args += ["--annotations", str(kitml_annotations), "--out", str(out), "--no-progress", "--workers", "1"]
+    assert main(args) == 0
+    assert "kinetext prepare --source kitml,cmu" in capsys.readouterr().out
+    _check_combined(out, ("kitml", "cmu"))
+    with pytest.raises(ValueError, match="comes from both"):
+        from kinetext.data.prepare import prepare_many
+
+        cfg = PrepareConfig(source="cmu", input=cmu_src, out=tmp_path / "o2", progress=False, workers=1)
+        prepare_many([cfg, cfg])
+    assert main(["prepare", "--source", "kitml,cmu", "--input", str(kit_src), "--out", str(out)]) == 1
+    assert "2 source(s) but 1 --input" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_bandai_and_cmu_in_one_store(bandai_dir, cmu_dir, kitml_annotations, tmp_path):
     from kinetext.data.prepare import prepare_many
-    from kinetext.data.store import compute_stats
 
     for ds in ("1", "2"):
         src = bandai_dir / f"Bandai-Namco-Research-Motiondataset-{ds}"
@@ -255,38 +311,14 @@ def test_bandai_and_cmu_in_one_store(bandai_dir, cmu_dir, kitml_annotations, tmp
         for f in sorted((src / "data").glob("*.bvh"))[::60]:
             shutil.copy(f, dst / "data" / f.name)
             shutil.copy(f.with_suffix(".json"), dst / "data" / f.with_suffix(".json").name)
-    kit_trials = sorted(cmu.read_kitml_cmu(kitml_annotations))[:12]
-    cmu_src = _subset(
-        cmu_dir, tmp_path, SUBSET + [t for t in kit_trials if (cmu_dir / "mocap_3djoints" / f"{t}.npy").exists()]
-    )
-    out = tmp_path / "store"
-    common = {"out": out, "progress": False, "workers": 2}
+    cmu_src = _cmu_with_kitml(cmu_dir, kitml_annotations, tmp_path)
+    common = {"out": tmp_path / "store", "progress": False, "workers": 2}
     s = prepare_many(
         [
             PrepareConfig(source="bandai", input=tmp_path / "bandai", **common),
             PrepareConfig(source="cmu", input=cmu_src, annotations=kitml_annotations, **common),
         ]
     )
-    store = DatasetStore.open(out)
-    assert store.source == "bandai,cmu" and s.source == "bandai,cmu"
-    raw = json.loads((out / "index.json").read_text())
-    assert all(c["source"] in ("bandai", "cmu") for c in raw["clips"])  # every item says where it comes from
-    assert {c.source for c in store.clips} == {"bandai", "cmu"}
-    assert set(raw["sources"]) == {"bandai", "cmu"}
-    # no source clip in two splits (compositions are made of their split's clips)
-    split_of: dict[str, set[str]] = {}
-    for c in store.clips:
-        for sid in c.source_ids:
-            split_of.setdefault(sid.rsplit("_part", 1)[0], set()).add("test" if c.split == "test_novel" else c.split)
-    assert all(len(v) == 1 for v in split_of.values()), {k: v for k, v in split_of.items() if len(v) > 1}
-    # statistics from the combined training split
-    rows = np.concatenate([np.arange(c.start, c.start + c.frames) for c in store.clips if c.split == "train"])
-    assert {store.clips[i].source for i in store.split("train")} == {"bandai", "cmu"}
-    ref = compute_stats(np.asarray(store.features), rows)
-    np.testing.assert_allclose(store.stats.mean, ref.mean, rtol=1e-6, atol=1e-6)
-    # the human-sentence split: CMU trials only, KIT-ML's sentences as the test phrasings
-    kitml = [store.clips[i] for i in store.split("test_kitml")]
-    assert kitml and all(c.source == "cmu" and "kitml_ids" in c.labels for c in kitml)
-    assert all(c.test_sentences == c.sentences and c.sentences[0][0].isupper() for c in kitml)
-    with pytest.raises(ValueError, match="comes from both"):
-        prepare_many([PrepareConfig(source="cmu", input=cmu_src, **common)] * 2)
+    assert s.source == "bandai,cmu"
+    store = _check_combined(tmp_path / "store", ("bandai", "cmu"))
+    assert any(c.kind != "single" for c in store.clips if c.source == "bandai")
