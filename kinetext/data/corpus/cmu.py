@@ -34,9 +34,11 @@ WALK_REFINEMENTS = (
     "walk-back",
 )  # descriptions with more action clauses keep their first four
 
-# Whole-description exclusions: (pattern, reason).
+SAYS_NOTHING = "the description says nothing about the motion"
+# Whole-description exclusions: (pattern, reason). A trial whose description says nothing is kept when KIT-ML
+# has a sentence for it; calibration moves and two-person trials are left out even then.
 EXCLUDE: tuple[tuple[str, str], ...] = (
-    (r"^(clean|unknown|none|misc|test)?$", "the description says nothing about the motion"),
+    (r"^(clean|unknown|none|misc|test)?$", SAYS_NOTHING),
     (r"\(2 subjects", "two-person interaction: the partner is not in the data"),
     (r"motorcycle", "motorcycle pose (a calibration move)"),
     (r"range ?of ?motion|rom\b", "range of motion (a calibration move)"),
@@ -333,6 +335,8 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         kit = [s for s in c.labels.get("kitml", "").split(" | ") if s]
         m = measure(c.motion.positions, fps)
         why = exclusion(desc)
+        if why == SAYS_NOTHING and kit:
+            why = None  # KIT-ML's sentence says what the trial shows
         actions = [] if why else parse_description(desc)
         if why is None and not actions and not kit:
             why = f"the description names no action we can phrase: {desc!r}"
