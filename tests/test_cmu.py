@@ -116,7 +116,7 @@ SUBSET = [
     "35_02",
     "86_01",
 ]
-SUBSET += ["01_01", "128_03", "128_05", "141_19", "94_09", "18_01", "117_01", "141_05", "16_01", "16_08"]
+SUBSET += ["01_01", "128_03", "128_05", "141_19", "94_09", "104_05", "18_01", "117_01", "141_05", "16_01", "16_08"]
 
 
 def test_prepare_cmu_subset(cmu_dir, kitml_annotations, tmp_path):
@@ -131,7 +131,9 @@ def test_prepare_cmu_subset(cmu_dir, kitml_annotations, tmp_path):
     skipped = {x["id"] for x in store.skipped}
     assert {f"cmu_{t}" for t in SUBSET} == {f"cmu_{t}" for t in trials} | skipped  # every trial: kept or reported
     assert all(x["reason"] for x in store.skipped)
-    assert "cmu_94_09" in skipped and "cmu_117_01" in skipped and "cmu_18_01" in skipped
+    assert {"cmu_104_05", "cmu_117_01", "cmu_18_01"} <= skipped  # empty description, not listed, two people
+    # 94_09's description is empty but KIT-ML describes it: kept, with the human sentence
+    assert store.record("cmu_94_09").sentences == ["A human dances."]
     for c in store.clips:
         assert c.sentences and c.source == "cmu" and c.labels["content"]
         if "kitml_ids" in c.labels:
@@ -322,3 +324,48 @@ def test_bandai_and_cmu_in_one_store(bandai_dir, cmu_dir, kitml_annotations, tmp
     assert s.source == "bandai,cmu"
     store = _check_combined(tmp_path / "store", ("bandai", "cmu"))
     assert any(c.kind != "single" for c in store.clips if c.source == "bandai")
+
+
+# ---- the new rules on made-up measurements ---------------------------------------------------------------------
+def _m(**kw):
+    from dataclasses import replace
+
+    p = np.zeros((25, 21, 3))
+    p[:, :, 1] = np.linspace(0, 1000, 21)[None]
+    p[:, J["LH"], 0], p[:, J["RH"], 0] = 100.0, -100.0
+    p[:, J["LS"], 0], p[:, J["RS"], 0] = 150.0, -150.0
+    return replace(measure(p, FPS), **kw)
+
+
+@pytest.mark.parametrize(
+    ("content", "good", "bad"),
+    [
+        ("jump", {"root_rise_mm": 120.0}, {"root_rise_mm": 30.0}),
+        ("sit", {"root_drop_mm": 400.0}, {"root_drop_mm": 100.0}),
+        ("squat", {"root_drop_mm": 250.0}, {"root_drop_mm": 150.0}),
+        ("walk-up-stairs", {"vertical_travel_mm": 400.0}, {"vertical_travel_mm": -400.0}),
+        ("walk-down-stairs", {"vertical_travel_mm": -400.0}, {"vertical_travel_mm": 20.0}),
+        (
+            "sidestep",
+            {"lateral_path_mm": 900.0, "forward_path_mm": 200.0},
+            {"lateral_path_mm": 900.0, "forward_path_mm": 1200.0},
+        ),
+        ("turn", {"max_abs_heading_deg": 90.0}, {"max_abs_heading_deg": 20.0}),
+    ],
+)
+def test_cmu_rules_pass_and_fail(content, good, bad):
+    assert rules.has_rule(content)
+    assert rules.contradiction(content, _m(**good), 1.0) is None
+    assert content.split("-")[0] in rules.contradiction(content, _m(**bad), 1.0)
+    assert "too short" in rules.contradiction(content, _m(seconds=0.5, **good), 1.0)
+
+
+def test_unruled_contents_are_not_judged_and_kick_needs_a_lift():
+    for c in ("other", "dance", "climb", "stretch"):
+        assert not rules.has_rule(c) and rules.contradiction(c, _m(), 1.0) is None
+    assert "unknown content" in rules.contradiction("fly", _m(), 1.0)
+    kick = {"pose_motion_mm": 200.0, "net_mm": 100.0}
+    assert rules.contradiction("kick", _m(foot_lift_mm=600.0, **kick), 1.0) is None
+    assert "no ankle gets higher" in rules.contradiction("kick", _m(foot_lift_mm=150.0, **kick), 1.0)
+    # the new numbers stay out of as_dict() (Bandai's skipped.json keeps its fields), in with full=True
+    assert "root_rise_mm" not in _m().as_dict() and "root_rise_mm" in _m().as_dict(full=True)

@@ -125,6 +125,12 @@ def moving_hand(m: ClipMeasurement) -> str:
     return ""
 
 
+def has_rule(content: str) -> bool:
+    """Whether `contradiction` judges this content (Bandai's contents and RULED_CMU_CONTENTS); for the other
+    CMU contents ("other", "dance", "climb", ...) it only checks the length."""
+    return content in KNOWN_CONTENTS or content in RULED_CMU_CONTENTS
+
+
 def cmu_contradiction(content: str, m: ClipMeasurement) -> str | None:
     """The rules of the CMU-only contents (RULED_CMU_CONTENTS); None for the others (no rule: not judged)."""
     if content == "jump":
