@@ -94,5 +94,5 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     (fake / "training" / "trainer.py").write_text("from kinetext.data.batches import f\n")
     monkeypatch.setattr(__import__(__name__), "PACKAGE", fake)
     assert upward_imports() == [
-        "kinetext/data/batches.py:2: kinetext.data.batches (layer 4) imports kinetext.config (layer 7)"
+        "kinetext/data/batches.py:2: kinetext.data.batches (layer 4) imports kinetext.training.config (layer 7)"
     ]

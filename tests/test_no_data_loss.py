@@ -155,7 +155,7 @@ def test_disk_full_names_the_users_path_not_the_temp(tmp_path):
 def test_checkpoint_write_failure_is_an_oserror_naming_the_file(tmp_path, monkeypatch):
     import safetensors.torch
 
-    from kinetext.training import checkpoint
+    from kinetext.models import checkpoint
 
     def full(tensors, filename, metadata=None):
         raise safetensors.SafetensorError(f"Error while serializing: IoError(No space left on device) {filename}")

@@ -189,6 +189,16 @@ class Generator:
             self._bones = checkpoint_bone_lengths(self.ckpt)
         return self._bones
 
+    def _fit_bones(self) -> np.ndarray | None:
+        """The body to fit to, or None (with one warning) for a checkpoint that has no usable one, e.g. one
+        without a `body` header whose default pose is degenerate: its motions are then written unfitted."""
+        try:
+            return self.bone_lengths()
+        except ValueError as e:
+            warnings.warn(f"{e}; positions are written as the model predicts them (no body fit)", stacklevel=3)
+            self.fit = None
+            return None
+
     # ---- words and lengths ---------------------------------------------------------------------------------
     def word_features(self, sentences: Sequence[str]) -> list[np.ndarray]:
         if len(self._word_cache) > WORD_CACHE_SENTENCES:  # bounded: a long batch or the demo sees many sentences
@@ -379,8 +389,9 @@ class Generator:
             if feats.shape[1] != FEATURE_DIM:
                 raise ValueError(f"model returned {feats.shape[1]} channels, expected {FEATURE_DIM}")
             positions = from_features(feats) if starts is None else from_features(feats, *starts[i])
-            if self.fit is not None:  # one rigid body with planted feet: every output format shows this motion
-                positions = fit_motion(positions, self.bone_lengths(), self.fps, self.fit)
+            bones = self._fit_bones() if self.fit is not None else None
+            if bones is not None:  # one rigid body with planted feet: every output format shows this motion
+                positions = fit_motion(positions, bones, self.fps, self.fit)
             bounds = np.cumsum([0] + [len(s) for s in segs])
             meta = [
                 {"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}
