@@ -1,9 +1,10 @@
 """Action fidelity: does a generated motion do what its sentence says? (kinetext's benchmark, not the paper's.)
 
-Every judged unit is a labelled action: a single clip, each segment of a sequential composition ("A, then B"), and
-both streams of a superimposed one ("A while B": the leg action on the whole motion, the arm action on the same
-motion with the on-the-spot rule waived, since the legs walk). A unit passes when
-`kinetext.data.corpus.rules.contradiction(content, measure(positions))` finds nothing: the one rule per action
+Every judged unit is a labelled action that has a rule (`rules.has_rule`: Bandai's actions and CMU's jump, sit,
+squat, stairs, sidestep, turn; CMU's "other", "dance", ... are not judged): a single clip, each segment of a
+sequential composition ("A, then B"), and both streams of a superimposed one ("A while B": the leg action on the
+whole motion, the arm action on the same motion with the on-the-spot rule waived, since the legs walk). A unit passes
+when `kinetext.data.corpus.rules.contradiction(content, measure(positions))` finds nothing: the one rule per action
 that the corpus used to check its own labels, applied to ground truth and generations alike (the corpus's
 minimum clip length is not applied: a segment's length is not its action's business).
 
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.data.corpus.measure import ClipMeasurement, measure
-from kinetext.data.corpus.rules import HAND_ACTIONS, contradiction
+from kinetext.data.corpus.rules import HAND_ACTIONS, contradiction, has_rule
 
 PATHS = ("user", "user-whole", "paper")
 # The measured quantity reported per action (ClipMeasurement field, unit); anything else: pose_motion_mm.
@@ -121,7 +122,7 @@ def items_from_store(
     if phrasing not in PHRASINGS:
         raise ValueError(f"fidelity phrasing must be one of {PHRASINGS}, got {phrasing!r}")
     out: list[FidelityItem] = []
-    for ci in store.split(split):
+    for ci in store.split(split):  # actions without a rule (CMU's "other", "dance", ...) are not judged
         rec = store.clips[ci]
         content = str(rec.labels.get("content", ""))
         if not content or not (rec.test_sentences or rec.sentences):
@@ -134,15 +135,17 @@ def items_from_store(
             segs = [s for s in rec.segments if "stream" not in s]
             if len(segs) != len(names):
                 continue
-            units = [Unit(rec.id, kind, c, k, "") for k, c in enumerate(names)]
+            units = [Unit(rec.id, kind, c, k, "") for k, c in enumerate(names) if has_rule(c)]
             bounds = [(int(s["start"]), int(s["end"])) for s in segs]
         elif kind == "superimposed":
             lower, upper = rec.labels.get("lower_content"), rec.labels.get("upper_content")
             if not lower or not upper:
                 continue
-            units = [Unit(rec.id, kind, str(lower), 0, "lower"), Unit(rec.id, kind, str(upper), 0, "upper")]
+            units = [Unit(rec.id, kind, str(c), 0, st) for c, st in ((lower, "lower"), (upper, "upper")) if has_rule(c)]
         else:
-            units = [Unit(rec.id, kind, content, 0, "")]
+            units = [Unit(rec.id, kind, content, 0, "")] if has_rule(content) else []
+        if not units:
+            continue
         out.append(
             FidelityItem(
                 rec.id,
