@@ -21,7 +21,7 @@ def test_bundled_checkpoint_is_shipped_small_and_self_contained():
     assert BUNDLED_CHECKPOINT.exists(), f"{BUNDLED_CHECKPOINT} is missing from the package"
     assert BUNDLED_CHECKPOINT.stat().st_size <= 25 * 2**20
     ck = load_checkpoint(BUNDLED_CHECKPOINT)
-    assert ck.kind == "ours" and ck.config.preset == "cpu"
+    assert ck.kind == "ours" and ck.config.preset == "cpu-follow" and ck.model.has_start_head
     assert ck.text_encoder["spec"].startswith("minilm")  # the offline default: nothing to download
     assert ck.length_model is not None and len(ck.mean) == len(ck.std) == 64
     # the default start pose stands still (root ground speed below 60 mm/s)
@@ -30,15 +30,23 @@ def test_bundled_checkpoint_is_shipped_small_and_self_contained():
 
 
 def test_bundled_model_follows_the_sentence():
+    """The sentence steers the motion, measured as the corpus measures its own clips (6 s each)."""
+    from kinetext.data.corpus.measure import measure
+
     g = Generator.load()
-    walk = g.generate("a person walks forward", seconds=6, seed=0).positions
-    wave = g.generate("a person waves with the right hand", seconds=6, seed=0).positions
-    walked = np.linalg.norm(walk[-1, 0, [0, 2]] - walk[0, 0, [0, 2]])
-    waved = np.linalg.norm(wave[-1, 0, [0, 2]] - wave[0, 0, [0, 2]])
-    assert walked > 1500, f"walking 6 s covered only {walked:.0f} mm"
-    assert walked > 3 * waved, f"waving travelled {waved:.0f} mm vs walking {walked:.0f} mm"
-    # the right wrist (joint 10) goes higher when waving the right hand than when walking
-    assert wave[:, 10, 1].max() > walk[:, 10, 1].max() + 200
+
+    def m(sentence):
+        return measure(g.generate(sentence, seconds=6).positions, g.fps)
+
+    walk, back, run = m("a person walks forward"), m("a person walks backwards"), m("a person runs forward")
+    assert walk.forward_mm > 3000, f"walking 6 s covered only {walk.forward_mm:.0f} mm forward"
+    assert back.forward_mm < -2000, f"walking backwards went {back.forward_mm:.0f} mm along the facing"
+    assert run.mean_speed_mm_s > 1.5 * walk.mean_speed_mm_s, (run.mean_speed_mm_s, walk.mean_speed_mm_s)
+    left, right = m("a person walks and turns to the left"), m("a person walks and turns to the right")
+    assert left.heading_change_deg > 45 and right.heading_change_deg < -45, (left, right)
+    wave = m("a person waves with the right hand")
+    assert wave.net_mm < 500 and wave.right_hand_raise_mm > 200 and wave.right_hand_mm > 2 * wave.left_hand_mm
+    assert m("a person bows").head_lowering_mm > 50
 
 
 def test_readme_command_offline(tmp_path: Path):

@@ -250,12 +250,22 @@ def load_checkpoint(
 def update_training_summary(path: str | os.PathLike, summary: dict) -> Path:
     """Replace the header field "training" of an existing checkpoint (tensors and every other field kept; the
     file rewritten atomically): the trainer stamps best.safetensors with the finished run's summary."""
+    return update_header(path, {"training": summary})
+
+
+def update_header(path: str | os.PathLike, fields: dict) -> Path:
+    """Set derived header fields ("training", "body") of an existing checkpoint, tensors and every other field
+    kept (the weights and their checksum are untouched), the file rewritten atomically."""
     path = Path(path)
+    unknown = set(fields) - {"training", "body"}
+    if unknown:
+        raise ValueError(f"update_header: only 'training' and 'body' may be set, not {sorted(unknown)}")
     read_header(path)  # a usable kinetext checkpoint, or CheckpointError
     with safe_open(str(path), framework="pt") as f:
         raw = dict(f.metadata() or {})
     tensors = read_tensors(path)
-    raw["training"] = json.dumps(summary)
+    for key, value in fields.items():
+        raw[key] = json.dumps(value)
     with atomic_path(path, suffix=".tmp", mode=None) as tmp:
         save_file(tensors, tmp, metadata=raw)
     return path
