@@ -71,7 +71,7 @@ def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float
     )  # fmt: skip
     with served_demo(cfg) as (_, url):
         samples = []
-        warmup = 3
+        warmup = 6  # the first requests fill caches once (fonts, Gradio, the text encoder): not growth
         for i in range(warmup + n):  # a bounded loop: it stops by itself
             event, out = _call(url, ["a person walks forward, then waves", 0.5, i % 3])
             assert event == "complete", (event, out)
