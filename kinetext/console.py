@@ -18,3 +18,13 @@ def one_line_warnings(command: str) -> Iterator[None]:
     with warnings.catch_warnings():
         warnings.showwarning = show
         yield
+
+
+def add_trust_argument(parser) -> None:
+    """`--trust-checkpoint`, the same for every command that loads a checkpoint (docs/reliability.md)."""
+    parser.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
+        "or has no weights_sha256 (docs/reliability.md)",
+    )

@@ -386,29 +386,30 @@ def build_bandai_corpus(clips: list, seed: int, config=None):
 # ---- the pipeline ----------------------------------------------------------------------------------------
 
 
+def _record(it) -> ClipRecord:
+    """A corpus item (`corpus.types.CorpusItem`) as the store's record."""
+    return ClipRecord(
+        id=it.id,
+        source_file=it.source_file,
+        sentences=list(it.sentences),
+        split=it.split,
+        test_sentences=list(it.test_sentences),
+        labels=dict(it.labels),
+        synthesised=bool(it.synthesised),
+        kind=it.kind,
+        segments=list(it.segments),
+        source_ids=list(it.source_ids),
+    )
+
+
 def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
     from kinetext.data.corpus.types import SourceClip
 
     clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
     corpus = build_bandai_corpus(clips, cfg.seed)
     builder = "kinetext.data.corpus.bandai.build_corpus"
-    records, positions = [], []
-    for it in corpus:
-        records.append(
-            ClipRecord(
-                id=it.id,
-                source_file=it.source_file,
-                sentences=list(it.sentences),
-                split=it.split,
-                test_sentences=list(it.test_sentences),
-                labels=dict(it.labels),
-                synthesised=bool(it.synthesised),
-                kind=it.kind,
-                segments=list(it.segments),
-                source_ids=list(it.source_ids),
-            )
-        )
-        positions.append(it.positions)
+    records = [_record(it) for it in corpus]
+    positions = [it.positions for it in corpus]
     excluded = [Skipped(e.id, e.source_file, e.reason, dict(e.measurements)) for e in getattr(corpus, "excluded", [])]
     extra = {
         "builder": builder,
@@ -425,21 +426,7 @@ def _records_for_cmu(loaded: list[LoadedClip], cfg: PrepareConfig):
 
     clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
     corpus = build_corpus(clips, cfg.seed)
-    records = [
-        ClipRecord(
-            id=it.id,
-            source_file=it.source_file,
-            sentences=list(it.sentences),
-            split=it.split,
-            test_sentences=list(it.test_sentences),
-            labels=dict(it.labels),
-            synthesised=bool(it.synthesised),
-            kind=it.kind,
-            segments=list(it.segments),
-            source_ids=list(it.source_ids),
-        )
-        for it in corpus
-    ]
+    records = [_record(it) for it in corpus]
     excluded = [Skipped(e.id, e.source_file, e.reason, dict(e.measurements)) for e in corpus.excluded]
     extra = {"builder": "kinetext.data.corpus.cmu.build_corpus", "seed": cfg.seed, "split_ids": corpus.split_ids}
     return records, [it.positions for it in corpus], excluded, extra

@@ -7,6 +7,8 @@ import ipaddress
 import sys
 from pathlib import Path
 
+from kinetext.console import add_trust_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
@@ -17,12 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-chars", type=int, default=300, help="longest sentence a request may send")
     parser.add_argument("--concurrency", type=int, default=2, help="requests rendered at once (default 2)")
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    parser.add_argument(
-        "--trust-checkpoint",
-        action="store_true",
-        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
-        "or has no weights_sha256 (docs/reliability.md)",
-    )
+    add_trust_argument(parser)
 
 
 def _is_loopback(host: str) -> bool:

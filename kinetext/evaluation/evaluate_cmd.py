@@ -12,6 +12,7 @@ import argparse
 import shlex
 from pathlib import Path
 
+from kinetext.console import add_trust_argument
 from kinetext.evaluation.evaluate import DEFAULT_EVALUATOR_NAME
 
 
@@ -67,12 +68,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="fidelity sentences: each item's first held-out phrasing (default) or first training phrasing",
     )
     f.add_argument("--no-fit", action="store_true", help="fidelity of the unfitted positions (default: as written)")
-    p.add_argument(
-        "--trust-checkpoint",
-        action="store_true",
-        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
-        "or has no weights_sha256 (docs/reliability.md)",
-    )
+    add_trust_argument(p)
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from kinetext.atomic import atomic_write_text
-from kinetext.console import one_line_warnings
+from kinetext.console import add_trust_argument, one_line_warnings
 from kinetext.render.export import FORMATS, ExportOptions, check_output_path, write_outputs
 
 
@@ -45,12 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: fastest for generation)")
     p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders (10..600)")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    p.add_argument(
-        "--trust-checkpoint",
-        action="store_true",
-        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
-        "or has no weights_sha256 (docs/reliability.md)",
-    )
+    add_trust_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")  # fmt: skip
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetext.console import one_line_warnings
+from kinetext.console import add_trust_argument, one_line_warnings
 
 SIDE_BY_SIDE = (".mp4", ".gif", ".png")
 
@@ -34,12 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dpi", type=int, default=100)
     p.add_argument("--device", default="cpu")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    p.add_argument(
-        "--trust-checkpoint",
-        action="store_true",
-        help="load a checkpoint that names a local text-encoder folder, another encoder identity, "
-        "or has no weights_sha256 (docs/reliability.md)",
-    )
+    add_trust_argument(p)
     p.add_argument("-o", "--output", action="append", default=[], required=True, help="output file (repeatable)")
 
 
