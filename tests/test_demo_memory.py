@@ -77,12 +77,16 @@ def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float
             assert event == "complete", (event, out)
             if i >= warmup - 1:
                 samples.append(_rss_mb())
-    return (samples[-1] - samples[0]) / n, samples
+    # RSS saw-tooths by 20-45 MB from request to request, repeating with the requests' 3-cycle of seeds (allocator
+    # arenas, Gradio's queue): compare the peaks of the first and the second half, which a leak raises steadily
+    # (11 MB per request before the fix) and a bounded saw-tooth does not
+    half = len(samples) // 2
+    return (max(samples[half:]) - max(samples[:half])) / half, samples
 
 
 def test_demo_memory_is_bounded_fast(checkpoint, tmp_path):
-    per_request, samples = _growth_per_request(checkpoint, tmp_path, 8)
-    print(f"RSS over 8 requests: {samples[0]:.1f} -> {samples[-1]:.1f} MB ({per_request:.2f} MB per request)")
+    per_request, samples = _growth_per_request(checkpoint, tmp_path, 12)
+    print(f"RSS over 12 requests (MB): {[round(x) for x in samples]} ({per_request:.2f} MB per request)")
     assert per_request < 1.0, samples
 
 
