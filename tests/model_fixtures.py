@@ -89,3 +89,23 @@ def real_store(bandai_dir: Path, path: Path, n: int = 8, max_frames: int | None 
         sentence = f"a person performs {lab['content']} in a {lab['style']} style"
         records.append(ClipRecord(f.stem, f.name, [sentence], "train"))
     return DatasetStore.write(path, records, positions, 12.5, "bandai-test")
+
+
+def toy_glove_checkpoint(path: Path) -> Path:
+    """A tiny untrained model on the offline GloVe features, saved as a checkpoint (mean 0, std 50): enough for the
+    generation and demo plumbing tests."""
+    import torch
+
+    from kinetext.models.checkpoint import save_checkpoint
+    from kinetext.models.registry import build_model
+    from kinetext.text.encoders import make_encoder
+
+    torch.set_num_threads(1)
+    enc = make_encoder("glove")
+    cfg = tiny_config()
+    cfg.model.text_dim = enc.dim
+    torch.manual_seed(0)
+    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
+    return save_checkpoint(
+        path, build_model(cfg), cfg, np.zeros(64), np.ones(64) * 50, info, "medoid_first_frame", None, 12.5
+    )

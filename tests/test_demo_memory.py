@@ -9,32 +9,17 @@ import logging
 import urllib.error
 import urllib.request
 
-import numpy as np
 import pytest
-import torch
 from demo_fixtures import served_demo
-from model_fixtures import tiny_config
+from model_fixtures import toy_glove_checkpoint
 
 from kinetext.demo.app import DemoConfig
-from kinetext.models.checkpoint import save_checkpoint
-from kinetext.models.registry import build_model
 from kinetext.render.stick import StickConfig
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
-    from kinetext.text.encoders import make_encoder
-
-    torch.set_num_threads(1)
-    enc = make_encoder("glove")
-    cfg = tiny_config()
-    cfg.model.text_dim = enc.dim
-    torch.manual_seed(0)
-    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    path = tmp_path_factory.mktemp("ckpt") / "toy.safetensors"
-    return save_checkpoint(
-        path, build_model(cfg), cfg, np.zeros(64), np.ones(64) * 50, info, "medoid_first_frame", None, 12.5
-    )
+    return toy_glove_checkpoint(tmp_path_factory.mktemp("ckpt") / "toy.safetensors")
 
 
 def _rss_mb() -> float:

@@ -9,30 +9,18 @@ import json
 import numpy as np
 import pytest
 import torch
-from model_fixtures import tiny_config
+from model_fixtures import toy_glove_checkpoint
 
 from kinetext import cli
 from kinetext.generation import generate_cmd
 from kinetext.generation.generate import Generator
-from kinetext.models.checkpoint import save_checkpoint
-from kinetext.models.registry import build_model
 
 SENTENCES = [f"a person {verb} {how}" for verb in ("walks", "waves", "jumps") for how in ("slowly", "quickly")]
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
-    from kinetext.text.encoders import make_encoder
-
-    torch.set_num_threads(1)
-    enc = make_encoder("glove")
-    cfg = tiny_config()
-    cfg.model.text_dim = enc.dim
-    torch.manual_seed(0)
-    model = build_model(cfg)
-    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    path = tmp_path_factory.mktemp("ckpt") / "toy.safetensors"
-    return save_checkpoint(path, model, cfg, np.zeros(64), np.ones(64) * 50, info, "medoid_first_frame", None, 12.5)
+    return toy_glove_checkpoint(tmp_path_factory.mktemp("ckpt") / "toy.safetensors")
 
 
 @pytest.fixture
