@@ -180,3 +180,17 @@ def test_pipeline_scores_ground_truth_fully_and_mirrors_lose_sided_actions(clips
     assert "## Path `user`" in md and "MISSED" in md  # the mirrored model misses the sided targets
     unsided = {row.action: row.ratio for row in by[("mirror", "user")].rows}
     assert unsided["walk"] == pytest.approx(1.0)  # a mirrored straight walk is still a straight walk
+
+
+def test_source_filter_scores_one_dataset_of_a_joined_store(clips):
+    good = [c for c in clips if _passes(c)]
+    store = _Store(good)
+    for k, rec in enumerate(store.clips):  # pretend the store joins two datasets
+        rec.source = "cmu" if k % 2 else "bandai"
+    cmu = [r.id for r in store.clips if r.source == "cmu"]
+    items = F.items_from_store(store, source="cmu")
+    assert [it.clip_id for it in items] == cmu
+    _, meta = F.evaluate_fidelity({"replay": _Replay(store)}, store, paths=("paper",), source="cmu")
+    assert meta["source"] == "cmu" and meta["items"] == len(cmu)
+    with pytest.raises(ValueError, match="source 'kit'"):
+        F.evaluate_fidelity({"replay": _Replay(store)}, store, source="kit")

@@ -67,6 +67,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("held-out", "training"),
         help="fidelity sentences: each item's first held-out phrasing (default) or first training phrasing",
     )
+    f.add_argument(
+        "--source", default=None, help="fidelity of one dataset of a several-source store (e.g. bandai, cmu)"
+    )
     f.add_argument("--no-fit", action="store_true", help="fidelity of the unfitted positions (default: as written)")
     add_trust_argument(p)
     g = p.add_argument_group("training the evaluator")
@@ -103,7 +106,7 @@ def _fidelity(args: argparse.Namespace) -> int:
         raise ValueError(f"--paths: unknown path(s) {bad or paths} (known: {', '.join(PATHS)})")
     text, written = run_fidelity(
         args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
-        args.seed, args.phrasing, not args.no_fit, args.trust_checkpoint,
+        args.seed, args.phrasing, not args.no_fit, args.trust_checkpoint, args.source,
     )  # fmt: skip
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))

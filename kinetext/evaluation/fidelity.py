@@ -114,16 +114,24 @@ PHRASINGS = ("held-out", "training")
 
 
 def items_from_store(
-    store, split: str = "test", max_items: int | None = None, seed: int = 0, phrasing: str = "held-out"
+    store,
+    split: str = "test",
+    max_items: int | None = None,
+    seed: int = 0,
+    phrasing: str = "held-out",
+    source: str | None = None,
 ) -> list[FidelityItem]:
     """The judged items of a split: every clip with an action label, with the first of its held-out phrasings
-    (`test_sentences`; the first training phrasing where a clip has none), or with `phrasing="training"` the
-    first of its training phrasings (a diagnosis: the motion the model learnt, without the words it never saw)."""
+    (`test_sentences`; the first training phrasing where a clip has none, e.g. every CMU trial), or with
+    `phrasing="training"` the first of its training phrasings (a diagnosis: the motion the model learnt, without
+    the words it never saw). `source`: only the clips of that dataset ("bandai", "cmu") of a several-source store."""
     if phrasing not in PHRASINGS:
         raise ValueError(f"fidelity phrasing must be one of {PHRASINGS}, got {phrasing!r}")
     out: list[FidelityItem] = []
     for ci in store.split(split):  # actions without a rule (CMU's "other", "dance", ...) are not judged
         rec = store.clips[ci]
+        if source is not None and rec.source != source:
+            continue
         content = str(rec.labels.get("content", ""))
         if not content or not (rec.test_sentences or rec.sentences):
             continue
@@ -308,12 +316,12 @@ def summarise(
     )
 
 
-def train_takes(store) -> dict[str, int]:
-    """Training takes per action: single clips of the training split by content label."""
+def train_takes(store, source: str | None = None) -> dict[str, int]:
+    """Training takes per action: single clips of the training split (of `source` only, if given) by content."""
     counts: dict[str, int] = {}
     for ci in store.split("train"):
         rec = store.clips[ci]
-        if rec.kind == "single":
+        if rec.kind == "single" and (source is None or rec.source == source):
             c = str(rec.labels.get("content", ""))
             counts[c] = counts.get(c, 0) + 1
     return counts
@@ -327,14 +335,17 @@ def evaluate_fidelity(
     max_items: int | None = None,
     seed: int = 0,
     phrasing: str = "held-out",
+    source: str | None = None,
 ) -> tuple[list[PathResult], dict]:
-    """Score each named `Generator` on every path -> (results, metadata incl. ground truth's judgements)."""
-    items = items_from_store(store, split, max_items, seed, phrasing)
+    """Score each named `Generator` on every path -> (results, metadata incl. ground truth's judgements);
+    `source`: the items (and the training takes of the targets) of one dataset of the store only."""
+    items = items_from_store(store, split, max_items, seed, phrasing, source)
     if not items:
-        raise ValueError(f"{getattr(store, 'path', 'store')}: split {split!r} has no items with an action label")
+        of = f" of source {source!r}" if source else ""
+        raise ValueError(f"{getattr(store, 'path', 'store')}: split {split!r} has no items{of} with an action label")
     fps = float(store.fps)
     gt = [j for it in items for j in judge_motion(it, it.positions, it.bounds, fps)]
-    takes = train_takes(store)
+    takes = train_takes(store, source)
     results = []
     for name, gen in generators.items():
         for path in paths:
@@ -342,7 +353,7 @@ def evaluate_fidelity(
             judged = [j for it, (pos, b) in zip(items, motions, strict=True) for j in judge_motion(it, pos, b, fps)]
             results.append(summarise(name, path, gt, judged, takes))
     meta = {"split": split, "phrasing": phrasing, "items": len(items), "units": len(gt), "fps": fps,
-            "train_takes": takes}  # fmt: skip
+            "train_takes": takes, "source": source or "all"}  # fmt: skip
     return results, meta
 
 
@@ -378,11 +389,16 @@ def _fmt(v: float, unit: str) -> str:
     return f"{v / 1000:.2f} m/s" if unit == "mm/s" else f"{v:.0f} {unit}"
 
 
+def _of_source(meta: dict) -> str:
+    source = meta.get("source", "all")
+    return "" if source == "all" else f" ({source} clips only)"
+
+
 def markdown(results: Sequence[PathResult], meta: dict) -> str:
     """The report: one table per path with a column pair per checkpoint, then the targets per checkpoint."""
     takes = meta.get("train_takes", {})
     lines = [
-        f"# Action fidelity ({meta['split']} split, {meta.get('phrasing', 'held-out')} phrasings: "
+        f"# Action fidelity ({meta['split']} split{_of_source(meta)}, {meta.get('phrasing', 'held-out')} phrasings: "
         f"{meta['items']} items, {meta['units']} judged actions)",
         "",
         "Pass = the corpus's own rule for the action finds no contradiction (kinetext.evaluation.fidelity). "
@@ -491,6 +507,7 @@ def run_fidelity(
     phrasing: str = "held-out",
     fit: bool = True,
     trust: bool = False,
+    source: str | None = None,
 ) -> tuple[str, list[Path]]:
     """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files). `fit`:
     judge the generations as written (fitted to the rigid body with planted feet, the default) or unfitted."""
@@ -507,7 +524,7 @@ def run_fidelity(
         while name in gens:
             name, n = f"{base} ({n})", n + 1
         gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None, trust=trust)
-    results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing)
+    results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing, source)
     meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
     meta["store"] = str(store_path)
     meta["fit"] = "rigid body, planted feet" if fit else "none (positions as predicted)"
