@@ -51,6 +51,14 @@ KEY_QUANTITY: dict[str, tuple[str, str]] = {
     "wave-right-hand": ("right_hand_mm", "mm"),
     "wave-both-hands": ("both_hands_mm", "mm"),
     "bow": ("head_lowering_mm", "mm"),
+    "jump": ("root_rise_mm", "mm"),
+    "sit": ("root_drop_mm", "mm"),
+    "squat": ("root_drop_mm", "mm"),
+    "kick": ("foot_lift_mm", "mm"),
+    "turn": ("max_abs_heading_deg", "deg"),
+    "walk-up-stairs": ("vertical_travel_mm", "mm"),
+    "walk-down-stairs": ("vertical_travel_mm", "mm"),
+    "sidestep": ("lateral_path_mm", "mm"),
 }
 FREQUENT_TAKES = 100  # the targets: actions with at least this many training takes ...
 FREQUENT_TARGET = 0.9  # ... pass on >= 90 % as many units as ground truth
