@@ -16,7 +16,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +31,7 @@ from kinetext.models.base import MotionTextModel
 from kinetext.models.checkpoint import load_training_state, read_header, save_checkpoint, update_training_summary
 from kinetext.models.registry import build_model
 from kinetext.text.cache import WordFeatures, text_features
-from kinetext.training import distributed as D
+from kinetext.training import distributed
 from kinetext.training.body import training_body
 
 LOSS_KEYS = (
@@ -41,9 +41,9 @@ CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
 
 
 def make_optimizer(model: MotionTextModel, cfg: OptimConfig) -> torch.optim.Adam:
-    """Adam over two parameter groups (generator, discriminator), as the trainer steps them. `fused=True` (one
-    kernel over all tensors instead of ~10 elementwise passes per tensor): 131 -> 31 ms per step for the 23 M
-    parameters of the paper preset on one CPU thread (docs/benchmarks.md); the same update up to rounding."""
+    """Adam over two parameter groups (generator, discriminator), as the trainer steps them. `fused=True`: one
+    kernel over all tensors instead of ~10 elementwise passes per tensor, the same update up to rounding
+    (`benchmarks/bench_train.py --reference` times a step with foreach Adam; docs/benchmarks.md, "Training step")."""
     groups = [{"params": model.generator_parameters(), "name": "generator"}]
     disc = model.discriminator_parameters()
     if disc:
@@ -64,6 +64,56 @@ class TrainResult:
     best_epoch: int
     stopped_early: bool
     history: list[dict] = field(default_factory=list)
+
+
+@dataclass
+class TrainState:
+    """Where a run stands: what `latest.safetensors` stores as "training_state" (besides the scheduler and
+    optimiser groups) and a resumed run continues from. `batch` counts the batches done in epoch `epoch`;
+    `bad_epochs` the epochs without improvement of the best validation L_R (`best_val`, at `best_epoch`)."""
+
+    epoch: int = 0
+    batch: int = 0
+    step: int = 0
+    best_val: float = math.inf
+    best_epoch: int = -1
+    bad_epochs: int = 0
+    history: list[dict] = field(default_factory=list)
+    stopped_early: bool = False
+    wall_seconds: float = 0.0  # summed over the sessions of a resumed run
+    best_val_losses: dict[str, float] = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)  # keys a checkpoint holds that this version does not know: kept
+
+    def to_dict(self) -> dict:
+        """The checkpoint's JSON form (keys in this order, then `extra`'s)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        return {**d, **self.extra}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainState:
+        known = {f.name for f in fields(cls)} - {"extra"}
+        return cls(**{k: v for k, v in d.items() if k in known}, extra={k: v for k, v in d.items() if k not in known})
+
+    def restart_early_stopping(self) -> None:
+        self.best_val, self.best_epoch, self.bad_epochs = math.inf, -1, 0
+
+
+@dataclass
+class _Session:
+    """What one call of `Trainer.fit` holds besides the run's state: its limits, logs and clock."""
+
+    max_steps: int | None
+    epochs: int
+    csv: _CsvLog
+    tb: object | None  # a torch.utils.tensorboard SummaryWriter on the main process
+    started: float  # time.time() when this call began
+    wall_before: float  # wall time of the run's earlier sessions
+
+    def step_limit_reached(self, state: TrainState) -> bool:
+        return self.max_steps is not None and state.step >= self.max_steps
+
+    def wall_seconds(self) -> float:
+        return round(self.wall_before + time.time() - self.started, 1)
 
 
 STANDING_SPEED_MM_S = 60.0  # a first frame whose root moves slower than this over the ground counts as standing
@@ -162,7 +212,7 @@ def _int_or_none(v: str | None) -> int | None:
 
 def _clip(params: list[nn.Parameter], max_norm: float) -> None:
     """`clip_grad_norm_`, but gradients are only rescaled when the factor is below 1 (it multiplies by 1.0
-    otherwise: a pass over every gradient, 6 ms per paper-preset step here, for nothing)."""
+    otherwise: a pass over every gradient for nothing; part of the step `benchmarks/bench_train.py` times)."""
     with_grad = [p for p in params if p.grad is not None]
     if max_norm > 0 and with_grad:
         total = torch.nn.utils.get_total_norm([p.grad for p in with_grad], foreach=True)
@@ -201,7 +251,7 @@ class Trainer:
         self.device = torch.device(device)
         self.text_encoder = text_encoder
         self.progress = progress
-        self.dist = D.init_distributed(device)
+        self.dist = distributed.init_distributed(device)
         if self.dist.active and self.device.type == "cuda":
             self.device = torch.device("cuda", self.dist.local_rank)
             torch.cuda.set_device(self.device)
@@ -241,11 +291,13 @@ class Trainer:
         self.body = training_body(store) if self.dist.is_main else None  # the bone lengths generation fits to
 
     # ---- checkpoints -------------------------------------------------------------------------------------
-    def _save(self, name: str, state: dict | None) -> None:
+    def _save(self, name: str, state: TrainState | None) -> None:
+        """Write checkpoint `name` (main process only); with `state`, a resumable one (state, optimiser, scheduler)."""
         if not self.dist.is_main:
             return
+        training_state = None
         if state is not None:
-            state = {**state, "scheduler": self.scheduler.state_dict()}
+            training_state = {**state.to_dict(), "scheduler": self.scheduler.state_dict()}
         save_checkpoint(
             self.out / name,
             self.model,
@@ -257,7 +309,7 @@ class Trainer:
             self.length_model,
             self.fps,
             body=self.body,
-            training_state=state,
+            training_state=training_state,
             optimizer=self.optimizer if state is not None else None,
             training_summary=getattr(self, "summary", None),
         )
@@ -276,7 +328,7 @@ class Trainer:
                 if k in losses:
                     sums[i] += float(losses[k]) * len(batch)
             sums[-1] += len(batch)
-        sums = D.all_reduce_sum(sums, self.dist)
+        sums = distributed.all_reduce_sum(sums, self.dist)
         self.model.train()
         n = float(sums[-1])
         if n == 0:
@@ -300,141 +352,196 @@ class Trainer:
             self.model.default_initial_pose.copy_(torch.from_numpy(pose))
 
     def fit(self, resume: bool = False, max_steps: int | None = None, epochs: int | None = None) -> TrainResult:
+        """Train until `epochs` (default: the config's), `max_steps` optimiser steps, or early stopping; with
+        `resume`, continue the run in `latest.safetensors` exactly where it stopped."""
         cfg = self.config
-        max_steps = max_steps if max_steps is not None else cfg.max_steps
-        epochs = epochs if epochs is not None else cfg.optim.epochs
         self.out.mkdir(parents=True, exist_ok=True)
-        main = self.dist.is_main
-        if main:  # what a killed (SIGKILL) run of this directory left half-written
+        if self.dist.is_main:  # what a killed (SIGKILL) run of this directory left half-written
             remove_stale_temps(self.out, ("latest.safetensors", "best.safetensors", "config.json", "metrics.csv"))
-        st = {"epoch": 0, "batch": 0, "step": 0, "best_val": math.inf, "best_epoch": -1, "bad_epochs": 0,
-              "history": [], "stopped_early": False, "wall_seconds": 0.0, "best_val_losses": {}}  # fmt: skip
-        t_fit = time.time()
+        started = time.time()
+        state = self._start_or_resume(resume)
+        session = self._open_session(
+            state,
+            max_steps if max_steps is not None else cfg.max_steps,
+            epochs if epochs is not None else cfg.optim.epochs,
+            started,
+        )
+        self.model.train()
+        stop = state.stopped_early or session.step_limit_reached(state)
+        # subnormal floats in the recurrent gradients slow long CPU sequences down several times; flushing them
+        # changes nothing measurable (docs/benchmarks.md "bench_scaling.py", its --flush-denormal option)
+        flushed = self.device.type == "cpu" and torch.set_flush_denormal(True)
+        try:
+            while not stop and state.epoch < session.epochs:
+                stop = self._epoch(state, session)
+            self._finish(state, session)
+        finally:
+            if flushed:
+                torch.set_flush_denormal(False)  # a process-wide CPU flag: leave the caller's process as it was
+            if session.tb is not None:
+                session.tb.close()
+        return TrainResult(self.out, state.epoch, state.step, state.best_val, state.best_epoch,
+                           state.stopped_early, state.history)  # fmt: skip
+
+    # ---- the steps of `fit` ------------------------------------------------------------------------------
+    def _start_or_resume(self, resume: bool) -> TrainState:
+        """A fresh state (and config.json), or the state of RUN_DIR/latest.safetensors with the weights, optimiser
+        moments, scheduler and RNG it saved (the same config required, bar how long the run goes on)."""
         latest = self.out / "latest.safetensors"
         if resume and latest.exists():
-            if _comparable(read_header(latest)["config"]) != _comparable(cfg.to_dict()):
+            if _comparable(read_header(latest)["config"]) != _comparable(self.config.to_dict()):
                 raise ValueError(f"{latest}: was trained with a different config; resume with the same options")
-            st.update(load_training_state(latest, self.model, self.optimizer))
-            self.scheduler.load_state_dict(st.pop("scheduler"))
+            saved = dict(load_training_state(latest, self.model, self.optimizer))
+            self.scheduler.load_state_dict(saved.pop("scheduler"))
             self._set_initial_pose(self.store)
-            st.pop("optimizer_groups", None)
-        elif main:
-            atomic_write_text(self.out / "config.json", json.dumps(cfg.to_dict(), indent=1))
-        wall0 = st["wall_seconds"]  # wall time of earlier sessions of this run (resume)
+            saved.pop("optimizer_groups", None)
+            return TrainState.from_dict(saved)
+        if self.dist.is_main:
+            atomic_write_text(self.out / "config.json", json.dumps(self.config.to_dict(), indent=1))
+        return TrainState()
+
+    def _open_session(self, state: TrainState, max_steps: int | None, epochs: int, started: float) -> _Session:
+        """This call's logs: TensorBoard and metrics.csv on the main process, the csv cut back to the checkpoint
+        being resumed (rows a killed run wrote after it are rerun, not repeated)."""
+        main = self.dist.is_main
         tb = None
         if main:
             from torch.utils.tensorboard import SummaryWriter
 
             tb = SummaryWriter(str(self.out / "tb"))
-        log = _CsvLog(self.out / "metrics.csv", main)
-        if main and st["step"]:
-            log.drop_after(st["step"])  # rows a killed run wrote after its last checkpoint: rerun, not repeated
-        self.model.train()
-        stop = st["stopped_early"] or (max_steps is not None and st["step"] >= max_steps)
-        # subnormal floats in the recurrent gradients made long (256-frame) CPU steps 4x slower
-        # (docs/benchmarks.md, bench_scaling.py --flush-denormal); flushing them changes nothing measurable
-        flushed = self.device.type == "cpu" and torch.set_flush_denormal(True)
-        try:
-            while not stop and st["epoch"] < epochs:
-                epoch = st["epoch"]
-                stage = _stage(cfg, epoch)
-                self.model.set_stage(stage)
-                if stage == "text" and epoch == cfg.pose_stage_epochs and st["batch"] == 0:
-                    st.update(best_val=math.inf, best_epoch=-1, bad_epochs=0)  # early stopping restarts per stage
-                batches = self.train_sampler.epoch_batches(epoch)
-                t0 = time.time()
-                run_sum: dict[str, float] = {}
-                run_n = 0
-                bar = None
-                if self.progress and main:
-                    from tqdm.auto import tqdm
+        csv_log = _CsvLog(self.out / "metrics.csv", main)
+        if main and state.step:
+            csv_log.drop_after(state.step)
+        return _Session(max_steps, epochs, csv_log, tb, started, state.wall_seconds)
 
-                    bar = tqdm(total=len(batches), initial=st["batch"], desc=f"epoch {epoch} [{stage}]", leave=False)
-                for bi in range(st["batch"], len(batches)):
-                    losses = self._step(self.train_ds.batch(batches[bi], epoch).to(self.device))
-                    st["step"] += 1
-                    st["batch"] = bi + 1
-                    run_n += 1
-                    for k, v in losses.items():
-                        run_sum[k] = run_sum.get(k, 0.0) + v
-                    if bar is not None:
-                        bar.update(1)
-                        bar.set_postfix({k: f"{run_sum[k] / run_n:.4f}" for k in ("total", "rec") if k in run_sum})
-                    if tb is not None:
-                        for k, v in losses.items():
-                            tb.add_scalar(f"train/{k}", v, st["step"])
-                    if cfg.save_every_steps and st["step"] % cfg.save_every_steps == 0:
-                        self._save("latest.safetensors", st)
-                    if max_steps is not None and st["step"] >= max_steps:
-                        stop = True
-                        break
-                if bar is not None:
-                    bar.close()
-                lr = self.optimizer.param_groups[0]["lr"]
-                means = {k: v / max(run_n, 1) for k, v in run_sum.items()}
-                row = {"epoch": epoch, "step": st["step"], "phase": "train", "stage": stage, "lr": lr,
-                       "seconds": round(time.time() - t0, 3), **means}  # fmt: skip
-                log.write(row)
-                if stop and st["batch"] < len(batches):  # stopped mid-epoch by --max-steps: resumable from here
-                    self._save("latest.safetensors", st)
-                    break
-                self.scheduler.step()
-                val = self.validate(stage)
-                self.model.set_stage(stage)
-                vrow = {"epoch": epoch, "step": st["step"], "phase": "val", "stage": stage, "lr": lr, **val}
-                log.write(vrow)
-                if tb is not None:
-                    for k, v in val.items():
-                        tb.add_scalar(f"val/{k}", v, epoch)
-                    tb.add_scalar("train/lr", lr, epoch)
-                metric = val.get("rec", math.nan) if val else row.get("rec", math.nan)
-                final_stage = stage != "pose"
-                improved = final_stage and metric < st["best_val"] - cfg.min_delta
-                if improved:
-                    st.update(best_val=metric, best_epoch=epoch, bad_epochs=0, best_val_losses=dict(val))
-                elif final_stage:
-                    st["bad_epochs"] += 1
-                st["history"].append({"epoch": epoch, "train_rec": row.get("rec"), "val_rec": val.get("rec")})
-                st["epoch"] = epoch + 1
-                st["batch"] = 0
-                st["wall_seconds"] = round(wall0 + time.time() - t_fit, 1)
-                self.summary = self._run_summary(st)
-                if improved:
-                    self._save("best.safetensors", None)
-                if final_stage and st["bad_epochs"] >= cfg.patience:
-                    st["stopped_early"] = True
-                st["stopped_early"] = D.broadcast_flag(st["stopped_early"], self.dist)
-                self._save("latest.safetensors", st)
-                if main and bar is not None:
-                    tqdm.write(
-                        f"epoch {epoch} [{stage}] train rec {row.get('rec', math.nan):.4f} val rec {metric:.4f}"
-                        f" best {st['best_val']:.4f} (epoch {st['best_epoch']}) lr {lr:.2e}"
-                    )
-                if st["stopped_early"]:
-                    stop = True
-            st["wall_seconds"] = round(wall0 + time.time() - t_fit, 1)
-            self.summary = self._run_summary(st)
-            if main and not (self.out / "best.safetensors").exists() and (self.out / "latest.safetensors").exists():
-                self._save("best.safetensors", None)  # e.g. a --max-steps smoke run that never validated
-            elif main and (self.out / "best.safetensors").exists():
-                update_training_summary(self.out / "best.safetensors", self.summary)  # the finished run's numbers
-        finally:
-            if flushed:
-                torch.set_flush_denormal(False)  # a process-wide CPU flag: leave the caller's process as it was
-            if tb is not None:
-                tb.close()
-        return TrainResult(self.out, st["epoch"], st["step"], st["best_val"], st["best_epoch"],
-                           st["stopped_early"], st["history"])  # fmt: skip
+    def _epoch(self, state: TrainState, session: _Session) -> bool:
+        """One epoch (or the rest of one, after a resume): the training batches, then, unless the step limit cut
+        it short, validation, early stopping and the epoch's checkpoints. True when training should stop."""
+        cfg = self.config
+        epoch = state.epoch
+        stage = _stage(cfg, epoch)
+        self.model.set_stage(stage)
+        if stage == "text" and epoch == cfg.pose_stage_epochs and state.batch == 0:
+            state.restart_early_stopping()  # early stopping restarts per stage
+        row, hit_limit, n_batches = self._train_batches(state, session, epoch, stage)
+        if hit_limit and state.batch < n_batches:  # stopped mid-epoch by --max-steps: resumable from here
+            self._save("latest.safetensors", state)
+            return True
+        self.scheduler.step()
+        val = self._validation(session, state, epoch, stage, row["lr"])
+        metric = val.get("rec", math.nan) if val else row.get("rec", math.nan)
+        improved = self._early_stopping(state, epoch, stage, metric, val)
+        state.history.append({"epoch": epoch, "train_rec": row.get("rec"), "val_rec": val.get("rec")})
+        state.epoch = epoch + 1
+        state.batch = 0
+        state.wall_seconds = session.wall_seconds()
+        self.summary = self._run_summary(state)
+        self._epoch_checkpoints(state, stage, improved)
+        if self.dist.is_main and self.progress:
+            from tqdm.auto import tqdm
 
-    def _run_summary(self, st: dict) -> dict:
+            tqdm.write(
+                f"epoch {epoch} [{stage}] train rec {row.get('rec', math.nan):.4f} val rec {metric:.4f}"
+                f" best {state.best_val:.4f} (epoch {state.best_epoch}) lr {row['lr']:.2e}"
+            )
+        return hit_limit or state.stopped_early
+
+    def _train_batches(self, state: TrainState, session: _Session, epoch: int, stage: str) -> tuple[dict, bool, int]:
+        """The epoch's training steps from batch `state.batch` on, with the mid-epoch checkpoints of
+        `save_every_steps`; writes the epoch's train row. Returns (that row, whether the step limit was reached,
+        the number of batches in the epoch)."""
+        cfg = self.config
+        batches = self.train_sampler.epoch_batches(epoch)
+        t0 = time.time()
+        run_sum: dict[str, float] = {}
+        run_n = 0
+        hit_limit = False
+        bar = None
+        if self.progress and self.dist.is_main:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(batches), initial=state.batch, desc=f"epoch {epoch} [{stage}]", leave=False)
+        for bi in range(state.batch, len(batches)):
+            losses = self._step(self.train_ds.batch(batches[bi], epoch).to(self.device))
+            state.step += 1
+            state.batch = bi + 1
+            run_n += 1
+            for k, v in losses.items():
+                run_sum[k] = run_sum.get(k, 0.0) + v
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix({k: f"{run_sum[k] / run_n:.4f}" for k in ("total", "rec") if k in run_sum})
+            if session.tb is not None:
+                for k, v in losses.items():
+                    session.tb.add_scalar(f"train/{k}", v, state.step)
+            if cfg.save_every_steps and state.step % cfg.save_every_steps == 0:
+                self._save("latest.safetensors", state)
+            if session.step_limit_reached(state):
+                hit_limit = True
+                break
+        if bar is not None:
+            bar.close()
+        lr = self.optimizer.param_groups[0]["lr"]
+        means = {k: v / max(run_n, 1) for k, v in run_sum.items()}
+        row = {"epoch": epoch, "step": state.step, "phase": "train", "stage": stage, "lr": lr,
+               "seconds": round(time.time() - t0, 3), **means}  # fmt: skip
+        session.csv.write(row)
+        return row, hit_limit, len(batches)
+
+    def _validation(self, session: _Session, state: TrainState, epoch: int, stage: str, lr: float) -> dict:
+        """The validation losses at the end of an epoch, logged to metrics.csv and TensorBoard."""
+        val = self.validate(stage)
+        self.model.set_stage(stage)
+        session.csv.write({"epoch": epoch, "step": state.step, "phase": "val", "stage": stage, "lr": lr, **val})
+        if session.tb is not None:
+            for k, v in val.items():
+                session.tb.add_scalar(f"val/{k}", v, epoch)
+            session.tb.add_scalar("train/lr", lr, epoch)
+        return val
+
+    def _early_stopping(self, state: TrainState, epoch: int, stage: str, metric: float, val: dict) -> bool:
+        """Count the epoch for early stopping (final stage only: the pose stage of a two-stage run never counts);
+        True when `metric` improved on the best by more than min_delta."""
+        final_stage = stage != "pose"
+        improved = final_stage and metric < state.best_val - self.config.min_delta
+        if improved:
+            state.best_val, state.best_epoch, state.bad_epochs = metric, epoch, 0
+            state.best_val_losses = dict(val)
+        elif final_stage:
+            state.bad_epochs += 1
+        return improved
+
+    def _epoch_checkpoints(self, state: TrainState, stage: str, improved: bool) -> None:
+        """The checkpoint policy at the end of an epoch: `best` when validation improved, the stop decision once
+        patience is used up (agreed by all processes), then `latest`, which records it."""
+        if improved:
+            self._save("best.safetensors", None)
+        if stage != "pose" and state.bad_epochs >= self.config.patience:
+            state.stopped_early = True
+        state.stopped_early = distributed.broadcast_flag(state.stopped_early, self.dist)
+        self._save("latest.safetensors", state)
+
+    def _finish(self, state: TrainState, session: _Session) -> None:
+        """The run's summary into `best` (written from `latest` when the run never validated, e.g. a --max-steps
+        smoke run)."""
+        state.wall_seconds = session.wall_seconds()
+        self.summary = self._run_summary(state)
+        if not self.dist.is_main:
+            return
+        if not (self.out / "best.safetensors").exists() and (self.out / "latest.safetensors").exists():
+            self._save("best.safetensors", None)
+        elif (self.out / "best.safetensors").exists():
+            update_training_summary(self.out / "best.safetensors", self.summary)  # the finished run's numbers
+
+    def _run_summary(self, state: TrainState) -> dict:
         """The run so far, for checkpoint headers: epochs, steps, the best epoch and its validation losses, wall
         time (summed over resumed sessions), the store's identity."""
         if not hasattr(self, "_store_identity"):
             self._store_identity = store_identity(self.store)
         return {
-            "epochs": st["epoch"], "steps": st["step"], "best_epoch": st["best_epoch"],
-            "best_val": st.get("best_val_losses", {}), "stopped_early": bool(st["stopped_early"]),
-            "wall_seconds": st["wall_seconds"],
+            "epochs": state.epoch, "steps": state.step, "best_epoch": state.best_epoch,
+            "best_val": state.best_val_losses, "stopped_early": bool(state.stopped_early),
+            "wall_seconds": state.wall_seconds,
             "store": self._store_identity,
         }  # fmt: skip
 
@@ -443,7 +550,7 @@ class Trainer:
         return {k: float(v.detach()) for k, v in losses.items() if k != "disc"}
 
     def close(self) -> None:
-        D.shutdown(self.dist)
+        distributed.shutdown(self.dist)
 
 
 def train(
@@ -459,11 +566,11 @@ def train(
     from kinetext.data.store import DatasetStore
 
     store = DatasetStore.open(store_path)
-    info = D.init_distributed(device)
+    info = distributed.init_distributed(device)
     if info.is_main:  # compute any missing word features once, before the other ranks read them
         words, enc = text_features(config.data.text_encoder, text_cache)
         _prefetch(store, words)
-    D.barrier(info)
+    distributed.barrier(info)
     if not info.is_main:
         words, enc = text_features(config.data.text_encoder, text_cache)
     trainer = Trainer(config, store, out_dir, words, enc, device, progress)
@@ -471,7 +578,7 @@ def train(
         return trainer.fit(resume=resume)
     finally:
         trainer.close()
-        D.shutdown(info)
+        distributed.shutdown(info)
 
 
 def _comparable(config: dict) -> dict:
