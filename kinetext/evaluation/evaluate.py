@@ -33,7 +33,8 @@ def train_evaluator(
     """Train the evaluator on a store's training split and save it (default: STORE/evaluator.safetensors); an
     existing file there is refused before any training unless `overwrite`."""
     from kinetext.data.store import DatasetStore
-    from kinetext.evaluation.evaluator import EvaluatorConfig, train_from_store
+    from kinetext.evaluation.evaluator.model import EvaluatorConfig
+    from kinetext.evaluation.evaluator.training import train_from_store
 
     path = Path(out or Path(data) / DEFAULT_EVALUATOR_NAME)
     refuse_existing_evaluator(path, overwrite)
@@ -144,7 +145,7 @@ def evaluate_checkpoints(
     `evaluator`, STORE/evaluator.safetensors is used when present; else the modern metrics are skipped."""
     from kinetext.data.store import DatasetStore
     from kinetext.evaluation import pipeline, report
-    from kinetext.evaluation.evaluator import TextMotionEvaluator
+    from kinetext.evaluation.evaluator.model import TextMotionEvaluator
 
     store = DatasetStore.open(data)
     splits = [split]

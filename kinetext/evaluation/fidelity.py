@@ -141,7 +141,11 @@ def items_from_store(
             lower, upper = rec.labels.get("lower_content"), rec.labels.get("upper_content")
             if not lower or not upper:
                 continue
-            units = [Unit(rec.id, kind, str(c), 0, st) for c, st in ((lower, "lower"), (upper, "upper")) if has_rule(c)]
+            units = [
+                Unit(rec.id, kind, str(c), 0, stream)
+                for c, stream in ((lower, "lower"), (upper, "upper"))
+                if has_rule(c)
+            ]
         else:
             units = [Unit(rec.id, kind, content, 0, "")] if has_rule(content) else []
         if not units:

@@ -19,8 +19,9 @@ from datetime import UTC, datetime
 import numpy as np
 import torch
 
-from kinetext.evaluation import evaluator as ev
 from kinetext.evaluation import plausibility, protocols, report
+from kinetext.evaluation.evaluator import scores
+from kinetext.evaluation.evaluator.model import MIN_MOTION_FRAMES, TextMotionEvaluator
 from kinetext.evaluation.report import Estimate
 from kinetext.motion.representation import from_features, initial_state
 
@@ -272,15 +273,15 @@ class SplitResult:
         }
 
 
-def _segments(items: Sequence[EvalItem]) -> list[ev.Segment]:
+def _segments(items: Sequence[EvalItem]) -> list[scores.Segment]:
     segs = []
     for g, it in enumerate(items):
         if it.kind != "sequential" or len(it.segments) < 2:
             continue
         for seg in it.segments:
             a, b = int(seg["start"]), int(seg["end"])
-            if b - a >= ev.MIN_MOTION_FRAMES and seg.get("sentence"):
-                segs.append(ev.Segment(g, seg["sentence"], a, b))
+            if b - a >= MIN_MOTION_FRAMES and seg.get("sentence"):
+                segs.append(scores.Segment(g, seg["sentence"], a, b))
     return segs
 
 
@@ -304,7 +305,7 @@ def evaluate_split(
     checkpoints: dict[str, object],
     model_words: dict[str, Callable[[list[str]], list[np.ndarray]]],
     cfg: EvaluationConfig,
-    evaluator: ev.TextMotionEvaluator | None = None,
+    evaluator: TextMotionEvaluator | None = None,
     evaluator_words: Callable[[list[str]], list[np.ndarray]] | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
@@ -343,11 +344,11 @@ def evaluate_split(
             evaluator.embed_text(evaluator_words(sentences)),
             evaluator.embed_features([it.features for it in items]),
         )
-        result.modern[GROUND_TRUTH] = ev.modern_metrics(emb[0], emb[1], emb[1], None, cfg.replications, cfg.seed)
+        result.modern[GROUND_TRUTH] = scores.modern_metrics(emb[0], emb[1], emb[1], None, cfg.replications, cfg.seed)
         if len(segs) >= 2:
             seg_text = evaluator.embed_text(evaluator_words([s.sentence for s in segs]))
             seg_gt = evaluator.embed_features([items[s.group].features[s.start : s.end] for s in segs])
-            result.compositional[GROUND_TRUTH] = ev.compositional_scores(
+            result.compositional[GROUND_TRUTH] = scores.compositional_scores(
                 seg_text, seg_gt, groups, cfg.replications, cfg.seed
             )
 
@@ -404,10 +405,10 @@ def evaluate_split(
                     )
                     mm_emb.append(evaluator.embed_positions(p_mm))
                 mm_groups = np.stack(mm_emb, axis=1)  # (M, S, D)
-            result.modern[name] = ev.modern_metrics(emb[0], emb[1], gen_emb, mm_groups, cfg.replications, cfg.seed)
+            result.modern[name] = scores.modern_metrics(emb[0], emb[1], gen_emb, mm_groups, cfg.replications, cfg.seed)
             if seg_text is not None:
                 seg_gen = evaluator.embed_positions([pos[s.group][s.start : s.end] for s in segs])
-                result.compositional[name] = ev.compositional_scores(
+                result.compositional[name] = scores.compositional_scores(
                     seg_text, seg_gen, groups, cfg.replications, cfg.seed
                 )
     finally:
@@ -457,14 +458,14 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
             t.title += f"{suffix} ({r.items} items)"
             tables.append(t)
         if r.modern:
-            cols = [*ev.MODERN_COLUMNS, "MultiModality"]
+            cols = [*scores.MODERN_COLUMNS, "MultiModality"]
             tables.append(
                 report.estimate_table(
                     f"{r.split}_modern",
                     f"Text–motion metrics (mean ± 95 % CI){suffix} ({r.items} items)",
                     r.modern,
                     cols,
-                    notes=[ev.NOT_COMPARABLE, *([evaluator_note] if evaluator_note else [])],
+                    notes=[scores.NOT_COMPARABLE, *([evaluator_note] if evaluator_note else [])],
                 )
             )
         if r.plausibility:
@@ -483,7 +484,7 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
                     f"Compositional scores: each segment of a sequential composition against its own sub-sentence"
                     f"{suffix} ({r.segments} segments)",
                     r.compositional,
-                    list(ev.COMPOSITIONAL_COLUMNS),
+                    list(scores.COMPOSITIONAL_COLUMNS),
                     notes=[
                         "Own-clause acc.: the segment is nearer its own sub-sentence than the composition's others."
                     ],
