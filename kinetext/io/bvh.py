@@ -147,8 +147,8 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def euler_to_quat(axes: str, degrees: np.ndarray) -> np.ndarray:
     """Intrinsic rotations about `axes` (e.g. "ZXY", applied in that order: R = R_Z @ R_X @ R_Y) given as
     (..., len(axes)) angles in degrees -> (..., 4) quaternions (x, y, z, w). Same result as scipy's
-    Rotation.from_euler(axes.upper(), ..., degrees=True), which costs ~2.5 us per rotation in scipy 1.17,
-    about 5x this; the whole Bandai set needs ~10 M of them."""
+    Rotation.from_euler(axes.upper(), ..., degrees=True), which is several times slower per rotation, and
+    reading the whole Bandai set needs ~10 M of them (`benchmarks/bench_prepare.py` times that read)."""
     half = np.deg2rad(np.asarray(degrees, dtype=np.float64)) * 0.5
     q = None
     for k, ax in enumerate(axes.upper()):
@@ -197,43 +197,76 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
     head, sep, body = text.partition("MOTION")
     if not sep:
         raise MotionFormatError(f"{path}: no MOTION section")
-    joints: list[BVHJoint] = []
-    stack: list[int] = []
-    toks = list(_tokens(path, head))
-    pos = 0
+    joints = parse_hierarchy(path, head)
+    n_channels = sum(len(j.channels) for j in joints)
+    frame_time, data = parse_motion(path, body, n_channels, max_frames, first_line=head.count("\n") + 1)
+    return BVHData(joints=joints, frame_time=frame_time, motion=data, path=path)
 
-    def need(what: str) -> tuple[int, str]:
-        nonlocal pos
-        if pos >= len(toks):
-            line = toks[-1][0] if toks else 1
-            raise MotionFormatError(f"{path}: line {line}: unexpected end of HIERARCHY, expected {what}")
-        pos += 1
-        return toks[pos - 1]
 
-    def number(what: str) -> float:
-        line, tok = need(what)
+class _HierarchyTokens:
+    """The HIERARCHY section's tokens with their line numbers, read one at a time."""
+
+    def __init__(self, path: str, head: str) -> None:
+        self.path = path
+        self.toks = list(_tokens(path, head))
+        self.pos = 0
+
+    def more(self) -> bool:
+        return self.pos < len(self.toks)
+
+    def need(self, what: str) -> tuple[int, str]:
+        if self.pos >= len(self.toks):
+            line = self.toks[-1][0] if self.toks else 1
+            raise MotionFormatError(f"{self.path}: line {line}: unexpected end of HIERARCHY, expected {what}")
+        self.pos += 1
+        return self.toks[self.pos - 1]
+
+    def number(self, what: str) -> float:
+        line, tok = self.need(what)
         try:
             v = float(tok)
         except ValueError:
-            raise MotionFormatError(f"{path}: line {line}: {what} must be a number, got {_short(tok)}") from None
+            raise MotionFormatError(f"{self.path}: line {line}: {what} must be a number, got {_short(tok)}") from None
         if not np.isfinite(v):
-            raise MotionFormatError(f"{path}: line {line}: {what} is not finite ({_short(tok)})")
+            raise MotionFormatError(f"{self.path}: line {line}: {what} is not finite ({_short(tok)})")
         return v
 
-    line, tok = need("HIERARCHY")
+    def channels(self, line: int) -> list[str]:
+        """The count and names after CHANNELS (on line `line`)."""
+        n = self.number("CHANNELS count")
+        if n != int(n) or not 0 <= n <= 6:
+            raise MotionFormatError(f"{self.path}: line {line}: CHANNELS count must be 0..6, got {n}")
+        chans = []
+        for _ in range(int(n)):
+            cl, c = self.need("a channel name")
+            if c not in _VALID_CHANNELS:
+                raise MotionFormatError(f"{self.path}: line {cl}: unknown channel {_short(c)}")
+            chans.append(c)
+        if len(set(chans)) != len(chans):
+            raise MotionFormatError(f"{self.path}: line {line}: repeated channel in {chans}")
+        return chans
+
+
+def parse_hierarchy(path: str, head: str) -> list[BVHJoint]:
+    """The joints of a BVH file's HIERARCHY section (the text before MOTION), parents before children; an End
+    Site is a joint named after its parent + "_end". `path` names the file in errors."""
+    toks = _HierarchyTokens(path, head)
+    joints: list[BVHJoint] = []
+    stack: list[int] = []  # the open joints, innermost last
+    line, tok = toks.need("HIERARCHY")
     if tok != "HIERARCHY":
         raise MotionFormatError(f"{path}: line {line}: expected HIERARCHY, got {_short(tok)}")
-    pending_parent = -1
-    while pos < len(toks):
-        line, tok = need("a joint")
+    pending_parent = -1  # the joint a following '{' opens
+    while toks.more():
+        line, tok = toks.need("a joint")
         if tok in ("ROOT", "JOINT"):
             if tok == "ROOT" and (stack or joints) and stack:
                 raise MotionFormatError(f"{path}: line {line}: ROOT inside another joint")
-            _, name = need("joint name")
+            _, name = toks.need("joint name")
             joints.append(BVHJoint(name, stack[-1] if stack else -1, np.zeros(3), []))
             pending_parent = len(joints) - 1
         elif tok == "End":
-            _, site = need("Site")
+            _, site = toks.need("Site")
             if site != "Site":
                 raise MotionFormatError(f"{path}: line {line}: expected 'End Site', got 'End' {_short(site)}")
             if not stack:
@@ -253,22 +286,13 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         elif tok == "OFFSET":
             if not stack:
                 raise MotionFormatError(f"{path}: line {line}: OFFSET outside a joint")
-            joints[stack[-1]].offset = np.array([number("OFFSET x"), number("OFFSET y"), number("OFFSET z")])
+            joints[stack[-1]].offset = np.array(
+                [toks.number("OFFSET x"), toks.number("OFFSET y"), toks.number("OFFSET z")]
+            )
         elif tok == "CHANNELS":
             if not stack:
                 raise MotionFormatError(f"{path}: line {line}: CHANNELS outside a joint")
-            n = number("CHANNELS count")
-            if n != int(n) or not 0 <= n <= 6:
-                raise MotionFormatError(f"{path}: line {line}: CHANNELS count must be 0..6, got {n}")
-            chans = []
-            for _ in range(int(n)):
-                cl, c = need("a channel name")
-                if c not in _VALID_CHANNELS:
-                    raise MotionFormatError(f"{path}: line {cl}: unknown channel {_short(c)}")
-                chans.append(c)
-            if len(set(chans)) != len(chans):
-                raise MotionFormatError(f"{path}: line {line}: repeated channel in {chans}")
-            joints[stack[-1]].channels = chans
+            joints[stack[-1]].channels = toks.channels(line)
         else:
             raise MotionFormatError(f"{path}: line {line}: unexpected token {_short(tok)} in HIERARCHY")
         if len(joints) > MAX_JOINTS:
@@ -277,9 +301,25 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         raise MotionFormatError(f"{path}: HIERARCHY ends with {len(stack)} unclosed '{{'")
     if not joints:
         raise MotionFormatError(f"{path}: HIERARCHY has no joints")
+    return joints
 
-    head_lines = head.count("\n") + 1
+
+def parse_motion(
+    path: str, body: str, n_channels: int, max_frames: int = MAX_FRAMES, first_line: int = 1
+) -> tuple[float, np.ndarray]:
+    """The MOTION section (the text after the word MOTION): its 'Frames:' and 'Frame Time:' lines and the
+    (frames, n_channels) float64 values. `first_line` is the file line `body` starts on (for errors)."""
     lines = body.splitlines()
+    n_frames, frame_time, i = _motion_header(path, lines, max_frames, first_line)
+    rows = [ln for ln in lines[i:] if ln.strip()]
+    if len(rows) < n_frames:
+        raise MotionFormatError(f"{path}: header says {n_frames} frames but the file has {len(rows)}")
+    return frame_time, _motion_values(path, rows[:n_frames], n_channels)
+
+
+def _motion_header(path: str, lines: list[str], max_frames: int, first_line: int) -> tuple[int, float, int]:
+    """'Frames:' and 'Frame Time:' (either order, blank lines skipped) -> (frames, frame time, index of the
+    first line after them)."""
     meta: dict[str, str] = {}
     i = 0
     while i < len(lines) and len(meta) < 2:
@@ -288,7 +328,7 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
             key, _, val = s.partition(":")
             if key.strip() not in ("Frames", "Frame Time"):
                 raise MotionFormatError(
-                    f"{path}: line {head_lines + i}: expected 'Frames:' and 'Frame Time:', got {_short(s)}"
+                    f"{path}: line {first_line + i}: expected 'Frames:' and 'Frame Time:', got {_short(s)}"
                 )
             meta[key.strip()] = val.strip()
         i += 1
@@ -308,38 +348,38 @@ def parse_bvh(path: str | Path, max_frames: int = MAX_FRAMES) -> BVHData:
         )
     if not 0 < n_frames <= max_frames:
         raise MotionFormatError(f"{path}: 'Frames' must be in 1..{max_frames}, got {n_frames}")
-    n_ch = sum(len(j.channels) for j in joints)
-    rows = [ln for ln in lines[i:] if ln.strip()]
-    if len(rows) < n_frames:
-        raise MotionFormatError(f"{path}: header says {n_frames} frames but the file has {len(rows)}")
+    return n_frames, frame_time, i
+
+
+def _motion_values(path: str, rows: list[str], n_channels: int) -> np.ndarray:
+    """The frames' rows of numbers -> (frames, n_channels); the first bad frame and token named on error."""
     with warnings.catch_warnings():
-        # numpy's C text parser (10x faster than float() per token) stops at a bad token with a warning;
-        # the count check below then finds the exact frame and token.
+        # numpy's C text parser (much faster than float() per token, the bulk of reading a file) stops at a bad
+        # token with a warning; the count check below then finds the exact frame and token.
         warnings.simplefilter("ignore", DeprecationWarning)
         try:
-            data = np.fromstring(" ".join(rows[:n_frames]), dtype=np.float64, sep=" ")
+            data = np.fromstring(" ".join(rows), dtype=np.float64, sep=" ")
         except ValueError:  # raised instead of the warning when the very first token is not a number
             data = np.empty(0)
-    # a row short of values and another with extra ones would still give the right total: count per row (+6 ms
-    # on the largest Bandai file)
-    widths = [len(row.split()) for row in rows[:n_frames]]
-    if data.size != n_frames * n_ch or any(w != n_ch for w in widths):
-        for k, row in enumerate(rows[:n_frames]):
+    # a row short of values and another with extra ones would still give the right total: count per row too
+    widths = [len(row.split()) for row in rows]
+    if data.size != len(rows) * n_channels or any(w != n_channels for w in widths):
+        for k, row in enumerate(rows):
             for tok in row.split():
                 try:
                     float(tok)
                 except ValueError:
                     raise MotionFormatError(f"{path}: frame {k}: non-numeric value {_short(tok)}") from None
         for k, w in enumerate(widths):
-            if w != n_ch:
-                raise MotionFormatError(f"{path}: frame {k}: {w} values, the hierarchy declares {n_ch} channels")
+            if w != n_channels:
+                raise MotionFormatError(f"{path}: frame {k}: {w} values, the hierarchy declares {n_channels} channels")
         # float() reads a token numpy does not (e.g. "1_0")
-        raise MotionFormatError(f"{path}: {data.size} numbers read for {n_frames} frames x {n_ch} channels")
-    data = data.reshape(n_frames, n_ch)
+        raise MotionFormatError(f"{path}: {data.size} numbers read for {len(rows)} frames x {n_channels} channels")
+    data = data.reshape(len(rows), n_channels)
     if not np.isfinite(data).all():
         k = int(np.argwhere(~np.isfinite(data))[0, 0])
         raise MotionFormatError(f"{path}: frame {k}: non-finite value")
-    return BVHData(joints=joints, frame_time=frame_time, motion=data, path=path)
+    return data
 
 
 @dataclass(frozen=True)
