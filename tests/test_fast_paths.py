@@ -1,5 +1,5 @@
-"""The inference fast paths (packed decoder, plain LSTM recurrence) equal the straightforward modules up to
-float32 rounding, and are the ones used when autograd is off."""
+"""The inference fast paths (the batched decoder unit, the plain LSTM recurrence) equal the straightforward
+modules up to float32 rounding, and are the ones used when autograd is off."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def randomised(preset: str | None, ablation: str | None = None):
 
 @pytest.mark.parametrize(("preset", "ablation"), [(None, None), (None, "wo-2st"), ("cpu", None)])
 @pytest.mark.parametrize("batch", [1, 5])
-def test_packed_decoder_equals_loop(preset, ablation, batch):
+def test_batched_decoder_equals_loop(preset, ablation, batch):
     model = randomised(preset, ablation)
     dec = model.decoder
     g = torch.Generator().manual_seed(1)
@@ -47,7 +47,7 @@ def test_packed_decoder_equals_loop(preset, ablation, batch):
     assert fast.shape == ref.shape == (batch, 40, 64)
     assert ref.abs().max() > 1.0  # the motion moves: the comparison is not between two near-zero arrays
     torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
-    assert torch.equal(via_forward, fast)  # without autograd, forward is the packed path
+    assert torch.equal(via_forward, fast)  # without autograd, forward is the batched path
 
 
 def test_decoder_with_autograd_has_the_differentiable_loops_gradients():

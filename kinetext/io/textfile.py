@@ -24,16 +24,18 @@ def require_regular(path: str | os.PathLike, what: str, max_bytes: int | None = 
     that hand the path to a library (numpy, safetensors): a FIFO would make them wait for ever."""
     path = Path(path)
     try:
-        st = os.stat(path)
+        file_stat = os.stat(path)
     except FileNotFoundError:
         raise MotionFormatError(f"{path}: {what} not found") from None
     except OSError as e:
         raise MotionFormatError(f"{path}: cannot read {what} ({e.strerror or e})") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise MotionFormatError(f"{path}: cannot read {what} (it is {_kind(st.st_mode)}, not a regular file)")
-    if max_bytes is not None and st.st_size > max_bytes:
-        raise MotionFormatError(f"{path}: file is {st.st_size} bytes, more than the {max_bytes} a {what} may have")
-    return st.st_size
+    if not stat.S_ISREG(file_stat.st_mode):
+        raise MotionFormatError(f"{path}: cannot read {what} (it is {_kind(file_stat.st_mode)}, not a regular file)")
+    if max_bytes is not None and file_stat.st_size > max_bytes:
+        raise MotionFormatError(
+            f"{path}: file is {file_stat.st_size} bytes, more than the {max_bytes} a {what} may have"
+        )
+    return file_stat.st_size
 
 
 def read_bytes_limited(path: str | os.PathLike, what: str, max_bytes: int) -> bytes:
@@ -47,11 +49,15 @@ def read_bytes_limited(path: str | os.PathLike, what: str, max_bytes: int) -> by
     except OSError as e:
         raise MotionFormatError(f"{path}: cannot read {what} ({e.strerror or e})") from None
     try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise MotionFormatError(f"{path}: cannot read {what} (it is {_kind(st.st_mode)}, not a regular file)")
-        if st.st_size > max_bytes:
-            raise MotionFormatError(f"{path}: file is {st.st_size} bytes, more than the {max_bytes} a {what} may have")
+        file_stat = os.fstat(fd)
+        if not stat.S_ISREG(file_stat.st_mode):
+            raise MotionFormatError(
+                f"{path}: cannot read {what} (it is {_kind(file_stat.st_mode)}, not a regular file)"
+            )
+        if file_stat.st_size > max_bytes:
+            raise MotionFormatError(
+                f"{path}: file is {file_stat.st_size} bytes, more than the {max_bytes} a {what} may have"
+            )
         chunks, total = [], 0
         while True:
             chunk = os.read(fd, min(1 << 20, max_bytes + 1 - total))

@@ -115,10 +115,10 @@ def fast_path(module: nn.Module, like: Tensor) -> Callable | None:
         if reason is not None:
             warn_fallback(module, reason)
             return None
-        ops = gate_steps(like) if training else None
-        if isinstance(module, nn.GRU) and ops is None:
+        gate_kernels = gate_steps(like) if training else None
+        if isinstance(module, nn.GRU) and gate_kernels is None:
             return None  # one GRU: the hand-written kernel beats ATen's only with the fused steps
-        return recurrent.path(module, ops, training)
+        return recurrent.path(module, gate_kernels, training)
     reason = decoder.mismatch(module)
     if reason is not None:
         warn_fallback(module, reason)

@@ -6,9 +6,9 @@ pose update, module by module (~80 operations per frame). Here the same unit run
 frame (both GRU cells as one batched step with zero-padded inputs, each branch layer as one `baddbmm` over the
 limbs), which is what generation uses, and `DecoderSequence` adds the backward pass: every frame's gradients of
 the gate / layer pre-activations are kept, and each weight gradient is one product over all frames instead of one
-small product per frame (autograd's per-frame `[3C, B] x [B, C]` weight products ran at ~47 GFLOP/s here, one
-`[3C, T B] x [T B, C]` product at ~124). Equal to `forward_loop` up to float32 rounding, gradients included
-(tests/test_bptt.py; `gradcheck` in float64).
+small product per frame (small products run far below the machine's matmul peak, one `[3C, T B] x [T B, C]`
+product close to it: `benchmarks/bench_train.py --reference`, docs/benchmarks.md "Training step"). Equal to
+`forward_loop` up to float32 rounding, gradients included (tests/test_bptt.py; `gradcheck` in float64).
 
 Weights are passed in the modules' own layouts, stacked (`DecoderWeights`), so gradients reach the modules.
 `mismatch` is the structural check that guards `decoder_weights`: the kernel implements exactly the unit of
@@ -57,51 +57,53 @@ def _leaky_grad(grad: Tensor, activated: Tensor, slope: float, out: Tensor) -> N
 
 
 def run_unit(
-    wts: DecoderWeights,
+    weights: DecoderWeights,
     codes: Tensor,
     pose: Tensor,
     n_frames: int,
     slope: float,
     saved: dict[str, Tensor] | None,
-    ops: object | None = None,
+    gate_kernels: object | None = None,
 ) -> Tensor:
     """(S, B, C) initial states, (B, F) initial pose -> (B, n_frames, F) poses. With `saved`, every frame's
-    activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .)), and `ops`
+    activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .)), and `gate_kernels`
     (the fused C++ gate steps, or None) runs the GRU steps."""
     b, n_feat = pose.shape
-    s_n, c3, i_max = wts.w_ih.shape
+    s_n, c3, i_max = weights.w_ih.shape
     c = c3 // 3
-    n_limbs, h2, _ = wts.w1.shape
-    h1 = wts.w2.shape[1] // 2
-    ops = None if saved is None else ops  # the fused steps write into `saved`
-    w_ih_t, w_hh_t, w1_t, w2_t, w3_t = (transposed(w, ops) for w in (wts.w_ih, wts.w_hh, wts.w1, wts.w2, wts.w3))
-    wt_t = wts.wt.t().contiguous()
-    b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (wts.b_ih, wts.b_hh, wts.b1, wts.b2, wts.b3))
+    n_limbs, h2, _ = weights.w1.shape
+    h1 = weights.w2.shape[1] // 2
+    gate_kernels = None if saved is None else gate_kernels  # the fused steps write into `saved`
+    w_ih_t, w_hh_t, w1_t, w2_t, w3_t = (
+        transposed(w, gate_kernels) for w in (weights.w_ih, weights.w_hh, weights.w1, weights.w2, weights.w3)
+    )
+    wt_t = weights.wt.t().contiguous()
+    b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (weights.b_ih, weights.b_hh, weights.b1, weights.b2, weights.b3))
     out = pose.new_empty(b, n_frames, n_feat)
     if saved is not None:
         new = pose.new_empty
         saved.update(
             x=new(s_n, n_frames, b, i_max), h=new(s_n, n_frames + 1, b, c), rz=new(s_n, n_frames, b, 2 * c),
             n=new(s_n, n_frames, b, c), ghn=new(s_n, n_frames, b, c), a1=new(n_limbs, n_frames, b, h2),
-            a2=new(n_limbs, n_frames, b, 2 * h1), tin=new(n_frames, b, n_limbs * h1),
+            a2=new(n_limbs, n_frames, b, 2 * h1), trunk_in=new(n_frames, b, n_limbs * h1),
         )  # fmt: skip
         saved["h"][:, 0] = codes
     hidden = codes
     # with `saved`, results go straight into its buffers: every frame's slabs as views, one call per buffer
-    views = {} if saved is None else {name: v.unbind(0 if name == "tin" else 1) for name, v in saved.items()}
+    views = {} if saved is None else {name: v.unbind(0 if name == "trunk_in" else 1) for name, v in saved.items()}
 
     def slot(name: str, k: int) -> Tensor | None:
         return views[name][k] if views else None
 
     for k in range(n_frames):
-        x = pose.index_select(-1, wts.pose_idx).view(b, s_n, i_max).transpose(0, 1)
+        x = pose.index_select(-1, weights.pose_idx).view(b, s_n, i_max).transpose(0, 1)
         if saved is not None:
             x = views["x"][k].copy_(x)
-        if ops is not None:  # saving: the GRU step, biases included, in one pass (kinetext/kernels/gates.cpp)
+        if gate_kernels is not None:  # saving: the GRU step, biases included, in one pass (kinetext/kernels/gates.cpp)
             gi, gh = torch.bmm(x, w_ih_t), torch.bmm(hidden, w_hh_t)
             hidden, h_prev = views["h"][k + 1], hidden
             args = (views["rz"][k], views["n"][k], views["ghn"][k], hidden, 2)
-            ops.gru_forward(gi, gh, wts.b_ih, wts.b_hh, h_prev, *args)
+            gate_kernels.gru_forward(gi, gh, weights.b_ih, weights.b_hh, h_prev, *args)
         else:
             gi = torch.baddbmm(b_ih, x, w_ih_t)
             gh = torch.baddbmm(b_hh, hidden, w_hh_t)
@@ -110,48 +112,51 @@ def run_unit(
             hidden = torch.lerp(n, hidden, rz[..., c:], out=slot("h", k + 1))  # (1 - z) * n + z * h
             if saved is not None:
                 views["ghn"][k].copy_(gh[..., 2 * c :])
-        hl = hidden.index_select(0, wts.stream_of)
+        hl = hidden.index_select(0, weights.stream_of)
         a1 = F.leaky_relu_(torch.baddbmm(b1, hl, w1_t, out=slot("a1", k)), slope)
         a2 = F.leaky_relu_(torch.baddbmm(b2, a1, w2_t, out=slot("a2", k)), slope)  # (L, B, 2 h1): limb | trunk
         limb = torch.baddbmm(b3, a2[..., :h1], w3_t)  # (L, B, P)
-        tin = a2[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1)
+        trunk_in = a2[..., h1:].transpose(0, 1).reshape(b, n_limbs * h1)
         if saved is not None:
-            tin = views["tin"][k].copy_(tin)
-        trunk = torch.addmm(wts.bt, tin, wt_t)
-        delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, wts.gather)
+            trunk_in = views["trunk_in"][k].copy_(trunk_in)
+        trunk = torch.addmm(weights.bt, trunk_in, wt_t)
+        delta = torch.cat([trunk, limb.transpose(0, 1).reshape(b, -1)], -1).index_select(-1, weights.gather)
         pose = pose + delta
         out[:, k] = pose
     return out
 
 
-_SAVED = ("x", "h", "rz", "n", "ghn", "a1", "a2", "tin")
+_SAVED = ("x", "h", "rz", "n", "ghn", "a1", "a2", "trunk_in")
 
 
 class DecoderSequence(torch.autograd.Function):
-    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), n_frames, slope, ops, *DecoderWeights) -> poses."""
+    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), n_frames, slope, gate_kernels, *DecoderWeights)
+    -> poses."""
 
     @staticmethod
-    def forward(ctx, codes: Tensor, pose: Tensor, n_frames: int, slope: float, ops, *weights: Tensor) -> Tensor:
-        wts = DecoderWeights(*weights)
+    def forward(
+        ctx, codes: Tensor, pose: Tensor, n_frames: int, slope: float, gate_kernels, *weight_tensors: Tensor
+    ) -> Tensor:
+        weights = DecoderWeights(*weight_tensors)
         saved: dict[str, Tensor] = {}
-        out = run_unit(wts, codes, pose, n_frames, slope, saved, ops)
+        out = run_unit(weights, codes, pose, n_frames, slope, saved, gate_kernels)
         ctx.slope = slope
-        ctx.ops = ops
-        ctx.save_for_backward(*weights, *(saved[k] for k in _SAVED))
+        ctx.gate_kernels = gate_kernels
+        ctx.save_for_backward(*weight_tensors, *(saved[k] for k in _SAVED))
         return out
 
     @staticmethod
     def backward(ctx, grad_out: Tensor):
         tensors = ctx.saved_tensors
-        wts = DecoderWeights(*tensors[: len(DecoderWeights._fields)])
-        sv = dict(zip(_SAVED, tensors[len(DecoderWeights._fields) :], strict=True))
+        weights = DecoderWeights(*tensors[: len(DecoderWeights._fields)])
+        saved = dict(zip(_SAVED, tensors[len(DecoderWeights._fields) :], strict=True))
         slope = ctx.slope
-        s_n, t, b, i_max = sv["x"].shape
-        c = wts.w_hh.shape[-1]
-        n_limbs, h2, _ = wts.w1.shape
-        h1 = wts.w2.shape[1] // 2
-        p_max = wts.w3.shape[1]
-        n_trunk = wts.wt.shape[0]
+        s_n, t, b, i_max = saved["x"].shape
+        c = weights.w_hh.shape[-1]
+        n_limbs, h2, _ = weights.w1.shape
+        h1 = weights.w2.shape[1] // 2
+        p_max = weights.w3.shape[1]
+        n_trunk = weights.wt.shape[0]
         n_feat = grad_out.shape[-1]
         new = grad_out.new_empty
         d_gh, d_an = new(s_n, t, b, 3 * c), new(s_n, t, b, c)  # hidden side [d_r, d_z, d_an r]; input side's n
@@ -160,29 +165,29 @@ class DecoderSequence(torch.autograd.Function):
         d_cat = grad_out.new_zeros(b, n_trunk + n_limbs * p_max)  # padding columns stay zero
         dp = grad_out.new_zeros(b, n_feat)  # gradient reaching the pose that frame k + 1 reads
         dh = grad_out.new_zeros(s_n, b, c)  # gradient reaching the state after frame k
-        ops = ctx.ops
-        if ops is not None:  # the fused step's dh z, and the GRU bias gradients it sums
+        gate_kernels = ctx.gate_kernels
+        if gate_kernels is not None:  # the fused step's dh z, and the GRU bias gradients it sums
             dhz, sums = grad_out.new_empty(s_n, b, c), (grad_out.new_zeros(s_n, 3 * c), grad_out.new_zeros(s_n, c))
-        # every frame's slabs as views, one call per buffer (indexing in the loop cost ~3 us a view)
-        go_, trunk_ = grad_out.unbind(1), d_trunk.unbind(0)
+        # every frame's slabs as views, one call per buffer (Python indexing in the loop costs a call per view)
+        grad_out_, trunk_ = grad_out.unbind(1), d_trunk.unbind(0)
         limb_, pre1_, pre2_, gh_, an_ = (v.unbind(1) for v in (d_limb, d_pre1, d_pre2, d_gh, d_an))
-        a1_, a2_, rz_, n_, ghn_, h_ = (sv[name].unbind(1) for name in ("a1", "a2", "rz", "n", "ghn", "h"))
+        a1_, a2_, rz_, n_, ghn_, h_ = (saved[name].unbind(1) for name in ("a1", "a2", "rz", "n", "ghn", "h"))
         for k in range(t - 1, -1, -1):
-            g = go_[k] + dp  # d pose_{k+1}; pose_{k+1} = pose_k + delta_k
-            d_cat.index_copy_(1, wts.gather, g)
+            g = grad_out_[k] + dp  # d pose_{k+1}; pose_{k+1} = pose_k + delta_k
+            d_cat.index_copy_(1, weights.gather, g)
             trunk_[k].copy_(d_cat[:, :n_trunk])
             limb_[k].copy_(d_cat[:, n_trunk:].view(b, n_limbs, p_max).transpose(0, 1))
             da2 = torch.cat(
-                [torch.bmm(limb_[k], wts.w3), (trunk_[k] @ wts.wt).view(b, n_limbs, h1).transpose(0, 1)], -1
+                [torch.bmm(limb_[k], weights.w3), (trunk_[k] @ weights.wt).view(b, n_limbs, h1).transpose(0, 1)], -1
             )
             _leaky_grad(da2, a2_[k], slope, pre2_[k])
-            _leaky_grad(torch.bmm(pre2_[k], wts.w2), a1_[k], slope, pre1_[k])
-            dhl = torch.bmm(pre1_[k], wts.w1)  # (L, B, C)
-            dh = dh.index_add(0, wts.stream_of, dhl)
+            _leaky_grad(torch.bmm(pre2_[k], weights.w2), a1_[k], slope, pre1_[k])
+            dhl = torch.bmm(pre1_[k], weights.w1)  # (L, B, C)
+            dh = dh.index_add(0, weights.stream_of, dhl)
             gk, dan = gh_[k], an_[k]
-            if ops is not None:  # the GRU step backwards in one pass
-                ops.gru_backward(dh, None, rz_[k], n_[k], ghn_[k], h_[k], gk, dan, dhz, 2, *sums)
-                dh = torch.baddbmm(dhz, gk, wts.w_hh)
+            if gate_kernels is not None:  # the GRU step backwards in one pass
+                gate_kernels.gru_backward(dh, None, rz_[k], n_[k], ghn_[k], h_[k], gk, dan, dhz, 2, *sums)
+                dh = torch.baddbmm(dhz, gk, weights.w_hh)
             else:
                 z = rz_[k][..., c:]
                 gru_gate_grads(
@@ -194,10 +199,10 @@ class DecoderSequence(torch.autograd.Function):
                     h_[k],
                     (gk[..., :c], gk[..., c : 2 * c], gk[..., 2 * c :], dan),
                 )
-                dh = torch.baddbmm(dh * z, gk, wts.w_hh)
-            dx = torch.baddbmm(torch.bmm(dan, wts.w_ih[:, 2 * c :]), gk[..., : 2 * c], wts.w_ih[:, : 2 * c])
+                dh = torch.baddbmm(dh * z, gk, weights.w_hh)
+            dx = torch.baddbmm(torch.bmm(dan, weights.w_ih[:, 2 * c :]), gk[..., : 2 * c], weights.w_ih[:, : 2 * c])
             dx = dx.transpose(0, 1).reshape(b, s_n * i_max)
-            dp = g.index_add(1, wts.pose_idx, dx)
+            dp = g.index_add(1, weights.pose_idx, dx)
         tb = t * b
 
         def flat(x: Tensor) -> Tensor:
@@ -207,27 +212,27 @@ class DecoderSequence(torch.autograd.Function):
             return torch.bmm(flat(g).transpose(1, 2), flat(x))
 
         def wgrad_narrow(g: Tensor, x: Tensor) -> Tensor:  # the same for narrow x (the GRU inputs, 46 wide):
-            return torch.bmm(flat(x).transpose(1, 2), flat(g)).transpose(1, 2).contiguous()  # 1.6-1.8x faster
+            return torch.bmm(flat(x).transpose(1, 2), flat(g)).transpose(1, 2).contiguous()  # the narrow side outer
 
-        h_new = sv["h"][:, 1:]
+        h_new = saved["h"][:, 1:]
         d_rz = flat(d_gh)[..., : 2 * c]  # sliced after flattening: a strided view, not a copy
-        b_hh, sum_an = sums if ops is not None else (flat(d_gh).sum(1), flat(d_an).sum(1))
+        b_hh, sum_an = sums if gate_kernels is not None else (flat(d_gh).sum(1), flat(d_an).sum(1))
         grads = DecoderWeights(
             pose_idx=None,
-            w_ih=torch.cat([wgrad_narrow(d_rz, sv["x"]), wgrad_narrow(d_an, sv["x"])], 1),
-            w_hh=wgrad(d_gh, sv["h"][:, :-1]),
+            w_ih=torch.cat([wgrad_narrow(d_rz, saved["x"]), wgrad_narrow(d_an, saved["x"])], 1),
+            w_hh=wgrad(d_gh, saved["h"][:, :-1]),
             b_ih=torch.cat([b_hh[:, : 2 * c], sum_an], 1),  # the r, z blocks: the same sums
             b_hh=b_hh,
             stream_of=None,
             w1=torch.stack(
-                [flat(d_pre1)[j].t() @ h_new[int(s)].reshape(tb, c) for j, s in enumerate(wts.stream_of.tolist())]
+                [flat(d_pre1)[j].t() @ h_new[int(s)].reshape(tb, c) for j, s in enumerate(weights.stream_of.tolist())]
             ),
             b1=flat(d_pre1).sum(1),
-            w2=wgrad(d_pre2, sv["a1"]),
+            w2=wgrad(d_pre2, saved["a1"]),
             b2=flat(d_pre2).sum(1),
-            w3=wgrad(d_limb, sv["a2"][..., :h1]),
+            w3=wgrad(d_limb, saved["a2"][..., :h1]),
             b3=flat(d_limb).sum(1),
-            wt=d_trunk.reshape(tb, n_trunk).t() @ sv["tin"].reshape(tb, n_limbs * h1),
+            wt=d_trunk.reshape(tb, n_trunk).t() @ saved["trunk_in"].reshape(tb, n_limbs * h1),
             bt=d_trunk.reshape(tb, n_trunk).sum(0),
             gather=None,
         )
@@ -323,20 +328,20 @@ def decoder_weights(dec: nn.Module) -> DecoderWeights:
     )
 
 
-def path(dec: nn.Module, ops: object | None, training: bool) -> Callable:
+def path(dec: nn.Module, gate_kernels: object | None, training: bool) -> Callable:
     """The kernel for a decoder `mismatch` accepted: `f(codes, initial_pose, n_frames) -> (B, n_frames, F)`;
-    with autograd `DecoderSequence` (`ops`: the fused gate steps or None), without it the batched unit in the
+    with autograd `DecoderSequence` (`gate_kernels`: the fused gate steps or None), without it the batched unit in the
     initial pose's dtype (~25 operations per frame instead of ~80)."""
     slope = float(dec.act.negative_slope)
 
     def train(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        wts = decoder_weights(dec)
-        return DecoderSequence.apply(torch.stack(list(codes)), initial_pose, n_frames, slope, ops, *wts)
+        weights = decoder_weights(dec)
+        return DecoderSequence.apply(torch.stack(list(codes)), initial_pose, n_frames, slope, gate_kernels, *weights)
 
     @torch.no_grad()
     def infer(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         dtype = initial_pose.dtype
-        wts = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in decoder_weights(dec)))
-        return run_unit(wts, torch.stack(list(codes)).to(dtype), initial_pose, n_frames, slope, None)
+        weights = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in decoder_weights(dec)))
+        return run_unit(weights, torch.stack(list(codes)).to(dtype), initial_pose, n_frames, slope, None)
 
     return train if training else infer

@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 SOURCE = Path(__file__).with_name("gates.cpp")
 FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math"]
 _NAME = "kinetext_gates"
-_STALE_LOCK_S = 600.0  # a build takes 15-30 s
+_STALE_LOCK_S = 600.0  # far longer than a build takes: a lock older than this was left by a killed build
 _loaded: dict[str, object] = {}
 
 
@@ -77,15 +77,15 @@ def built() -> bool:
 
 def gates() -> object | None:
     """`torch.ops.kinetext_gates`, built on the first call; None if unbuildable (the reason logged once)."""
-    if "ops" not in _loaded:
-        ops = None
+    if "gate_kernels" not in _loaded:
+        gate_kernels = None
         try:
-            ops = _build()
+            gate_kernels = _build()
         except Exception as exc:  # noqa: BLE001 - any build failure means: use the PyTorch operations
             reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
             log.warning("kinetext: fused gate kernels unavailable, using PyTorch operations (%s)", reason)
-        _loaded["ops"] = ops
-    return _loaded["ops"]
+        _loaded["gate_kernels"] = gate_kernels
+    return _loaded["gate_kernels"]
 
 
 if __name__ == "__main__":  # python -m kinetext.kernels.native: build it now (then the default uses it)

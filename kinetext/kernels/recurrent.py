@@ -1,16 +1,17 @@
 """Training kernels with hand-written backpropagation through time (CPU): GRU and LSTM over a known input sequence.
 
 Why by hand: with autograd, a recurrence computes its weight gradients as one small product per time step
-(`[3C, B] x [B, C]`, from a transposed view, ~47 GFLOP/s here) plus an accumulation per step; oneDNN's LSTM
-reaches ~87 GFLOP/s. These Functions keep every step's gate gradients and compute each weight gradient as one
-large product over all steps (~140 GFLOP/s), and the input projections of all steps as one product
-(docs/benchmarks.md, "Training step"). No library offers this for CPU training (cuDNN does it on GPUs).
+(`[3C, B] x [B, C]`, from a transposed view, far below the matmul peak) plus an accumulation per step. These
+Functions keep every step's gate gradients and compute each weight gradient as one large product over all steps
+(close to the peak), and the input projections of all steps as one product (`benchmarks/bench_train.py
+--reference` compares the step with autograd's; docs/benchmarks.md, "Training step"). No library offers this
+for CPU training (cuDNN does it on GPUs).
 
 Each Function takes S independent recurrences of equal shapes at once (the two streams of the pose encoder are one
 call: every product is a batched `bmm` over S). Gate layouts are PyTorch's (`nn.GRU`: r, z, n; `nn.LSTM`: i, f,
 g, o), so the weights are the modules' own parameters, stacked. Results equal `nn.GRU` / `nn.LSTM` up to float32
 rounding (tests/test_bptt.py, gradients included, and `gradcheck` in float64). Each Function's last argument
-`ops` is the fused C++ gate steps (kinetext/kernels/native.py) or None (the same steps as PyTorch operations).
+`gate_kernels` is the fused C++ gate steps (kinetext/kernels/native.py) or None (the same steps as PyTorch operations).
 
 `lstm_inference` is the LSTM without autograd (generation); `mismatch` / `path` are what `kinetext.kernels.
 fast_path` asks.
@@ -25,14 +26,14 @@ from torch import Tensor, nn
 from torch.nn.utils import parametrize
 
 
-def transposed(w: Tensor, ops: object | None = None) -> Tensor:
-    """(S, O, I) -> contiguous (S, I, O). Products with the transposed weight stored contiguously ran 66 -> 96
-    GFLOP/s (GRU, batch 32) against a transposed view. With the fused kernels (`ops`, kinetext/kernels/native.py) a
-    blocked copy (2.4 ms for 4096 x 1024 inside a training step); else one ATen 2-D copy per slab, which ATen
-    copies in cache blocks (8-11 ms), where a transposed 3-D batch is copied element by element (46 ms for 16 MB)."""
+def transposed(w: Tensor, gate_kernels: object | None = None) -> Tensor:
+    """(S, O, I) -> contiguous (S, I, O): products read a contiguous weight faster than a transposed view. With
+    the fused kernels (`gate_kernels`, kinetext/kernels/native.py) a blocked copy; else one ATen 2-D copy per slab,
+    which ATen copies in cache blocks, where it copies a transposed 3-D batch element by element (both timed inside
+    the step by `benchmarks/bench_train.py`)."""
     out = w.new_empty(w.shape[0], w.shape[2], w.shape[1])
-    if ops is not None and w.is_contiguous():
-        ops.transpose_into(w, out)
+    if gate_kernels is not None and w.is_contiguous():
+        gate_kernels.transpose_into(w, out)
         return out
     for s in range(w.shape[0]):
         out[s].copy_(w[s].t())
@@ -64,21 +65,21 @@ class GRUSequence(torch.autograd.Function):
     """S GRUs from zero initial states: inputs (S, T, I, B) -> every step's state (S, T, C, B).
 
     Batch innermost because the per-step products are then `W (3C, C) @ h (C, B)`, which MKL runs faster at
-    small B than `h (B, C) @ W^T` (batch 32, weights not in cache: 65 -> 87 GFLOP/s forward, 79 -> 100 backward,
-    docs/benchmarks.md); steps outermost so that each step reads and writes contiguous slabs."""
+    small B than `h (B, C) @ W^T` (the step's share of the peak: `benchmarks/bench_train.py`, docs/benchmarks.md
+    "Training step"); steps outermost so that each step reads and writes contiguous slabs."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor, ops=None) -> Tensor:
+    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor, gate_kernels=None) -> Tensor:
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        ctx.ops = ops
+        ctx.gate_kernels = gate_kernels
         # the input-side products step-major, one product per step against the stream's W_ih (which stays in
         # cache: as fast as one product over all steps), so that the fused step, which adds the biases itself,
-        # reads contiguous slabs (129 vs 300 us a step for a slab of rows 4 KB apart)
+        # reads contiguous slabs rather than rows 4 KB apart (a cache line per row)
         gi = x.new_empty(s, t, 3 * c, b)
         for j in range(s):
             torch.bmm(w_ih[j].expand(t, 3 * c, i), x[j], out=gi[j])
-        if ops is None:
+        if gate_kernels is None:
             gi += b_ih.view(s, 1, 3 * c, 1)
         hs = x.new_empty(s, t + 1, c, b)  # hs[:, 0] = h_0 = 0, hs[:, k + 1] = the state after step k
         hs[:, 0] = 0
@@ -86,12 +87,12 @@ class GRUSequence(torch.autograd.Function):
         n_all = x.new_empty(s, t, c, b)
         ghn_all = x.new_empty(s, t, c, b)
         b_hh_col = b_hh.unsqueeze(2)
-        # every step's slabs as views, made in one call each (indexing in the loop cost ~3 us a view)
+        # every step's slabs as views, made in one call each (Python indexing in the loop costs a call per view)
         gi_, hs_, rz_, n_, ghn_ = (a.unbind(1) for a in (gi, hs, rz_all, n_all, ghn_all))
         for k in range(t):
-            if ops is not None:  # the lines below in one pass (kinetext/kernels/gates.cpp)
+            if gate_kernels is not None:  # the lines below in one pass (kinetext/kernels/gates.cpp)
                 gh = torch.bmm(w_hh, hs_[k])
-                ops.gru_forward(gi_[k], gh, b_ih, b_hh, hs_[k], rz_[k], n_[k], ghn_[k], hs_[k + 1], 1)
+                gate_kernels.gru_forward(gi_[k], gh, b_ih, b_hh, hs_[k], rz_[k], n_[k], ghn_[k], hs_[k + 1], 1)
                 continue
             gh = torch.baddbmm(b_hh_col, w_hh, hs_[k])
             rz = rz_[k]
@@ -107,27 +108,31 @@ class GRUSequence(torch.autograd.Function):
         x, w_ih, w_hh, hs, rz_all, n_all, ghn_all = ctx.saved_tensors
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        ops = ctx.ops
-        w_hh_t = transposed(w_hh, ops)  # (S, C, 3C): dh = W^T dg as a plain product
+        gate_kernels = ctx.gate_kernels
+        w_hh_t = transposed(w_hh, gate_kernels)  # (S, C, 3C): dh = W^T dg as a plain product
         # d_gh = d(gate pre-activations, hidden side) = [d_r, d_z, d_an * r]; the input side differs only in its
         # last block (d_an), kept apart: no per-step copy, a third less gradient memory
         d_gh = hs.new_empty(s, t, 3 * c, b)
         d_an = hs.new_empty(s, t, c, b)
         carry = hs.new_zeros(s, c, b)
         sums = None
-        if ops is not None:  # the fused step also sums the bias gradients
+        if gate_kernels is not None:  # the fused step also sums the bias gradients
             grad_out, dhz, sums = (
                 _unit_stride(grad_out),
                 hs.new_empty(s, c, b),
                 (hs.new_zeros(s, 3 * c), hs.new_zeros(s, c)),
             )
-        go_, hs_, rz_, n_, ghn_, dg_, dan_ = (a.unbind(1) for a in (grad_out, hs, rz_all, n_all, ghn_all, d_gh, d_an))
+        grad_out_, hs_, rz_, n_, ghn_, dg_, dan_ = (
+            a.unbind(1) for a in (grad_out, hs, rz_all, n_all, ghn_all, d_gh, d_an)
+        )
         for k in range(t - 1, -1, -1):
-            if ops is not None:  # the lines below in one pass
-                ops.gru_backward(go_[k], carry, rz_[k], n_[k], ghn_[k], hs_[k], dg_[k], dan_[k], dhz, 1, *sums)
+            if gate_kernels is not None:  # the lines below in one pass
+                gate_kernels.gru_backward(
+                    grad_out_[k], carry, rz_[k], n_[k], ghn_[k], hs_[k], dg_[k], dan_[k], dhz, 1, *sums
+                )
                 carry = torch.baddbmm(dhz, w_hh_t, dg_[k])
                 continue
-            dh = go_[k] + carry
+            dh = grad_out_[k] + carry
             z, g = rz_[k][:, c:], dg_[k]
             gru_gate_grads(
                 dh, rz_[k][:, :c], z, n_[k], ghn_[k], hs_[k], (g[:, :c], g[:, c : 2 * c], g[:, 2 * c :], dan_[k])
@@ -152,14 +157,14 @@ class LSTMSequence(torch.autograd.Function):
     """S LSTMs from zero initial states, laid out like `GRUSequence`: (S, T, I, B) -> (S, T, C, B)."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor, ops=None) -> Tensor:
+    def forward(ctx, x: Tensor, w_ih: Tensor, w_hh: Tensor, b_ih: Tensor, b_hh: Tensor, gate_kernels=None) -> Tensor:
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
         bias = (b_ih + b_hh).unsqueeze(2)
-        ctx.ops = ops
+        ctx.gate_kernels = gate_kernels
         gi = torch.baddbmm(bias, w_ih, _over_steps(x)).view(s, 4 * c, t, b).transpose(1, 2)  # (S, T, 4C, B)
         # the fused step reads gi in place and writes the activated gates; the operations below activate in place
-        gates = x.new_empty(s, t, 4 * c, b) if ops is not None else gi.contiguous()
+        gates = x.new_empty(s, t, 4 * c, b) if gate_kernels is not None else gi.contiguous()
         hs = x.new_empty(s, t + 1, c, b)
         hs[:, 0] = 0
         cs = x.new_empty(s, t + 1, c, b)
@@ -167,8 +172,8 @@ class LSTMSequence(torch.autograd.Function):
         gi_, a_, hs_, cs_ = (v.unbind(1) for v in (gi, gates, hs, cs))
         for k in range(t):
             a = a_[k]
-            if ops is not None:  # the lines below in one pass
-                ops.lstm_forward(gi_[k], torch.bmm(w_hh, hs_[k]), cs_[k], a, cs_[k + 1], hs_[k + 1], 1)
+            if gate_kernels is not None:  # the lines below in one pass
+                gate_kernels.lstm_forward(gi_[k], torch.bmm(w_hh, hs_[k]), cs_[k], a, cs_[k + 1], hs_[k + 1], 1)
                 continue
             a.baddbmm_(w_hh, hs_[k])
             torch.sigmoid_(a[:, : 2 * c])
@@ -184,23 +189,23 @@ class LSTMSequence(torch.autograd.Function):
         x, w_ih, w_hh, hs, cs, gates = ctx.saved_tensors
         s, t, i, b = x.shape
         c = w_hh.shape[-1]
-        ops = ctx.ops
-        w_hh_t = transposed(w_hh, ops)
+        gate_kernels = ctx.gate_kernels
+        w_hh_t = transposed(w_hh, gate_kernels)
         d_a = hs.new_empty(s, t, 4 * c, b)
         carry_h = hs.new_zeros(s, c, b)
         carry_c = hs.new_zeros(s, c, b)  # updated in place by the fused step
         d_bias = None
-        if ops is not None:  # the fused step also sums the bias gradients
+        if gate_kernels is not None:  # the fused step also sums the bias gradients
             grad_out, d_bias = _unit_stride(grad_out), hs.new_zeros(s, 4 * c)
-        go_, a_, cs_, da_ = (v.unbind(1) for v in (grad_out, gates, cs, d_a))
+        grad_out_, a_, cs_, da_ = (v.unbind(1) for v in (grad_out, gates, cs, d_a))
         for k in range(t - 1, -1, -1):
-            if ops is not None:  # the lines below in one pass
-                ops.lstm_backward(go_[k], carry_h, carry_c, a_[k], cs_[k], cs_[k + 1], da_[k], 1, d_bias)
+            if gate_kernels is not None:  # the lines below in one pass
+                gate_kernels.lstm_backward(grad_out_[k], carry_h, carry_c, a_[k], cs_[k], cs_[k + 1], da_[k], 1, d_bias)
                 carry_h = torch.bmm(w_hh_t, da_[k])
                 continue
             g = a_[k]
             g_i, g_f, g_g, g_o = g[:, :c], g[:, c : 2 * c], g[:, 2 * c : 3 * c], g[:, 3 * c :]
-            dh = go_[k] + carry_h
+            dh = grad_out_[k] + carry_h
             tc = torch.tanh(cs_[k + 1])
             dc = torch.addcmul(carry_c, dh * g_o, 1 - tc * tc)
             da = da_[k]
@@ -230,28 +235,28 @@ def batch_inner(x: Tensor) -> Tensor:
 _PARAMS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
 
 
-def gru_streams(grus, inputs: list[Tensor], ops=None) -> list[Tensor]:
+def gru_streams(grus, inputs: list[Tensor], gate_kernels=None) -> list[Tensor]:
     """`[gru(x)[0] for gru, x in zip(grus, inputs)]` for single-layer batch-first `nn.GRU`s with equal shapes,
     as one `GRUSequence` call (the weights stacked, so their gradients reach each module)."""
     w = [torch.stack([getattr(g, f"{name}_l0") for g in grus]) for name in _PARAMS]
-    out = GRUSequence.apply(batch_inner(torch.stack(inputs)), *w, ops)  # (S, T, C, B)
+    out = GRUSequence.apply(batch_inner(torch.stack(inputs)), *w, gate_kernels)  # (S, T, C, B)
     return list(out.permute(0, 3, 1, 2).unbind(0))
 
 
-def lstm_layers(lstm: nn.LSTM, x: Tensor, ops=None) -> Tensor:
+def lstm_layers(lstm: nn.LSTM, x: Tensor, gate_kernels=None) -> Tensor:
     """`lstm(x)[0]` for a unidirectional batch-first `nn.LSTM` with biases: one `LSTMSequence` per layer."""
     out = batch_inner(x.unsqueeze(0))
     for layer in range(lstm.num_layers):  # layers chain in the kernels' layout, without transposes between them
         w = [getattr(lstm, f"{name}_l{layer}").unsqueeze(0) for name in _PARAMS]
-        out = LSTMSequence.apply(out, *w, ops)
+        out = LSTMSequence.apply(out, *w, gate_kernels)
     return out[0].permute(2, 0, 1)
 
 
 @torch.no_grad()
 def lstm_inference(lstm: nn.LSTM, words: Tensor) -> Tensor:
     """`lstm(words)[0]` without autograd: each layer's input projection for all steps in one product, then the
-    recurrence step by step (oneDNN's LSTM kernel costs ~6 ms per call at one sentence of a few words, mostly
-    fixed overhead; this well under 1 ms). Equal up to float32 rounding."""
+    recurrence step by step (oneDNN's LSTM kernel has a fixed set-up cost per call that dominates one short
+    sentence; `benchmarks/bench_generate.py --reference` times both). Equal up to float32 rounding."""
     x = words
     b, n_words = x.shape[0], x.shape[1]
     hs = lstm.hidden_size
@@ -306,12 +311,12 @@ def mismatch(module: nn.Module) -> str | None:
     return None
 
 
-def path(module: nn.Module, ops, training: bool) -> Callable:
+def path(module: nn.Module, gate_kernels, training: bool) -> Callable:
     """The kernel for a module `mismatch` accepted (see `kinetext.kernels.fast_path`)."""
     if isinstance(module, nn.ModuleList):
-        return lambda inputs: gru_streams(list(module), inputs, ops)
+        return lambda inputs: gru_streams(list(module), inputs, gate_kernels)
     if isinstance(module, nn.GRU):
-        return lambda x: gru_streams([module], [x], ops)[0]
+        return lambda x: gru_streams([module], [x], gate_kernels)[0]
     if training:
-        return lambda x: lstm_layers(module, x, ops)
+        return lambda x: lstm_layers(module, x, gate_kernels)
     return lambda x: lstm_inference(module, x)

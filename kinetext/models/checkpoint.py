@@ -114,8 +114,8 @@ def save_checkpoint(
         if optimizer is not None:
             sd = optimizer.state_dict()
             state["optimizer_groups"] = sd["param_groups"]
-            for pid, st in sd["state"].items():
-                for key, value in st.items():
+            for pid, param_state in sd["state"].items():
+                for key, value in param_state.items():
                     t = value if torch.is_tensor(value) else torch.tensor(value)
                     tensors[f"{OPTIM_PREFIX}{pid}.{key}"] = t.detach().to("cpu").contiguous().clone()
         tensors[RNG_PREFIX + "torch"] = torch.get_rng_state()
