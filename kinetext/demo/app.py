@@ -217,7 +217,7 @@ _release_lock = threading.Lock()
 def release_memory() -> None:
     """After a request: collect the reference cycles it left (matplotlib figures, plotly dicts) and hand freed
     heap pages back to the system (glibc `malloc_trim`; threads get their own malloc arenas, which otherwise keep
-    what a request used). Without this the server's RSS grew request after request. ~30 ms."""
+    what a request used). Without this the server's RSS grew request after request (tests/test_demo_memory.py)."""
     import ctypes
     import ctypes.util
     import gc

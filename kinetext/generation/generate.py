@@ -88,7 +88,8 @@ def resolve_checkpoint(path: str | os.PathLike | None) -> Path:
 
 
 def _seed(seed: int, device: torch.device) -> None:
-    """`torch.manual_seed(seed)`; on CPU only the CPU generator (the CUDA half records a stack trace, ~2 ms)."""
+    """`torch.manual_seed(seed)`; on CPU only the CPU generator (the CUDA half records a Python
+    stack trace on every call; `benchmarks/bench_generate.py` times the call)."""
     if device.type == "cpu":
         torch.default_generator.manual_seed(seed)
     else:
@@ -167,8 +168,8 @@ class Generator:
     ):
         """`fit`: the body fit (`kinetext.motion.fit`; None: the positions as the model predicts them).
         `threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
-        its matrix products are tiny, and a second thread only waits, 10x slower on a busy machine; see
-        docs/benchmarks.md)."""
+        its matrix products are tiny, and a second thread only waits, the more so on a busy machine;
+        `benchmarks/bench_generate.py --threads N`, docs/benchmarks.md "Generation")."""
         from kinetext.models.checkpoint import load_checkpoint
 
         if threads is not None:

@@ -94,7 +94,7 @@ class MotionTextModel(nn.Module):
             initial_pose = initial_pose.expand(b, -1)
         if initial_pose.shape != (b, self.feature_dim):
             raise ValueError(f"initial_pose must be ({b}, {self.feature_dim}), got {tuple(initial_pose.shape)}")
-        if not self.training:  # the usual case; switching modes walks every submodule (~2 ms)
+        if not self.training:  # the usual case; switching modes walks every submodule (per call: bench_generate.py)
             return self.generate_from_text(words, lengths.to(words.device), n_frames, initial_pose)
         self.eval()
         try:

@@ -36,7 +36,8 @@ def store_sentences(store: str | Path) -> list[str]:
 
 def default_threads() -> int:
     """All cores on an idle machine; 1 when the machine is already busy: on a loaded 2-core box torch with 2 threads
-    ran 3-6x slower than with 1 (threads wait on each other; measured in docs/text-features.md)."""
+    ran slower than with 1 (threads wait on each other; `benchmarks/bench_text.py --threads N`,
+    docs/text-features.md)."""
     cores = os.cpu_count() or 1
     try:
         busy = os.getloadavg()[0] >= cores - 0.5

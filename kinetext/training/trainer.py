@@ -368,8 +368,8 @@ class Trainer:
         )
         self.model.train()
         stop = state.stopped_early or session.step_limit_reached(state)
-        # subnormal floats in the recurrent gradients slow long CPU sequences down several times; flushing them
-        # changes nothing measurable (docs/benchmarks.md "bench_scaling.py", its --flush-denormal option)
+        # subnormal floats in the recurrent gradients take the CPU's slow path on long sequences; flushing them
+        # changes nothing measurable (`benchmarks/bench_scaling.py --flush-denormal`, docs/benchmarks.md "Scaling")
         flushed = self.device.type == "cpu" and torch.set_flush_denormal(True)
         try:
             while not stop and state.epoch < session.epochs:
