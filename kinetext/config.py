@@ -55,6 +55,11 @@ class LossConfig:
     lambda_start: float = 0.0  # start-pose head: smooth-l1 between the predicted and the true first pose
     lambda_traj: float = 0.0  # integrated trajectory: smooth-l1 between running sums of the trajectory channels
     traj_scale_frames: float = 12.5  # the running sums are divided by this many frames (1 s at 12.5 Hz)
+    # kinetext's body terms (0 = off), on the decoded joints in mm (docs/model.md "Body terms"):
+    lambda_bone: float = 0.0  # bone lengths of every frame vs the ground truth's same frame
+    lambda_contact: float = 0.0  # world foot slide beyond the ground truth's where its foot is in contact
+    lambda_accel: float = 0.0  # world velocity and acceleration of every joint vs the ground truth's
+    body_scale_mm: float = 10.0  # the body terms' mm are divided by this (smooth-l1 turns linear beyond it)
 
 
 @dataclass
@@ -126,6 +131,11 @@ class TrainConfig:
                 raise ValueError(f"config model.{name} must be positive, got {getattr(self.model, name)}")
         if self.model.text_proj < 0:
             raise ValueError(f"config model.text_proj must be 0 or positive, got {self.model.text_proj}")
+        for name in ("lambda_bone", "lambda_contact", "lambda_accel"):
+            if not getattr(self.loss, name) >= 0.0:
+                raise ValueError(f"config loss.{name} must be 0 (off) or positive, got {getattr(self.loss, name)}")
+        if not self.loss.body_scale_mm > 0.0:
+            raise ValueError(f"config loss.body_scale_mm must be positive, got {self.loss.body_scale_mm}")
         if self.optim.batch_size < 1:
             raise ValueError(f"config optim.batch_size must be positive, got {self.optim.batch_size}")
         if self.data.max_frames < 2 or self.data.window < 2:

@@ -32,6 +32,12 @@ class MotionTextModel(nn.Module):
         self.stage = "joint"
         # the documented default start pose (normalised features), filled in by the trainer from training data
         self.register_buffer("default_initial_pose", torch.zeros(feature_dim))
+        # the store's normalisation and frame rate, for loss terms on denormalised features (kinetext's body terms);
+        # set by the trainer (`set_feature_stats`), not saved: checkpoints carry mean/std in their header already
+        self.register_buffer("feature_mean", torch.zeros(feature_dim), persistent=False)
+        self.register_buffer("feature_std", torch.ones(feature_dim), persistent=False)
+        self.feature_fps: float | None = None
+        self.feature_stats_set = False
 
     # ---- what every model implements ---------------------------------------------------------------------
     def training_losses(self, batch: Batch) -> dict[str, Tensor]:  # pragma: no cover - abstract
@@ -62,6 +68,18 @@ class MotionTextModel(nn.Module):
         return []
 
     # ---- shared ------------------------------------------------------------------------------------------
+    def set_feature_stats(self, mean, std, fps: float | None) -> None:
+        """The store's feature mean/std (64,) and fps, which the loss terms on raw features (mm) need."""
+        with torch.no_grad():
+            self.feature_mean.copy_(torch.as_tensor(mean, dtype=torch.float32).reshape(-1))
+            self.feature_std.copy_(torch.as_tensor(std, dtype=torch.float32).reshape(-1))
+        self.feature_fps = None if fps is None else float(fps)
+        self.feature_stats_set = True
+
+    def denormalise(self, features: Tensor) -> Tensor:
+        """(..., 64) z-normalised -> raw features (mm, mm per frame, rad per frame)."""
+        return features * self.feature_std.to(features.dtype) + self.feature_mean.to(features.dtype)
+
     def forward(self, batch: Batch) -> dict[str, Tensor]:
         return self.training_losses(batch)
 

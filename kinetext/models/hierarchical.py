@@ -26,7 +26,16 @@ from torch.nn import functional as F
 from kinetext import kernels
 from kinetext.models.base import Codes, MotionTextModel
 from kinetext.models.discriminator import PoseDiscriminator, last_valid
-from kinetext.models.losses import bce_logits, code_loss, masked_smooth_l1, trajectory_loss, velocity_loss
+from kinetext.models.losses import (
+    bce_logits,
+    bone_loss,
+    code_loss,
+    contact_loss,
+    dynamics_loss,
+    masked_smooth_l1,
+    trajectory_loss,
+    velocity_loss,
+)
 from kinetext.models.registry import register_model
 from kinetext.motion.representation import TRAJECTORY, part_channels
 
@@ -234,6 +243,29 @@ class HierarchicalTwoStream(MotionTextModel):
             for p, f in zip(params, flags, strict=True):
                 p.requires_grad_(f)
 
+    def _body_terms(self, out: dict[str, Tensor], preds: list[Tensor], x: Tensor, mask: Tensor) -> Tensor:
+        """kinetext's body terms (bone, contact, accel) on the denormalised outputs of each decoder branch, summed
+        over the branches as the trajectory term; adds them to `out`, returns their weighted sum."""
+        lc = self.loss_cfg
+        if lc.lambda_contact > 0 and self.feature_fps is None:
+            raise ValueError("loss.lambda_contact needs the store's fps: call model.set_feature_stats first")
+        if not self.feature_stats_set:
+            raise ValueError("the body terms need the store's feature mean/std: call model.set_feature_stats first")
+        target = self.denormalise(x)
+        raws = [self.denormalise(p) for p in preds]
+        s, beta = lc.body_scale_mm, lc.smooth_l1_beta
+        total = torch.zeros((), dtype=x.dtype, device=x.device)
+        if lc.lambda_bone > 0:
+            out["bone"] = sum(bone_loss(r, target, mask, s, beta) for r in raws)
+            total = total + lc.lambda_bone * out["bone"]
+        if lc.lambda_contact > 0:
+            out["contact"] = sum(contact_loss(r, target, mask, self.feature_fps, s, beta) for r in raws)
+            total = total + lc.lambda_contact * out["contact"]
+        if lc.lambda_accel > 0:
+            out["accel"] = sum(dynamics_loss(r, target, mask, s, beta) for r in raws)
+            total = total + lc.lambda_accel * out["accel"]
+        return total
+
     def training_losses(self, batch: Batch) -> dict[str, Tensor]:
         lc = self.loss_cfg
         x, lengths, mask = batch.features, batch.lengths, batch.mask
@@ -278,6 +310,8 @@ class HierarchicalTwoStream(MotionTextModel):
                 traj.append(trajectory_loss(p_hat, x, mask, TRAJECTORY, lc.traj_scale_frames, lc.smooth_l1_beta))
             out["traj"] = sum(traj)
             total = total + lc.lambda_traj * out["traj"]
+        if lc.lambda_bone > 0 or lc.lambda_contact > 0 or lc.lambda_accel > 0:
+            total = total + self._body_terms(out, [p_hat_p] if stage == "pose" else [p_hat_p, p_hat], x, mask)
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))
         if stage != "text":
             if lc.lambda_m > 0:

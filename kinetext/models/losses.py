@@ -47,3 +47,113 @@ def trajectory_loss(
     p = torch.cumsum(pred[..., channels] * m, dim=1) / scale_frames
     t = torch.cumsum(target[..., channels] * m, dim=1) / scale_frames
     return masked_smooth_l1(p, t, mask, beta)
+
+
+# ---- kinetext's body terms (not the paper's): on denormalised features, in mm ---------------------------------
+# Features here are *raw* (B, T, 64): the store's units (mm, mm per frame, rad per frame), see
+# kinetext.motion.representation. Every quantity is measured in mm and divided by `scale_mm` before smooth-l1, so
+# beta = 1 switches from quadratic to linear at `scale_mm` mm.
+
+
+def _rotate_y(v: Tensor, angle: Tensor) -> Tensor:
+    """Rotate (..., 3) vectors about +y by `angle` (broadcast over the last axis), as representation._rotate_y."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return torch.stack([c * x + s * z, y, -s * x + c * z], dim=-1)
+
+
+def local_joints(raw: Tensor) -> Tensor:
+    """(B, T, 64) raw features -> (B, T, 21, 3) joints in each frame's own heading frame, root x/z at the origin
+    (joint 0 = (0, root height, 0)): a rigid motion of the world pose, so bone lengths are the world's."""
+    zero = torch.zeros_like(raw[..., 0])
+    root = torch.stack([zero, raw[..., 0], zero], dim=-1)
+    rest = raw[..., 1:61].unflatten(-1, (20, 3))
+    return torch.cat([root.unsqueeze(-2), rest], dim=-2)
+
+
+def world_steps(raw: Tensor, joints: Tensor | None = None) -> Tensor:
+    """(B, T, 64) raw features -> (B, T-1, 21, 3) world displacement of every joint from frame t to t+1, expressed
+    in frame t's heading frame (the world step rotated by -heading_t: same length, heading-invariant).
+
+    One step of the root integration of `representation.trajectory`: with l_t the local joints, v_t = (vx, 0, vz)
+    the root's local velocity and r_t the rotational velocity, x_{t+1} - x_t = R(h_t) (R(r_t) l_{t+1} + v_t - l_t).
+    No running sum, so no drift: a foot planted in the world has a zero step whatever the root does."""
+    j = local_joints(raw) if joints is None else joints
+    r = raw[:, :-1, 63].unsqueeze(-1)  # (B, T-1, 1) broadcast over joints
+    v = torch.stack([raw[:, :-1, 61], torch.zeros_like(raw[:, :-1, 61]), raw[:, :-1, 62]], dim=-1).unsqueeze(-2)
+    return _rotate_y(j[:, 1:], r) + v - j[:, :-1]
+
+
+def _bone_lengths(joints: Tensor) -> Tensor:
+    from kinetext.skeleton import PARENTS
+
+    child = list(range(1, len(PARENTS)))
+    parent = list(PARENTS[1:])
+    d = joints[..., child, :] - joints[..., parent, :]
+    return torch.sqrt((d * d).sum(-1) + 1e-6)  # eps: differentiable at a zero-length bone
+
+
+def bone_loss(pred_raw: Tensor, target_raw: Tensor, mask: Tensor, scale_mm: float, beta: float = 1.0) -> Tensor:
+    """kinetext's bone-length term: smooth-l1 between every frame's 20 bone lengths of the prediction and of the
+    ground truth's same frame (mm / scale_mm), over valid frames. The target is the clip's own bones (its performer,
+    and the blend of two performers in the composed clips), not one fixed body: the fixed body is the post-fit's
+    job (kinetext.motion.fit), and a fixed target would fight L_R on every performer of another size."""
+    lp = _bone_lengths(local_joints(pred_raw)) / scale_mm
+    lt = _bone_lengths(local_joints(target_raw)) / scale_mm
+    return masked_smooth_l1(lp, lt, mask, beta)
+
+
+def gt_contacts(target_raw: Tensor, fps: float, steps: Tensor | None = None) -> Tensor:
+    """(B, T, 64) raw ground truth -> (B, T-1, 4) bool contacts of the foot joints (LA, LF, RA, RF) over each step
+    t -> t+1: `kinetext.motion.contacts.foot_contacts` (low at t, slower than its speed limit over the step), so
+    the store's contact channels on every step but the last frame's."""
+    from kinetext.motion.contacts import CONTACT_JOINTS, ContactConfig
+
+    cfg = ContactConfig()
+    feet = list(CONTACT_JOINTS)
+    d = (world_steps(target_raw) if steps is None else steps)[:, :, feet]
+    speed = torch.sqrt((d * d).sum(-1)) * fps
+    limit = torch.tensor([cfg.ankle_height_mm, cfg.toe_height_mm] * 2, dtype=target_raw.dtype, device=d.device)
+    height = local_joints(target_raw)[:, :-1, feet, 1]
+    return (height < limit) & (speed < cfg.max_speed_mm_s)
+
+
+def contact_loss(
+    pred_raw: Tensor, target_raw: Tensor, mask: Tensor, fps: float, scale_mm: float, beta: float = 1.0
+) -> Tensor:
+    """kinetext's foot-contact term: over the steps where the ground truth's foot joint is in contact
+    (`gt_contacts`), smooth-l1 of how much faster the predicted foot slides horizontally *in the world* than the
+    ground truth's (relu(|step_xz pred| - |step_xz true|), mm per frame / scale_mm; steps from `world_steps`, i.e.
+    the root trajectory integrated over the step). Zero for the ground truth; mean over contact steps."""
+    from kinetext.motion.contacts import CONTACT_JOINTS
+
+    feet = list(CONTACT_JOINTS)
+    ts = world_steps(target_raw)
+    contact = gt_contacts(target_raw, fps, ts) & (mask[:, 1:] & mask[:, :-1]).unsqueeze(-1)
+    dp = world_steps(pred_raw)[:, :, feet][..., [0, 2]]
+    dt = ts[:, :, feet][..., [0, 2]]
+    sp = torch.sqrt((dp * dp).sum(-1) + 1e-6)
+    st = torch.sqrt((dt * dt).sum(-1) + 1e-6)
+    excess = torch.relu(sp - st) / scale_mm
+    err = F.smooth_l1_loss(excess, torch.zeros_like(excess), reduction="none", beta=beta)
+    c = contact.to(err.dtype)
+    return (err * c).sum() / c.sum().clamp(min=1.0)
+
+
+def dynamics_loss(pred_raw: Tensor, target_raw: Tensor, mask: Tensor, scale_mm: float, beta: float = 1.0) -> Tensor:
+    """kinetext's velocity/acceleration term: smooth-l1 between the world velocity (first difference, mm per frame)
+    and the world acceleration (second difference, mm per frame²) of all 21 joints of prediction and ground truth
+    (/ scale_mm), each expressed in its own frame t's heading (heading-invariant, as the representation), over
+    pairs / triples of valid frames; the sum of the two means. Unlike L_V (z-normalised local channels), it sees
+    the joints as they move in the world, the root trajectory included."""
+    sp, st = world_steps(pred_raw), world_steps(target_raw)  # (B, T-1, 21, 3)
+    pair = mask[:, 1:] & mask[:, :-1]
+    vel = masked_smooth_l1(sp.flatten(-2) / scale_mm, st.flatten(-2) / scale_mm, pair, beta)
+    if sp.shape[1] < 2:
+        return vel
+    # x_{t+2} - 2 x_{t+1} + x_t in frame t: R(r_t) step_{t+1} - step_t
+    rp, rt = pred_raw[:, :-2, 63].unsqueeze(-1), target_raw[:, :-2, 63].unsqueeze(-1)
+    ap = _rotate_y(sp[:, 1:], rp) - sp[:, :-1]
+    at = _rotate_y(st[:, 1:], rt) - st[:, :-1]
+    acc = masked_smooth_l1(ap.flatten(-2) / scale_mm, at.flatten(-2) / scale_mm, pair[:, 1:] & pair[:, :-1], beta)
+    return vel + acc

@@ -215,6 +215,7 @@ class Trainer:
             raise ValueError(f"text encoder dim {text_encoder['dim']} != cached feature width {cfg.model.text_dim}")
         torch.manual_seed(cfg.seed)
         self.model: MotionTextModel = build_model(cfg).to(self.device)
+        self.model.set_feature_stats(store.stats.mean, store.stats.std, getattr(store, "fps", None))
         self._set_initial_pose(store)
         self.optimizer = make_optimizer(self.model, cfg.optim)
         self.scheduler = torch.optim.lr_scheduler.ExponentialLR(self.optimizer, gamma=cfg.optim.lr_decay)
