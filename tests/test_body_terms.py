@@ -224,7 +224,7 @@ def test_off_total_is_the_existing_objective(body_run):
         model.loss_cfg = t.config.loss
     expected = out["rec_pose"] + out["rec_text"] + lc.lambda_e * out["embed"] + lc.lambda_m * out["manifold"]
     expected = expected + lc.lambda_v * out["velocity"] + lc.lambda_g * out["g_loss"]
-    assert float(out["total"]) == pytest.approx(float(expected), rel=1e-6)
+    assert float(out["total"].detach()) == pytest.approx(float(expected.detach()), rel=1e-6)
 
 
 # ---- presets and existing checkpoints unchanged ----------------------------------------------------------------
