@@ -4,7 +4,8 @@ outputs them (rigid body + planted feet), next to ground truth.
 A store's test split, one held-out phrasing per item (`evaluation.pipeline.select_items`, as `kinetext evaluate
 --fidelity` judges), the user's path: the model's own start pose, as many frames as the ground truth, the ground
 truth's start position and heading. Also the paper protocol's APE mean (mm) against the ground truth, and how far
-the pooled acceleration distribution is from the ground truth's (1-Wasserstein distance, m/s²).
+the pooled acceleration distribution is from the ground truth's (1-Wasserstein distance, m/s²). `--json` also
+writes the per-clip values (for paired confidence intervals).
 
     python experiments/body_terms_table.py --data STORE A.safetensors B.safetensors --names base terms [--max-items N]
 """
@@ -28,6 +29,7 @@ from kinetext.motion.representation import initial_state
 
 KEYS = ("bone_var_max", "bone_var_median", "skate_ratio", "skate_contact_share", "slide_mm_frame_median",
         "penetration_mm", "float_mm", "accel_mean", "accel_p50", "accel_p95", "jerk_mean")  # fmt: skip
+PER_CLIP = ("bone_var_max", "bone_var_median", "skate_ratio", "skate_contact_share", "penetration_mm")
 
 
 def accelerations(motions, fps: float) -> np.ndarray:
@@ -49,6 +51,7 @@ def main() -> None:
     items = select_items(store, "test", "held-out", 0, args.max_items)
     gt = [it.positions for it in items]
     rows = {"Ground truth": pl.summarise(gt, fps)}
+    per_clip: dict[str, dict[str, list[float]]] = {}
     gt_acc = accelerations(gt, fps)
     rows["Ground truth"] |= {"ape_mean": 0.0, "accel_w1": 0.0}
     for name, path in zip(names, args.checkpoints, strict=True):
@@ -63,6 +66,8 @@ def main() -> None:
             s["ape_mean"] = float(ape_table(gt, motions)["Mean"])
             s["accel_w1"] = float(wasserstein_distance(gt_acc, accelerations(motions, fps)))
             rows[label] = s
+            per = [pl.clip_measures(m, fps) for m in motions]
+            per_clip[label] = {k: [c[k] for c in per] for k in PER_CLIP}
             print(label, {k: round(s[k], 4) for k in (*KEYS, "ape_mean", "accel_w1")}, flush=True)
     cols = (*KEYS, "accel_w1", "ape_mean")
     print(f"\n{len(items)} test items, fps {fps}\n")
@@ -72,7 +77,8 @@ def main() -> None:
         print(f"| {label} | " + " | ".join(f"{s[k]:.3g}" for k in cols) + " |")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({k: {c: float(v[c]) for c in cols} for k, v in rows.items()}, fh, indent=1)
+            summary = {k: {c: float(v[c]) for c in cols} for k, v in rows.items()}
+            json.dump({"summary": summary, "per_clip": per_clip}, fh)
 
 
 if __name__ == "__main__":
