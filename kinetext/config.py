@@ -134,6 +134,13 @@ class TrainConfig:
         for name in ("lambda_bone", "lambda_contact", "lambda_accel"):
             if not getattr(self.loss, name) >= 0.0:
                 raise ValueError(f"config loss.{name} must be 0 (off) or positive, got {getattr(self.loss, name)}")
+        ours_only = [n for n in ("lambda_start", "lambda_traj", "lambda_bone", "lambda_contact", "lambda_accel")
+                     if getattr(self.loss, n) > 0.0]  # fmt: skip
+        if self.model.kind != "ours" and ours_only:
+            raise ValueError(
+                f"config loss.{ours_only[0]} is a term of the 'ours' model only; model.kind {self.model.kind!r} "
+                "would ignore it (set it to 0)"
+            )
         if not self.loss.body_scale_mm > 0.0:
             raise ValueError(f"config loss.body_scale_mm must be positive, got {self.loss.body_scale_mm}")
         if self.optim.batch_size < 1:

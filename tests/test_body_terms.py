@@ -263,3 +263,17 @@ def test_validation_names_bad_weights():
             set_option(preset("cpu"), bad)
     c = set_option(preset("cpu-follow"), "loss.lambda_contact=0.01")
     assert c.loss.lambda_contact == 0.01 and preset("cpu-follow").loss.lambda_contact == 0
+
+
+def test_baselines_refuse_the_terms_they_would_ignore():
+    from kinetext.config import preset
+
+    cfg = preset("cpu")
+    cfg.model.kind = "jl2p"
+    cfg.validate()  # the paper's objective: nothing to ignore
+    for name in ("lambda_traj", "lambda_bone", "lambda_contact", "lambda_accel"):
+        bad = preset("cpu")
+        bad.model.kind = "lin"
+        setattr(bad.loss, name, 0.1)
+        with pytest.raises(ValueError, match=f"loss.{name} is a term of the 'ours' model only"):
+            bad.validate()
