@@ -76,6 +76,7 @@ class DataConfig:
     # kinetext, not the paper (0 = off):
     mirror: float = 0.0  # probability per item and epoch of a left/right mirrored copy ("left" <-> "right" in text)
     balance: float = 0.0  # items drawn with weight (takes of their action)^-balance (0: each item once per epoch)
+    word_dropout: float = 0.0  # probability per word, item and epoch that its feature vector is left out (training)
 
 
 @dataclass
@@ -122,6 +123,8 @@ class TrainConfig:
             raise ValueError(f"config model.start_pose must be one of {START_POSES}, got {self.model.start_pose!r}")
         if not 0.0 <= self.data.mirror <= 1.0:
             raise ValueError(f"config data.mirror must be a probability in [0, 1], got {self.data.mirror}")
+        if not 0.0 <= self.data.word_dropout < 1.0:
+            raise ValueError(f"config data.word_dropout must be in [0, 1), got {self.data.word_dropout}")
         if not 0.0 <= self.data.balance <= 1.0:
             raise ValueError(f"config data.balance must be in [0, 1], got {self.data.balance}")
         if self.initial_pose not in INITIAL_POSES:

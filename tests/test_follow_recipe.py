@@ -169,3 +169,23 @@ def test_generation_starts_from_the_predicted_pose_only_for_first_segments(start
     # a given initial pose wins over the predicted one
     given = gen.generate_batch(["a person waves"], frames=6, initial_poses=(default[:1] * gen.std + gen.mean))[0]
     assert not np.allclose((given.features - gen.mean) / gen.std, want, atol=1e-3)
+
+
+def test_word_dropout_leaves_words_out_in_training_only():
+    words = np.arange(40, dtype=np.float32).reshape(10, 4)  # 10 words, K = 4
+    ds = PairDataset.__new__(PairDataset)  # only the dropout rule is exercised: no store needed
+    ds.seed, ds.word_dropout = 5, 0.3
+    kept = [ds.dropped_words(i, e, words) for i in range(20) for e in range(10)]
+    share = np.mean([len(k) for k in kept]) / len(words)
+    assert 0.62 < share < 0.78  # ~70 % of the words stay
+    for k in kept:  # the kept rows are the original words, in order, never none
+        assert len(k) >= 1 and all(any(np.array_equal(r, w) for w in words) for r in k)
+        assert np.all(np.diff(k[:, 0]) > 0)
+    assert np.array_equal(ds.dropped_words(3, 2, words), ds.dropped_words(3, 2, words))  # from (seed, epoch, item)
+    one = words[:1]
+    assert ds.dropped_words(0, 0, one) is one
+    ds.word_dropout = 0.0
+    assert ds.dropped_words(0, 0, words) is words
+    with pytest.raises(ValueError, match="word_dropout"):
+        set_option(preset("cpu"), "data.word_dropout=1.0")
+    assert preset("cpu-follow").data.word_dropout == 0 and preset("paper").data.word_dropout == 0

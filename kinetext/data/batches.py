@@ -90,6 +90,7 @@ class PairDataset:
         self.config = config
         self.seed = seed
         self.mirror_p = float(config.mirror) if augment else 0.0
+        self.word_dropout = float(config.word_dropout) if augment else 0.0
         self.mean = np.asarray(store.stats.mean, dtype=np.float32)
         self.std = np.asarray(store.stats.std, dtype=np.float32)
         clips = store.split(split)
@@ -170,8 +171,18 @@ class PairDataset:
                 m = (mirror_features(m * self.std + self.mean) - self.mean) / self.std
                 s = self.mirror_of[s]
             motions.append(m.astype(np.float32, copy=False))
-            words.append(self.words[s])
+            words.append(self.dropped_words(i, epoch, self.words[s]))
         return pad_batch(motions, words)
+
+    def dropped_words(self, index: int, epoch: int, words: np.ndarray) -> np.ndarray:
+        """`words` (W, K) with each word left out with probability `config.word_dropout`, drawn from (seed, epoch,
+        item); at least one word stays. Without augmentation or at 0: `words` itself."""
+        if self.word_dropout <= 0 or len(words) < 2:
+            return words
+        keep = np.random.default_rng([self.seed, epoch, index, 3]).random(len(words)) >= self.word_dropout
+        if not keep.any():
+            keep[np.random.default_rng([self.seed, epoch, index, 4]).integers(len(words))] = True
+        return words[keep]
 
     def weights(self) -> np.ndarray | None:
         """Sampling weight per item for `DataConfig.balance` > 0 (sums to the number of items), else None."""
