@@ -265,7 +265,7 @@ class Generator:
         return torch.from_numpy(out).to(self.device), torch.tensor([len(x) for x in w], device=self.device)
 
     def _two_stream(self) -> bool:
-        return hasattr(self.model, "decode") and len(getattr(self.model, "code_dims", ())) == 2
+        return len(self.model.code_dims) == 2  # upper- and lower-body codes (MotionTextModel.code_dims)
 
     def _start(self, initial: torch.Tensor, fresh: torch.Tensor, codes) -> torch.Tensor:
         """The first segment of a sentence starts from the pose its sentence codes predict when the model has a

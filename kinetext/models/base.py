@@ -25,6 +25,9 @@ class MotionTextModel(nn.Module):
     """Base class: the default initial pose buffer, stage switching, and the generate wrapper."""
 
     kind: str = "base"
+    # the code layout: one width per stream of the codes that `encode_*` return and `decode` takes; two entries
+    # (upper body, lower body) are what "A while B" composes (generation); () for a model without such streams
+    code_dims: tuple[int, ...] = ()
 
     def __init__(self, feature_dim: int = 64) -> None:
         super().__init__()
@@ -51,6 +54,10 @@ class MotionTextModel(nn.Module):
 
     def encode_text(self, words: Tensor, lengths: Tensor) -> Codes | None:
         return None
+
+    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+        """(B, n_frames, 64) normalised features decoded from `codes`, starting at `initial_pose` (B, 64)."""
+        raise NotImplementedError  # pragma: no cover - abstract
 
     def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
         raise NotImplementedError  # pragma: no cover - abstract
