@@ -52,9 +52,10 @@ done
 
 kinetext evaluate "$out"/{ours,wo-jt,wo-2st,wo-lo,wo-bert,wo-bert-sized,jl2p,lin}/best.safetensors \
   --names "Ours" "w/o JT" "w/o 2-St" "w/o Lo" "w/o BERT" "w/o BERT (sized)" "JL2P" "Lin et al." \
-  --data "$store" --split test --evaluator "$out/evaluator.safetensors" --text-cache "$cache" --out "$out/report"
+  --data "$store" --split test --evaluator "$out/evaluator.safetensors" --text-cache "$cache" \
+  --threads 1 --no-progress --out "$out/report"
 # the same checkpoints with the official code's arithmetic, for placing next to the paper's numbers
 kinetext evaluate "$out"/{ours,wo-jt,wo-2st,wo-lo,wo-bert,wo-bert-sized,jl2p,lin}/best.safetensors \
   --names "Ours" "w/o JT" "w/o 2-St" "w/o Lo" "w/o BERT" "w/o BERT (sized)" "JL2P" "Lin et al." --protocol ghosh2021-code \
   --mm-samples 0 --data "$store" --split test --evaluator "$out/evaluator.safetensors" --text-cache "$cache" \
-  --out "$out/report-code"
+  --threads 1 --no-progress --out "$out/report-code"
