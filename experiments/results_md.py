@@ -311,8 +311,8 @@ def budget_table(facts: Mapping[str, Mapping]) -> str:
         wall = num(t.get("wall_seconds"))
         se = f["sentence_encoder"]
         rows.append([
-            n, f"{f['params'] / 1e6:.3f} M", f"{f['discriminator'] / 1e6:.3f} M",
-            NA if se is None else f"{se / 1e6:.3f} M", f"{f['words']} (K = {f['K']:,})",
+            n, f"{f['params']:,}", f"{f['discriminator']:,}",
+            NA if se is None else f"{se:,}", f"{f['words']} (K = {f['K']:,})",
             str(t.get("steps", NA)), str(t.get("best_epoch", NA)), fmt(rec, 4),
             NA if wall is None else f"{wall / 60:.1f}",
         ])  # fmt: skip

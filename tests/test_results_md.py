@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from results_md import ROWS, blocks, fill, main  # experiments/
+from results_md import ROWS, blocks, budget_table, fill, main  # experiments/
 
 NAMES = ["Ours", "w/o JT", "w/o 2-St", "w/o Lo", "w/o BERT", "w/o BERT (sized)", "JL2P", "Lin et al."]
 
@@ -98,3 +98,19 @@ def test_check_mode(out, tmp_path):
     assert main([str(out), "--doc", str(doc)]) == 0
     assert main([str(out), "--doc", str(doc), "--check"]) == 0
     assert "| Mean | **10.00** |" in doc.read_text()
+
+
+def test_budget_table():
+    facts = {
+        "Ours": {"params": 2758481, "discriminator": 13633, "sentence_encoder": 2363392, "K": 1536,
+                 "words": "bert:all-MiniLM-L6-v2",
+                 "training": {"steps": 876, "best_epoch": 11, "best_val": {"rec": 0.43299}, "wall_seconds": 1555.0}},
+        "Lin et al.": {"params": 1353792, "discriminator": 0, "sentence_encoder": None, "K": 51, "words": "glove",
+                       "training": {}},
+    }  # fmt: skip
+    lines = budget_table(facts).splitlines()
+    assert (
+        lines[2]
+        == "| Ours | 2,758,481 | 13,633 | 2,363,392 | bert:all-MiniLM-L6-v2 (K = 1,536) | 876 | 11 | 0.4330 | 25.9 |"
+    )
+    assert lines[3] == "| Lin et al. | 1,353,792 | 0 | n/a | glove (K = 51) | n/a | n/a | n/a | n/a |"
