@@ -8,7 +8,8 @@ OUT is paper_table.sh's OUT: OUT/report/results.json (protocol `paper`), OUT/rep
 beside ours. Each table sits in the doc between `<!-- results:NAME -->` and `<!-- /results:NAME -->`; the script
 replaces what is between the markers and leaves the prose alone (prose that quotes a number is checked by hand).
 OUT/report/figure5_test.png is copied to docs/img/results_figure5_test.png. `--check`: write nothing, exit 1 when
-the doc differs from what the report gives.
+the doc differs from what the report gives. Without OUT/report-code (its evaluation still running) the
+`ghosh2021-code` blocks and "Against the paper" are left as they are.
 """
 
 from __future__ import annotations
@@ -353,10 +354,9 @@ def provenance(report: Mapping, label: str) -> str:
 def blocks(out: Path, longer: Path | None = None, facts: Mapping | None = None) -> dict[str, str]:
     """Every generated block of docs/results.md by name."""
     rep = load(out / "report" / "results.json")
-    code = load(out / "report-code" / "results.json")
-    test, ctest = rep["splits"]["test"], code["splits"]["test"]
+    test = rep["splits"]["test"]
     b = {
-        "provenance": provenance(rep, "Protocol `paper`") + "\n\n" + provenance(code, "Protocol `ghosh2021-code`"),
+        "provenance": provenance(rep, "Protocol `paper`"),
         "test_ape_local": joint_table(test, "ape_local"),
         "test_ave_local": joint_table(test, "ave_local"),
         "test_ape": joint_table(test, "ape"),
@@ -364,12 +364,18 @@ def blocks(out: Path, longer: Path | None = None, facts: Mapping | None = None) 
         "test_cee_see": codes_table(test),
         "test_modern": estimate_rows(test.get("modern", {}), MODERN),
         "test_compositional": estimate_rows(test.get("compositional", {}), SEGMENT),
-        "code_ape": joint_table(ctest, "ape"),
-        "code_ave": joint_table(ctest, "ave"),
-        "code_cee_see": codes_table(ctest),
-        "code_vs_paper": code_vs_paper(ctest),
-        "gaps": gaps_table(test, ctest),
     }
+    if (out / "report-code" / "results.json").is_file():  # absent while its evaluation runs: those blocks stay
+        code = load(out / "report-code" / "results.json")
+        ctest = code["splits"]["test"]
+        b["provenance"] += "\n\n" + provenance(code, "Protocol `ghosh2021-code`")
+        b |= {
+            "code_ape": joint_table(ctest, "ape"),
+            "code_ave": joint_table(ctest, "ave"),
+            "code_cee_see": codes_table(ctest),
+            "code_vs_paper": code_vs_paper(ctest),
+            "gaps": gaps_table(test, ctest),
+        }
     if "test_novel" in rep["splits"]:
         b["novel"] = novel_table(rep["splits"]["test_novel"])
     if facts is None:

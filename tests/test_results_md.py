@@ -114,3 +114,12 @@ def test_budget_table():
         == "| Ours | 2,758,481 | 13,633 | 2,363,392 | bert:all-MiniLM-L6-v2 (K = 1,536) | 876 | 11 | 0.4330 | 25.9 |"
     )
     assert lines[3] == "| Lin et al. | 1,353,792 | 0 | n/a | glove (K = 51) | n/a | n/a | n/a | n/a |"
+
+
+def test_without_the_code_report(out):
+    import shutil
+
+    shutil.rmtree(out / "report-code")
+    b = blocks(out, facts={})
+    assert "test_ape_local" in b and "code_ape" not in b and "gaps" not in b
+    assert "ghosh2021-code" not in b["provenance"]
