@@ -1,9 +1,11 @@
 """Writers of small synthetic source folders with known answers: BVH files, MMM models and motions, HumanML3D
-folders. Shared by test_bvh, test_mmm, test_humanml3d and test_prepare."""
+folders; and small subsets of the real Bandai folders. Shared by test_bvh, test_mmm, test_humanml3d, test_prepare
+and test_cmu."""
 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -176,3 +178,16 @@ def write_h3d_folder(root: Path, n: int = 6, frames: int = 40) -> Path:
     (root / "val.txt").write_text(ids[n - 2] + "\n")
     (root / "test.txt").write_text(ids[n - 1] + "\n")
     return root
+
+
+def bandai_subset(bandai_dir: Path, out: Path, every: int) -> Path:
+    """Every `every`-th clip of both Bandai datasets (BVH and label JSON) and their cfg, copied under `out`."""
+    for ds in ("1", "2"):
+        src = bandai_dir / f"Bandai-Namco-Research-Motiondataset-{ds}"
+        dst = out / src.name
+        shutil.copytree(src / "cfg", dst / "cfg")
+        (dst / "data").mkdir(parents=True)
+        for f in sorted((src / "data").glob("*.bvh"))[::every]:
+            shutil.copy(f, dst / "data" / f.name)
+            shutil.copy(f.with_suffix(".json"), dst / "data" / f.with_suffix(".json").name)
+    return out

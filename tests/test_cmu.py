@@ -9,6 +9,7 @@ import shutil
 
 import numpy as np
 import pytest
+from synthetic_data import bandai_subset
 
 from kinetext.data.corpus import rules
 from kinetext.data.corpus.cmu import description_sentences, exclusion, parse_description
@@ -305,14 +306,7 @@ def test_two_sources_in_one_store(cmu_dir, kitml_annotations, tmp_path, capsys):
 def test_bandai_and_cmu_in_one_store(bandai_dir, cmu_dir, kitml_annotations, tmp_path):
     from kinetext.data.prepare import prepare_many
 
-    for ds in ("1", "2"):
-        src = bandai_dir / f"Bandai-Namco-Research-Motiondataset-{ds}"
-        dst = tmp_path / "bandai" / src.name
-        shutil.copytree(src / "cfg", dst / "cfg")
-        (dst / "data").mkdir(parents=True)
-        for f in sorted((src / "data").glob("*.bvh"))[::60]:
-            shutil.copy(f, dst / "data" / f.name)
-            shutil.copy(f.with_suffix(".json"), dst / "data" / f.with_suffix(".json").name)
+    bandai_subset(bandai_dir, tmp_path / "bandai", 60)
     cmu_src = _cmu_with_kitml(cmu_dir, kitml_annotations, tmp_path)
     common = {"out": tmp_path / "store", "progress": False, "workers": 2}
     s = prepare_many(

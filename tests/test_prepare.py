@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import json
-import shutil
 
 import numpy as np
 import pytest
-from synthetic_data import write_h3d_folder, write_kitml_folder
+from synthetic_data import bandai_subset, write_h3d_folder, write_kitml_folder
 
 from kinetext.cli import main
 from kinetext.data.prepare import PrepareConfig, prepare
@@ -74,14 +73,7 @@ def test_bad_input_is_a_one_line_error(tmp_path, capsys):
 
 def test_bandai_subset_end_to_end(bandai_dir, tmp_path):
     # every 12th clip of both datasets (with their labels and cfg), through the real corpus builder
-    for ds in ("1", "2"):
-        src = bandai_dir / f"Bandai-Namco-Research-Motiondataset-{ds}"
-        dst = tmp_path / "in" / src.name
-        shutil.copytree(src / "cfg", dst / "cfg")
-        (dst / "data").mkdir(parents=True)
-        for f in sorted((src / "data").glob("*.bvh"))[::12]:
-            shutil.copy(f, dst / "data" / f.name)
-            shutil.copy(f.with_suffix(".json"), dst / "data" / f.with_suffix(".json").name)
+    bandai_subset(bandai_dir, tmp_path / "in", 12)
     n_files = len(list((tmp_path / "in").rglob("*.bvh")))
     s = prepare(PrepareConfig(source="bandai", input=tmp_path / "in", out=tmp_path / "store", progress=False))
     store = DatasetStore.open(tmp_path / "store")
