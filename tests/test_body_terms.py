@@ -237,21 +237,22 @@ def test_presets_are_unchanged_and_keep_the_terms_off():
         assert TrainConfig.from_dict(old).to_dict() == d
     assert set(dataclasses.asdict(LossConfig())) - set(NEW) == {
         "lambda_m", "lambda_v", "lambda_e", "lambda_g", "smooth_l1_beta", "lambda_start", "lambda_traj",
-        "traj_scale_frames",
+        "traj_scale_frames", "lambda_extremes",
     }  # fmt: skip
     assert dataclasses.asdict(preset("paper").loss) == {
         **dict.fromkeys(LAMBDAS, 0.0), "body_scale_mm": 10.0, "lambda_m": 0.001, "lambda_v": 0.1, "lambda_e": 0.1,
         "lambda_g": 0.001, "smooth_l1_beta": 1.0, "lambda_start": 0.0, "lambda_traj": 0.0, "traj_scale_frames": 12.5,
+        "lambda_extremes": 0.0,
     }  # fmt: skip
 
 
 def test_the_bundled_checkpoint_loads_unchanged():
     header = read_header(BUNDLED_CHECKPOINT)["config"]
-    assert not set(NEW) & set(header["loss"])  # written before the terms existed
+    assert not {*NEW, "lambda_extremes"} & set(header["loss"])  # written before the terms existed
     ck = load_checkpoint(BUNDLED_CHECKPOINT)
     assert all(getattr(ck.config.loss, k) == 0.0 for k in LAMBDAS)
     d = ck.config.to_dict()
-    assert {k: v for k, v in d["loss"].items() if k not in NEW} == header["loss"]
+    assert {k: v for k, v in d["loss"].items() if k not in {*NEW, "lambda_extremes"}} == header["loss"]
     assert d == TrainConfig.from_dict(header).to_dict()  # the header's config, the new fields at their defaults
     assert not any(k.startswith("feature_") for k in ck.model.state_dict())  # the same tensors as before
 
@@ -271,7 +272,7 @@ def test_baselines_refuse_the_terms_they_would_ignore():
     cfg = preset("cpu")
     cfg.model.kind = "jl2p"
     cfg.validate()  # the paper's objective: nothing to ignore
-    for name in ("lambda_traj", "lambda_bone", "lambda_contact", "lambda_accel"):
+    for name in ("lambda_traj", "lambda_extremes", "lambda_bone", "lambda_contact", "lambda_accel"):
         bad = preset("cpu")
         bad.model.kind = "lin"
         setattr(bad.loss, name, 0.1)

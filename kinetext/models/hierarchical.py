@@ -32,6 +32,7 @@ from kinetext.models.losses import (
     code_loss,
     contact_loss,
     dynamics_loss,
+    extremes_loss,
     masked_smooth_l1,
     trajectory_loss,
     velocity_loss,
@@ -310,6 +311,10 @@ class HierarchicalTwoStream(MotionTextModel):
                 traj.append(trajectory_loss(p_hat, x, mask, TRAJECTORY, lc.traj_scale_frames, lc.smooth_l1_beta))
             out["traj"] = sum(traj)
             total = total + lc.lambda_traj * out["traj"]
+        if lc.lambda_extremes > 0:
+            decoded = [p_hat_p] if stage == "pose" else [p_hat_p, p_hat]
+            out["extremes"] = sum(extremes_loss(p, x, mask, lc.smooth_l1_beta) for p in decoded)
+            total = total + lc.lambda_extremes * out["extremes"]
         if lc.lambda_bone > 0 or lc.lambda_contact > 0 or lc.lambda_accel > 0:
             total = total + self._body_terms(out, [p_hat_p] if stage == "pose" else [p_hat_p, p_hat], x, mask)
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))

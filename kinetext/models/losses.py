@@ -49,6 +49,24 @@ def trajectory_loss(
     return masked_smooth_l1(p, t, mask, beta)
 
 
+def extremes_loss(pred: Tensor, target: Tensor, mask: Tensor, beta: float = 1.0) -> Tensor:
+    """kinetext's extremes term (not the paper's): smooth-l1 between the per-sequence maximum and minimum over the
+    valid frames of every channel of prediction and target. It does not care when an extreme happens, so a jump's
+    peak, a sit's lowest root or a wave's reach is rewarded wherever the decoder puts it, where the per-frame L_R
+    rewards the average over the clips' different timings: no jump at all (docs/model.md "Brief events")."""
+    m = mask.unsqueeze(-1)
+    hi_p, hi_t = (v.masked_fill(~m, float("-inf")).amax(dim=1) for v in (pred, target))
+    lo_p, lo_t = (v.masked_fill(~m, float("inf")).amin(dim=1) for v in (pred, target))
+    valid = mask.any(dim=1).to(pred.dtype).unsqueeze(-1)  # a sequence with no valid frame contributes nothing
+    err = F.smooth_l1_loss(
+        torch.cat([hi_p, lo_p], -1).nan_to_num(0.0, 0.0, 0.0),
+        torch.cat([hi_t, lo_t], -1).nan_to_num(0.0, 0.0, 0.0),
+        reduction="none",
+        beta=beta,
+    )
+    return (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp(min=1.0)
+
+
 # ---- kinetext's body terms (not the paper's): on denormalised features, in mm ---------------------------------
 # Features here are *raw* (B, T, 64): the store's units (mm, mm per frame, rad per frame), see
 # kinetext.motion.representation. Every quantity is measured in mm and divided by `scale_mm` before smooth-l1, so

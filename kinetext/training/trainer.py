@@ -36,6 +36,7 @@ from kinetext.training.body import training_body
 
 LOSS_KEYS = (
     "total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss", "start", "traj",
+    "extremes",
 )  # fmt: skip
 CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
 
@@ -149,9 +150,11 @@ def choose_initial_pose(
 LENGTH_FIT_MAX_PAIRS = 4000  # SVD cost vs LOO log-RMSE on Bandai: 0.316 (1,000), 0.282 (4,000), 0.277 (6,672)
 
 
-def fit_length(train: PairDataset, fps: float | None, seed: int = 0) -> dict | None:
+def fit_length(train: PairDataset, fps: float | None, seed: int = 0, cap: int | None = None) -> dict | None:
     """The length model (kinetext.models.length) on the training (sentence, clip frames) pairs, if that module
-    is present; at most LENGTH_FIT_MAX_PAIRS pairs, a seeded random subset beyond that."""
+    is present; at most LENGTH_FIT_MAX_PAIRS pairs, a seeded random subset beyond that. With `cap` a clip's
+    frames count as at most `cap`: in "whole" mode the decoder is trained on crops of data.max_frames, so a
+    longer target asks it for a length it never produced (CMU trials run to 77 s; docs/model.md "Bandai + CMU")."""
     try:
         from kinetext.models.length import fit_length_model, pool_words
     except ImportError:
@@ -162,6 +165,8 @@ def fit_length(train: PairDataset, fps: float | None, seed: int = 0) -> dict | N
         pairs = [pairs[i] for i in sorted(keep)]
     words = [train.words[si] for si, _ in pairs]
     frames = np.array([train.store.clips[c].frames for _, c in pairs])
+    if cap is not None:
+        frames = np.minimum(frames, cap)
     if not words:
         return None
     return fit_length_model(pool_words(words), frames, fps=fps).to_dict()
@@ -176,9 +181,13 @@ def _stage(config: TrainConfig, epoch: int) -> str:
 class _CsvLog:
     def __init__(self, path: Path, enabled: bool):
         self.path, self.enabled = path, enabled
+        self.fields: tuple[str, ...] = CSV_FIELDS
         if enabled and not path.exists():
             with open(path, "w", newline="") as fh:
                 csv.DictWriter(fh, CSV_FIELDS).writeheader()
+        elif enabled:  # a resumed run keeps the columns its file has (one written before a loss key was added)
+            with open(path, newline="") as fh:
+                self.fields = tuple(next(csv.reader(fh), None) or CSV_FIELDS)
 
     def drop_after(self, step: int) -> None:
         """Keep only the rows up to optimiser step `step` (rewritten atomically)."""
@@ -192,7 +201,7 @@ class _CsvLog:
         import io
 
         buf = io.StringIO(newline="")
-        w = csv.DictWriter(buf, CSV_FIELDS, extrasaction="ignore")
+        w = csv.DictWriter(buf, self.fields, extrasaction="ignore")
         w.writeheader()
         w.writerows(keep)
         atomic_write_text(self.path, buf.getvalue())
@@ -200,7 +209,7 @@ class _CsvLog:
     def write(self, row: dict) -> None:
         if self.enabled:
             with open(self.path, "a", newline="") as fh:
-                csv.DictWriter(fh, CSV_FIELDS, extrasaction="ignore").writerow(row)
+                csv.DictWriter(fh, self.fields, extrasaction="ignore").writerow(row)
 
 
 def _int_or_none(v: str | None) -> int | None:
@@ -285,8 +294,9 @@ class Trainer:
         self.val_sampler = BatchSampler(
             self.val_ds.lengths(), bs, cfg.seed, False, 0, self.dist.rank, self.dist.world, drop_last=False
         )
+        cap = cfg.data.max_frames if cfg.data.mode == "whole" else None  # the longest sequence it is trained on
         self.length_model = (
-            fit_length(self.train_ds, getattr(store, "fps", None), cfg.seed) if self.dist.is_main else None
+            fit_length(self.train_ds, getattr(store, "fps", None), cfg.seed, cap) if self.dist.is_main else None
         )
         self.fps = getattr(store, "fps", None)
         self.body = training_body(store) if self.dist.is_main else None  # the bone lengths generation fits to

@@ -1,0 +1,77 @@
+"""kinetext's extremes term (loss.lambda_extremes) and the length model's cap at the training crop length."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
+
+from kinetext.config import preset, set_option
+from kinetext.models.length import LengthModel
+from kinetext.models.losses import extremes_loss, masked_smooth_l1
+from kinetext.training.trainer import Trainer, fit_length
+
+
+def _jump(t: int, at: int, height: float = 3.0) -> torch.Tensor:
+    """(1, t, 64) standing still, with channel 0 (root height) raised by `height` std for 3 frames from `at`."""
+    x = torch.zeros(1, t, 64)
+    x[0, at : at + 3, 0] = height
+    return x
+
+
+def test_extremes_ignore_timing_and_see_a_missing_peak():
+    mask = torch.ones(1, 40, dtype=torch.bool)
+    target = _jump(40, 10)
+    assert float(extremes_loss(target, target, mask)) == 0.0
+    late = _jump(40, 30)  # the same jump 20 frames later: the per-frame loss pays, the extremes term does not
+    assert float(extremes_loss(late, target, mask)) == 0.0
+    assert float(masked_smooth_l1(late, target, mask)) > 0.0
+    flat = torch.zeros(1, 40, 64)  # no jump: what the per-frame average of many timings gives
+    missing = float(extremes_loss(flat, target, mask))
+    assert missing == pytest.approx((3.0 - 0.5) / 128)  # one of 128 extremes off by 3 (smooth-l1, beta 1)
+    half = float(extremes_loss(_jump(40, 20, 1.5), target, mask))
+    assert 0.0 < half < missing
+
+
+def test_extremes_mask_padding_and_pass_gradients():
+    target = _jump(40, 10)
+    mask = torch.ones(1, 40, dtype=torch.bool)
+    mask[0, 20:] = False
+    pred = torch.zeros(1, 40, 64)
+    pred[0, 25:, 0] = 3.0  # a "jump" in the padding does not count
+    assert float(extremes_loss(pred, target, mask)) == float(extremes_loss(torch.zeros(1, 40, 64), target, mask))
+    empty = torch.zeros(2, 40, dtype=torch.bool)
+    empty[0] = True  # a sequence without valid frames contributes nothing, and nothing is NaN
+    both = extremes_loss(torch.zeros(2, 40, 64), torch.cat([target, target]), empty)
+    assert float(both) == pytest.approx(float(extremes_loss(torch.zeros(1, 40, 64), target, empty[:1])))
+    p = torch.zeros(1, 40, 64, requires_grad=True)
+    extremes_loss(p, target, torch.ones(1, 40, dtype=torch.bool)).backward()
+    assert float(p.grad[0, :, 0].abs().sum()) > 0 and p.grad[0, :, 0].nonzero().numel() >= 1
+
+
+def test_the_term_trains_is_logged_and_stays_off_in_presets(tmp_path):
+    for name in ("paper", "cpu", "cpu-follow"):
+        assert preset(name).loss.lambda_extremes == 0.0
+    with pytest.raises(ValueError, match="lambda_extremes"):
+        set_option(preset("cpu"), "loss.lambda_extremes=-1")
+    store = synthetic_store(tmp_path / "s", n_train=8, n_val=4)
+    cfg = set_option(tiny_config(epochs=1), "loss.lambda_extremes=0.2")
+    t = Trainer(cfg, store, tmp_path / "run", word_features(), ENCODER_INFO, progress=False)
+    losses = t.model.training_losses(t.train_ds.batch(list(range(4)), 0))
+    assert float(losses["extremes"].detach()) > 0.0
+    t.fit()
+    assert "extremes" in (tmp_path / "run" / "metrics.csv").read_text().splitlines()[0]
+
+
+def test_length_targets_are_capped_at_the_crop_length(tmp_path):
+    store = synthetic_store(tmp_path / "s", n_train=12, n_val=4)
+    cfg = tiny_config(epochs=1)
+    t = Trainer(cfg, store, tmp_path / "run", word_features(), ENCODER_INFO, progress=False)
+    frames = [store.clips[it.clip].frames for it in t.train_ds.items]
+    cap = int(np.median(frames))
+    assert max(frames) > cap
+    capped = LengthModel.from_dict(fit_length(t.train_ds, None, 0, cap))
+    free = LengthModel.from_dict(fit_length(t.train_ds, None, 0))
+    assert capped.max_frames == cap and free.max_frames == max(frames)
+    assert LengthModel.from_dict(t.length_model).max_frames <= cfg.data.max_frames  # the trainer caps in whole mode
