@@ -246,15 +246,13 @@ def test_presets_are_unchanged_and_keep_the_terms_off():
     }  # fmt: skip
 
 
-def test_the_bundled_checkpoint_loads_unchanged():
+def test_the_bundled_checkpoint_loads_with_its_recipe():
     header = read_header(BUNDLED_CHECKPOINT)["config"]
-    assert not {*NEW, "lambda_extremes"} & set(header["loss"])  # written before the terms existed
     ck = load_checkpoint(BUNDLED_CHECKPOINT)
-    assert all(getattr(ck.config.loss, k) == 0.0 for k in LAMBDAS)
-    d = ck.config.to_dict()
-    assert {k: v for k, v in d["loss"].items() if k not in {*NEW, "lambda_extremes"}} == header["loss"]
-    assert d == TrainConfig.from_dict(header).to_dict()  # the header's config, the new fields at their defaults
-    assert not any(k.startswith("feature_") for k in ck.model.state_dict())  # the same tensors as before
+    assert all(getattr(ck.config.loss, k) == 0.0 for k in LAMBDAS)  # trained without the body terms
+    assert ck.config.loss.lambda_extremes == 0.1  # kinetext's extremes term (docs/model.md "Brief events")
+    assert ck.config.to_dict() == TrainConfig.from_dict(header).to_dict()
+    assert not any(k.startswith("feature_") for k in ck.model.state_dict())
 
 
 def test_validation_names_bad_weights():

@@ -188,7 +188,7 @@ def test_errors_are_clear(tmp_path, checkpoint, monkeypatch, capsys):
     monkeypatch.setattr(generate_mod, "BUNDLED_CHECKPOINT", tmp_path / "none.safetensors")
     with pytest.raises(FileNotFoundError, match="bundled checkpoint is not installed"):
         resolve_checkpoint(None)
-    assert BUNDLED_CHECKPOINT.name == "kinetext-bandai-cpu.safetensors"
+    assert BUNDLED_CHECKPOINT.name == "kinetext-bandai-cmu-cpu.safetensors"
     assert cli.main(["generate", SHORT, "--checkpoint", str(checkpoint), "-o", str(tmp_path / "a.avi")]) == 1
     assert "unknown output format '.avi'" in capsys.readouterr().err
     assert cli.main(["generate", SHORT, "--checkpoint", str(tmp_path / "missing.safetensors"), "-o", "x.npy"]) == 1

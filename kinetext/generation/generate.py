@@ -37,7 +37,7 @@ from kinetext.motion.representation import FEATURE_DIM, from_features, part_chan
 from kinetext.text.words import validate_sentence
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
-BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cpu.safetensors"
+BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cmu-cpu.safetensors"
 DEFAULT_FPS = 12.5
 DEFAULT_SECONDS = 4.0
 MAX_SECONDS = 120.0
