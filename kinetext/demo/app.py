@@ -41,11 +41,11 @@ from kinetext.render.stick import StickConfig
 
 log = logging.getLogger(__name__)
 
-EXAMPLES = (  # what the bundled model does well (kinetext/assets/MODEL_CARD.md, "What it does, measured")
+EXAMPLES = (  # what the bundled model does well (kinetext/assets/MODEL_CARD.md, "What it does")
     "a person walks forward, then waves with the right hand",
     "an exhausted person walks forward",
     "a person raises both hands",
-    "a person waves with the left hand while walking forward",
+    "a person walks backwards",
     "a person raises the left hand, then waves with both hands",
 )
 MAX_SEED = 2**31 - 1
