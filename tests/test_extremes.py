@@ -75,3 +75,16 @@ def test_length_targets_are_capped_at_the_crop_length(tmp_path):
     free = LengthModel.from_dict(fit_length(t.train_ds, None, 0))
     assert capped.max_frames == cap and free.max_frames == max(frames)
     assert LengthModel.from_dict(t.length_model).max_frames <= cfg.data.max_frames  # the trainer caps in whole mode
+
+
+def test_a_resumed_metrics_file_keeps_its_columns(tmp_path):
+    from kinetext.training.trainer import _CsvLog
+
+    path = tmp_path / "metrics.csv"
+    path.write_text("epoch,step,phase,total\n0,1,train,1.5\n")  # written before a loss key was added
+    log = _CsvLog(path, True)
+    log.write({"epoch": 1, "step": 2, "phase": "train", "total": 1.0, "extremes": 0.3})
+    rows = path.read_text().splitlines()
+    assert rows == ["epoch,step,phase,total", "0,1,train,1.5", "1,2,train,1.0"]
+    log.drop_after(1)
+    assert path.read_text().splitlines() == ["epoch,step,phase,total", "0,1,train,1.5"]
