@@ -14,14 +14,19 @@ import sys
 from pathlib import Path
 
 
-def _result(spec: str) -> tuple[str, dict, dict]:
-    heading, _, where = spec.partition("=")
+def load_result(where: str) -> tuple[dict, dict]:
+    """DIR:NAME:PATH -> (checkpoint NAME's results on PATH, the report's meta) from DIR/fidelity.json."""
     folder, name, path = where.rsplit(":", 2)
     data = json.loads((Path(folder) / "fidelity.json").read_text())
     for r in data["results"]:
         if r["name"] == name and r["path"] == path:
-            return heading, r, data["meta"]
+            return r, data["meta"]
     raise SystemExit(f"{folder}/fidelity.json: no results for checkpoint {name!r} on path {path!r}")
+
+
+def _result(spec: str) -> tuple[str, dict, dict]:
+    heading, _, where = spec.partition("=")
+    return heading, *load_result(where)
 
 
 def _pct(x: float | None) -> str:

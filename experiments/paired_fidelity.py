@@ -9,20 +9,16 @@ e.g. results/new:bundled:user results/new:ext:user. Prints B's rate minus A's, i
 from __future__ import annotations
 
 import argparse
-import json
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
+from card_table import load_result  # experiments/
 
 
 def judgements(spec: str) -> dict[tuple, bool]:
-    folder, name, path = spec.rsplit(":", 2)
-    data = json.loads((Path(folder) / "fidelity.json").read_text())
-    for r in data["results"]:
-        if r["name"] == name and r["path"] == path:
-            return {(j["clip_id"], j["segment"], j["stream"], j["content"]): bool(j["passed"]) for j in r["judgements"]}
-    raise SystemExit(f"{folder}/fidelity.json: no results for checkpoint {name!r} on path {path!r}")
+    """DIR:NAME:PATH -> {(clip, segment, stream, action): passed}."""
+    result, _ = load_result(spec)
+    return {(j["clip_id"], j["segment"], j["stream"], j["content"]): bool(j["passed"]) for j in result["judgements"]}
 
 
 def paired_difference(
