@@ -305,18 +305,16 @@ class HierarchicalTwoStream(MotionTextModel):
                 total = total + lc.lambda_e * out["embed"]
         if "start" in out and lc.lambda_start > 0:
             total = total + lc.lambda_start * out["start"]
+        decoded = [p_hat_p] if stage == "pose" else [p_hat_p, p_hat]  # the branches kinetext's terms act on
         if lc.lambda_traj > 0:
-            traj = [trajectory_loss(p_hat_p, x, mask, TRAJECTORY, lc.traj_scale_frames, lc.smooth_l1_beta)]
-            if stage != "pose":
-                traj.append(trajectory_loss(p_hat, x, mask, TRAJECTORY, lc.traj_scale_frames, lc.smooth_l1_beta))
-            out["traj"] = sum(traj)
+            beta, scale = lc.smooth_l1_beta, lc.traj_scale_frames
+            out["traj"] = sum(trajectory_loss(p, x, mask, TRAJECTORY, scale, beta) for p in decoded)
             total = total + lc.lambda_traj * out["traj"]
         if lc.lambda_extremes > 0:
-            decoded = [p_hat_p] if stage == "pose" else [p_hat_p, p_hat]
             out["extremes"] = sum(extremes_loss(p, x, mask, lc.smooth_l1_beta) for p in decoded)
             total = total + lc.lambda_extremes * out["extremes"]
         if lc.lambda_bone > 0 or lc.lambda_contact > 0 or lc.lambda_accel > 0:
-            total = total + self._body_terms(out, [p_hat_p] if stage == "pose" else [p_hat_p, p_hat], x, mask)
+            total = total + self._body_terms(out, decoded, x, mask)
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))
         if stage != "text":
             if lc.lambda_m > 0:
