@@ -8,9 +8,10 @@ import torch
 from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
 
 from kinetext.config import preset, set_option
+from kinetext.models.checkpoint import read_header, update_header
 from kinetext.models.length import LengthModel
 from kinetext.models.losses import extremes_loss, masked_smooth_l1
-from kinetext.training.trainer import Trainer, fit_length
+from kinetext.training.trainer import Trainer, fit_length, length_cap
 
 
 def _jump(t: int, at: int, height: float = 3.0) -> torch.Tensor:
@@ -75,6 +76,15 @@ def test_length_targets_are_capped_at_the_crop_length(tmp_path):
     free = LengthModel.from_dict(fit_length(t.train_ds, None, 0))
     assert capped.max_frames == cap and free.max_frames == max(frames)
     assert LengthModel.from_dict(t.length_model).max_frames <= cfg.data.max_frames  # the trainer caps in whole mode
+    assert length_cap(cfg) == cfg.data.max_frames and length_cap(set_option(cfg, "data.mode=window")) is None
+    t.fit()  # a checkpoint's length model can be replaced afterwards (experiments/refit_length.py), weights kept
+    path = tmp_path / "run" / "best.safetensors"
+    before = read_header(path)
+    update_header(path, {"length_model": fit_length(t.train_ds, None, 0, cap)})
+    after = read_header(path)
+    assert after["length_model"]["max_frames"] == cap and after["weights_sha256"] == before["weights_sha256"]
+    with pytest.raises(ValueError, match="may be set"):
+        update_header(path, {"config": {}})
 
 
 def test_a_resumed_metrics_file_keeps_its_columns(tmp_path):

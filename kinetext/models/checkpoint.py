@@ -253,13 +253,16 @@ def update_training_summary(path: str | os.PathLike, summary: dict) -> Path:
     return update_header(path, {"training": summary})
 
 
+DERIVED_FIELDS = {"training", "body", "length_model"}  # header fields computed from the run or the data
+
+
 def update_header(path: str | os.PathLike, fields: dict) -> Path:
-    """Set derived header fields ("training", "body") of an existing checkpoint, tensors and every other field
-    kept (the weights and their checksum are untouched), the file rewritten atomically."""
+    """Set derived header fields ("training", "body", "length_model") of an existing checkpoint, tensors and every
+    other field kept (the weights and their checksum are untouched), the file rewritten atomically."""
     path = Path(path)
-    unknown = set(fields) - {"training", "body"}
+    unknown = set(fields) - DERIVED_FIELDS
     if unknown:
-        raise ValueError(f"update_header: only 'training' and 'body' may be set, not {sorted(unknown)}")
+        raise ValueError(f"update_header: only {sorted(DERIVED_FIELDS)} may be set, not {sorted(unknown)}")
     read_header(path)  # a usable kinetext checkpoint, or CheckpointError
     with safe_open(str(path), framework="pt") as f:
         raw = dict(f.metadata() or {})

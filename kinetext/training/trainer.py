@@ -172,6 +172,12 @@ def fit_length(train: PairDataset, fps: float | None, seed: int = 0, cap: int | 
     return fit_length_model(pool_words(words), frames, fps=fps).to_dict()
 
 
+def length_cap(config: TrainConfig) -> int | None:
+    """The most frames a training clip counts for in the length model: the longest sequence the decoder is
+    trained on ("whole" mode's crop, data.max_frames); none in "window" mode."""
+    return config.data.max_frames if config.data.mode == "whole" else None
+
+
 def _stage(config: TrainConfig, epoch: int) -> str:
     if config.pose_stage_epochs <= 0:
         return "joint"
@@ -294,10 +300,8 @@ class Trainer:
         self.val_sampler = BatchSampler(
             self.val_ds.lengths(), bs, cfg.seed, False, 0, self.dist.rank, self.dist.world, drop_last=False
         )
-        cap = cfg.data.max_frames if cfg.data.mode == "whole" else None  # the longest sequence it is trained on
-        self.length_model = (
-            fit_length(self.train_ds, getattr(store, "fps", None), cfg.seed, cap) if self.dist.is_main else None
-        )
+        fps = getattr(store, "fps", None)
+        self.length_model = fit_length(self.train_ds, fps, cfg.seed, length_cap(cfg)) if self.dist.is_main else None
         self.fps = getattr(store, "fps", None)
         self.body = training_body(store) if self.dist.is_main else None  # the bone lengths generation fits to
 
