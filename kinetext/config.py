@@ -78,6 +78,9 @@ class DataConfig:
     mirror: float = 0.0  # probability per item and epoch of a left/right mirrored copy ("left" <-> "right" in text)
     balance: float = 0.0  # items drawn with weight (takes of their action)^-balance (0: each item once per epoch)
     word_dropout: float = 0.0  # probability per word, item and epoch that its feature vector is left out (training)
+    # training items whose sentence names no side and whose motion turns or travels sideways are shown turning /
+    # travelling to the left (mirrored when they go right), so a sentence that leaves the side open means one side
+    canonical_side: bool = False
 
 
 @dataclass

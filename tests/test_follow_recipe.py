@@ -9,7 +9,7 @@ import torch
 from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
 
 from kinetext.config import preset, set_option
-from kinetext.data.batches import BatchSampler, PairDataset
+from kinetext.data.batches import BatchSampler, PairDataset, canonical_sign
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.generation.generate import Generator
 from kinetext.models.checkpoint import load_checkpoint
@@ -86,6 +86,50 @@ def test_mirrored_items_are_exact_mirror_images_with_swapped_sentences(tmp_path)
     np.testing.assert_allclose(b.features[0].numpy(), want, atol=1e-5)
     swapped = mirror_sentence(ds.sentences[ds.sentence(i, e)])
     np.testing.assert_array_equal(b.words[0, : b.word_lengths[0]].numpy(), words([swapped])[0])
+
+
+def _turning_store(path) -> DatasetStore:
+    """Clips turning right (turn rate -0.05 rad/frame over 20 frames: -54 deg), left, and not at all, some with a
+    sentence that names a side."""
+    rng = np.random.default_rng(1)
+    rows = [(-0.05, "a person turns around"), (0.05, "a person turns around"), (-0.05, "a person turns right"),
+            (0.0, "a person stands still"), (-0.05, "a person spins")]  # fmt: skip
+    records, positions, feats = [], [], []
+    for i, (rate, sentence) in enumerate(rows):
+        records.append(ClipRecord(f"c{i}", "x", [sentence], "train", labels={"content": "turn", "style": "normal"}))
+        f = (100 + rng.normal(0, 10, (20, 64))).astype(np.float32)
+        f[:, TRAJECTORY] = [0.0, 5.0, rate]  # 5 mm/frame forward: 0.1 m, never sideways
+        positions.append(np.zeros((20, 21, 3), np.float32))
+        feats.append(f)
+    contacts = [np.zeros((len(p), 4), np.uint8) for p in positions]
+    return DatasetStore.write(path, records, positions, 12.5, "synthetic", features=feats, contacts=contacts)
+
+
+def test_canonical_side_shows_unsided_turns_to_the_left(tmp_path):
+    store = _turning_store(tmp_path / "s")
+    words = word_features()
+    for mirror in (0.0, 0.5):
+        cfg = set_option(set_option(tiny_config(), f"data.mirror={mirror}"), "data.canonical_side=true").data
+        ds = PairDataset(store, "train", words, cfg, seed=2, augment=True)
+        for e in range(8):
+            b = ds.batch(list(range(len(ds))), e)
+            raw = b.features.numpy() * ds.std + ds.mean
+            signs = [canonical_sign(r) for r in raw]
+            assert signs[0] == signs[1] == signs[4] == 1  # unsided turns always go left, the right ones mirrored
+            np.testing.assert_allclose(raw[0], mirror_features(ds.motion(0, e) * ds.std + ds.mean), atol=1e-3)
+            np.testing.assert_array_equal(b.words[0, : b.word_lengths[0]].numpy(), words(["a person turns around"])[0])
+            if mirror == 0.0:  # a sided sentence keeps its own motion, as does a motion that does not turn
+                assert signs[2] == -1 and not np.allclose(raw[3], mirror_features(raw[3]), atol=1e-3)
+                np.testing.assert_allclose(raw[3], ds.motion(3, e) * ds.std + ds.mean, atol=1e-3)
+    off = PairDataset(store, "train", words, set_option(tiny_config(), "data.canonical_side=true").data, seed=2)
+    assert not off.canonical  # validation (augment=False) is never changed
+    assert canonical_sign(np.zeros((20, 64), np.float32)) == 0
+    side = np.zeros((20, 64), np.float32)
+    side[:, 61] = -40.0  # 0.76 m to the right, no forward travel
+    assert canonical_sign(side) == -1 and canonical_sign(mirror_features(side)) == 1
+    side[:, 62] = 60.0  # now mostly forward
+    assert canonical_sign(side) == 0
+    assert not preset("cpu-follow").data.canonical_side and not preset("paper").data.canonical_side
 
 
 def test_balanced_sampling_draws_rare_actions_more_often(tmp_path):

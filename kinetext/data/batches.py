@@ -11,6 +11,11 @@ and pairs it each epoch with one of the clip's own sentences, drawn from (seed, 
 Augmentation (kinetext's, not the paper's; training split only, `augment=True`): with `DataConfig.mirror` = p, each
 item is replaced in each epoch, with probability p drawn from (seed, epoch, item), by its left/right mirror image
 (`motion.mirror`) paired with its sentence with "left" and "right" exchanged (`text.words.mirror_sentence`).
+With `DataConfig.canonical_side`, an item whose paired sentence names no side (`mirror_sentence` leaves it unchanged)
+and whose motion turns (|heading| >= 45 deg at some frame) or travels sideways (final lateral offset >= 0.5 m and at
+least its forward one) is mirrored exactly when it goes right (`canonical_sign`), otherwise by the draw above: the
+model is trained to a deterministic answer, and the two mirror images of "a person turns around" would otherwise be
+regressed to their average, a person who does not turn.
 `DataConfig.balance` = a > 0 makes `PairDataset.weights()` give each item the weight n^-a, n the number of training
 items of its action (the content label of a single clip; compositions count by kind), for `BatchSampler(weights=)`.
 Padding is zeros; `Batch.mask` marks the valid frames, losses ignore the rest.
@@ -29,6 +34,7 @@ from torch import Tensor
 
 from kinetext.config import DataConfig
 from kinetext.motion.mirror import mirror_features
+from kinetext.motion.representation import trajectory
 from kinetext.text.words import mirror_sentence
 
 
@@ -71,6 +77,24 @@ def pad_batch(motions: Sequence[np.ndarray], words: Sequence[np.ndarray]) -> Bat
     return Batch(torch.from_numpy(f), torch.from_numpy(lengths), torch.from_numpy(w), torch.from_numpy(wl))
 
 
+CANONICAL_TURN_DEG = 45.0  # the corpus's turn threshold (data.corpus.rules.TURN_DEG)
+CANONICAL_LATERAL_MM = 500.0
+
+
+def canonical_sign(raw: np.ndarray) -> int:
+    """+1 when a motion ((T, 64) raw features) goes left, -1 right, 0 neither: the sign of its largest heading
+    excursion when that reaches 45 deg, else of its final lateral offset (in the start frame) when that is at least
+    0.5 m and at least the forward one."""
+    xz, heading = trajectory(raw)
+    k = int(np.argmax(np.abs(heading)))
+    if abs(heading[k]) >= np.radians(CANONICAL_TURN_DEG):
+        return 1 if heading[k] > 0 else -1
+    lateral, forward = xz[-1]
+    if abs(lateral) >= max(CANONICAL_LATERAL_MM, abs(forward)):
+        return 1 if lateral > 0 else -1
+    return 0
+
+
 @dataclass(frozen=True)
 class Item:
     clip: int  # clip index in the store
@@ -90,6 +114,7 @@ class PairDataset:
         self.config = config
         self.seed = seed
         self.mirror_p = float(config.mirror) if augment else 0.0
+        self.canonical = bool(config.canonical_side) and augment
         self.word_dropout = float(config.word_dropout) if augment else 0.0
         self.mean = np.asarray(store.stats.mean, dtype=np.float32)
         self.std = np.asarray(store.stats.std, dtype=np.float32)
@@ -119,10 +144,12 @@ class PairDataset:
                 items.extend(Item(ci, (si,), a, n) for si in ids for a, n in spans)
         self.items = items
         self.mirror_of: list[int] = []
-        if self.mirror_p > 0:  # every sentence's mirrored text gets its own row of word features
+        self.sided = [mirror_sentence(s) != s for s in sentences]  # the sentence names a side
+        if self.mirror_p > 0 or self.canonical:  # every sentence's mirrored text gets its own row of word features
             for s in list(sentences):
                 sentences.setdefault(mirror_sentence(s), len(sentences))
             self.mirror_of = [sentences[mirror_sentence(s)] for s in sentences]
+            self.sided = [mirror_sentence(s) != s for s in sentences]
         self.sentences = list(sentences)
         feats = word_features(self.sentences) if self.sentences else []
         self.words = [np.asarray(f, dtype=np.float32) for f in feats]
@@ -167,7 +194,8 @@ class PairDataset:
         motions, words = [], []
         for i in indices:
             m, s = self.motion(i, epoch), self.sentence(i, epoch)
-            if self.mirrored(i, epoch):
+            sign = canonical_sign(m * self.std + self.mean) if self.canonical and not self.sided[s] else 0
+            if sign < 0 if sign else self.mirrored(i, epoch):
                 m = (mirror_features(m * self.std + self.mean) - self.mean) / self.std
                 s = self.mirror_of[s]
             motions.append(m.astype(np.float32, copy=False))
