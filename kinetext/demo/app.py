@@ -199,14 +199,16 @@ class DemoBackend:
         folder = self.new_folder()
         names = [self.file_in(folder, BASENAME + ext) for ext in (".mp4", ".html", *DOWNLOADS)]
         opts = ExportOptions(
-            sentence=text, model_id=g.model_id, stick=self.config.stick, extra={"seed": seed_, "segments": g.segments}
-        )
+            sentence=text, model_id=g.model_id, stick=self.config.stick,
+            extra={"seed": seed_, "segments": g.segments, **({"rewrites": g.rewrites} if g.rewrites else {})},
+        )  # fmt: skip
         written = write_outputs(names, g.positions, g.fps, opts)
         t2 = time.perf_counter()
         video, view = written[0], written[1]
         status = (
             f"{g.frames} frames ({g.frames / g.fps:.1f} s at {g.fps:g} fps), seed {seed_}, "
             f"{len(g.segments)} segment(s); generated in {t1 - t0:.2f} s, rendered in {t2 - t1:.2f} s"
+            + (f"; read {g.rewrites_text()} (words the model never saw)" if g.rewrites else "")
         )
         return DemoResult(video, view.read_text(encoding="utf-8"), written[2:], status, folder)
 

@@ -34,6 +34,7 @@ from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.models.length import LengthModel, pool_words
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
+from kinetext.text.lexicon import Lexicon
 from kinetext.text.words import validate_sentence
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
@@ -58,10 +59,15 @@ class Generation:
     segments: list[dict] = field(default_factory=list)  # {"start", "end", "upper", "lower"} in frames
     model_id: str = ""
     seed: int = 0
+    rewrites: list[tuple[str, str]] = field(default_factory=list)  # (word, read as) by `text.lexicon`
 
     @property
     def frames(self) -> int:
         return int(self.positions.shape[0])
+
+    def rewrites_text(self) -> str:
+        """The rewrites as a user reads them: "'veers' as 'turns', ..." ("" when none)."""
+        return ", ".join(f"{a!r} as {b!r}" for a, b in self.rewrites)
 
 
 @dataclass(frozen=True)
@@ -131,8 +137,13 @@ class Generator:
         device: str | torch.device = "cpu",
         model_id: str | None = None,
         fit: FitConfig | None = DEFAULT_FIT,
+        lexicon: bool = True,
     ):
+        """`lexicon`: read words the model never saw through WordNet (`kinetext.text.lexicon`), where the
+        checkpoint holds its training vocabulary; False reads every sentence as written."""
         self.ckpt = checkpoint
+        vocab = getattr(checkpoint, "vocabulary", None)
+        self.lexicon = Lexicon(vocab) if lexicon and vocab else None
         self.fit = fit  # None: the model's positions as predicted (research); else fitted (kinetext.motion.fit)
         self._bones: np.ndarray | None = None
         self.model = checkpoint.model.to(device).eval()
@@ -165,6 +176,7 @@ class Generator:
         threads: int | None = None,
         fit: FitConfig | None = DEFAULT_FIT,
         trust: bool = False,
+        lexicon: bool = True,
     ):
         """`fit`: the body fit (`kinetext.motion.fit`; None: the positions as the model predicts them).
         `threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
@@ -180,7 +192,8 @@ class Generator:
         p = resolve_checkpoint(path)
         ck = load_checkpoint(p, device=device, trust=trust)
         version = ck.kinetext_version
-        return cls(ck, words=words, device=device, model_id=f"{p.name} ({ck.kind}, kinetext {version})", fit=fit)
+        model_id = f"{p.name} ({ck.kind}, kinetext {version})"
+        return cls(ck, words=words, device=device, model_id=model_id, fit=fit, lexicon=lexicon)
 
     def bone_lengths(self) -> np.ndarray:
         """The body's fixed bone lengths (20,) mm that generation fits to (kinetext.training.body)."""
@@ -310,8 +323,11 @@ class Generator:
         frames: int | None = None,
         seed: int = 0,
         split: bool = True,
+        lexicon: bool = True,
     ) -> Generation:
-        return self.generate_batch([sentence], seconds=seconds, frames=frames, seed=seed, split=split)[0]
+        return self.generate_batch([sentence], seconds=seconds, frames=frames, seed=seed, split=split, lexicon=lexicon)[
+            0
+        ]
 
     def generate_batch(
         self,
@@ -324,8 +340,12 @@ class Generator:
         progress: bool = False,
         initial_poses: np.ndarray | None = None,
         starts: Sequence[tuple[tuple[float, float], float]] | None = None,
+        lexicon: bool = True,
     ) -> list[Generation]:
         """Generate every sentence; segment k of all sentences is batched on the model.
+
+        `lexicon` (with a Generator built with one): words outside the training vocabulary are read as their WordNet
+        relatives (`kinetext.text.lexicon`; `Generation.rewrites` lists them); False: as written.
 
         `initial_poses` (N, 64) raw (de-normalised) features start each sentence instead of the model's own start
         (the pose predicted from the sentence by a model with a start-pose head, else its default pose);
@@ -337,11 +357,16 @@ class Generator:
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         total = self._frames_total(seconds, frames)
-        plans = []
+        plans, originals, rewrites = [], [], []
         for s in sentences:
             if not isinstance(s, str) or not s.strip():
                 raise ValueError(f"empty sentence: {s!r}")
             whole = validate_sentence(s)
+            originals.append(whole)
+            changes: list[tuple[str, str]] = []
+            if lexicon and self.lexicon is not None:
+                whole, changes = self.lexicon.rewrite(whole)
+            rewrites.append(changes)
             plans.append(split_clauses(whole) if split else ClausePlan(whole, (Segment(whole, whole),)))
         lengths = [self._segment_lengths(p, total) for p in plans]
         jobs_by_step: list[list[_Job]] = []
@@ -398,7 +423,7 @@ class Generator:
                 {"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}
                 for k, s in enumerate(p.segments)
             ]
-            results.append(Generation(p.sentence, positions, self.fps, feats, meta, self.model_id, seed))
+            results.append(Generation(originals[i], positions, self.fps, feats, meta, self.model_id, seed, rewrites[i]))
         return results
 
 

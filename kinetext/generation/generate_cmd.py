@@ -36,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--seed", type=int, default=0, help="recorded in the outputs; no effect on these (deterministic) models"
     )
     p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once (no clause splitting)")
+    p.add_argument(
+        "--literal",
+        action="store_true",
+        help="read every word as written (default: verbs the model never saw are read as their WordNet relatives)",
+    )
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument(
         "--no-fit", action="store_true", help="write the positions as the model predicts them (no rigid body, no feet)"
@@ -120,11 +125,14 @@ def _run(args: argparse.Namespace) -> int:
         if not args.overwrite:
             _refuse_existing(outputs)
         gen = Generator.load(
-            args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint
-        )
+            args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
+            lexicon=not args.literal,
+        )  # fmt: skip
         result = gen.generate(
             args.text, seconds=args.seconds, frames=args.frames, seed=args.seed, split=not args.no_split
         )
+        if result.rewrites:
+            print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
         opts = ExportOptions(sentence=args.text, model_id=gen.model_id, stick=stick, extra=_extra(result))
         for path in write_outputs(outputs, result.positions, result.fps, opts):
             print(f"{path}  ({result.frames} frames, {result.frames / result.fps:.2f} s at {result.fps:g} fps)")
@@ -150,9 +158,19 @@ def _job(args: argparse.Namespace, sentences: list[str], formats: list[str], gen
 
     digest = hashlib.sha256("\n".join(sentences).encode()).hexdigest()
     weights = gen.ckpt.metadata.get("weights_sha256") or gen.model_id
-    return {"sentences_sha256": digest, "count": len(sentences), "weights": weights, "seed": args.seed,
-            "split": not args.no_split, "seconds": args.seconds, "frames": args.frames, "formats": formats,
-            "batch_size": args.batch_size, "dpi": args.dpi}  # fmt: skip
+    return {
+        "sentences_sha256": digest,
+        "count": len(sentences),
+        "weights": weights,
+        "seed": args.seed,
+        "split": not args.no_split,
+        "seconds": args.seconds,
+        "frames": args.frames,
+        "formats": formats,
+        "batch_size": args.batch_size,
+        "dpi": args.dpi,
+        **({"literal": True} if args.literal else {}),
+    }  # fmt: skip (jobs written before --literal match)
 
 
 def _read_journal(path: Path) -> tuple[dict | None, list[dict], set[int]]:
@@ -193,8 +211,9 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
         raise ValueError(f"{args.from_file}: is inside -o {out_dir} and would be overwritten; choose another -o")
     sentences = read_sentences(args.from_file)
     gen = Generator.load(
-        args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint
-    )
+        args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
+        lexicon=not args.literal,
+    )  # fmt: skip
     job = _job(args, sentences, formats, gen)
     manifest, journal = out_dir / MANIFEST, out_dir / JOURNAL
     done: list[dict] = []
@@ -297,4 +316,7 @@ def _write_manifest(manifest: Path, journal: Path, job: dict, gen, args: argpars
 
 
 def _extra(result) -> dict:
-    return {"seed": result.seed, "segments": result.segments}
+    extra = {"seed": result.seed, "segments": result.segments}
+    if result.rewrites:
+        extra["rewrites"] = [list(r) for r in result.rewrites]
+    return extra

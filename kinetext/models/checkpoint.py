@@ -55,6 +55,8 @@ class Checkpoint:
     # validation losses at the best epoch), wall_seconds, stopped_early, store identity; None in older files
     training: dict | None = None
     trusted: bool = False  # loaded with trust=True (--trust-checkpoint): see load_checkpoint
+    # {word: training sentences holding it} (`text.words.word_counts`), for `text.lexicon`; None in older files
+    vocabulary: dict[str, int] | None = None
 
     @property
     def kind(self) -> str:
@@ -85,6 +87,7 @@ def save_checkpoint(
     training_state: dict | None = None,
     optimizer: torch.optim.Optimizer | None = None,
     training_summary: dict | None = None,
+    vocabulary: dict[str, int] | None = None,
 ) -> Path:
     """Write a checkpoint atomically; with `training_state`/`optimizer` it can also resume training.
     `training_summary` (JSON-able) is stored as the header field "training" (`Checkpoint.training`)."""
@@ -109,6 +112,8 @@ def save_checkpoint(
     }
     if training_summary is not None:
         meta["training"] = training_summary
+    if vocabulary is not None:
+        meta["vocabulary"] = vocabulary
     if training_state is not None:
         state = dict(training_state)
         if optimizer is not None:
@@ -244,6 +249,7 @@ def load_checkpoint(
         metadata=meta,
         training=meta.get("training"),
         trusted=trust,
+        vocabulary=meta.get("vocabulary"),
     )
 
 
@@ -253,12 +259,12 @@ def update_training_summary(path: str | os.PathLike, summary: dict) -> Path:
     return update_header(path, {"training": summary})
 
 
-DERIVED_FIELDS = {"training", "body", "length_model"}  # header fields computed from the run or the data
+DERIVED_FIELDS = {"training", "body", "length_model", "vocabulary"}  # header fields computed from the run or data
 
 
 def update_header(path: str | os.PathLike, fields: dict) -> Path:
-    """Set derived header fields ("training", "body", "length_model") of an existing checkpoint, tensors and every
-    other field kept (the weights and their checksum are untouched), the file rewritten atomically."""
+    """Set derived header fields (`DERIVED_FIELDS`) of an existing checkpoint, tensors and every other field kept
+    (the weights and their checksum are untouched), the file rewritten atomically."""
     path = Path(path)
     unknown = set(fields) - DERIVED_FIELDS
     if unknown:
@@ -325,6 +331,15 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
         raise CheckpointError(f"{path}: header field 'fps' must be a number in (0, 1000], got {str(fps)[:40]!r}")
     if meta.get("length_model") is not None and not _finite_numbers(meta["length_model"]):
         raise CheckpointError(f"{path}: the length model in the header holds non-finite or non-numeric values")
+    vocab = meta.get("vocabulary")
+    if vocab is not None and not (
+        isinstance(vocab, dict)
+        and len(vocab) <= MAX_VOCABULARY
+        and all(isinstance(w, str) and type(c) is int and c >= 1 for w, c in vocab.items())
+    ):
+        raise CheckpointError(
+            f"{path}: header field 'vocabulary' must map at most {MAX_VOCABULARY:,} words to counts >= 1"
+        )
     enc = meta["text_encoder"]
     if not isinstance(enc, dict) or not {"spec", "identity", "dim"} <= set(enc):
         raise CheckpointError(f"{path}: text encoder in the header needs spec, identity and dim")
@@ -345,6 +360,7 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
 
 
 MAX_NORMALISED = 1e3  # a normalised feature (in training-set stds) beyond this is not a pose
+MAX_VOCABULARY = 200_000  # words in a header vocabulary (a training corpus has thousands)
 
 
 def _finite_numbers(d: Any, depth: int = 0) -> bool:

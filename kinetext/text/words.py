@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import string
 import unicodedata
+from collections.abc import Iterable
 
 _PUNCT = string.punctuation + "\u2018\u2019\u201c\u201d\u2013\u2014\u2026"
 # The longest KIT-ML / Bandai training sentences are well under 300 characters; 1,000 leaves room for
@@ -74,6 +75,20 @@ _MIRROR_WORDS = {
     "anti-clockwise": "clockwise",
 }
 _MIRROR_WORDS.update({v: k for k, v in list(_MIRROR_WORDS.items()) if v not in _MIRROR_WORDS})
+
+
+VOCABULARY_MIN_COUNT = 2  # a word counts as known to a model when this many of its training sentences hold it
+
+
+def word_counts(sentences: Iterable[str], min_count: int = VOCABULARY_MIN_COUNT) -> dict[str, int]:
+    """{lower-case word: sentences holding it} over `sentences`, words (split as `split_words` does) held by at
+    least `min_count`: a checkpoint's training vocabulary (header field "vocabulary", `kinetext.text.lexicon`)."""
+    counts: dict[str, int] = {}
+    for s in sentences:
+        for w in {w.strip(_PUNCT).lower() for w in s.split()}:
+            if w:
+                counts[w] = counts.get(w, 0) + 1
+    return {w: c for w, c in sorted(counts.items()) if c >= min_count}
 
 
 def mirror_sentence(sentence: str) -> str:

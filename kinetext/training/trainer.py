@@ -31,6 +31,7 @@ from kinetext.models.base import MotionTextModel
 from kinetext.models.checkpoint import load_training_state, read_header, save_checkpoint, update_training_summary
 from kinetext.models.registry import build_model
 from kinetext.text.cache import WordFeatures, text_features
+from kinetext.text.words import word_counts
 from kinetext.training import distributed
 from kinetext.training.body import training_body
 
@@ -148,6 +149,11 @@ def choose_initial_pose(
 
 
 LENGTH_FIT_MAX_PAIRS = 4000  # SVD cost vs LOO log-RMSE on Bandai: 0.316 (1,000), 0.282 (4,000), 0.277 (6,672)
+
+
+def training_vocabulary(store) -> dict[str, int]:
+    """{word: training sentences holding it} over the training split's sentences (`text.words.word_counts`)."""
+    return word_counts(s for ci in store.split("train") for s in store.clips[ci].sentences)
 
 
 def fit_length(train: PairDataset, fps: float | None, seed: int = 0, cap: int | None = None) -> dict | None:
@@ -304,6 +310,7 @@ class Trainer:
         self.length_model = fit_length(self.train_ds, fps, cfg.seed, length_cap(cfg)) if self.dist.is_main else None
         self.fps = getattr(store, "fps", None)
         self.body = training_body(store) if self.dist.is_main else None  # the bone lengths generation fits to
+        self.vocabulary = training_vocabulary(store)  # the words generation reads as known (text.lexicon)
 
     # ---- checkpoints -------------------------------------------------------------------------------------
     def _save(self, name: str, state: TrainState | None) -> None:
@@ -327,6 +334,7 @@ class Trainer:
             training_state=training_state,
             optimizer=self.optimizer if state is not None else None,
             training_summary=getattr(self, "summary", None),
+            vocabulary=self.vocabulary,
         )
 
     # ---- validation --------------------------------------------------------------------------------------
