@@ -16,7 +16,7 @@ from kinetext.models.checkpoint import load_checkpoint
 from kinetext.models.losses import masked_smooth_l1, trajectory_loss
 from kinetext.motion.mirror import mirror_features
 from kinetext.motion.representation import TRAJECTORY
-from kinetext.text.words import mirror_sentence
+from kinetext.text.words import mirror_sentence, word_counts
 from kinetext.training.trainer import Trainer
 
 
@@ -187,6 +187,10 @@ def test_start_head_trains_and_its_loss_is_reported(start_run):
     assert all(g is not None and float(g.abs().sum()) > 0 for g in head)
     header = (out / "metrics.csv").read_text().splitlines()[0]
     assert "start" in header and "traj" in header
+    train = [x for ci in t.store.split("train") for x in t.store.clips[ci].sentences]
+    for name in ("best.safetensors", "latest.safetensors"):  # the words generation reads as known
+        vocab = load_checkpoint(out / name).vocabulary
+        assert vocab == word_counts(train) and vocab and all(c >= 2 for c in vocab.values())
 
 
 def test_generation_starts_from_the_predicted_pose_only_for_first_segments(start_run):

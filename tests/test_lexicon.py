@@ -156,3 +156,25 @@ def test_a_bad_vocabulary_is_refused_by_name(tmp_path):
     assert load_checkpoint(path).vocabulary == {"walks": 4}
     with safe_open(str(path), framework="pt") as f:
         assert json.loads(f.metadata()["vocabulary"]) == {"walks": 4}
+
+
+def test_the_command_line_says_what_it_read_and_literal_keeps_the_words(tmp_path, capsys):
+    from kinetext import cli
+    from kinetext.text.encoders import make_encoder
+
+    enc = make_encoder("glove")
+    cfg = tiny_config()
+    cfg.model.text_dim = enc.dim
+    torch.manual_seed(0)
+    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
+    path = save_checkpoint(tmp_path / "g.safetensors", build_model(cfg), cfg, np.zeros(64, np.float32),
+                           np.ones(64, np.float32), info, "mean_first_frame", fps=12.5,
+                           vocabulary={"a": 9, "person": 9, "walks": 9})  # fmt: skip
+    base = ["generate", "--checkpoint", str(path), "--frames", "6", "--no-fit"]
+    assert cli.main([*base, "a person ambles", "-o", str(tmp_path / "lex.json")]) == 0
+    assert "read 'ambles' as 'walks'" in capsys.readouterr().out
+    assert json.loads((tmp_path / "lex.json").read_text())["rewrites"] == [["ambles", "walks"]]
+    assert cli.main([*base, "a person ambles", "--literal", "-o", str(tmp_path / "lit.json")]) == 0
+    assert "read" not in capsys.readouterr().out
+    lit = json.loads((tmp_path / "lit.json").read_text())
+    assert "rewrites" not in lit and lit["sentence"] == "a person ambles"

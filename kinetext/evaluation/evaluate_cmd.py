@@ -71,6 +71,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--source", default=None, help="fidelity of one dataset of a several-source store (e.g. bandai, cmu)"
     )
     f.add_argument("--no-fit", action="store_true", help="fidelity of the unfitted positions (default: as written)")
+    f.add_argument(
+        "--literal", action="store_true", help="user paths read every word as written (default: as generate does)"
+    )
     add_trust_argument(p)
     g = p.add_argument_group("training the evaluator")
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
@@ -106,7 +109,7 @@ def _fidelity(args: argparse.Namespace) -> int:
         raise ValueError(f"--paths: unknown path(s) {bad or paths} (known: {', '.join(PATHS)})")
     text, written = run_fidelity(
         args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
-        args.seed, args.phrasing, not args.no_fit, args.trust_checkpoint, args.source,
+        args.seed, args.phrasing, not args.no_fit, args.trust_checkpoint, args.source, not args.literal,
     )  # fmt: skip
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))

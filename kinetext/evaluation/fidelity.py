@@ -12,10 +12,11 @@ Two paths are scored per checkpoint:
 - `user`: what `kinetext generate SENTENCE` does: the first held-out phrasing of the item (never seen in
   training), the model's own start (the pose predicted from the sentence, or its default pose), the length from
   the checkpoint's length model, the clause splitter on ("A, then B" decoded clause by clause; segment bounds
-  from the splitter). `user-whole` is the same with the splitter off (the whole sentence decoded at once;
-  segment bounds scaled from the ground truth's).
-- `paper`: the evaluation path of the paper: the same phrasing, the ground truth's first pose and length, the
-  whole sentence.
+  from the splitter), words the model never saw read through WordNet where the checkpoint holds its training
+  vocabulary (`kinetext.text.lexicon`). `user-whole` is the same with the splitter off (the whole sentence decoded
+  at once; segment bounds scaled from the ground truth's).
+- `paper`: the evaluation path of the paper: the same phrasing as written, the ground truth's first pose and length,
+  the whole sentence.
 Per action the report gives the number of units, ground truth's pass rate, the model's, and the medians of the
 action's key quantity (`KEY_QUANTITY`), with 95 % Wilson intervals on the rates.
 """
@@ -233,6 +234,7 @@ def generate_path(generator, items: Sequence[FidelityItem], path: str, batch_siz
             split=False,
             batch_size=batch_size,
             initial_poses=np.stack([items[i].features[0] for i in idx]),
+            lexicon=False,  # the paper reads the sentence as written
         )
         for i, g in zip(idx, gens, strict=True):
             out[i] = (g.positions, list(items[i].bounds))
@@ -415,7 +417,8 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
         "",
         "Pass = the corpus's own rule for the action finds no contradiction (kinetext.evaluation.fidelity). "
         "Rates: share of units passing (model's 95 % Wilson interval in brackets); medians of the action's key "
-        f"quantity. Training takes = single training clips of that action. Body fit: {meta.get('fit', 'n/a')}.",
+        f"quantity. Training takes = single training clips of that action. Body fit: {meta.get('fit', 'n/a')}. "
+        f"Unseen words: {meta.get('lexicon', 'n/a')}.",
     ]
     names = list(dict.fromkeys(r.name for r in results))
     for path in dict.fromkeys(r.path for r in results):
@@ -520,9 +523,11 @@ def run_fidelity(
     fit: bool = True,
     trust: bool = False,
     source: str | None = None,
+    lexicon: bool = True,
 ) -> tuple[str, list[Path]]:
     """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files). `fit`:
-    judge the generations as written (fitted to the rigid body with planted feet, the default) or unfitted."""
+    judge the generations as written (fitted to the rigid body with planted feet, the default) or unfitted.
+    `lexicon`: the user paths read unseen words through WordNet as `kinetext generate` does (False: as written)."""
     from kinetext.data.store import DatasetStore
     from kinetext.generation.generate import DEFAULT_FIT, Generator
 
@@ -535,9 +540,10 @@ def run_fidelity(
         base, n = name, 2
         while name in gens:
             name, n = f"{base} ({n})", n + 1
-        gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None, trust=trust)
+        gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None, trust=trust, lexicon=lexicon)
     results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing, source)
     meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
     meta["store"] = str(store_path)
     meta["fit"] = "rigid body, planted feet" if fit else "none (positions as predicted)"
+    meta["lexicon"] = "user paths: unseen words read through WordNet" if lexicon else "none (words as written)"
     return markdown(results, meta), write_report(results, meta, out_dir)
