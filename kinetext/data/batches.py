@@ -144,13 +144,13 @@ class PairDataset:
                 items.extend(Item(ci, (si,), a, n) for si in ids for a, n in spans)
         self.items = items
         self.mirror_of: list[int] = []
-        self.sided = [mirror_sentence(s) != s for s in sentences]  # the sentence names a side
         if self.mirror_p > 0 or self.canonical:  # every sentence's mirrored text gets its own row of word features
             for s in list(sentences):
                 sentences.setdefault(mirror_sentence(s), len(sentences))
             self.mirror_of = [sentences[mirror_sentence(s)] for s in sentences]
-            self.sided = [mirror_sentence(s) != s for s in sentences]
         self.sentences = list(sentences)
+        # whether each sentence names a side (canonical_side leaves those to the draw)
+        self.sided = [self.mirror_of[i] != i for i in range(len(self.sentences))] if self.canonical else []
         feats = word_features(self.sentences) if self.sentences else []
         self.words = [np.asarray(f, dtype=np.float32) for f in feats]
         for s, f in zip(self.sentences, self.words, strict=True):
