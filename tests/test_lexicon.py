@@ -97,6 +97,9 @@ def test_unknown_verbs_become_known_relatives(wordnet):
     assert lex.rewrite("a person amble")[1] == []
     assert lex.rewrite("amble forward")[0] == "walk forward"  # a clause's first word: an imperative
     assert lex.replacement("zzzs") is None
+    for k in range(5000):  # however many words a demo is sent, the answers kept stay bounded
+        lex.replacement(f"zz{k}s")
+    assert len(lex._memo) <= 4096
 
 
 def test_inflections_cover_the_regular_spellings():

@@ -39,6 +39,7 @@ from kinetext.text.words import _PUNCT
 MAX_SENSES = 2  # senses of a base form tried, most frequent first
 MAX_DEPTH = 1  # hypernym steps up from a sense
 MEANS_SENSES = 1  # a lemma stands for a synset only when that is its first sense (its most frequent)
+MEMO_WORDS = 4096  # answers kept per Lexicon (cleared when full: a long-running demo stays bounded)
 _SUFFIXES = {"s": (("s", ""), ("ies", "y"), ("es", "e"), ("es", "")), "ed": (("ed", "e"), ("ed", "")),
              "ing": (("ing", "e"), ("ing", ""))}  # fmt: skip
 _WORD = re.compile(r"^[a-z]+$")
@@ -213,6 +214,8 @@ class Lexicon:
                     break
             if best is not None:
                 break
+        if len(self._memo) >= MEMO_WORDS:
+            self._memo.clear()
         self._memo[key] = best
         return best
 
