@@ -56,7 +56,6 @@ class LossConfig:
     lambda_traj: float = 0.0  # integrated trajectory: smooth-l1 between running sums of the trajectory channels
     traj_scale_frames: float = 12.5  # the running sums are divided by this many frames (1 s at 12.5 Hz)
     lambda_extremes: float = 0.0  # per-sequence max and min of every channel vs the ground truth's (brief events)
-    lambda_root_height: float = 0.0  # smooth-l1 of the root-height channel alone (1 of the 64 in L_R's mean)
     # kinetext's body terms (0 = off), on the decoded joints in mm (docs/model.md "Body terms"):
     lambda_bone: float = 0.0  # bone lengths of every frame vs the ground truth's same frame
     lambda_contact: float = 0.0  # world foot slide beyond the ground truth's where its foot is in contact
@@ -139,11 +138,11 @@ class TrainConfig:
                 raise ValueError(f"config model.{name} must be positive, got {getattr(self.model, name)}")
         if self.model.text_proj < 0:
             raise ValueError(f"config model.text_proj must be 0 or positive, got {self.model.text_proj}")
-        for name in ("lambda_extremes", "lambda_root_height", "lambda_bone", "lambda_contact", "lambda_accel"):
+        for name in ("lambda_extremes", "lambda_bone", "lambda_contact", "lambda_accel"):
             if not getattr(self.loss, name) >= 0.0:
                 raise ValueError(f"config loss.{name} must be 0 (off) or positive, got {getattr(self.loss, name)}")
-        ours_only = [n for n in ("lambda_start", "lambda_traj", "lambda_extremes", "lambda_root_height",
-                                  "lambda_bone", "lambda_contact", "lambda_accel")
+        ours_only = [n for n in ("lambda_start", "lambda_traj", "lambda_extremes", "lambda_bone", "lambda_contact",
+                                  "lambda_accel")
                      if getattr(self.loss, n) > 0.0]  # fmt: skip
         if self.model.kind != "ours" and ours_only:
             raise ValueError(

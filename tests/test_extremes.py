@@ -98,23 +98,3 @@ def test_a_resumed_metrics_file_keeps_its_columns(tmp_path):
     assert rows == ["epoch,step,phase,total", "0,1,train,1.5", "1,2,train,1.0"]
     log.drop_after(1)
     assert path.read_text().splitlines() == ["epoch,step,phase,total", "0,1,train,1.5"]
-
-
-def test_the_root_height_term_adds_to_the_objective_and_is_logged(tmp_path):
-    for name in ("paper", "cpu", "cpu-follow"):
-        assert preset(name).loss.lambda_root_height == 0.0
-    with pytest.raises(ValueError, match="lambda_root_height"):
-        set_option(preset("cpu"), "loss.lambda_root_height=-1")
-    store = synthetic_store(tmp_path / "s", n_train=8, n_val=4)
-    cfg = set_option(tiny_config(epochs=1), "loss.lambda_root_height=0.5")
-    t = Trainer(cfg, store, tmp_path / "run", word_features(), ENCODER_INFO, progress=False)
-    batch = t.train_ds.batch(list(range(4)), 0)
-    losses = t.model.training_losses(batch)
-    off = set_option(tiny_config(epochs=1), "loss.lambda_root_height=0")
-    t.model.loss_cfg = off.loss  # the same model and batch without the term
-    base = t.model.training_losses(batch)
-    assert "root" not in base and float(losses["root"]) > 0
-    assert float(losses["total"] - base["total"]) == pytest.approx(0.5 * float(losses["root"]), rel=1e-4)
-    t.model.loss_cfg = cfg.loss
-    t.fit()
-    assert "root" in (tmp_path / "run" / "metrics.csv").read_text().splitlines()[0]

@@ -38,7 +38,7 @@ from kinetext.models.losses import (
     velocity_loss,
 )
 from kinetext.models.registry import register_model
-from kinetext.motion.representation import ROOT_HEIGHT, TRAJECTORY, part_channels
+from kinetext.motion.representation import TRAJECTORY, part_channels
 
 if TYPE_CHECKING:
     from kinetext.config import LossConfig, ModelConfig, TrainConfig
@@ -313,10 +313,6 @@ class HierarchicalTwoStream(MotionTextModel):
         if lc.lambda_extremes > 0:
             out["extremes"] = sum(extremes_loss(p, x, mask, lc.smooth_l1_beta) for p in decoded)
             total = total + lc.lambda_extremes * out["extremes"]
-        if lc.lambda_root_height > 0:  # the jump, sit, squat and stairs rules all read this one channel
-            h = slice(ROOT_HEIGHT, ROOT_HEIGHT + 1)
-            out["root"] = sum(masked_smooth_l1(p[..., h], x[..., h], mask, lc.smooth_l1_beta) for p in decoded)
-            total = total + lc.lambda_root_height * out["root"]
         if lc.lambda_bone > 0 or lc.lambda_contact > 0 or lc.lambda_accel > 0:
             total = total + self._body_terms(out, decoded, x, mask)
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))
