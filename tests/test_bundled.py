@@ -25,6 +25,7 @@ def test_bundled_checkpoint_is_shipped_small_and_self_contained():
     assert ck.kind == "ours" and ck.config.preset == "cpu-follow" and ck.model.has_start_head
     assert ck.text_encoder["spec"].startswith("minilm")  # the offline default: nothing to download
     assert ck.length_model is not None and len(ck.mean) == len(ck.std) == 64
+    assert ck.vocabulary and ck.vocabulary["walks"] > 100  # the training words (kinetext.text.lexicon)
     # the default start pose stands still (root ground speed below 60 mm/s)
     raw = np.asarray(ck.initial_pose["values"]) * ck.std + ck.mean
     assert np.hypot(raw[61], raw[62]) * ck.fps < 60
@@ -48,6 +49,11 @@ def test_bundled_model_follows_the_sentence():
     wave = m("a person waves with the right hand")
     assert wave.net_mm < 500 and wave.right_hand_raise_mm > 200 and wave.right_hand_mm > 2 * wave.left_hand_mm
     assert m("a person bows").head_lowering_mm > 50
+    # a sentence that leaves the side open still turns (data.canonical_side: to the left)
+    assert m("a person turns around").max_abs_heading_deg > 90
+    # a verb it never saw is read through WordNet, and then walks
+    amble = g.generate("a woman ambles ahead", seconds=6)
+    assert amble.rewrites == [("ambles", "walks")] and measure(amble.positions, g.fps).forward_mm > 3000
 
 
 def test_readme_command_offline(tmp_path: Path):
