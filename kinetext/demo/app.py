@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 EXAMPLES = (  # what the bundled model does well (kinetext/assets/MODEL_CARD.md, "What it does")
     "a person walks forward, then waves with the right hand",
     "an exhausted person walks forward",
-    "a person raises both hands",
+    "a person turns around",
     "a person walks backwards",
     "a person raises the left hand, then waves with both hands",
 )
