@@ -146,6 +146,13 @@ def test_generation_reads_the_rewritten_sentence(tmp_path, wordnet, monkeypatch)
     assert literal.rewrites == [] and not np.allclose(literal.features, g.features)
     off = Generator(ck, words=word_features(), fit=None, lexicon=False).generate("a person ambles forward", frames=8)
     np.testing.assert_array_equal(off.features, literal.features)
+    missing = Generator(ck, words=word_features(), fit=None)
+    missing.lexicon._wordnet = None
+    monkeypatch.setattr("kinetext.text.lexicon._wordnet", lambda: WordNetVerbs(tmp_path / "none"))
+    with pytest.warns(UserWarning, match="read as written"):  # no WordNet: a warning, never a failed generation
+        w = missing.generate("a person ambles forward", frames=8)
+    np.testing.assert_array_equal(w.features, literal.features)
+    assert w.rewrites == [] and missing.lexicon is None
     old = load_checkpoint(_checkpoint(tmp_path / "old.safetensors", None))  # no vocabulary: read as written
     assert old.vocabulary is None and Generator(old, words=word_features()).lexicon is None
 

@@ -34,7 +34,7 @@ from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.models.length import LengthModel, pool_words
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
-from kinetext.text.lexicon import Lexicon
+from kinetext.text.lexicon import Lexicon, LexiconError
 from kinetext.text.words import validate_sentence
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
@@ -365,7 +365,11 @@ class Generator:
             originals.append(whole)
             changes: list[tuple[str, str]] = []
             if lexicon and self.lexicon is not None:
-                whole, changes = self.lexicon.rewrite(whole)
+                try:
+                    whole, changes = self.lexicon.rewrite(whole)
+                except LexiconError as e:  # no usable WordNet: read as written, say so once
+                    warnings.warn(f"{e}; unseen words are read as written", stacklevel=2)
+                    self.lexicon = None
             rewrites.append(changes)
             plans.append(split_clauses(whole) if split else ClausePlan(whole, (Segment(whole, whole),)))
         lengths = [self._segment_lengths(p, total) for p in plans]
