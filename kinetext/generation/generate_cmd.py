@@ -169,8 +169,8 @@ def _job(args: argparse.Namespace, sentences: list[str], formats: list[str], gen
         "formats": formats,
         "batch_size": args.batch_size,
         "dpi": args.dpi,
-        **({"literal": True} if args.literal else {}),
-    }  # fmt: skip (jobs written before --literal match)
+        **({"literal": True} if args.literal else {}),  # only when set: a job written before --literal still matches
+    }
 
 
 def _read_journal(path: Path) -> tuple[dict | None, list[dict], set[int]]:
