@@ -40,9 +40,6 @@ class ModelConfig:
     # kinetext, not the paper: "sentence" adds a start-pose head (sentence codes -> P_0); the sentence branch then
     # decodes from the predicted P_0 in training as in generation. "default": the paper's (true P_0 in training).
     start_pose: str = "default"
-    # with start_pose "sentence": "crop" trains the head on every training crop's first pose; "clip" only on crops
-    # that start where their clip starts (the others decode their sentence branch from the true P_0, as the paper)
-    start_pose_from: str = "crop"
 
 
 @dataclass
@@ -128,10 +125,6 @@ class TrainConfig:
             raise ValueError(f"config data.mode must be 'whole' or 'window', got {self.data.mode!r}")
         if self.model.start_pose not in START_POSES:
             raise ValueError(f"config model.start_pose must be one of {START_POSES}, got {self.model.start_pose!r}")
-        if self.model.start_pose_from not in ("crop", "clip"):
-            raise ValueError(
-                f"config model.start_pose_from must be 'crop' or 'clip', got {self.model.start_pose_from!r}"
-            )
         if not 0.0 <= self.data.mirror <= 1.0:
             raise ValueError(f"config data.mirror must be a probability in [0, 1], got {self.data.mirror}")
         if not 0.0 <= self.data.word_dropout < 1.0:

@@ -237,27 +237,3 @@ def test_word_dropout_leaves_words_out_in_training_only():
     with pytest.raises(ValueError, match="word_dropout"):
         set_option(preset("cpu"), "data.word_dropout=1.0")
     assert preset("cpu-follow").data.word_dropout == 0 and preset("paper").data.word_dropout == 0
-
-
-def test_start_pose_from_clip_starts_trains_the_head_on_clip_starts_only(tmp_path):
-    store = synthetic_store(tmp_path / "s", n_train=8, n_val=2, frames=(40, 60))  # longer than the 24-frame crop
-    cfg = tiny_config(epochs=1)
-    for a in ("model.start_pose=sentence", "loss.lambda_start=1", "data.max_frames=24", "model.start_pose_from=clip"):
-        cfg = set_option(cfg, a)
-    t = Trainer(cfg, store, tmp_path / "run", word_features(), ENCODER_INFO, progress=False)
-    ds = t.train_ds
-    epoch = next(e for e in range(50) if any(ds.crop(i, e)[0] == 0 for i in range(len(ds))))
-    b = ds.batch(list(range(len(ds))), epoch)
-    assert b.starts.tolist() == [ds.crop(i, epoch)[0] for i in range(len(ds))]
-    at0 = [i for i in range(len(ds)) if b.starts[i] == 0]
-    later = [i for i in range(len(ds)) if b.starts[i] > 0]
-    assert at0 and later
-    t.model.zero_grad()
-    t.model.training_losses(ds.batch(later, epoch))["total"].backward()  # no crop at its clip's start:
-    assert all(p.grad is None or float(p.grad.abs().sum()) == 0 for p in t.model.start_head.parameters())
-    t.model.zero_grad()
-    t.model.training_losses(ds.batch(at0, epoch))["total"].backward()  # the head learns from clip starts
-    assert any(p.grad is not None and float(p.grad.abs().sum()) > 0 for p in t.model.start_head.parameters())
-    with pytest.raises(ValueError, match="start_pose_from"):
-        set_option(cfg, "model.start_pose_from=middle")
-    assert preset("cpu-follow").model.start_pose_from == "crop"

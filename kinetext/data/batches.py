@@ -44,7 +44,6 @@ class Batch:
     lengths: Tensor  # (B,) int64 valid frames
     words: Tensor  # (B, W, K) word features, zero-padded
     word_lengths: Tensor  # (B,) int64 words
-    starts: Tensor | None = None  # (B,) int64 frame of its clip each item's crop starts at (None: not recorded)
 
     @property
     def mask(self) -> Tensor:
@@ -57,12 +56,11 @@ class Batch:
     def to(self, device: torch.device | str, dtype: torch.dtype | None = None) -> Batch:
         f = self.features.to(device, dtype) if dtype else self.features.to(device)
         w = self.words.to(device, dtype) if dtype else self.words.to(device)
-        starts = None if self.starts is None else self.starts.to(device)
-        return Batch(f, self.lengths.to(device), w, self.word_lengths.to(device), starts)
+        return Batch(f, self.lengths.to(device), w, self.word_lengths.to(device))
 
 
-def pad_batch(motions: Sequence[np.ndarray], words: Sequence[np.ndarray], starts: Sequence[int] | None = None) -> Batch:
-    """Lists of (T_i, 64) normalised motions and (W_i, K) word features (and each crop's start frame) -> a Batch."""
+def pad_batch(motions: Sequence[np.ndarray], words: Sequence[np.ndarray]) -> Batch:
+    """Lists of (T_i, 64) normalised motions and (W_i, K) word features -> a padded Batch."""
     if len(motions) != len(words) or not motions:
         raise ValueError(f"pad_batch needs as many motions as sentences (> 0), got {len(motions)} and {len(words)}")
     lengths = np.array([len(m) for m in motions], dtype=np.int64)
@@ -76,8 +74,7 @@ def pad_batch(motions: Sequence[np.ndarray], words: Sequence[np.ndarray], starts
     for i, (m, s) in enumerate(zip(motions, words, strict=True)):
         f[i, : len(m)] = m
         w[i, : len(s)] = s
-    st = None if starts is None else torch.as_tensor(np.asarray(starts, dtype=np.int64))
-    return Batch(torch.from_numpy(f), torch.from_numpy(lengths), torch.from_numpy(w), torch.from_numpy(wl), st)
+    return Batch(torch.from_numpy(f), torch.from_numpy(lengths), torch.from_numpy(w), torch.from_numpy(wl))
 
 
 CANONICAL_TURN_DEG = 45.0  # the corpus's turn threshold (data.corpus.rules.TURN_DEG)
@@ -169,20 +166,15 @@ class PairDataset:
         cap = self.config.max_frames if self.config.mode == "whole" else self.config.window
         return np.array([min(it.frames, cap) for it in self.items], dtype=np.int64)
 
-    def crop(self, index: int, epoch: int) -> tuple[int, int]:
-        """(start frame in its clip, frames) of item `index` in `epoch` (random crop above max_frames in whole mode)."""
+    def motion(self, index: int, epoch: int) -> np.ndarray:
+        """(T, 64) normalised features of item `index` in `epoch` (random crop above max_frames in whole mode)."""
         it = self.items[index]
         start, n = it.start, it.frames
         if self.config.mode == "whole" and n > self.config.max_frames:
             rng = np.random.default_rng([self.seed, epoch, index])
             start = int(rng.integers(0, n - self.config.max_frames + 1))
             n = self.config.max_frames
-        return start, n
-
-    def motion(self, index: int, epoch: int) -> np.ndarray:
-        """(T, 64) normalised features of item `index` in `epoch` (`crop`)."""
-        start, n = self.crop(index, epoch)
-        raw = np.asarray(self.store.clip_features(self.items[index].clip)[start : start + n], dtype=np.float32)
+        raw = np.asarray(self.store.clip_features(it.clip)[start : start + n], dtype=np.float32)
         return (raw - self.mean) / self.std
 
     def sentence(self, index: int, epoch: int) -> int:
@@ -208,7 +200,7 @@ class PairDataset:
                 s = self.mirror_of[s]
             motions.append(m.astype(np.float32, copy=False))
             words.append(self.dropped_words(i, epoch, self.words[s]))
-        return pad_batch(motions, words, [self.crop(i, epoch)[0] for i in indices])
+        return pad_batch(motions, words)
 
     def dropped_words(self, index: int, epoch: int, words: np.ndarray) -> np.ndarray:
         """`words` (W, K) with each word left out with probability `config.word_dropout`, drawn from (seed, epoch,

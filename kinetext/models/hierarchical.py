@@ -284,13 +284,7 @@ class HierarchicalTwoStream(MotionTextModel):
             p0_s = p0  # the paper: both branches start from the true first pose
             if self.start_head is not None:  # kinetext: the sentence branch starts where generation starts
                 p0_s = self.start_head(z_s)
-                if self.cfg.start_pose_from == "clip" and batch.starts is not None:  # only crops a clip starts
-                    at_start = (batch.starts == 0).to(p0.device)
-                    p0_s = torch.where(at_start[:, None], p0_s, p0)  # the others from the true first pose
-                    err = F.smooth_l1_loss(p0_s, p0, beta=lc.smooth_l1_beta, reduction="none").mean(-1)
-                    out["start"] = err.sum() / at_start.sum().clamp(min=1)
-                else:
-                    out["start"] = F.smooth_l1_loss(p0_s, p0, beta=lc.smooth_l1_beta)
+                out["start"] = F.smooth_l1_loss(p0_s, p0, beta=lc.smooth_l1_beta)
             # the decoder runs "twice in each pass" (3.3) as one batched pass over [pose codes; sentence codes]
             both = self.decoder(
                 tuple(torch.cat(pair) for pair in zip(z_p, z_s, strict=True)), torch.cat([p0, p0_s]), n_frames
