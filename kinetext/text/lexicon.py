@@ -119,24 +119,16 @@ class WordNetVerbs:
 
     def bases(self, word: str) -> list[tuple[str, str]]:
         """(base form, inflection) pairs of `word` as a verb: inflection "" (base), "s", "ed" or "ing"."""
-        out: list[tuple[str, str]] = []
-        if word in self.index:
-            out.append((word, ""))
-        for base in self.exceptions.get(word, ()):
-            if base in self.index:
-                out.append((base, "ing" if word.endswith("ing") else "ed"))
+        out: list[tuple[str, str]] = [(word, "")]
+        out += [(base, "ing" if word.endswith("ing") else "ed") for base in self.exceptions.get(word, ())]
         for form, rules in _SUFFIXES.items():
             for suffix, ending in rules:
                 if word.endswith(suffix) and len(word) > len(suffix) + 1:
-                    base = word[: -len(suffix)] + ending
-                    if base in self.index and (base, form) not in out:
-                        out.append((base, form))
-            if form == "ed" or form == "ing":  # a doubled final consonant: "stopped", "jogging"
-                suffix = form
-                stem = word[: -len(suffix)] if word.endswith(suffix) else ""
-                if len(stem) > 2 and stem[-1] == stem[-2] and stem[:-1] in self.index and (stem[:-1], form) not in out:
-                    out.append((stem[:-1], form))
-        return out
+                    out.append((word[: -len(suffix)] + ending, form))
+            stem = word[: -len(form)] if form in ("ed", "ing") and word.endswith(form) else ""
+            if len(stem) > 2 and stem[-1] == stem[-2]:  # a doubled final consonant: "stopped", "jogging"
+                out.append((stem[:-1], form))
+        return [p for p in dict.fromkeys(out) if p[0] in self.index]
 
     def groups(self, base: str) -> Iterable[tuple[tuple[str, int], ...]]:
         """(lemma, synset) groups of `base`'s senses, nearest first: per sense its synonyms, then its hypernyms'

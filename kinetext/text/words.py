@@ -81,13 +81,12 @@ VOCABULARY_MIN_COUNT = 2  # a word counts as known to a model when this many of 
 
 
 def word_counts(sentences: Iterable[str], min_count: int = VOCABULARY_MIN_COUNT) -> dict[str, int]:
-    """{lower-case word: sentences holding it} over `sentences`, words (split as `split_words` does) held by at
-    least `min_count`: a checkpoint's training vocabulary (header field "vocabulary", `kinetext.text.lexicon`)."""
+    """{lower-case word: sentences holding it} over `sentences` (words as `split_words` gives them), words held by
+    at least `min_count`: a checkpoint's training vocabulary (header field "vocabulary", `kinetext.text.lexicon`)."""
     counts: dict[str, int] = {}
     for s in sentences:
-        for w in {w.strip(_PUNCT).lower() for w in s.split()}:
-            if w:
-                counts[w] = counts.get(w, 0) + 1
+        for w in {w.lower() for w in split_words(s)}:
+            counts[w] = counts.get(w, 0) + 1
     return {w: c for w, c in sorted(counts.items()) if c >= min_count}
 
 
