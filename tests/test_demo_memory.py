@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import statistics
 import urllib.error
 import urllib.request
 
@@ -62,11 +63,12 @@ def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float
             assert event == "complete", (event, out)
             if i >= warmup - 1:
                 samples.append(_rss_mb())
-    # RSS saw-tooths by 20-45 MB from request to request, repeating with the requests' 3-cycle of seeds (allocator
-    # arenas, Gradio's queue): compare the peaks of the first and the second half, which a leak raises steadily
-    # (11 MB per request before the fix) and a bounded saw-tooth does not
+    # RSS saw-tooths by 20-50 MB from request to request (allocator arenas, Gradio's queue), so single samples and
+    # peaks are noise (a peak-to-peak comparison failed a clean run at 3.6 MB per request): compare the medians of
+    # the first and the second half, which a leak raises steadily (11 MB per request before the fix) and a bounded
+    # saw-tooth does not
     half = len(samples) // 2
-    return (max(samples[half:]) - max(samples[:half])) / half, samples
+    return (statistics.median(samples[half:]) - statistics.median(samples[:half])) / half, samples
 
 
 def test_demo_memory_is_bounded_fast(checkpoint, tmp_path):
