@@ -40,6 +40,9 @@ class ModelConfig:
     # kinetext, not the paper: "sentence" adds a start-pose head (sentence codes -> P_0); the sentence branch then
     # decodes from the predicted P_0 in training as in generation. "default": the paper's (true P_0 in training).
     start_pose: str = "default"
+    # kinetext, not the paper: True feeds each decoder stream's code to its GRU cell at every frame as well (the
+    # paper's code is only the cells' initial state, which the recurrence may forget); docs/model.md "Code inputs"
+    code_inputs: bool = False
 
 
 @dataclass
@@ -148,6 +151,10 @@ class TrainConfig:
             raise ValueError(
                 f"config loss.{ours_only[0]} is a term of the 'ours' model only; model.kind {self.model.kind!r} "
                 "would ignore it (set it to 0)"
+            )
+        if self.model.code_inputs and self.model.kind != "ours":
+            raise ValueError(
+                f"config model.code_inputs is an option of the 'ours' decoder; model.kind is {self.model.kind!r}"
             )
         if not self.loss.body_scale_mm > 0.0:
             raise ValueError(f"config loss.body_scale_mm must be positive, got {self.loss.body_scale_mm}")

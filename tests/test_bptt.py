@@ -138,23 +138,24 @@ def randomised(ablation: str | None, dtype=torch.float32, **sizes):
     return cfg, model
 
 
-@pytest.mark.parametrize("ablation", [None, "wo-2st"])
-def test_decoder_sequence_gradcheck(ablation):
-    _, model = randomised(ablation, F64, h=3, h1=2, h2=3)  # gradcheck perturbs every weight: keep them few
+@pytest.mark.parametrize(("ablation", "code_inputs"), [(None, False), ("wo-2st", False), (None, True)])
+def test_decoder_sequence_gradcheck(ablation, code_inputs):
+    _, model = randomised(ablation, F64, h=3, h1=2, h2=3, code_inputs=code_inputs)  # gradcheck perturbs every weight
     dec = model.decoder
     g = torch.Generator().manual_seed(5)
     codes = rand(len(model.code_dims), 2, model.code_dims[0], gen=g)
     weights = [w.detach().requires_grad_() if w.is_floating_point() else w for w in decoder_weights(dec)]
+    code_bias = rand(len(model.code_dims), 2, 3 * model.code_dims[0], gen=g) if code_inputs else None
 
-    def run(codes, pose, *ws):
-        return DecoderSequence.apply(codes, pose, 3, 0.2, None, *ws)
+    def run(codes, pose, code_bias, *ws):
+        return DecoderSequence.apply(codes, pose, code_bias, 3, 0.2, None, *ws)
 
-    assert torch.autograd.gradcheck(run, (codes, rand(2, 64, gen=g), *weights))
+    assert torch.autograd.gradcheck(run, (codes, rand(2, 64, gen=g), code_bias, *weights))
 
 
-@pytest.mark.parametrize("ablation", [None, "wo-2st"])
-def test_decoder_kernel_equals_loop_with_gradients(ablation, gate_steps):
-    _, model = randomised(ablation)
+@pytest.mark.parametrize(("ablation", "code_inputs"), [(None, False), ("wo-2st", False), (None, True)])
+def test_decoder_kernel_equals_loop_with_gradients(ablation, code_inputs, gate_steps):
+    _, model = randomised(ablation, code_inputs=code_inputs)
     dec = model.decoder
     gen = torch.Generator().manual_seed(6)
     codes = [torch.randn(3, d, generator=gen).requires_grad_() for d in model.code_dims]
@@ -181,9 +182,11 @@ def gate_steps(request):
     return request.param
 
 
-@pytest.mark.parametrize("ablation", [None, "wo-2st", "wo-lo"])
-def test_training_losses_and_every_gradient_match_the_reference_path(ablation, gate_steps):
-    cfg, model = randomised(ablation)
+@pytest.mark.parametrize(
+    ("ablation", "code_inputs"), [(None, False), ("wo-2st", False), ("wo-lo", False), (None, True)]
+)
+def test_training_losses_and_every_gradient_match_the_reference_path(ablation, code_inputs, gate_steps):
+    cfg, model = randomised(ablation, code_inputs=code_inputs)
     gen = torch.Generator().manual_seed(7)
     lengths = torch.tensor([9, 6, 3])
     batch = Batch(

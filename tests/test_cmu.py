@@ -171,6 +171,36 @@ def test_descriptions_become_actions_and_sentences():
         assert a in rules.RULED_CMU_CONTENTS
 
 
+def test_each_part_of_a_long_trial_is_labelled_by_its_own_motion():
+    """A 32 s "walk" trial that turns left for its first 16 s and right for the next: two parts, each labelled (and
+    phrased) by what it does; a part that stands still fits no walk label and is left out with its reason."""
+    from test_corpus_units import make_clip
+
+    from kinetext.data.corpus.cmu import build_corpus
+    from kinetext.data.corpus.types import SourceClip
+    from kinetext.motion.types import Motion
+
+    left, right = make_clip(200, step_fwd=60, yaw_deg=1.2), make_clip(200, step_fwd=60, yaw_deg=-1.2)
+    right[..., [0, 2]] += left[-1, 0, [0, 2]] - right[0, 0, [0, 2]]
+    veer, still = make_clip(200, step_fwd=60, yaw_deg=0.5), make_clip(200)
+    still[..., [0, 2]] += veer[-1, 0, [0, 2]] - still[0, 0, [0, 2]]
+    trials = {"01_01": np.concatenate([left, right]), "01_02": np.concatenate([veer, still])}
+    clips = [
+        SourceClip(f"cmu_{t}", f"{t}.npy", Motion(p, FPS, t), {"description": "walk", "content": "", "style": "normal"})
+        for t, p in trials.items()
+    ]
+    corpus = build_corpus(clips, seed=0)
+    items = {it.id: it for it in corpus.items}
+    assert items["cmu_01_01_part1"].labels["content"] == "walk-turn-left"
+    assert items["cmu_01_01_part2"].labels["content"] == "walk-turn-right"
+    assert all("right" not in s for s in items["cmu_01_01_part1"].sentences)
+    assert all("left" not in s for s in items["cmu_01_01_part2"].sentences)
+    assert items["cmu_01_02_part1"].labels["content"] == "walk-turn-left"
+    assert [(e.id, "this part" in e.reason) for e in corpus.excluded] == [("cmu_01_02_part2", True)]
+    splits = {it.id.rsplit("_part", 1)[0]: it.split for it in corpus.items}
+    assert all(it.split == splits[it.id.rsplit("_part", 1)[0]] for it in corpus.items)  # parts share their trial's
+
+
 # ---- malformed inputs -----------------------------------------------------------------------------------------
 def _write_table(path, rows, header=("Subject", "Trial #", "Motion Description", "framerate")):
     with open(path, "w", newline="") as f:

@@ -18,10 +18,11 @@ from kinetext.models.registry import build_model
 K = 24
 
 
-def randomised(preset: str | None, ablation: str | None = None):
+def randomised(preset: str | None, ablation: str | None = None, code_inputs: bool = False):
     """A model whose every parameter is random (no zero biases, no 0.1-scaled outputs): nothing cancels by luck."""
     cfg = tiny_config(ablation) if preset is None else make_config(preset, ablation)
     cfg.model.text_dim = K
+    cfg.model.code_inputs = code_inputs
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     with torch.no_grad():
@@ -30,10 +31,13 @@ def randomised(preset: str | None, ablation: str | None = None):
     return model
 
 
-@pytest.mark.parametrize(("preset", "ablation"), [(None, None), (None, "wo-2st"), ("cpu", None)])
+@pytest.mark.parametrize(
+    ("preset", "ablation", "code_inputs"),
+    [(None, None, False), (None, "wo-2st", False), ("cpu", None, False), (None, None, True), ("cpu", None, True)],
+)
 @pytest.mark.parametrize("batch", [1, 5])
-def test_batched_decoder_equals_loop(preset, ablation, batch):
-    model = randomised(preset, ablation)
+def test_batched_decoder_equals_loop(preset, ablation, code_inputs, batch):
+    model = randomised(preset, ablation, code_inputs)
     dec = model.decoder
     g = torch.Generator().manual_seed(1)
     codes = tuple(torch.randn(batch, d, generator=g) for d in model.code_dims)

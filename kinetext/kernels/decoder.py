@@ -64,10 +64,12 @@ def run_unit(
     slope: float,
     saved: dict[str, Tensor] | None,
     gate_kernels: object | None = None,
+    code_bias: Tensor | None = None,
 ) -> Tensor:
     """(S, B, C) initial states, (B, F) initial pose -> (B, n_frames, F) poses. With `saved`, every frame's
     activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .)), and `gate_kernels`
-    (the fused C++ gate steps, or None) runs the GRU steps."""
+    (the fused C++ gate steps, or None) runs the GRU steps. `code_bias` (S, B, 3C): a decoder with code inputs, the
+    code columns of the GRU input weights times the codes; the same every frame, so added to the input gates once."""
     b, n_feat = pose.shape
     s_n, c3, i_max = weights.w_ih.shape
     c = c3 // 3
@@ -79,6 +81,8 @@ def run_unit(
     )
     wt_t = weights.wt.t().contiguous()
     b_ih, b_hh, b1, b2, b3 = (x.unsqueeze(1) for x in (weights.b_ih, weights.b_hh, weights.b1, weights.b2, weights.b3))
+    if code_bias is not None:
+        b_ih = b_ih + code_bias  # (S, B, 3C)
     out = pose.new_empty(b, n_frames, n_feat)
     if saved is not None:
         new = pose.new_empty
@@ -100,7 +104,8 @@ def run_unit(
         if saved is not None:
             x = views["x"][k].copy_(x)
         if gate_kernels is not None:  # saving: the GRU step, biases included, in one pass (kinetext/kernels/gates.cpp)
-            gi, gh = torch.bmm(x, w_ih_t), torch.bmm(hidden, w_hh_t)
+            gi = torch.bmm(x, w_ih_t) if code_bias is None else torch.baddbmm(code_bias, x, w_ih_t)
+            gh = torch.bmm(hidden, w_hh_t)
             hidden, h_prev = views["h"][k + 1], hidden
             args = (views["rz"][k], views["n"][k], views["ghn"][k], hidden, 2)
             gate_kernels.gru_forward(gi, gh, weights.b_ih, weights.b_hh, h_prev, *args)
@@ -130,18 +135,26 @@ _SAVED = ("x", "h", "rz", "n", "ghn", "a1", "a2", "trunk_in")
 
 
 class DecoderSequence(torch.autograd.Function):
-    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), n_frames, slope, gate_kernels, *DecoderWeights)
-    -> poses."""
+    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), code_bias (S, B, 3C) or None, n_frames, slope,
+    gate_kernels, *DecoderWeights) -> poses."""
 
     @staticmethod
     def forward(
-        ctx, codes: Tensor, pose: Tensor, n_frames: int, slope: float, gate_kernels, *weight_tensors: Tensor
+        ctx,
+        codes: Tensor,
+        pose: Tensor,
+        code_bias: Tensor | None,
+        n_frames: int,
+        slope: float,
+        gate_kernels,
+        *weight_tensors: Tensor,
     ) -> Tensor:
         weights = DecoderWeights(*weight_tensors)
         saved: dict[str, Tensor] = {}
-        out = run_unit(weights, codes, pose, n_frames, slope, saved, gate_kernels)
+        out = run_unit(weights, codes, pose, n_frames, slope, saved, gate_kernels, code_bias)
         ctx.slope = slope
         ctx.gate_kernels = gate_kernels
+        ctx.code_bias = code_bias is not None
         ctx.save_for_backward(*weight_tensors, *(saved[k] for k in _SAVED))
         return out
 
@@ -236,7 +249,9 @@ class DecoderSequence(torch.autograd.Function):
             bt=d_trunk.reshape(tb, n_trunk).sum(0),
             gather=None,
         )
-        return (dh, dp, None, None, None, *grads)
+        # the code bias enters the input gates every frame: its gradient is theirs summed over frames
+        d_code = torch.cat([d_gh[..., : 2 * c].sum(1), d_an.sum(1)], -1) if ctx.code_bias else None
+        return (dh, dp, d_code, None, None, None, *grads)
 
 
 def _exact(m: object, cls: type) -> bool:
@@ -256,6 +271,11 @@ def mismatch(dec: nn.Module) -> str | None:
         return "stream cells are not one nn.GRUCell (with biases) per stream"
     if len({c.hidden_size for c in cells}) != 1:
         return "stream cells of unequal widths"
+    code_width = cells[0].hidden_size if getattr(dec, "code_inputs", False) else 0
+    for i, cell in enumerate(cells):
+        n_pose = len(getattr(dec, f"in_{i}", ()))
+        if cell.input_size != n_pose + code_width:
+            return f"stream cell {i} reads {cell.input_size} inputs, not {n_pose} pose channels + {code_width} code"
     if not _exact(act, nn.LeakyReLU):
         return f"the unit's activation is {type(act).__name__}, not LeakyReLU"
     if list(branch.keys()) != limbs or list(limb_out.keys()) != limbs:
@@ -311,7 +331,9 @@ def decoder_weights(dec: nn.Module) -> DecoderWeights:
     out = [dec.limb_out[limb] for limb in limbs]
     return DecoderWeights(
         pose_idx=pose_idx,
-        w_ih=torch.stack([F.pad(cell.weight_ih, (0, i_max - cell.input_size)) for cell in dec.cells]),
+        w_ih=torch.stack(
+            [F.pad(cell.weight_ih[:, : len(ix)], (0, i_max - len(ix))) for cell, ix in zip(dec.cells, ins, strict=True)]
+        ),
         w_hh=torch.stack([cell.weight_hh for cell in dec.cells]),
         b_ih=torch.stack([cell.bias_ih for cell in dec.cells]),
         b_hh=torch.stack([cell.bias_hh for cell in dec.cells]),
@@ -328,20 +350,33 @@ def decoder_weights(dec: nn.Module) -> DecoderWeights:
     )
 
 
+def code_weights(dec: nn.Module) -> Tensor | None:
+    """(S, 3C, C) the GRU input weights' code columns of a decoder with code inputs (live parameters), else None."""
+    if not dec.code_inputs:
+        return None
+    return torch.stack([cell.weight_ih[:, len(getattr(dec, f"in_{i}")) :] for i, cell in enumerate(dec.cells)])
+
+
 def path(dec: nn.Module, gate_kernels: object | None, training: bool) -> Callable:
     """The kernel for a decoder `mismatch` accepted: `f(codes, initial_pose, n_frames) -> (B, n_frames, F)`;
     with autograd `DecoderSequence` (`gate_kernels`: the fused gate steps or None), without it the batched unit in the
     initial pose's dtype (~25 operations per frame instead of ~80)."""
     slope = float(dec.act.negative_slope)
 
+    def code_bias(codes: Tensor) -> Tensor | None:  # (S, B, C) -> (S, B, 3C): autograd carries it to codes / weights
+        w = code_weights(dec)
+        return None if w is None else torch.bmm(codes, w.to(codes.dtype).transpose(1, 2))
+
     def train(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         weights = decoder_weights(dec)
-        return DecoderSequence.apply(torch.stack(list(codes)), initial_pose, n_frames, slope, gate_kernels, *weights)
+        stacked = torch.stack(list(codes))
+        return DecoderSequence.apply(stacked, initial_pose, code_bias(stacked), n_frames, slope, gate_kernels, *weights)
 
     @torch.no_grad()
     def infer(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
         dtype = initial_pose.dtype
         weights = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in decoder_weights(dec)))
-        return run_unit(weights, torch.stack(list(codes)).to(dtype), initial_pose, n_frames, slope, None)
+        stacked = torch.stack(list(codes)).to(dtype)
+        return run_unit(weights, stacked, initial_pose, n_frames, slope, None, None, code_bias(stacked))
 
     return train if training else infer

@@ -99,15 +99,26 @@ class SentenceEncoder(nn.Module):
 
 
 class HierarchicalPoseDecoder(nn.Module):
-    def __init__(self, parts: dict[str, list[int]], streams, h1: int, h2: int, code_dim: int, slope: float):
+    def __init__(
+        self,
+        parts: dict[str, list[int]],
+        streams,
+        h1: int,
+        h2: int,
+        code_dim: int,
+        slope: float,
+        code_inputs: bool = False,
+    ):
         super().__init__()
         self.streams = streams
+        self.code_inputs = code_inputs  # kinetext's option: each cell reads [its pose channels | its code] per frame
         self.parts = {k: list(v) for k, v in parts.items()}
         self.feature_dim = sum(len(v) for v in self.parts.values())
         stream_ch = [sorted(self.parts[TRUNK] + [c for limb in s for c in self.parts[limb]]) for s in streams]
         for i, ch in enumerate(stream_ch):
             self.register_buffer(f"in_{i}", torch.tensor(ch, dtype=torch.long), persistent=False)
-        self.cells = nn.ModuleList([nn.GRUCell(len(ch), code_dim) for ch in stream_ch])
+        extra = code_dim if code_inputs else 0
+        self.cells = nn.ModuleList([nn.GRUCell(len(ch) + extra, code_dim) for ch in stream_ch])
         limbs = [limb for s in streams for limb in s]
         self.limbs = limbs
         self.h1 = h1
@@ -126,12 +137,15 @@ class HierarchicalPoseDecoder(nn.Module):
         inverse[torch.tensor(order)] = torch.arange(len(order))
         self.register_buffer("inverse", inverse, persistent=False)
 
-    def unit(self, pose: Tensor, hidden: list[Tensor]) -> tuple[Tensor, list[Tensor]]:
-        """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states."""
-        hidden = [
-            cell(pose.index_select(-1, getattr(self, f"in_{i}")), h)
-            for i, (cell, h) in enumerate(zip(self.cells, hidden, strict=True))
-        ]
+    def unit(self, pose: Tensor, hidden: list[Tensor], codes: Codes | None = None) -> tuple[Tensor, list[Tensor]]:
+        """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states. With
+        `code_inputs`, each cell's input is its pose channels followed by its stream's code (`codes`)."""
+        inputs = [pose.index_select(-1, getattr(self, f"in_{i}")) for i in range(len(self.cells))]
+        if self.code_inputs:
+            if codes is None:
+                raise ValueError("HierarchicalPoseDecoder.unit: a decoder with code inputs needs the codes")
+            inputs = [torch.cat([x, z], -1) for x, z in zip(inputs, codes, strict=True)]
+        hidden = [cell(x, h) for cell, x, h in zip(self.cells, inputs, hidden, strict=True)]
         trunk_pieces, limb_out = [], []
         for s, h in zip(self.streams, hidden, strict=True):
             for limb in s:
@@ -158,7 +172,7 @@ class HierarchicalPoseDecoder(nn.Module):
         pose = initial_pose
         out = []
         for _ in range(n_frames):
-            pose, hidden = self.unit(pose, hidden)
+            pose, hidden = self.unit(pose, hidden, codes)
             out.append(pose)
         return torch.stack(out, 1)
 
@@ -199,7 +213,9 @@ class HierarchicalTwoStream(MotionTextModel):
         self.sentence_encoder = SentenceEncoder(
             model.text_dim, self.code_dims, model.lstm_layers, model.text_proj, model.leaky_slope
         )
-        self.decoder = HierarchicalPoseDecoder(parts, streams, model.h1, model.h2, code_dim, model.leaky_slope)
+        self.decoder = HierarchicalPoseDecoder(
+            parts, streams, model.h1, model.h2, code_dim, model.leaky_slope, model.code_inputs
+        )
         self.start_head = (
             StartPoseHead(sum(self.code_dims), model.feature_dim, model.leaky_slope)
             if model.start_pose == "sentence"

@@ -311,6 +311,19 @@ def _single_bandai_sentences(content: str, m, part: str, n: int, rng: np.random.
     return sentences.single_sentences(motif, part, n, rng)
 
 
+def _fitting_label(action: Action, described: Action, m, min_seconds: float) -> tuple[Action | None, str | None]:
+    """The first label the motion `m` does not contradict: `action`'s own, then, where the description said "walk"
+    (CMU's walks veer and turn), "walk" and its refinements by measured direction. (label, None) or (None, why)."""
+    bad = rules.contradiction(action.content, m, min_seconds)
+    if bad is None:
+        return action, None
+    if described.content == "walk":
+        for alt in ("walk", *WALK_REFINEMENTS):
+            if rules.contradiction(alt, m, min_seconds) is None:
+                return Action(alt, described.text, described.side), None
+    return None, bad
+
+
 class _Kept:
     def __init__(self, clip: SourceClip, part_id: str, positions: np.ndarray, actions: list[Action], kit: list[str]):
         self.clip = clip
@@ -330,6 +343,7 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
     fps = float(clips[0].motion.fps)
     excluded: list[ExcludedClip] = []
     kept: list[_Kept] = []
+    trial_group: dict[str, str] = {}
     for c in clips:
         desc = c.labels.get("description", "")
         kit = [s for s in c.labels.get("kitml", "").split(" | ") if s]
@@ -338,6 +352,7 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         if why == SAYS_NOTHING and kit:
             why = None  # KIT-ML's sentence says what the trial shows
         actions = [] if why else parse_description(desc)
+        described = actions[0] if actions else None  # the description's first action, before any refinement
         if why is None and not actions and not kit:
             why = f"the description names no action we can phrase: {desc!r}"
         if why is None and m.seconds < config.min_seconds:
@@ -345,13 +360,9 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         if why is None and m.pose_motion_mm < rules.MIN_POSE_MOTION_MM:
             why = f"static: mean joint path {m.pose_motion_mm:.0f} mm < {rules.MIN_POSE_MOTION_MM:.0f} mm"
         if why is None and len(actions) == 1:
-            bad = rules.contradiction(actions[0].content, m, config.min_seconds)
-            if bad is not None and actions[0].content == "walk":
-                # CMU's "walk" trials veer and turn: the measured direction names the walk (first label that fits)
-                for alt in WALK_REFINEMENTS:
-                    if rules.contradiction(alt, m, config.min_seconds) is None:
-                        actions, bad = [Action(alt, actions[0].text, actions[0].side)], None
-                        break
+            fitting, bad = _fitting_label(actions[0], actions[0], m, config.min_seconds)
+            if fitting is not None:
+                actions = [fitting]
             if bad is not None:
                 if not kit:
                     why = f"{desc!r}: {bad}"
@@ -362,12 +373,22 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         if why is not None:
             excluded.append(ExcludedClip(c.id, c.source_file, why, m.as_dict(full=True)))
             continue
+        trial_group[c.id] = actions[0].content if actions else "other"  # every part's split is the trial's
         if len(actions) == 1 and not kit:
             parts = _parts(c.motion.positions, fps, config.max_clip_seconds)
         else:
             parts = [c.motion.positions]
         for i, p in enumerate(parts):
-            kept.append(_Kept(c, c.id if len(parts) == 1 else f"{c.id}_part{i + 1}", p, actions, kit))
+            part_id, part_actions = c.id if len(parts) == 1 else f"{c.id}_part{i + 1}", actions
+            if len(parts) > 1:  # a part of a long trial is labelled by its own motion (a walk's part may turn back)
+                pm = measure(p, fps)
+                fitting, bad = _fitting_label(actions[0], described or actions[0], pm, config.min_seconds)
+                if fitting is None:
+                    why = f"{desc!r}, this part: {bad}"
+                    excluded.append(ExcludedClip(part_id, c.source_file, why, pm.as_dict(full=True)))
+                    continue
+                part_actions = [fitting]
+            kept.append(_Kept(c, part_id, p, part_actions, kit))
     if not kept:
         raise ValueError(f"build_corpus (cmu): every one of the {len(clips)} trials was excluded")
 
@@ -378,9 +399,9 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
     for i in order[: int(round(KITML_TEST_SHARE * len(kit_trials)))]:
         split_of[kit_trials[i]] = "test_kitml"
     groups: dict[str, set[str]] = defaultdict(set)
-    for k in kept:
-        if k.clip.id not in split_of:
-            groups[k.actions[0].content if k.actions else "other"].add(k.clip.id)
+    for trial, group in trial_group.items():
+        if trial not in split_of:
+            groups[group].add(trial)
     for key in sorted(groups):
         group_seed = (int(seed) * 1_000_003 + _stable_hash("cmu/" + key)) & 0xFFFFFFFF
         split_of.update(assign_splits(sorted(groups[key]), group_seed, config.ratios, SPLIT_NAMES))
