@@ -43,6 +43,9 @@ class ModelConfig:
     # kinetext, not the paper: True feeds each decoder stream's code to its GRU cell at every frame as well (the
     # paper's code is only the cells' initial state, which the recurrence may forget); docs/model.md "Code inputs"
     code_inputs: bool = False
+    # kinetext, not the paper: True also feeds each decoder cell the share of its sequence already decoded (frame k
+    # of a sequence of T frames reads k / T), a clock for events at a time within the motion; docs/model.md
+    clock_inputs: bool = False
 
 
 @dataclass
@@ -152,10 +155,11 @@ class TrainConfig:
                 f"config loss.{ours_only[0]} is a term of the 'ours' model only; model.kind {self.model.kind!r} "
                 "would ignore it (set it to 0)"
             )
-        if self.model.code_inputs and self.model.kind != "ours":
-            raise ValueError(
-                f"config model.code_inputs is an option of the 'ours' decoder; model.kind is {self.model.kind!r}"
-            )
+        for name in ("code_inputs", "clock_inputs"):
+            if getattr(self.model, name) and self.model.kind != "ours":
+                raise ValueError(
+                    f"config model.{name} is an option of the 'ours' decoder; model.kind is {self.model.kind!r}"
+                )
         if not self.loss.body_scale_mm > 0.0:
             raise ValueError(f"config loss.body_scale_mm must be positive, got {self.loss.body_scale_mm}")
         if self.optim.batch_size < 1:

@@ -138,24 +138,29 @@ def randomised(ablation: str | None, dtype=torch.float32, **sizes):
     return cfg, model
 
 
-@pytest.mark.parametrize(("ablation", "code_inputs"), [(None, False), ("wo-2st", False), (None, True)])
-def test_decoder_sequence_gradcheck(ablation, code_inputs):
-    _, model = randomised(ablation, F64, h=3, h1=2, h2=3, code_inputs=code_inputs)  # gradcheck perturbs every weight
+DECODERS = [(None, False, False), ("wo-2st", False, False), (None, True, False), (None, True, True), ("wo-2st", False, True)]
+
+
+@pytest.mark.parametrize(("ablation", "code_inputs", "clock_inputs"), DECODERS)
+def test_decoder_sequence_gradcheck(ablation, code_inputs, clock_inputs):
+    # gradcheck perturbs every weight: keep them few
+    _, model = randomised(ablation, F64, h=3, h1=2, h2=3, code_inputs=code_inputs, clock_inputs=clock_inputs)
     dec = model.decoder
     g = torch.Generator().manual_seed(5)
     codes = rand(len(model.code_dims), 2, model.code_dims[0], gen=g)
     weights = [w.detach().requires_grad_() if w.is_floating_point() else w for w in decoder_weights(dec)]
     code_bias = rand(len(model.code_dims), 2, 3 * model.code_dims[0], gen=g) if code_inputs else None
+    clock = model.decoder.clock(3, torch.tensor([3, 2]), codes)
 
     def run(codes, pose, code_bias, *ws):
-        return DecoderSequence.apply(codes, pose, code_bias, 3, 0.2, None, *ws)
+        return DecoderSequence.apply(codes, pose, code_bias, clock, 3, 0.2, None, *ws)
 
     assert torch.autograd.gradcheck(run, (codes, rand(2, 64, gen=g), code_bias, *weights))
 
 
-@pytest.mark.parametrize(("ablation", "code_inputs"), [(None, False), ("wo-2st", False), (None, True)])
-def test_decoder_kernel_equals_loop_with_gradients(ablation, code_inputs, gate_steps):
-    _, model = randomised(ablation, code_inputs=code_inputs)
+@pytest.mark.parametrize(("ablation", "code_inputs", "clock_inputs"), DECODERS)
+def test_decoder_kernel_equals_loop_with_gradients(ablation, code_inputs, clock_inputs, gate_steps):
+    _, model = randomised(ablation, code_inputs=code_inputs, clock_inputs=clock_inputs)
     dec = model.decoder
     gen = torch.Generator().manual_seed(6)
     codes = [torch.randn(3, d, generator=gen).requires_grad_() for d in model.code_dims]
@@ -167,7 +172,7 @@ def test_decoder_kernel_equals_loop_with_gradients(ablation, code_inputs, gate_s
         with kernels.use(gate_steps if fused else "reference"):
             for p in params:
                 p.grad = None
-            out = dec(tuple(codes), p0, 12)
+            out = dec(tuple(codes), p0, 12, torch.tensor([12, 7, 9]))
             (out * w).sum().backward()
         results[fused] = (out.detach(), grads(params))
     assert results[False][0].abs().max() > 1.0  # the motion moves
@@ -182,11 +187,9 @@ def gate_steps(request):
     return request.param
 
 
-@pytest.mark.parametrize(
-    ("ablation", "code_inputs"), [(None, False), ("wo-2st", False), ("wo-lo", False), (None, True)]
-)
-def test_training_losses_and_every_gradient_match_the_reference_path(ablation, code_inputs, gate_steps):
-    cfg, model = randomised(ablation, code_inputs=code_inputs)
+@pytest.mark.parametrize(("ablation", "code_inputs", "clock_inputs"), [*DECODERS, ("wo-lo", False, False)])
+def test_training_losses_and_every_gradient_match_the_reference_path(ablation, code_inputs, clock_inputs, gate_steps):
+    cfg, model = randomised(ablation, code_inputs=code_inputs, clock_inputs=clock_inputs)
     gen = torch.Generator().manual_seed(7)
     lengths = torch.tensor([9, 6, 3])
     batch = Batch(

@@ -18,11 +18,12 @@ from kinetext.models.registry import build_model
 K = 24
 
 
-def randomised(preset: str | None, ablation: str | None = None, code_inputs: bool = False):
+def randomised(preset: str | None, ablation: str | None = None, code_inputs: bool = False, clock: bool = False):
     """A model whose every parameter is random (no zero biases, no 0.1-scaled outputs): nothing cancels by luck."""
     cfg = tiny_config(ablation) if preset is None else make_config(preset, ablation)
     cfg.model.text_dim = K
     cfg.model.code_inputs = code_inputs
+    cfg.model.clock_inputs = clock
     torch.manual_seed(0)
     model = build_model(cfg).eval()
     with torch.no_grad():
@@ -32,19 +33,26 @@ def randomised(preset: str | None, ablation: str | None = None, code_inputs: boo
 
 
 @pytest.mark.parametrize(
-    ("preset", "ablation", "code_inputs"),
-    [(None, None, False), (None, "wo-2st", False), ("cpu", None, False), (None, None, True), ("cpu", None, True)],
+    ("preset", "ablation", "code_inputs", "clock"),
+    [
+        (None, None, False, False),
+        (None, "wo-2st", False, False),
+        ("cpu", None, False, False),
+        (None, None, True, False),
+        ("cpu", None, True, True),
+        (None, "wo-2st", False, True),
+    ],
 )
 @pytest.mark.parametrize("batch", [1, 5])
-def test_batched_decoder_equals_loop(preset, ablation, code_inputs, batch):
-    model = randomised(preset, ablation, code_inputs)
+def test_batched_decoder_equals_loop(preset, ablation, code_inputs, clock, batch):
+    model = randomised(preset, ablation, code_inputs, clock)
     dec = model.decoder
     g = torch.Generator().manual_seed(1)
     codes = tuple(torch.randn(batch, d, generator=g) for d in model.code_dims)
     p0 = torch.randn(batch, 64, generator=g)
     with torch.no_grad(), kernels.use("python"):
         ref = dec.forward_loop(codes, p0, 40)
-        fast = kernels.fast_path(dec, p0)(codes, p0, 40)
+        fast = kernels.fast_path(dec, p0)(codes, p0, 40, dec.clock(40, None, p0))
         via_forward = dec(codes, p0, 40)
         with kernels.use("reference"):
             assert torch.equal(dec(codes, p0, 40), ref)
@@ -52,6 +60,24 @@ def test_batched_decoder_equals_loop(preset, ablation, code_inputs, batch):
     assert ref.abs().max() > 1.0  # the motion moves: the comparison is not between two near-zero arrays
     torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-5)
     assert torch.equal(via_forward, fast)  # without autograd, forward is the batched path
+
+
+@pytest.mark.parametrize("kernel", ["reference", "python"])
+def test_a_clocked_rows_motion_does_not_depend_on_its_batch(kernel):
+    """With `clock_inputs` frame k of a row of T frames reads k / T: a 12-frame row batched with a 30-frame one
+    (decoded to 30 frames) is the 12-frame row decoded alone; without `frames` it would read k / 30."""
+    model = randomised(None, None, True, True)
+    dec = model.decoder
+    g = torch.Generator().manual_seed(2)
+    codes = tuple(torch.randn(2, d, generator=g) for d in model.code_dims)
+    p0 = torch.randn(2, 64, generator=g)
+    with torch.no_grad(), kernels.use(kernel):
+        both = dec(codes, p0, 30, torch.tensor([12, 30]))
+        alone = dec(tuple(c[:1] for c in codes), p0[:1], 12)
+        unaware = dec(codes, p0, 30)
+    torch.testing.assert_close(both[:1, :12], alone, rtol=1e-5, atol=1e-5)
+    assert (unaware[:1, 1:12] - alone[:, 1:]).abs().max() > 1e-3  # the clock matters
+    assert dec.clock(4, torch.tensor([4, 2]), p0)[:, :, 0].tolist() == [[0.0, 0.0], [0.25, 0.5], [0.5, 1.0], [0.75, 1.5]]
 
 
 def test_decoder_with_autograd_has_the_differentiable_loops_gradients():

@@ -292,24 +292,25 @@ class Generator:
         """One batch: (B, 64) normalised initial poses -> (B, max frames, 64) normalised features. `fresh` (B,)
         marks the rows that start a sentence from the default pose (not from a previous segment or a given pose)."""
         n = max(j.frames for j in jobs)
+        frames = torch.tensor([j.frames for j in jobs], device=self.device)  # each row's own length (a clock reads it)
         whole = all(j.upper == j.lower for j in jobs)
         if whole:
             words, lengths = self._pad([j.upper for j in jobs])
             if self.model.has_start_head:
                 codes = self.model.encode_text(words, lengths)
-                return self.model.decode(codes, self._start(initial, fresh, codes), n)
-            return self.model.generate(words, lengths, n, initial)
+                return self.model.decode(codes, self._start(initial, fresh, codes), n, frames)
+            return self.model.generate(words, lengths, n, initial, frames)
         if self._two_stream():
             wu, lu = self._pad([j.upper for j in jobs])
             wl, ll = self._pad([j.lower for j in jobs])
             upper = self.model.encode_text(wu, lu)
             lower = self.model.encode_text(wl, ll)
             codes = (upper[0], lower[1])
-            return self.model.decode(codes, self._start(initial, fresh, codes), n)
+            return self.model.decode(codes, self._start(initial, fresh, codes), n, frames)
         wu, lu = self._pad([j.upper for j in jobs])
         wl, ll = self._pad([j.lower for j in jobs])
-        out = self.model.generate(wl, ll, n, initial).clone()
-        up = self.model.generate(wu, lu, n, initial)
+        out = self.model.generate(wl, ll, n, initial, frames).clone()
+        up = self.model.generate(wu, lu, n, initial, frames)
         arms = np.concatenate([self._parts["left_arm"], self._parts["right_arm"]])
         idx = torch.as_tensor(arms, device=out.device)
         out[:, :, idx] = up[:, :, idx]

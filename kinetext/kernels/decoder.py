@@ -65,13 +65,16 @@ def run_unit(
     saved: dict[str, Tensor] | None,
     gate_kernels: object | None = None,
     code_bias: Tensor | None = None,
+    clock: Tensor | None = None,
 ) -> Tensor:
     """(S, B, C) initial states, (B, F) initial pose -> (B, n_frames, F) poses. With `saved`, every frame's
     activations are stored in it for the backward pass (time on the second axis: (S or L, T, B, .)), and `gate_kernels`
     (the fused C++ gate steps, or None) runs the GRU steps. `code_bias` (S, B, 3C): a decoder with code inputs, the
-    code columns of the GRU input weights times the codes; the same every frame, so added to the input gates once."""
+    code columns of the GRU input weights times the codes; the same every frame, so added to the input gates once.
+    `clock` (T, B, 1): a decoder with a clock, each frame's clock value, read as the GRU inputs' last column."""
     b, n_feat = pose.shape
     s_n, c3, i_max = weights.w_ih.shape
+    i_pose = weights.pose_idx.numel() // s_n  # i_max - i_pose: the clock column, where there is one
     c = c3 // 3
     n_limbs, h2, _ = weights.w1.shape
     h1 = weights.w2.shape[1] // 2
@@ -100,7 +103,9 @@ def run_unit(
         return views[name][k] if views else None
 
     for k in range(n_frames):
-        x = pose.index_select(-1, weights.pose_idx).view(b, s_n, i_max).transpose(0, 1)
+        x = pose.index_select(-1, weights.pose_idx).view(b, s_n, i_pose).transpose(0, 1)
+        if clock is not None:
+            x = torch.cat([x, clock[k].expand(s_n, b, 1)], -1)
         if saved is not None:
             x = views["x"][k].copy_(x)
         if gate_kernels is not None:  # saving: the GRU step, biases included, in one pass (kinetext/kernels/gates.cpp)
@@ -135,8 +140,8 @@ _SAVED = ("x", "h", "rz", "n", "ghn", "a1", "a2", "trunk_in")
 
 
 class DecoderSequence(torch.autograd.Function):
-    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), code_bias (S, B, 3C) or None, n_frames, slope,
-    gate_kernels, *DecoderWeights) -> poses."""
+    """`run_unit` with autograd: (codes (S, B, C), pose (B, F), code_bias (S, B, 3C) or None, clock (T, B, 1) or
+    None, n_frames, slope, gate_kernels, *DecoderWeights) -> poses."""
 
     @staticmethod
     def forward(
@@ -144,6 +149,7 @@ class DecoderSequence(torch.autograd.Function):
         codes: Tensor,
         pose: Tensor,
         code_bias: Tensor | None,
+        clock: Tensor | None,
         n_frames: int,
         slope: float,
         gate_kernels,
@@ -151,7 +157,7 @@ class DecoderSequence(torch.autograd.Function):
     ) -> Tensor:
         weights = DecoderWeights(*weight_tensors)
         saved: dict[str, Tensor] = {}
-        out = run_unit(weights, codes, pose, n_frames, slope, saved, gate_kernels, code_bias)
+        out = run_unit(weights, codes, pose, n_frames, slope, saved, gate_kernels, code_bias, clock)
         ctx.slope = slope
         ctx.gate_kernels = gate_kernels
         ctx.code_bias = code_bias is not None
@@ -165,6 +171,7 @@ class DecoderSequence(torch.autograd.Function):
         saved = dict(zip(_SAVED, tensors[len(DecoderWeights._fields) :], strict=True))
         slope = ctx.slope
         s_n, t, b, i_max = saved["x"].shape
+        i_pose = weights.pose_idx.numel() // s_n  # the clock column (if any) gets no gradient: it is an input
         c = weights.w_hh.shape[-1]
         n_limbs, h2, _ = weights.w1.shape
         h1 = weights.w2.shape[1] // 2
@@ -214,7 +221,7 @@ class DecoderSequence(torch.autograd.Function):
                 )
                 dh = torch.baddbmm(dh * z, gk, weights.w_hh)
             dx = torch.baddbmm(torch.bmm(dan, weights.w_ih[:, 2 * c :]), gk[..., : 2 * c], weights.w_ih[:, : 2 * c])
-            dx = dx.transpose(0, 1).reshape(b, s_n * i_max)
+            dx = dx[..., :i_pose].transpose(0, 1).reshape(b, s_n * i_pose)
             dp = g.index_add(1, weights.pose_idx, dx)
         tb = t * b
 
@@ -251,7 +258,7 @@ class DecoderSequence(torch.autograd.Function):
         )
         # the code bias enters the input gates every frame: its gradient is theirs summed over frames
         d_code = torch.cat([d_gh[..., : 2 * c].sum(1), d_an.sum(1)], -1) if ctx.code_bias else None
-        return (dh, dp, d_code, None, None, None, *grads)
+        return (dh, dp, d_code, None, None, None, None, *grads)
 
 
 def _exact(m: object, cls: type) -> bool:
@@ -272,10 +279,14 @@ def mismatch(dec: nn.Module) -> str | None:
     if len({c.hidden_size for c in cells}) != 1:
         return "stream cells of unequal widths"
     code_width = cells[0].hidden_size if getattr(dec, "code_inputs", False) else 0
+    n_clock = 1 if getattr(dec, "clock_inputs", False) else 0
     for i, cell in enumerate(cells):
         n_pose = len(getattr(dec, f"in_{i}", ()))
-        if cell.input_size != n_pose + code_width:
-            return f"stream cell {i} reads {cell.input_size} inputs, not {n_pose} pose channels + {code_width} code"
+        if cell.input_size != n_pose + n_clock + code_width:
+            return (
+                f"stream cell {i} reads {cell.input_size} inputs, not {n_pose} pose channels + {n_clock} clock + "
+                f"{code_width} code"
+            )
     if not _exact(act, nn.LeakyReLU):
         return f"the unit's activation is {type(act).__name__}, not LeakyReLU"
     if list(branch.keys()) != limbs or list(limb_out.keys()) != limbs:
@@ -318,6 +329,7 @@ def decoder_weights(dec: nn.Module) -> DecoderWeights:
     if reason is not None:
         raise ValueError(f"decoder_weights: {reason}")
     limbs = dec.limbs
+    n_clock = 1 if dec.clock_inputs else 0
     ins = [getattr(dec, f"in_{i}") for i in range(len(dec.streams))]
     i_max = max(len(ix) for ix in ins)
     pose_idx = torch.cat([F.pad(ix, (0, i_max - len(ix))) for ix in ins])  # padding reads channel 0 x weight 0
@@ -331,8 +343,17 @@ def decoder_weights(dec: nn.Module) -> DecoderWeights:
     out = [dec.limb_out[limb] for limb in limbs]
     return DecoderWeights(
         pose_idx=pose_idx,
-        w_ih=torch.stack(
-            [F.pad(cell.weight_ih[:, : len(ix)], (0, i_max - len(ix))) for cell, ix in zip(dec.cells, ins, strict=True)]
+        w_ih=torch.stack(  # pose columns zero-padded to i_max, then the clock's column where there is one
+            [
+                torch.cat(
+                    [
+                        F.pad(cell.weight_ih[:, : len(ix)], (0, i_max - len(ix))),
+                        cell.weight_ih[:, len(ix) : len(ix) + n_clock],
+                    ],
+                    1,
+                )
+                for cell, ix in zip(dec.cells, ins, strict=True)
+            ]
         ),
         w_hh=torch.stack([cell.weight_hh for cell in dec.cells]),
         b_ih=torch.stack([cell.bias_ih for cell in dec.cells]),
@@ -354,11 +375,12 @@ def code_weights(dec: nn.Module) -> Tensor | None:
     """(S, 3C, C) the GRU input weights' code columns of a decoder with code inputs (live parameters), else None."""
     if not dec.code_inputs:
         return None
-    return torch.stack([cell.weight_ih[:, len(getattr(dec, f"in_{i}")) :] for i, cell in enumerate(dec.cells)])
+    skip = [len(getattr(dec, f"in_{i}")) + (1 if dec.clock_inputs else 0) for i in range(len(dec.cells))]
+    return torch.stack([cell.weight_ih[:, n:] for n, cell in zip(skip, dec.cells, strict=True)])
 
 
 def path(dec: nn.Module, gate_kernels: object | None, training: bool) -> Callable:
-    """The kernel for a decoder `mismatch` accepted: `f(codes, initial_pose, n_frames) -> (B, n_frames, F)`;
+    """The kernel for a decoder `mismatch` accepted: `f(codes, initial_pose, n_frames, clock=None)` -> (B, n_frames, F);
     with autograd `DecoderSequence` (`gate_kernels`: the fused gate steps or None), without it the batched unit in the
     initial pose's dtype (~25 operations per frame instead of ~80)."""
     slope = float(dec.act.negative_slope)
@@ -367,16 +389,19 @@ def path(dec: nn.Module, gate_kernels: object | None, training: bool) -> Callabl
         w = code_weights(dec)
         return None if w is None else torch.bmm(codes, w.to(codes.dtype).transpose(1, 2))
 
-    def train(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+    def train(codes, initial_pose: Tensor, n_frames: int, clock: Tensor | None = None) -> Tensor:
         weights = decoder_weights(dec)
         stacked = torch.stack(list(codes))
-        return DecoderSequence.apply(stacked, initial_pose, code_bias(stacked), n_frames, slope, gate_kernels, *weights)
+        return DecoderSequence.apply(
+            stacked, initial_pose, code_bias(stacked), clock, n_frames, slope, gate_kernels, *weights
+        )
 
     @torch.no_grad()
-    def infer(codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+    def infer(codes, initial_pose: Tensor, n_frames: int, clock: Tensor | None = None) -> Tensor:
         dtype = initial_pose.dtype
         weights = DecoderWeights(*(w.to(dtype) if w.is_floating_point() else w for w in decoder_weights(dec)))
         stacked = torch.stack(list(codes)).to(dtype)
-        return run_unit(weights, stacked, initial_pose, n_frames, slope, None, None, code_bias(stacked))
+        clock = None if clock is None else clock.to(dtype)
+        return run_unit(weights, stacked, initial_pose, n_frames, slope, None, None, code_bias(stacked), clock)
 
     return train if training else infer

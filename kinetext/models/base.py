@@ -55,11 +55,14 @@ class MotionTextModel(nn.Module):
     def encode_text(self, words: Tensor, lengths: Tensor) -> Codes | None:
         return None
 
-    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        """(B, n_frames, 64) normalised features decoded from `codes`, starting at `initial_pose` (B, 64)."""
+    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor:
+        """(B, n_frames, 64) normalised features decoded from `codes`, starting at `initial_pose` (B, 64).
+        `frames` (B,): each row's own length where rows differ (a decoder with a clock reads it; None: n_frames)."""
         raise NotImplementedError  # pragma: no cover - abstract
 
-    def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
+    def generate_from_text(
+        self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor, frames: Tensor | None = None
+    ) -> Tensor:
         raise NotImplementedError  # pragma: no cover - abstract
 
     def start_pose(self, codes: Codes) -> Tensor | None:
@@ -101,11 +104,19 @@ class MotionTextModel(nn.Module):
         return [p for p in self.parameters() if id(p) not in d]
 
     @torch.no_grad()
-    def generate(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor | None = None) -> Tensor:
+    def generate(
+        self,
+        words: Tensor,
+        lengths: Tensor,
+        n_frames: int,
+        initial_pose: Tensor | None = None,
+        frames: Tensor | None = None,
+    ) -> Tensor:
         """Word features (B, W, K) with lengths (B,) -> normalised features (B, n_frames, 64).
 
         `initial_pose` is a normalised (B, 64) or (64,) first pose; None uses the start pose the model predicts
-        from the sentence when it has a start-pose head (`start_pose`), else `default_initial_pose`."""
+        from the sentence when it has a start-pose head (`start_pose`), else `default_initial_pose`. `frames`
+        (B,): each row's own length, for a decoder with a clock (`decode`)."""
         if n_frames < 1:
             raise ValueError(f"n_frames must be at least 1, got {n_frames}")
         if words.ndim != 3:
@@ -120,9 +131,9 @@ class MotionTextModel(nn.Module):
         if initial_pose.shape != (b, self.feature_dim):
             raise ValueError(f"initial_pose must be ({b}, {self.feature_dim}), got {tuple(initial_pose.shape)}")
         if not self.training:  # the usual case; switching modes walks every submodule (per call: bench_generate.py)
-            return self.generate_from_text(words, lengths.to(words.device), n_frames, initial_pose)
+            return self.generate_from_text(words, lengths.to(words.device), n_frames, initial_pose, frames)
         self.eval()
         try:
-            return self.generate_from_text(words, lengths.to(words.device), n_frames, initial_pose)
+            return self.generate_from_text(words, lengths.to(words.device), n_frames, initial_pose, frames)
         finally:
             self.train(True)

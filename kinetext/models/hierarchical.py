@@ -108,16 +108,19 @@ class HierarchicalPoseDecoder(nn.Module):
         code_dim: int,
         slope: float,
         code_inputs: bool = False,
+        clock_inputs: bool = False,
     ):
         super().__init__()
         self.streams = streams
-        self.code_inputs = code_inputs  # kinetext's option: each cell reads [its pose channels | its code] per frame
+        # kinetext's options: each cell reads [its pose channels | the clock | its code] per frame
+        self.code_inputs = code_inputs
+        self.clock_inputs = clock_inputs
         self.parts = {k: list(v) for k, v in parts.items()}
         self.feature_dim = sum(len(v) for v in self.parts.values())
         stream_ch = [sorted(self.parts[TRUNK] + [c for limb in s for c in self.parts[limb]]) for s in streams]
         for i, ch in enumerate(stream_ch):
             self.register_buffer(f"in_{i}", torch.tensor(ch, dtype=torch.long), persistent=False)
-        extra = code_dim if code_inputs else 0
+        extra = (1 if clock_inputs else 0) + (code_dim if code_inputs else 0)
         self.cells = nn.ModuleList([nn.GRUCell(len(ch) + extra, code_dim) for ch in stream_ch])
         limbs = [limb for s in streams for limb in s]
         self.limbs = limbs
@@ -137,10 +140,17 @@ class HierarchicalPoseDecoder(nn.Module):
         inverse[torch.tensor(order)] = torch.arange(len(order))
         self.register_buffer("inverse", inverse, persistent=False)
 
-    def unit(self, pose: Tensor, hidden: list[Tensor], codes: Codes | None = None) -> tuple[Tensor, list[Tensor]]:
-        """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states. With
-        `code_inputs`, each cell's input is its pose channels followed by its stream's code (`codes`)."""
+    def unit(
+        self, pose: Tensor, hidden: list[Tensor], codes: Codes | None = None, clock: Tensor | None = None
+    ) -> tuple[Tensor, list[Tensor]]:
+        """One decoder unit: previous pose (B, 64) and stream states -> next pose and the new states. Each cell's
+        input is its pose channels, then with `clock_inputs` the clock (B, 1), then with `code_inputs` its stream's
+        code (`codes`)."""
         inputs = [pose.index_select(-1, getattr(self, f"in_{i}")) for i in range(len(self.cells))]
+        if self.clock_inputs:
+            if clock is None:
+                raise ValueError("HierarchicalPoseDecoder.unit: a decoder with a clock needs the clock")
+            inputs = [torch.cat([x, clock], -1) for x in inputs]
         if self.code_inputs:
             if codes is None:
                 raise ValueError("HierarchicalPoseDecoder.unit: a decoder with code inputs needs the codes")
@@ -155,24 +165,38 @@ class HierarchicalPoseDecoder(nn.Module):
         delta = torch.cat([self.trunk_out(torch.cat(trunk_pieces, -1)), *limb_out], -1).index_select(-1, self.inverse)
         return pose + delta, hidden
 
-    def forward(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+    def clock(self, n_frames: int, frames: Tensor | None, like: Tensor) -> Tensor | None:
+        """(n_frames, B, 1) the clock each frame's unit reads: k / T for frame k of a row of T frames (`frames`,
+        (B,); None: every row n_frames long), so a row's clock does not depend on the rows batched with it.
+        None without `clock_inputs`."""
+        if not self.clock_inputs:
+            return None
+        b = like.shape[0]
+        total = torch.full((b,), n_frames, dtype=like.dtype, device=like.device) if frames is None else frames
+        k = torch.arange(n_frames, dtype=like.dtype, device=like.device)
+        return (k[:, None] / total.to(like.dtype).clamp_min(1)[None, :]).unsqueeze(-1)
+
+    def forward(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor:
         """Codes, (B, 64) initial pose -> (B, n_frames, 64): frame t is the unit's output from frame t - 1
-        (frame 0 from the initial pose); generated poses are fed back (no teacher forcing).
+        (frame 0 from the initial pose); generated poses are fed back (no teacher forcing). `frames` (B,): each
+        row's own length, which only a decoder with `clock_inputs` reads.
 
         `forward_loop` is the definition; `kinetext.kernels.fast_path` runs the same unit as batched products
         (kinetext/kernels/decoder.py) when this module has exactly the structure that kernel implements."""
+        clock = self.clock(n_frames, frames, initial_pose)
         fast = kernels.fast_path(self, initial_pose)
         if fast is not None:
-            return fast(codes, initial_pose, n_frames)
-        return self.forward_loop(codes, initial_pose, n_frames)
+            return fast(codes, initial_pose, n_frames, clock)
+        return self.forward_loop(codes, initial_pose, n_frames, frames)
 
-    def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
+    def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor:
         """The straightforward decoder: `unit` (module by module) once per frame."""
+        clock = self.clock(n_frames, frames, initial_pose)
         hidden = list(codes)
         pose = initial_pose
         out = []
-        for _ in range(n_frames):
-            pose, hidden = self.unit(pose, hidden, codes)
+        for k in range(n_frames):
+            pose, hidden = self.unit(pose, hidden, codes, None if clock is None else clock[k])
             out.append(pose)
         return torch.stack(out, 1)
 
@@ -214,7 +238,7 @@ class HierarchicalTwoStream(MotionTextModel):
             model.text_dim, self.code_dims, model.lstm_layers, model.text_proj, model.leaky_slope
         )
         self.decoder = HierarchicalPoseDecoder(
-            parts, streams, model.h1, model.h2, code_dim, model.leaky_slope, model.code_inputs
+            parts, streams, model.h1, model.h2, code_dim, model.leaky_slope, model.code_inputs, model.clock_inputs
         )
         self.start_head = (
             StartPoseHead(sum(self.code_dims), model.feature_dim, model.leaky_slope)
@@ -234,11 +258,13 @@ class HierarchicalTwoStream(MotionTextModel):
     def encode_text(self, words: Tensor, lengths: Tensor) -> Codes:
         return self.sentence_encoder(words, lengths)
 
-    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        return self.decoder(codes, initial_pose, n_frames)
+    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor:
+        return self.decoder(codes, initial_pose, n_frames, frames)
 
-    def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
-        return self.decoder(self.sentence_encoder(words, lengths), initial_pose, n_frames)
+    def generate_from_text(
+        self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor, frames: Tensor | None = None
+    ) -> Tensor:
+        return self.decoder(self.sentence_encoder(words, lengths), initial_pose, n_frames, frames)
 
     def start_pose(self, codes: Codes) -> Tensor | None:
         """(B, 64) normalised start poses predicted from (sentence) codes, or None without a start-pose head."""
@@ -303,11 +329,14 @@ class HierarchicalTwoStream(MotionTextModel):
                 out["start"] = F.smooth_l1_loss(p0_s, p0, beta=lc.smooth_l1_beta)
             # the decoder runs "twice in each pass" (3.3) as one batched pass over [pose codes; sentence codes]
             both = self.decoder(
-                tuple(torch.cat(pair) for pair in zip(z_p, z_s, strict=True)), torch.cat([p0, p0_s]), n_frames
+                tuple(torch.cat(pair) for pair in zip(z_p, z_s, strict=True)),
+                torch.cat([p0, p0_s]),
+                n_frames,
+                torch.cat([lengths, lengths]),
             )
             p_hat_p, p_hat = both.split(x.shape[0])  # p_hat is the final output P^ = P^s
         else:
-            p_hat_p = self.decoder(z_p, p0, n_frames)
+            p_hat_p = self.decoder(z_p, p0, n_frames, lengths)
             p_hat = p_hat_p  # no sentence branch in the pose-autoencoder stage: P^ = P^p
         rec_p = masked_smooth_l1(p_hat_p, x, mask, lc.smooth_l1_beta)
         out["rec_pose"] = rec_p

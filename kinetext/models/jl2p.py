@@ -117,10 +117,12 @@ class JL2P(MotionTextModel):
     def encode_text(self, words: Tensor, lengths: Tensor) -> Codes:
         return (self.sentence_encoder(words, lengths),)
 
-    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int) -> Tensor:
-        return self.decoder(torch.cat(codes, -1), initial_pose, n_frames)
+    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor:
+        return self.decoder(torch.cat(codes, -1), initial_pose, n_frames)  # no clock: `frames` changes nothing
 
-    def generate_from_text(self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor) -> Tensor:
+    def generate_from_text(
+        self, words: Tensor, lengths: Tensor, n_frames: int, initial_pose: Tensor, frames: Tensor | None = None
+    ) -> Tensor:
         return self.decoder(self.sentence_encoder(words, lengths), initial_pose, n_frames)
 
     def predicted_frames(self, full: int) -> int:
