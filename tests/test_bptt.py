@@ -138,7 +138,13 @@ def randomised(ablation: str | None, dtype=torch.float32, **sizes):
     return cfg, model
 
 
-DECODERS = [(None, False, False), ("wo-2st", False, False), (None, True, False), (None, True, True), ("wo-2st", False, True)]
+DECODERS = [  # (ablation, model.code_inputs, model.clock_inputs)
+    (None, False, False),
+    ("wo-2st", False, False),
+    (None, True, False),
+    (None, True, True),
+    ("wo-2st", False, True),
+]
 
 
 @pytest.mark.parametrize(("ablation", "code_inputs", "clock_inputs"), DECODERS)

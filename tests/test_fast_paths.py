@@ -77,7 +77,12 @@ def test_a_clocked_rows_motion_does_not_depend_on_its_batch(kernel):
         unaware = dec(codes, p0, 30)
     torch.testing.assert_close(both[:1, :12], alone, rtol=1e-5, atol=1e-5)
     assert (unaware[:1, 1:12] - alone[:, 1:]).abs().max() > 1e-3  # the clock matters
-    assert dec.clock(4, torch.tensor([4, 2]), p0)[:, :, 0].tolist() == [[0.0, 0.0], [0.25, 0.5], [0.5, 1.0], [0.75, 1.5]]
+    assert dec.clock(4, torch.tensor([4, 2]), p0)[:, :, 0].tolist() == [
+        [0.0, 0.0],
+        [0.25, 0.5],
+        [0.5, 1.0],
+        [0.75, 1.5],
+    ]
 
 
 def test_decoder_with_autograd_has_the_differentiable_loops_gradients():
