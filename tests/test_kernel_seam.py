@@ -139,3 +139,13 @@ def test_the_unchanged_decoder_takes_the_kernel_without_a_warning():
         model(batch)["total"].backward()
     model.decoder.post = nn.Linear(64, 64)  # a module added beside the unit's layers is seen too
     assert mismatch(model.decoder) == "submodules the kernel does not implement: post"
+
+
+def test_a_cell_reading_other_inputs_than_its_options_say_is_not_fused():
+    """The cells' input widths must be pose channels + clock + code exactly as `code_inputs` / `clock_inputs` say:
+    a flag flipped after building (the cells unchanged) is reported, not decoded with the wrong weight columns."""
+    _, model, _ = model_and_batch()
+    model.decoder.clock_inputs = True
+    assert "cell 0 reads 34 inputs, not 34 pose channels + 1 clock + 0 code" in mismatch(model.decoder)
+    model.decoder.clock_inputs, model.decoder.code_inputs = False, True
+    assert "+ 0 clock + 16 code" in mismatch(model.decoder)
