@@ -143,7 +143,7 @@ def test_bad_arguments_are_clear(setup, capsys):
 class _LengthDependent(torch.nn.Module):
     """A generator whose every frame depends on the number of frames asked for (not causal)."""
 
-    def generate(self, words, lengths, n_frames, initial_pose):
+    def generate(self, words, lengths, n_frames, initial_pose, frames=None):
         return torch.full((words.shape[0], n_frames, 64), n_frames / 100.0)
 
 

@@ -108,14 +108,14 @@ def _by_length(lengths: Sequence[int], batch: int, causal: bool) -> list[list[in
 
 @torch.no_grad()
 def is_causal(checkpoint, words: np.ndarray, initial_pose: np.ndarray, frames: int = 24) -> bool:
-    """Whether the model's first frames do not depend on how many frames are asked for (so that a batch can be
-    generated at its longest length and cropped): tried, not assumed."""
+    """Whether a row's frames do not depend on how many frames its batch decodes, given the row's own length (so
+    that a batch can be generated at its longest length and cropped): tried, not assumed."""
     from kinetext.data.batches import pad_batch
 
     b = pad_batch([np.zeros((1, 1), np.float32)], [np.asarray(words, np.float32)])
     init = torch.from_numpy(((initial_pose - checkpoint.mean) / checkpoint.std).astype(np.float32))[None]
     torch.manual_seed(0)
-    long = checkpoint.model.generate(b.words, b.word_lengths, frames, init)
+    long = checkpoint.model.generate(b.words, b.word_lengths, frames, init, torch.tensor([frames // 2]))
     torch.manual_seed(0)
     short = checkpoint.model.generate(b.words, b.word_lengths, frames // 2, init)
     return bool(torch.allclose(long[:, : frames // 2], short, atol=1e-5, rtol=1e-4))
@@ -153,7 +153,8 @@ def generate_items(
         b = pad_batch(dummy, [feats[i] for i in idx])
         init = None if own else torch.from_numpy(((initial_poses[idx] - mean) / std).astype(np.float32))
         n = max(int(lengths[i]) for i in idx)
-        y = model.generate(b.words, b.word_lengths, n, init).double().cpu().numpy()
+        own_lengths = torch.tensor([int(lengths[i]) for i in idx])  # a decoder with a clock reads each row's own
+        y = model.generate(b.words, b.word_lengths, n, init, own_lengths).double().cpu().numpy()
         for k, i in enumerate(idx):
             raw = y[k, : int(lengths[i])] * std + mean
             out_feat[i] = raw.astype(np.float32)
