@@ -62,6 +62,8 @@ class LossConfig:
     lambda_traj: float = 0.0  # integrated trajectory: smooth-l1 between running sums of the trajectory channels
     traj_scale_frames: float = 12.5  # the running sums are divided by this many frames (1 s at 12.5 Hz)
     lambda_extremes: float = 0.0  # per-sequence max and min of every channel vs the ground truth's (brief events)
+    lambda_window_extremes: float = 0.0  # running max and min over window_frames of every channel (brief events)
+    window_frames: int = 5  # odd: the windowed extremes forgive a peak this many frames wide (+-2 at 12.5 Hz)
     # kinetext's body terms (0 = off), on the decoded joints in mm (docs/model.md "Body terms"):
     lambda_bone: float = 0.0  # bone lengths of every frame vs the ground truth's same frame
     lambda_contact: float = 0.0  # world foot slide beyond the ground truth's where its foot is in contact
@@ -144,11 +146,11 @@ class TrainConfig:
                 raise ValueError(f"config model.{name} must be positive, got {getattr(self.model, name)}")
         if self.model.text_proj < 0:
             raise ValueError(f"config model.text_proj must be 0 or positive, got {self.model.text_proj}")
-        for name in ("lambda_extremes", "lambda_bone", "lambda_contact", "lambda_accel"):
+        for name in ("lambda_extremes", "lambda_window_extremes", "lambda_bone", "lambda_contact", "lambda_accel"):
             if not getattr(self.loss, name) >= 0.0:
                 raise ValueError(f"config loss.{name} must be 0 (off) or positive, got {getattr(self.loss, name)}")
-        ours_only = [n for n in ("lambda_start", "lambda_traj", "lambda_extremes", "lambda_bone", "lambda_contact",
-                                  "lambda_accel")
+        ours_only = [n for n in ("lambda_start", "lambda_traj", "lambda_extremes", "lambda_window_extremes",
+                                  "lambda_bone", "lambda_contact", "lambda_accel")
                      if getattr(self.loss, n) > 0.0]  # fmt: skip
         if self.model.kind != "ours" and ours_only:
             raise ValueError(
@@ -160,6 +162,8 @@ class TrainConfig:
                 raise ValueError(
                     f"config model.{name} is an option of the 'ours' decoder; model.kind is {self.model.kind!r}"
                 )
+        if self.loss.window_frames < 3 or self.loss.window_frames % 2 == 0:
+            raise ValueError(f"config loss.window_frames must be odd and at least 3, got {self.loss.window_frames}")
         if not self.loss.body_scale_mm > 0.0:
             raise ValueError(f"config loss.body_scale_mm must be positive, got {self.loss.body_scale_mm}")
         if self.optim.batch_size < 1:

@@ -237,12 +237,12 @@ def test_presets_are_unchanged_and_keep_the_terms_off():
         assert TrainConfig.from_dict(old).to_dict() == d
     assert set(dataclasses.asdict(LossConfig())) - set(NEW) == {
         "lambda_m", "lambda_v", "lambda_e", "lambda_g", "smooth_l1_beta", "lambda_start", "lambda_traj",
-        "traj_scale_frames", "lambda_extremes",
+        "traj_scale_frames", "lambda_extremes", "lambda_window_extremes", "window_frames",
     }  # fmt: skip
     assert dataclasses.asdict(preset("paper").loss) == {
         **dict.fromkeys(LAMBDAS, 0.0), "body_scale_mm": 10.0, "lambda_m": 0.001, "lambda_v": 0.1, "lambda_e": 0.1,
         "lambda_g": 0.001, "smooth_l1_beta": 1.0, "lambda_start": 0.0, "lambda_traj": 0.0, "traj_scale_frames": 12.5,
-        "lambda_extremes": 0.0,
+        "lambda_extremes": 0.0, "lambda_window_extremes": 0.0, "window_frames": 5,
     }  # fmt: skip
 
 

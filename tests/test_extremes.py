@@ -10,7 +10,7 @@ from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_feat
 from kinetext.config import preset, set_option
 from kinetext.models.checkpoint import read_header, update_header
 from kinetext.models.length import LengthModel
-from kinetext.models.losses import extremes_loss, masked_smooth_l1
+from kinetext.models.losses import extremes_loss, masked_smooth_l1, windowed_extremes_loss
 from kinetext.training.trainer import Trainer, fit_length, length_cap
 
 
@@ -35,6 +35,25 @@ def test_extremes_ignore_timing_and_see_a_missing_peak():
     assert 0.0 < half < missing
 
 
+def test_windowed_extremes_prefer_a_peak_a_frame_or_two_off_to_no_peak():
+    mask = torch.ones(1, 40, dtype=torch.bool)
+    target = _jump(40, 10)
+    unit = 2.5 / (40 * 128)  # one running extreme off by 3 std (smooth-l1, beta 1), of 40 frames x 128
+    assert float(windowed_extremes_loss(target, target, mask, 5)) == 0.0
+    flat = torch.zeros(1, 40, 64)  # no jump
+    late = _jump(40, 12)  # the jump two frames late
+    assert float(windowed_extremes_loss(flat, target, mask, 5)) == pytest.approx(7 * unit)
+    assert float(windowed_extremes_loss(late, target, mask, 5)) == pytest.approx(4 * unit)  # better than none
+    assert float(masked_smooth_l1(late, target, mask)) > float(masked_smooth_l1(flat, target, mask))  # L_R: worse
+    assert float(windowed_extremes_loss(_jump(40, 30), target, mask, 5)) == pytest.approx(14 * unit)  # far off
+    padded = torch.cat([target, torch.full((1, 5, 64), 9.0)], 1)  # padding never enters a window
+    pad_mask = torch.cat([mask, torch.zeros(1, 5, dtype=torch.bool)], 1)
+    assert float(windowed_extremes_loss(padded, torch.cat([target, flat[:, :5]], 1), pad_mask, 5)) == 0.0
+    pred = flat.clone().requires_grad_()
+    windowed_extremes_loss(pred, target, mask, 5).backward()
+    assert pred.grad[0, 8:15, 0].abs().sum() > 0 and pred.grad[0, 20:, 0].abs().sum() == 0  # pushed up near the peak
+
+
 def test_extremes_mask_padding_and_pass_gradients():
     target = _jump(40, 10)
     mask = torch.ones(1, 40, dtype=torch.bool)
@@ -53,16 +72,19 @@ def test_extremes_mask_padding_and_pass_gradients():
 
 def test_the_term_trains_is_logged_and_stays_off_in_presets(tmp_path):
     for name in ("paper", "cpu", "cpu-follow"):
-        assert preset(name).loss.lambda_extremes == 0.0
-    with pytest.raises(ValueError, match="lambda_extremes"):
-        set_option(preset("cpu"), "loss.lambda_extremes=-1")
+        assert preset(name).loss.lambda_extremes == preset(name).loss.lambda_window_extremes == 0.0
+    for bad, field in (("lambda_extremes=-1", "lambda_extremes"), ("lambda_window_extremes=-1", "window_extremes"),
+                       ("window_frames=4", "window_frames must be odd")):  # fmt: skip
+        with pytest.raises(ValueError, match=field):
+            set_option(preset("cpu"), f"loss.{bad}")
     store = synthetic_store(tmp_path / "s", n_train=8, n_val=4)
-    cfg = set_option(tiny_config(epochs=1), "loss.lambda_extremes=0.2")
+    cfg = set_option(set_option(tiny_config(epochs=1), "loss.lambda_extremes=0.2"), "loss.lambda_window_extremes=0.5")
     t = Trainer(cfg, store, tmp_path / "run", word_features(), ENCODER_INFO, progress=False)
     losses = t.model.training_losses(t.train_ds.batch(list(range(4)), 0))
-    assert float(losses["extremes"].detach()) > 0.0
+    assert float(losses["extremes"].detach()) > 0.0 and float(losses["window_extremes"].detach()) > 0.0
     t.fit()
-    assert "extremes" in (tmp_path / "run" / "metrics.csv").read_text().splitlines()[0]
+    header = (tmp_path / "run" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert "extremes" in header and "window_extremes" in header
 
 
 def test_length_targets_are_capped_at_the_crop_length(tmp_path):

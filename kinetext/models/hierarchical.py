@@ -36,6 +36,7 @@ from kinetext.models.losses import (
     masked_smooth_l1,
     trajectory_loss,
     velocity_loss,
+    windowed_extremes_loss,
 )
 from kinetext.models.registry import register_model
 from kinetext.motion.representation import TRAJECTORY, part_channels
@@ -358,6 +359,11 @@ class HierarchicalTwoStream(MotionTextModel):
         if lc.lambda_extremes > 0:
             out["extremes"] = sum(extremes_loss(p, x, mask, lc.smooth_l1_beta) for p in decoded)
             total = total + lc.lambda_extremes * out["extremes"]
+        if lc.lambda_window_extremes > 0:
+            out["window_extremes"] = sum(
+                windowed_extremes_loss(p, x, mask, lc.window_frames, lc.smooth_l1_beta) for p in decoded
+            )
+            total = total + lc.lambda_window_extremes * out["window_extremes"]
         if lc.lambda_bone > 0 or lc.lambda_contact > 0 or lc.lambda_accel > 0:
             total = total + self._body_terms(out, decoded, x, mask)
         out["rec"] = out["rec_pose"] + out.get("rec_text", torch.zeros_like(rec_p))

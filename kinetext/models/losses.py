@@ -67,6 +67,23 @@ def extremes_loss(pred: Tensor, target: Tensor, mask: Tensor, beta: float = 1.0)
     return (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp(min=1.0)
 
 
+def windowed_extremes_loss(pred: Tensor, target: Tensor, mask: Tensor, frames: int, beta: float = 1.0) -> Tensor:
+    """kinetext's windowed extremes term (not the paper's): smooth-l1 between the running maximum and the running
+    minimum over `frames` (odd) frames centred on each valid frame, of every channel of prediction and target.
+    A peak within frames // 2 of the target's costs nothing, a missing one costs over the whole window: at 12.5 Hz a
+    jump is airborne 1-3 frames, and the per-frame L_R prefers no peak to one a frame early or late."""
+    m = mask.unsqueeze(-1)
+
+    def running(v: Tensor, sign: float) -> Tensor:  # (B, T, C) -> sign * running max of sign * v over the window
+        x = (sign * v).masked_fill(~m, float("-inf")).transpose(1, 2)
+        return sign * F.max_pool1d(x, frames, stride=1, padding=frames // 2).transpose(1, 2)
+
+    pooled = [running(v, sign) for sign in (1.0, -1.0) for v in (pred, target)]
+    p = torch.cat([pooled[0], pooled[2]], -1).masked_fill(~m, 0.0)  # a valid frame's window holds a valid frame
+    t = torch.cat([pooled[1], pooled[3]], -1).masked_fill(~m, 0.0)
+    return masked_smooth_l1(p, t, mask, beta)
+
+
 # ---- kinetext's body terms (not the paper's): on denormalised features, in mm ---------------------------------
 # Features here are *raw* (B, T, 64): the store's units (mm, mm per frame, rad per frame), see
 # kinetext.motion.representation. Every quantity is measured in mm and divided by `scale_mm` before smooth-l1, so

@@ -37,7 +37,7 @@ from kinetext.training.body import training_body
 
 LOSS_KEYS = (
     "total", "rec", "rec_pose", "rec_text", "embed", "manifold", "velocity", "g_loss", "d_loss", "start", "traj",
-    "extremes",
+    "extremes", "window_extremes",
 )  # fmt: skip
 CSV_FIELDS = ("epoch", "step", "phase", "stage", "lr", "seconds", *LOSS_KEYS)
 
