@@ -130,7 +130,8 @@ def test_prepare_cmu_subset(cmu_dir, kitml_annotations, tmp_path):
     store = DatasetStore.open(tmp_path / "store")
     trials = {c.labels["trial"] for c in store.clips}
     skipped = {x["id"] for x in store.skipped}
-    assert {f"cmu_{t}" for t in SUBSET} == {f"cmu_{t}" for t in trials} | skipped  # every trial: kept or reported
+    skipped_trials = {i.split("_part")[0] for i in skipped}  # a part of a long trial may be left out on its own
+    assert {f"cmu_{t}" for t in SUBSET} == {f"cmu_{t}" for t in trials} | skipped_trials  # kept or reported
     assert all(x["reason"] for x in store.skipped)
     assert {"cmu_104_05", "cmu_117_01", "cmu_18_01"} <= skipped  # empty description, not listed, two people
     # 94_09's description is empty but KIT-ML describes it: kept, with the human sentence
