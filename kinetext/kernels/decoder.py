@@ -12,7 +12,8 @@ product close to it: `benchmarks/bench_train.py --reference`, docs/benchmarks.md
 
 Weights are passed in the modules' own layouts, stacked (`DecoderWeights`), so gradients reach the modules.
 `mismatch` is the structural check that guards `decoder_weights`: the kernel implements exactly the unit of
-`HierarchicalPoseDecoder.unit` (GRUCell streams of one width; per limb Linear, LeakyReLU, Linear, then LeakyReLU
+`HierarchicalPoseDecoder.unit` (GRUCell streams of one width, each reading its pose channels, then the clock and its
+code where the decoder's `clock_inputs` / `code_inputs` say so; per limb Linear, LeakyReLU, Linear, then LeakyReLU
 of the same slope; limb and trunk output Linears; no other submodule, no hooks). A decoder built otherwise runs
 module by module (`kinetext.kernels.fast_path`). A change to `unit`'s code alone is not seen here: the equality
 tests (tests/test_fast_paths.py, tests/test_bptt.py) fail until the kernel follows it.
