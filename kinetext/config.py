@@ -41,7 +41,8 @@ class ModelConfig:
     # decodes from the predicted P_0 in training as in generation. "default": the paper's (true P_0 in training).
     start_pose: str = "default"
     # kinetext, not the paper: True feeds each decoder stream's code to its GRU cell at every frame as well (the
-    # paper's code is only the cells' initial state, which the recurrence may forget); docs/model.md "Code and clock inputs"
+    # paper's code is only the cells' initial state, which the recurrence may forget); docs/model.md "Code and
+    # clock inputs"
     code_inputs: bool = False
     # kinetext, not the paper: True also feeds each decoder cell the share of its sequence already decoded (frame k
     # of a sequence of T frames reads k / T), a clock for events at a time within the motion; docs/model.md
