@@ -46,6 +46,7 @@ EXAMPLES = (  # what the bundled model does well (kinetext/assets/MODEL_CARD.md,
     "an exhausted person walks forward",
     "a person turns around",
     "a person walks backwards",
+    "someone jumps up and down in place",
     "a person raises the left hand, then waves with both hands",
 )
 MAX_SEED = 2**31 - 1
