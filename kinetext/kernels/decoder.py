@@ -262,6 +262,11 @@ class DecoderSequence(torch.autograd.Function):
         return (dh, dp, d_code, None, None, None, None, *grads)
 
 
+def _clock_width(dec: nn.Module) -> int:
+    """GRU input columns the clock takes: 1 where the decoder reads one, else 0."""
+    return 1 if getattr(dec, "clock_inputs", False) else 0
+
+
 def _exact(m: object, cls: type) -> bool:
     return type(m) is cls and not (m._forward_hooks or m._forward_pre_hooks or parametrize.is_parametrized(m))
 
@@ -280,7 +285,7 @@ def mismatch(dec: nn.Module) -> str | None:
     if len({c.hidden_size for c in cells}) != 1:
         return "stream cells of unequal widths"
     code_width = cells[0].hidden_size if getattr(dec, "code_inputs", False) else 0
-    n_clock = 1 if getattr(dec, "clock_inputs", False) else 0
+    n_clock = _clock_width(dec)
     for i, cell in enumerate(cells):
         n_pose = len(getattr(dec, f"in_{i}", ()))
         if cell.input_size != n_pose + n_clock + code_width:
@@ -330,7 +335,7 @@ def decoder_weights(dec: nn.Module) -> DecoderWeights:
     if reason is not None:
         raise ValueError(f"decoder_weights: {reason}")
     limbs = dec.limbs
-    n_clock = 1 if dec.clock_inputs else 0
+    n_clock = _clock_width(dec)
     ins = [getattr(dec, f"in_{i}") for i in range(len(dec.streams))]
     i_max = max(len(ix) for ix in ins)
     pose_idx = torch.cat([F.pad(ix, (0, i_max - len(ix))) for ix in ins])  # padding reads channel 0 x weight 0
@@ -376,7 +381,7 @@ def code_weights(dec: nn.Module) -> Tensor | None:
     """(S, 3C, C) the GRU input weights' code columns of a decoder with code inputs (live parameters), else None."""
     if not dec.code_inputs:
         return None
-    skip = [len(getattr(dec, f"in_{i}")) + (1 if dec.clock_inputs else 0) for i in range(len(dec.cells))]
+    skip = [len(getattr(dec, f"in_{i}")) + _clock_width(dec) for i in range(len(dec.cells))]
     return torch.stack([cell.weight_ih[:, n:] for n, cell in zip(skip, dec.cells, strict=True)])
 
 

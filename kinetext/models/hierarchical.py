@@ -184,10 +184,9 @@ class HierarchicalPoseDecoder(nn.Module):
 
         `forward_loop` is the definition; `kinetext.kernels.fast_path` runs the same unit as batched products
         (kinetext/kernels/decoder.py) when this module has exactly the structure that kernel implements."""
-        clock = self.clock(n_frames, frames, initial_pose)
         fast = kernels.fast_path(self, initial_pose)
         if fast is not None:
-            return fast(codes, initial_pose, n_frames, clock)
+            return fast(codes, initial_pose, n_frames, self.clock(n_frames, frames, initial_pose))
         return self.forward_loop(codes, initial_pose, n_frames, frames)
 
     def forward_loop(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor:

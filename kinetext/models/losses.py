@@ -70,18 +70,17 @@ def extremes_loss(pred: Tensor, target: Tensor, mask: Tensor, beta: float = 1.0)
 def windowed_extremes_loss(pred: Tensor, target: Tensor, mask: Tensor, frames: int, beta: float = 1.0) -> Tensor:
     """kinetext's windowed extremes term (not the paper's): smooth-l1 between the running maximum and the running
     minimum over `frames` (odd) frames centred on each valid frame, of every channel of prediction and target.
-    A peak within frames // 2 of the target's costs nothing, a missing one costs over the whole window: at 12.5 Hz a
-    jump is airborne 1-3 frames, and the per-frame L_R prefers no peak to one a frame early or late."""
+    A peak within frames // 2 of the target's costs less than no peak (which costs over the whole window), where
+    the per-frame L_R prefers no peak to one a frame early or late: at 12.5 Hz a jump is airborne 1-3 frames."""
     m = mask.unsqueeze(-1)
 
-    def running(v: Tensor, sign: float) -> Tensor:  # (B, T, C) -> sign * running max of sign * v over the window
-        x = (sign * v).masked_fill(~m, float("-inf")).transpose(1, 2)
-        return sign * F.max_pool1d(x, frames, stride=1, padding=frames // 2).transpose(1, 2)
+    def running(v: Tensor) -> Tensor:  # (B, T, C) -> (B, T, 2C): running max | running min over the window
+        x = torch.cat([v, -v], -1).masked_fill(~m, float("-inf")).transpose(1, 2)
+        pooled = F.max_pool1d(x, frames, stride=1, padding=frames // 2).transpose(1, 2)
+        hi, neg_lo = pooled.chunk(2, -1)
+        return torch.cat([hi, -neg_lo], -1).masked_fill(~m, 0.0)  # a valid frame's window holds a valid frame
 
-    pooled = [running(v, sign) for sign in (1.0, -1.0) for v in (pred, target)]
-    p = torch.cat([pooled[0], pooled[2]], -1).masked_fill(~m, 0.0)  # a valid frame's window holds a valid frame
-    t = torch.cat([pooled[1], pooled[3]], -1).masked_fill(~m, 0.0)
-    return masked_smooth_l1(p, t, mask, beta)
+    return masked_smooth_l1(running(pred), running(target), mask, beta)
 
 
 # ---- kinetext's body terms (not the paper's): on denormalised features, in mm ---------------------------------
