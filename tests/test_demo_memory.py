@@ -72,8 +72,10 @@ def _growth_per_request(checkpoint, tmp_path, n: int) -> tuple[float, list[float
 
 
 def test_demo_memory_is_bounded_fast(checkpoint, tmp_path):
-    per_request, samples = _growth_per_request(checkpoint, tmp_path, 12)
-    print(f"RSS over 12 requests (MB): {[round(x) for x in samples]} ({per_request:.2f} MB per request)")
+    # 24 requests: in the suite's process a one-off 20 MB step between the halves reads 1.7 MB per request (over
+    # 12 it read 3.3 and failed a clean run once); an injected 11 MB-per-request leak reads 6.8
+    per_request, samples = _growth_per_request(checkpoint, tmp_path, 24)
+    print(f"RSS over 24 requests (MB): {[round(x) for x in samples]} ({per_request:.2f} MB per request)")
     # in the suite's long-lived process other tests' allocations add 10-20 MB steps; the leak this guards against
     # was ~11 MB per request, and the 60-request run (-m slow) holds growth under 0.5 MB per request
     assert per_request < 3.0, samples
