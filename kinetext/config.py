@@ -87,6 +87,9 @@ class DataConfig:
     mirror: float = 0.0  # probability per item and epoch of a left/right mirrored copy ("left" <-> "right" in text)
     balance: float = 0.0  # items drawn with weight (takes of their action)^-balance (0: each item once per epoch)
     word_dropout: float = 0.0  # probability per word, item and epoch that its feature vector is left out (training)
+    # probability per item and epoch that its sentence's one modifier moves to the clause's other end
+    # ("a man walks, in a relaxed way" -> "in a relaxed way, a man walks"; `text.words.rotate_sentence`)
+    rotate: float = 0.0
     # training items whose sentence names no side and whose motion turns or travels sideways are shown turning /
     # travelling to the left (mirrored when they go right), so a sentence that leaves the side open means one side
     canonical_side: bool = False
@@ -136,6 +139,8 @@ class TrainConfig:
             raise ValueError(f"config model.start_pose must be one of {START_POSES}, got {self.model.start_pose!r}")
         if not 0.0 <= self.data.mirror <= 1.0:
             raise ValueError(f"config data.mirror must be a probability in [0, 1], got {self.data.mirror}")
+        if not 0.0 <= self.data.rotate <= 1.0:
+            raise ValueError(f"config data.rotate must be in [0, 1], got {self.data.rotate}")
         if not 0.0 <= self.data.word_dropout < 1.0:
             raise ValueError(f"config data.word_dropout must be in [0, 1), got {self.data.word_dropout}")
         if not 0.0 <= self.data.balance <= 1.0:

@@ -16,7 +16,7 @@ from kinetext.models.checkpoint import load_checkpoint
 from kinetext.models.losses import masked_smooth_l1, trajectory_loss
 from kinetext.motion.mirror import mirror_features
 from kinetext.motion.representation import TRAJECTORY
-from kinetext.text.words import mirror_sentence, word_counts
+from kinetext.text.words import mirror_sentence, rotate_sentence, word_counts
 from kinetext.training.trainer import Trainer
 
 
@@ -53,6 +53,42 @@ def test_mirror_sentence_swaps_sides_only():
     assert mirror_sentence("walks clockwise leftwards") == "walks counterclockwise rightwards"
     assert mirror_sentence("a person walks forward") == "a person walks forward"
     assert mirror_sentence(mirror_sentence("turn left and right")) == "turn left and right"
+
+
+def test_rotate_sentence_moves_one_modifier_only():
+    assert rotate_sentence("a man walks, in a relaxed way") == "in a relaxed way, a man walks"
+    assert rotate_sentence("in a relaxed way, a man walks") == "a man walks, in a relaxed way"
+    assert rotate_sentence("normally, a man walks") == "a man walks, normally"
+    assert rotate_sentence("slowly and stiffly, a man walks") == "a man walks, slowly and stiffly"
+    assert rotate_sentence("A person walks forward, slowly.") == "Slowly, a person walks forward."
+    assert rotate_sentence("Slowly, a person walks forward.") == "A person walks forward, slowly."
+    assert rotate_sentence("NASA walks, slowly") == "Slowly, NASA walks"
+    for same in ("a person walks forward, then waves", "someone walks, stops and walks on", "a person walks",
+                 "a man walks, slowly, happily", "slowly, happily", "a man walks; slowly, he waves"):  # fmt: skip
+        assert rotate_sentence(same) == same
+
+
+def test_rotated_items_read_the_rotated_sentence_in_training_only(tmp_path):
+    store = _labelled_store(tmp_path / "s")
+    for rec in store.clips:
+        rec.sentences = [rec.sentences[0] + ", in a relaxed way"]
+    cfg = set_option(set_option(tiny_config(), "data.rotate=0.5"), "data.mirror=0.5").data
+    words = word_features()
+    ds = PairDataset(store, "train", words, cfg, seed=4, augment=True)
+    plain = PairDataset(store, "train", words, cfg, seed=4)
+    assert not any(plain.rotated(i, e) for i in range(len(plain)) for e in range(5)) and not plain.rotated_of
+    flags = [(i, e) for i in range(len(ds)) for e in range(8) if ds.rotated(i, e)]
+    assert 0.25 < len(flags) / (len(ds) * 8) < 0.75
+    for i, e in flags[:6]:
+        text = rotate_sentence(ds.sentences[ds.sentence(i, e)])
+        assert text.startswith("in a relaxed way, ")
+        if ds.mirrored(i, e):  # rotated first, then mirrored
+            text = mirror_sentence(text)
+        b = ds.batch([i], e)
+        np.testing.assert_array_equal(b.words[0, : b.word_lengths[0]].numpy(), words([text])[0])
+    with pytest.raises(ValueError, match="data.rotate"):
+        set_option(preset("cpu"), "data.rotate=1.5")
+    assert preset("cpu-follow").data.rotate == 0 and preset("paper").data.rotate == 0
 
 
 def _labelled_store(path) -> DatasetStore:

@@ -16,6 +16,9 @@ and whose motion turns (|heading| >= 45 deg at some frame) or travels sideways (
 least its forward one) is mirrored exactly when it goes right (`canonical_sign`), otherwise by the draw above: the
 model is trained to a deterministic answer, and the two mirror images of "a person turns around" would otherwise be
 regressed to their average, a person who does not turn.
+With `DataConfig.rotate` = p, an item reads in each epoch, with probability p, its sentence with its one modifier
+moved to the clause's other end (`text.words.rotate_sentence`: "a man walks, in a relaxed way" -> "in a relaxed way,
+a man walks"), so where a sentence puts its manner does not decide what the model reads; before any mirroring.
 `DataConfig.balance` = a > 0 makes `PairDataset.weights()` give each item the weight n^-a, n the number of training
 items of its action (the content label of a single clip; compositions count by kind), for `BatchSampler(weights=)`.
 Padding is zeros; `Batch.mask` marks the valid frames, losses ignore the rest.
@@ -35,7 +38,7 @@ from torch import Tensor
 from kinetext.config import DataConfig
 from kinetext.motion.mirror import mirror_features
 from kinetext.motion.representation import trajectory
-from kinetext.text.words import mirror_sentence
+from kinetext.text.words import mirror_sentence, rotate_sentence
 
 
 @dataclass
@@ -116,6 +119,7 @@ class PairDataset:
         self.mirror_p = float(config.mirror) if augment else 0.0
         self.canonical = bool(config.canonical_side) and augment
         self.word_dropout = float(config.word_dropout) if augment else 0.0
+        self.rotate_p = float(config.rotate) if augment else 0.0
         self.mean = np.asarray(store.stats.mean, dtype=np.float32)
         self.std = np.asarray(store.stats.std, dtype=np.float32)
         clips = store.split(split)
@@ -143,6 +147,9 @@ class PairDataset:
             else:
                 items.extend(Item(ci, (si,), a, n) for si in ids for a, n in spans)
         self.items = items
+        self.rotated_of: list[int] = []
+        if self.rotate_p > 0:  # each clip sentence's rotated text gets its own row of word features (and a mirror)
+            self.rotated_of = [sentences.setdefault(rotate_sentence(t), len(sentences)) for t in list(sentences)]
         self.mirror_of: list[int] = []
         if self.mirror_p > 0 or self.canonical:  # every sentence's mirrored text gets its own row of word features
             for s in list(sentences):
@@ -184,6 +191,13 @@ class PairDataset:
             return ids[0]
         return ids[int(np.random.default_rng([self.seed, epoch, index, 1]).integers(len(ids)))]
 
+    def rotated(self, index: int, epoch: int) -> bool:
+        """Whether item `index` reads its sentence rotated in `epoch` (`DataConfig.rotate`; never without
+        augmentation). A sentence `rotate_sentence` leaves as it is reads the same either way."""
+        if self.rotate_p <= 0:
+            return False
+        return bool(np.random.default_rng([self.seed, epoch, index, 5]).random() < self.rotate_p)
+
     def mirrored(self, index: int, epoch: int) -> bool:
         """Whether item `index` is mirrored in `epoch` (never without augmentation)."""
         if self.mirror_p <= 0:
@@ -194,6 +208,8 @@ class PairDataset:
         motions, words = [], []
         for i in indices:
             m, s = self.motion(i, epoch), self.sentence(i, epoch)
+            if self.rotated(i, epoch):
+                s = self.rotated_of[s]
             sign = canonical_sign(m * self.std + self.mean) if self.canonical and not self.sided[s] else 0
             if sign < 0 if sign else self.mirrored(i, epoch):
                 m = (mirror_features(m * self.std + self.mean) - self.mean) / self.std

@@ -8,6 +8,13 @@ when `kinetext.data.corpus.rules.contradiction(content, measure(positions))` fin
 that the corpus used to check its own labels, applied to ground truth and generations alike (the corpus's
 minimum clip length is not applied: a segment's length is not its action's business).
 
+A clip whose text is a human's (KIT-ML's sentence, label "kitml_ids") is judged on what that sentence names, not on
+its label alone: the label comes from CMU's description and the motion, and a sentence may name another action or
+none ("A person is dancing." on a trial labelled walk-turn-left). `human_sentence_content` reads the sentence with
+the corpus's own clause rules (`kinetext.data.corpus.cmu.parse_description`): the label is judged when the sentence
+names it (a walking turn: "walk" and a turn to the same side count), a walk the motion refined (a turn, a side, a
+backward walk the sentence does not name) is judged as "walk", and any other unit is not judged.
+
 Two paths are scored per checkpoint:
 - `user`: what `kinetext generate SENTENCE` does: the first held-out phrasing of the item (never seen in
   training), the model's own start (the pose predicted from the sentence, or its default pose), the length from
@@ -31,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetext.data.corpus.cmu import WALK_REFINEMENTS, parse_description
 from kinetext.data.corpus.measure import ClipMeasurement, measure
 from kinetext.data.corpus.rules import HAND_ACTIONS, contradiction, has_rule
 
@@ -122,6 +130,23 @@ def judge(unit: Unit, positions: np.ndarray, fps: float) -> Judgement:
 PHRASINGS = ("held-out", "training")
 
 
+def human_sentence_content(content: str, sentence: str) -> str | None:
+    """What a human-written `sentence` lets a unit labelled `content` be judged as: `content` where the sentence
+    names it, "walk" where `content` is a walk refined by the motion (`WALK_REFINEMENTS`) and the sentence names a
+    walk without its refinement, else None (the sentence names another action or none)."""
+    actions = parse_description(sentence)
+    named = {a.content for a in actions}
+    if content in named:
+        return content
+    if content.startswith("walk-turn-"):
+        side = content.removeprefix("walk-turn-")
+        if "walk" in named and any(a.content == "turn" and a.side == side for a in actions):
+            return content
+    if content in WALK_REFINEMENTS and "walk" in named:
+        return "walk"
+    return None
+
+
 def items_from_store(
     store,
     split: str = "test",
@@ -164,7 +189,9 @@ def items_from_store(
                 if has_rule(c)
             ]
         else:
-            units = [Unit(rec.id, kind, content, 0, "")] if has_rule(content) else []
+            if rec.labels.get("kitml_ids") and has_rule(content):  # a human's sentence: judged on what it names
+                content = human_sentence_content(content, sentence) or ""
+            units = [Unit(rec.id, kind, content, 0, "")] if content and has_rule(content) else []
         if not units:
             continue
         out.append(

@@ -107,3 +107,42 @@ def mirror_sentence(sentence: str) -> str:
         i = token.index(core)
         out.append(token[:i] + swap + token[i + len(core) :])
     return " ".join(out)
+
+
+# A modifier that may stand before or after the clause it modifies ("in a relaxed way", "slowly", "looking sad"):
+# an adverb in -ly, or a phrase opened by one of these (kinetext's rule for `rotate_sentence`).
+_MODIFIER_OPENERS = frozenset({"in", "with", "without", "like", "full", "looking", "at", "as", "on"})
+MAX_MODIFIER_WORDS = 5
+
+
+def _is_modifier(part: str) -> bool:
+    words = [w.strip(_PUNCT).lower() for w in part.split()]
+    words = [w for w in words if w]
+    if not words or len(words) > MAX_MODIFIER_WORDS:
+        return False
+    if words[0] in _MODIFIER_OPENERS:
+        return True
+    return all(w.endswith("ly") or w == "and" for w in words)  # "slowly", "slowly and stiffly"
+
+
+def rotate_sentence(sentence: str) -> str:
+    """The sentence with its one comma-separated modifier moved to the other end of its clause: "a man walks, in a
+    relaxed way" <-> "in a relaxed way, a man walks"; "normally, a man walks" <-> "a man walks, normally". Only a
+    sentence of one comma whose one side is a modifier (`_is_modifier`) and the other is not changes; the first
+    letter's case stays with the sentence's start, a final full stop stays at the end. Other sentences (sequences
+    such as "walks, then waves", lists) come back unchanged."""
+    text = sentence.strip()
+    end = text[-1] if text[-1:] in ".!?" else ""
+    body = text[: len(text) - len(end)]
+    if body.count(",") != 1 or any(c in body for c in ";:.!?"):
+        return sentence
+    head, tail = (p.strip() for p in body.split(","))
+    if not head or not tail or _is_modifier(head) == _is_modifier(tail):
+        return sentence
+    capital = head[:1].isupper()
+    first = head.split()[0]
+    if capital and not (len(first) > 1 and first.isupper()):  # "A person walks" -> "..., a person walks"
+        head = head[0].lower() + head[1:]
+    if capital:
+        tail = tail[0].upper() + tail[1:]
+    return f"{tail}, {head}{end}"
