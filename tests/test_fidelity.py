@@ -202,9 +202,10 @@ def test_source_filter_scores_one_dataset_of_a_joined_store(clips):
         ("jump", "A person jumps approximately 50 centimeters forward.", "jump"),
         ("walk-turn-left", "Someone walks forward and then turns left.", "walk-turn-left"),
         ("walk-turn-right", "A person turns right and walks with his head lowered", "walk-turn-right"),
-        ("walk-turn-right", "A person walks with an injured leg.", "walk"),  # the turn is the motion's, not said
-        ("walk-left", "A human is walking straight", "walk"),
-        ("walk-turn-right", "A person turns left and walks on", "walk"),  # the other side is not this label
+        ("walk-turn-right", "A person walks with an injured leg.", None),  # the turn is the motion's, not said
+        ("walk-left", "A human is walking straight", None),
+        ("walk", "A human is walking straight", "walk"),
+        ("walk-turn-right", "A person turns left and walks on", None),  # the other side is not this label
         ("walk-turn-left", "A person is dancing.", None),  # names another action
         ("walk-turn-right", "A person stepping on and over obstacles.", None),  # names none we read
         ("turn", "A human performs a 270 degree counter clockwise jump.", None),
@@ -219,9 +220,9 @@ def test_kitml_items_are_judged_on_their_sentence(clips):
     store = _Store(good)
     turn = next(r for r in store.clips if r.labels.get("content") == "walk-turn-left")
     dance = next(r for r in store.clips if r is not turn and r.labels.get("content") == "walk-turn-left")
-    for rec, text in ((turn, "A person is walking forward."), (dance, "A person is dancing.")):
+    for rec, text in ((turn, "A person walks and turns to the left."), (dance, "A person is dancing.")):
         rec.labels["kitml_ids"], rec.test_sentences = "00001", [text]
     units = {it.clip_id: [u.content for u in it.units] for it in F.items_from_store(store)}
-    assert units[turn.id] == ["walk"] and dance.id not in units
+    assert units[turn.id] == ["walk-turn-left"] and dance.id not in units
     others = [r for r in store.clips if r.kind == "single" and r not in (turn, dance)]
     assert all(units[r.id] == [r.labels["content"]] for r in others)  # a template's sentence: judged on its label

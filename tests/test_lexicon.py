@@ -102,6 +102,16 @@ def test_unknown_verbs_become_known_relatives(wordnet):
     assert len(lex._memo) <= 4096
 
 
+def test_side_words_wordnet_lacks_are_read_as_their_phrase(wordnet):
+    lex = Lexicon(VOCAB | {"to": 9, "the": 9, "left": 9, "right": 9}, wordnet)
+    assert lex.rewrite("a person walks Leftwards.") == ("a person walks to the left.", [("Leftwards", "to the left")])
+    assert lex.rewrite("a person veers rightwards")[0] == "a person turns to the right"
+    assert lex.rewrite("a person turns clockwise")[0] == "a person turns to the right"  # right, seen from above
+    assert lex.rewrite("a person turns counter-clockwise")[0] == "a person turns to the left"
+    assert Lexicon(VOCAB | {"clockwise": 3, "to": 9, "the": 9, "right": 9}, wordnet).rewrite("turns clockwise")[1] == []
+    assert Lexicon(VOCAB, wordnet).rewrite("a person walks leftwards")[1] == []  # "to the left" unknown too
+
+
 def test_inflections_cover_the_regular_spellings():
     assert "carries" in inflections("carry", "s") and "walks" in inflections("walk", "s")
     assert "jogging" in inflections("jog", "ing") and "moving" in inflections("move", "ing")

@@ -12,8 +12,9 @@ A clip whose text is a human's (KIT-ML's sentence, label "kitml_ids") is judged 
 its label alone: the label comes from CMU's description and the motion, and a sentence may name another action or
 none ("A person is dancing." on a trial labelled walk-turn-left). `human_sentence_content` reads the sentence with
 the corpus's own clause rules (`kinetext.data.corpus.cmu.parse_description`): the label is judged when the sentence
-names it (a walking turn: "walk" and a turn to the same side count), a walk the motion refined (a turn, a side, a
-backward walk the sentence does not name) is judged as "walk", and any other unit is not judged.
+names it (a walking turn: "walk" and a turn to the same side count), and not judged otherwise. So a walk the motion
+refined into a turn, a side or a backward walk that the sentence does not name is not judged either: the rule of
+"walk" wants a straight walk forward, which "A person walks with an injured leg." on a turning trial does not say.
 
 Two paths are scored per checkpoint:
 - `user`: what `kinetext generate SENTENCE` does: the first held-out phrasing of the item (never seen in
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetext.data.corpus.cmu import WALK_REFINEMENTS, parse_description
+from kinetext.data.corpus.cmu import parse_description
 from kinetext.data.corpus.measure import ClipMeasurement, measure
 from kinetext.data.corpus.rules import HAND_ACTIONS, contradiction, has_rule
 
@@ -131,19 +132,15 @@ PHRASINGS = ("held-out", "training")
 
 
 def human_sentence_content(content: str, sentence: str) -> str | None:
-    """What a human-written `sentence` lets a unit labelled `content` be judged as: `content` where the sentence
-    names it, "walk" where `content` is a walk refined by the motion (`WALK_REFINEMENTS`) and the sentence names a
-    walk without its refinement, else None (the sentence names another action or none)."""
+    """`content` where the human-written `sentence` names it (a walking turn also as a walk and a turn to its side,
+    "turns right and walks"), else None: the sentence names another action or none, and the unit is not judged."""
     actions = parse_description(sentence)
-    named = {a.content for a in actions}
-    if content in named:
+    if content in {a.content for a in actions}:
         return content
     if content.startswith("walk-turn-"):
         side = content.removeprefix("walk-turn-")
-        if "walk" in named and any(a.content == "turn" and a.side == side for a in actions):
+        if any(a.content == "walk" for a in actions) and any(a.content == "turn" and a.side == side for a in actions):
             return content
-    if content in WALK_REFINEMENTS and "walk" in named:
-        return "walk"
     return None
 
 

@@ -12,6 +12,8 @@ vocabulary by a vocabulary word of the same inflection found through WordNet 3.0
 - the first of these groups holding a lemma whose inflected form (same inflection as the word: base, -s, -ing,
   -ed) is in the vocabulary wins; within a group, the lemma seen in most training sentences. Multi-word lemmas
   ("turn_out", "go_back") are not used: the model reads words one by one, and "turns out" would read as a turn.
+A side word WordNet lacks or leaves without a side ("leftwards", "clockwise": `SIDE_PHRASES`) is read as its phrase
+("to the left", "to the right") where the vocabulary holds that phrase's words.
 Words in the vocabulary, and words with no such verb, are left as they are: the sentence only changes where the
 model would otherwise read a word it never saw. The vocabulary is the checkpoint's (`words.word_counts` over the
 training sentences, header field "vocabulary"); a checkpoint without one is read as written.
@@ -49,6 +51,19 @@ _NOUN_BEFORE = frozenset(
      "any", "each", "every", "of", "several", "many", "few", "both", "no", "one", "two", "three", "four", "five"}
 )  # fmt: skip
 _VERB_BEFORE_BASE = frozenset({"", "to", "and", "then", "or"})  # a base form is read as a verb only after these
+# Words for a side that WordNet does not have ("leftwards", "rightwards") or gives no side ("clockwise": turning
+# clockwise, seen from above, is turning right), read as the phrase (written here: no library maps them)
+SIDE_PHRASES = {
+    "leftward": "to the left",
+    "leftwards": "to the left",
+    "rightward": "to the right",
+    "rightwards": "to the right",
+    "clockwise": "to the right",
+    "counterclockwise": "to the left",
+    "counter-clockwise": "to the left",
+    "anticlockwise": "to the left",
+    "anti-clockwise": "to the left",
+}
 
 
 class LexiconError(RuntimeError):
@@ -223,6 +238,12 @@ class Lexicon:
             low = cores[k]
             before = "" if k == 0 or tokens[k - 1][-1:] in ",;:." else cores[k - 1]
             after = cores[k + 1] if k + 1 < len(tokens) else ""
+            side = SIDE_PHRASES.get(low) if low not in self.vocabulary else None
+            if side is not None and all(w in self.vocabulary for w in side.split()):
+                i = token.lower().index(low)
+                out.append(token[:i] + side + token[i + len(low) :])
+                changes.append((core, side))
+                continue
             if (
                 not _WORD.match(low)
                 or low in self.vocabulary
