@@ -207,3 +207,22 @@ def test_same_seed_gives_the_same_corpus(clips, corpus):
     assert all(np.array_equal(a.positions, b.positions) for a, b in zip(corpus, again, strict=True))
     other = build_corpus(clips, seed=12, config=CONFIG)
     assert other.split_ids != corpus.split_ids
+
+
+def test_extra_phrasings_add_training_sentences_and_change_nothing_else(clips, corpus):
+    from kinetext.data.corpus.extra_phrases import held_out_words
+
+    more = build_corpus(clips, seed=11, config=CorpusConfig(**{**CONFIG.__dict__, "extra_phrasings": 4}))
+    assert more.split_ids == corpus.split_ids
+    added = 0
+    for a, b in zip(corpus, more, strict=True):
+        assert (a.id, a.split, a.test_sentences, a.segments[1:]) == (b.id, b.split, b.test_sentences, b.segments[1:])
+        assert b.sentences[: len(a.sentences)] == a.sentences  # the corpus's own draws, unchanged
+        new = b.sentences[len(a.sentences) :]
+        assert a.kind == "single" or not new  # compositions keep their sentences
+        added += len(new)
+        for s in new:  # grammatical words only, and none of the words the held-out phrasings test
+            assert re.fullmatch(r"[a-z]+( [a-z]+|, [a-z]+)*", s) and not set(s.replace(",", "").split()) & held_out_words()
+            assert s not in a.sentences
+    singles = sum(i.kind == "single" for i in corpus)
+    assert added >= 3 * singles  # about four more per single clip (fewer only where the bank has fewer)

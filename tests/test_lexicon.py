@@ -20,7 +20,8 @@ from kinetext.text.words import word_counts
 
 # (name, lemmas, hypernym names): a verb hierarchy like WordNet's, travel at the top
 SYNSETS = [
-    ("travel", ["travel", "go", "move"], []),
+    ("travel", ["travel", "go", "move"], []),  # a root: "change location" names no particular verb
+    ("change", ["change"], []),
     ("walk", ["walk"], ["travel"]),
     ("amble", ["amble", "mosey"], ["walk"]),
     ("turn", ["turn"], ["travel"]),
@@ -33,6 +34,9 @@ SYNSETS = [
 ]
 
 
+GLOSSES = {"turn": 'change orientation or direction; "turn left"', "travel": "change location; move"}
+
+
 def _write_wordnet(root):
     """index.verb, data.verb (CRLF, license header, offsets that are not byte positions) and verb.exc."""
     root.mkdir()
@@ -41,8 +45,9 @@ def _write_wordnet(root):
     for name, lemmas, hyper in SYNSETS:
         words = " ".join(f"{lem} 0" for lem in lemmas)
         ptrs = " ".join(f"@ {offsets[h]:08d} v 0000" for h in hyper) + " ~ 00000001 v 0000"
+        gloss = GLOSSES.get(name, "gloss")
         lines.append(
-            f"{offsets[name]:08d} 38 v {len(lemmas):02x} {words} {len(hyper) + 1:03d} {ptrs} 01 + 02 00 | gloss"
+            f"{offsets[name]:08d} 38 v {len(lemmas):02x} {words} {len(hyper) + 1:03d} {ptrs} 01 + 02 00 | {gloss}"
         )
     (root / "data.verb").write_bytes(("\r\n".join(lines) + "\r\n").encode())
     senses: dict[str, list[int]] = {}
@@ -100,6 +105,17 @@ def test_unknown_verbs_become_known_relatives(wordnet):
     for k in range(5000):  # however many words a demo is sent, the answers kept stay bounded
         lex.replacement(f"zz{k}s")
     assert len(lex._memo) <= 4096
+
+
+def test_a_verb_and_its_object_are_read_as_the_verb_wordnet_defines_by_them(wordnet):
+    lex = Lexicon(VOCAB, wordnet)
+    assert wordnet.definition(wordnet.index["turn"][0]) == "change orientation or direction"
+    assert lex.rewrite("Changes direction, then walks") == ("Turns, then walks", [("Changes direction", "turns")])
+    assert lex.rewrite("a person changes direction to the left")[0] == "a person turns to the left"
+    assert lex.rewrite("a person changes orientation")[1] == [("changes orientation", "turns")]
+    assert lex.rewrite("a person changes location")[1] == []  # only the root says so: too general
+    assert lex.rewrite("a person changes with direction")[1] == []  # "with" is no object
+    assert lex.rewrite("a person changes shoes")[1] == []  # no known verb is defined by it
 
 
 def test_side_words_wordnet_lacks_are_read_as_their_phrase(wordnet):

@@ -61,6 +61,7 @@ class PrepareConfig:
     files_per_task: int = 16
     limit: int | None = None  # only the first N files (sorted), for quick runs
     annotations: Path | None = None  # cmu: KIT-ML annotations.json (human sentences; default INPUT/annotations.json)
+    extra_phrasings: int = 0  # bandai, cmu: more training sentences per template clip (`CorpusConfig.extra_phrasings`)
 
     def __post_init__(self) -> None:
         for src in self.source.split(","):
@@ -70,6 +71,8 @@ class PrepareConfig:
             raise ValueError(f"fps must be in {MIN_FPS:g}..{MAX_FPS:g}, got {self.fps}")
         if self.limit is not None and self.limit < 1:
             raise ValueError(f"limit must be at least 1 (leave it out for all files), got {self.limit}")
+        if not 0 <= self.extra_phrasings <= 100:
+            raise ValueError(f"extra_phrasings must be in 0..100, got {self.extra_phrasings}")
         if self.workers is not None and not 1 <= self.workers <= 256:
             raise ValueError(f"workers must be in 1..256 (leave it out for all cores), got {self.workers}")
 
@@ -406,7 +409,9 @@ def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
     from kinetext.data.corpus.types import SourceClip
 
     clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
-    corpus = build_bandai_corpus(clips, cfg.seed)
+    from kinetext.data.corpus.types import CorpusConfig
+
+    corpus = build_bandai_corpus(clips, cfg.seed, CorpusConfig(extra_phrasings=cfg.extra_phrasings))
     builder = "kinetext.data.corpus.bandai.build_corpus"
     records = [_record(it) for it in corpus]
     positions = [it.positions for it in corpus]
@@ -414,6 +419,7 @@ def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
     extra = {
         "builder": builder,
         "seed": cfg.seed,
+        "extra_phrasings": cfg.extra_phrasings,
         "split_ids": dict(getattr(corpus, "split_ids", {}) or {}),
         "novel_pairs": dict(getattr(corpus, "novel_pairs", {}) or {}),
     }
@@ -422,13 +428,14 @@ def _records_for_bandai(loaded: list[LoadedClip], cfg: PrepareConfig):
 
 def _records_for_cmu(loaded: list[LoadedClip], cfg: PrepareConfig):
     from kinetext.data.corpus.cmu import build_corpus
-    from kinetext.data.corpus.types import SourceClip
+    from kinetext.data.corpus.types import CorpusConfig, SourceClip
 
     clips = [SourceClip(c.id, c.source_file, Motion(c.positions, cfg.fps, c.id), c.labels) for c in loaded]
-    corpus = build_corpus(clips, cfg.seed)
+    corpus = build_corpus(clips, cfg.seed, CorpusConfig(extra_phrasings=cfg.extra_phrasings))
     records = [_record(it) for it in corpus]
     excluded = [Skipped(e.id, e.source_file, e.reason, dict(e.measurements)) for e in corpus.excluded]
-    extra = {"builder": "kinetext.data.corpus.cmu.build_corpus", "seed": cfg.seed, "split_ids": corpus.split_ids}
+    extra = {"builder": "kinetext.data.corpus.cmu.build_corpus", "seed": cfg.seed, "split_ids": corpus.split_ids,
+             "extra_phrasings": cfg.extra_phrasings}  # fmt: skip
     return records, [it.positions for it in corpus], excluded, extra
 
 

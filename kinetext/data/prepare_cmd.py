@@ -31,6 +31,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--annotations", type=Path, default=None, help="cmu: KIT-ML annotations.json (default: INPUT/annotations.json)"
     )
+    parser.add_argument(
+        "--extra-phrasings",
+        type=int,
+        default=0,
+        help="bandai, cmu: N more training sentences per template clip from kinetext's extra verb-phrase bank "
+        "(default 0: the corpus as before; docs/data-card.md)",
+    )
     parser.add_argument("--limit", type=int, default=None, help="only the first N files (for a quick look)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -63,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             limit=args.limit,
             annotations=args.annotations if src == "cmu" else None,
+            extra_phrasings=args.extra_phrasings,
         )
         for src, inp in zip(sources, args.input, strict=True)
     ]

@@ -51,6 +51,12 @@ _NOUN_BEFORE = frozenset(
      "any", "each", "every", "of", "several", "many", "few", "both", "no", "one", "two", "three", "four", "five"}
 )  # fmt: skip
 _VERB_BEFORE_BASE = frozenset({"", "to", "and", "then", "or"})  # a base form is read as a verb only after these
+# not the object noun of a verb phrase (`Lexicon.phrase_replacement`): particles, prepositions, pronouns
+_NOT_OBJECT = _NOUN_BEFORE | frozenset(
+    {"with", "to", "on", "in", "at", "out", "away", "up", "down", "off", "over", "into", "onto", "from", "by", "for",
+     "about", "around", "round", "back", "along", "through", "across", "and", "or", "then", "while", "him", "her",
+     "them", "it", "himself", "herself", "themselves", "itself", "oneself", "someone", "something"}
+)  # fmt: skip
 # Words for a side that WordNet does not have ("leftwards", "rightwards") or gives no side ("clockwise": turning
 # clockwise, seen from above, is turning right), read as the phrase (written here: no library maps them)
 SIDE_PHRASES = {
@@ -158,6 +164,11 @@ class WordNetVerbs:
                 if not level:
                     break
 
+    def definition(self, offset: int) -> str:
+        """The first definition of synset `offset`, lower case (its gloss up to the first ";": examples follow)."""
+        line = self._lines.get(offset, "")
+        return line.split("|", 1)[1].split(";")[0].strip().lower() if "|" in line else ""
+
     def means(self, lemma: str, offset: int) -> bool:
         """Whether synset `offset` is among the first `MEANS_SENSES` senses of `lemma`: "cut" is in the synset of
         "veer" (to cut = to swerve), but cutting is what "cut" first means, so it does not stand for "veer"."""
@@ -226,6 +237,35 @@ class Lexicon:
         self._memo[key] = best
         return best
 
+    def phrase_replacement(self, word: str, noun: str, base_form: bool = False) -> str | None:
+        """The vocabulary verb that WordNet defines by the unknown verb `word` with its object `noun`: the known
+        word, in `word`'s inflection, whose first sense's first definition holds both `word`'s base form and
+        `noun` ("changes direction" -> "turns": to turn is to "change orientation or direction"); the one in most
+        training sentences where several are; None where none is. A base form only with `base_form`."""
+        key = f"{word} {noun}|{base_form}"
+        if key in self._memo:
+            return self._memo[key]
+        best = None
+        for base, form in self.wordnet.bases(word):
+            if form == "" and not base_form:
+                continue
+            found = []
+            for known in self.vocabulary:
+                for kb, kform in self.wordnet.bases(known):
+                    senses = self.wordnet.index.get(kb, ())[:MEANS_SENSES]
+                    if kform != form or kb == base or not senses or self.wordnet.is_root(senses[0]):
+                        continue
+                    said = set(re.findall(r"[a-z]+", self.wordnet.definition(senses[0])))
+                    if base in said and noun in said:
+                        found.append(known)
+            if found:
+                best = max(found, key=lambda w: self.vocabulary[w])
+                break
+        if len(self._memo) >= MEMO_WORDS:
+            self._memo.clear()
+        self._memo[key] = best
+        return best
+
     def rewrite(self, sentence: str) -> tuple[str, list[tuple[str, str]]]:
         """`sentence` with each unknown verb replaced, and the (word, replacement) pairs, in order. A word is read
         as a verb where nothing marks it as a noun: not after an article, possessive or number, not before "of";
@@ -233,7 +273,10 @@ class Lexicon:
         out, changes = [], []
         tokens = sentence.split(" ")
         cores = [t.strip(_PUNCT).lower() for t in tokens]
+        skip = -1  # the object of a verb phrase read as one verb
         for k, token in enumerate(tokens):
+            if k == skip:
+                continue
             core = token.strip(_PUNCT)
             low = cores[k]
             before = "" if k == 0 or tokens[k - 1][-1:] in ",;:." else cores[k - 1]
@@ -255,6 +298,15 @@ class Lexicon:
                 out.append(token)
                 continue
             new = self.replacement(low, base_form=before in _VERB_BEFORE_BASE)
+            if new is None and core == token and _WORD.match(after) and after not in _NOT_OBJECT:
+                new = self.phrase_replacement(low, after, base_form=before in _VERB_BEFORE_BASE)
+                if new is not None:  # "changes direction," -> "turns,": the object goes, its punctuation stays
+                    nxt = tokens[k + 1]
+                    changes.append((f"{core} {nxt.strip(_PUNCT)}", new))
+                    new = new[0].upper() + new[1:] if core[0].isupper() else new
+                    out.append(new + nxt[nxt.lower().index(after) + len(after) :])
+                    skip = k + 1
+                    continue
             if new is None:
                 out.append(token)
                 continue

@@ -22,7 +22,7 @@ from kinetext.data.splits import assign_splits
 DATASET_DIR_PREFIX = "Bandai-Namco-Research-Motiondataset-"
 SPLIT_NAMES = ("train", "val", "test")
 # Stage numbers mixed into the seed, so that each stage draws from its own stream.
-_STAGE = {"novel_style": 1, "novel_action": 2, "single": 3, "sequential": 4, "superimposed": 5}
+_STAGE = {"novel_style": 1, "novel_action": 2, "single": 3, "sequential": 4, "superimposed": 5, "extra": 6}
 
 
 # ---- reading the dataset ----------------------------------------------------------------------------------------
@@ -192,6 +192,10 @@ def _single_items(kept: list[_Kept], split_of: dict[str, str], seed: int, config
         tests = (
             sentences.single_sentences(k.motif, "test", config.test_phrasings_per_clip, rng) if split != "train" else []
         )
+        if config.extra_phrasings:  # their own stream: the draws above are those of a corpus without them
+            more = _rng(seed, "extra", _stable_hash(k.id))
+            sents += [x for x in sentences.single_sentences(k.motif, sentences.EXTRA, config.extra_phrasings, more)
+                      if x not in sents]  # fmt: skip
         items.append(
             CorpusItem(
                 id=k.id,

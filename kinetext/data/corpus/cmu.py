@@ -276,7 +276,7 @@ def _verb(a: Action, part: str, rng: np.random.Generator) -> str:
     bank = CMU_VERBS.get(a.content)
     if bank is None:
         return _third_person(a.text)
-    pool = bank[part]
+    pool = (extra_cmu_bank(a.content) or bank["train"]) if part == sentences.EXTRA else bank[part]
     v = pool[rng.integers(len(pool))]
     if a.content == "turn" and a.side:
         v = f"{v} to the {a.side}"
@@ -287,10 +287,27 @@ def _verb(a: Action, part: str, rng: np.random.Generator) -> str:
     return v
 
 
+CONNECTORS = {"train": [", then ", " and then ", ", after that "], "test": [", next ", ", afterwards "]}
+
+
+def bank_words(part: str) -> frozenset[str]:
+    """Every word CMU's `part` ("train" or "test") verbs and connectors can put in a sentence."""
+    texts = [v for b in CMU_VERBS.values() for v in b[part]] + CONNECTORS[part]
+    return frozenset(w for t in texts for w in re.findall(r"[a-z]+", t))
+
+
+def extra_cmu_bank(content: str) -> list[str]:
+    """The extra bank's verb phrases for a CMU-only content that use no held-out word."""
+    from kinetext.data.corpus.extra_phrases import EXTRA_CMU_VERBS, usable
+
+    return [v for v in EXTRA_CMU_VERBS.get(content, []) if usable(v)]
+
+
 def description_sentences(actions: list[Action], part: str, n: int, rng: np.random.Generator) -> list[str]:
     """n distinct sentences for a sequence of actions ("a person climbs, then sits down, then ...")."""
-    subjects = sentences.SUBJECTS_PLAIN[part] + (sentences.SUBJECTS_PLAIN["train"] if part == "test" else [])
-    connectors = {"train": [", then ", " and then ", ", after that "], "test": [", next ", ", afterwards "]}[part]
+    fill = sentences.fill_part(part)
+    subjects = sentences.SUBJECTS_PLAIN[fill] + (sentences.SUBJECTS_PLAIN["train"] if fill == "test" else [])
+    connectors = CONNECTORS[fill]
     out: list[str] = []
     for _ in range(n * 20):
         if len(out) >= n:
@@ -422,6 +439,12 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
             else:
                 sents = description_sentences(k.actions, "train", n, rng)
                 tests = description_sentences(k.actions, "test", nt, rng) if split != "train" else []
+            if config.extra_phrasings:  # their own stream: the draws above are those of a corpus without them
+                more = np.random.default_rng([int(seed) & 0xFFFFFFFF, 79, _stable_hash(k.id)])
+                ne = config.extra_phrasings
+                extra = (_single_bandai_sentences(one, m, sentences.EXTRA, ne, more) if m is not None
+                         else description_sentences(k.actions, sentences.EXTRA, ne, more))  # fmt: skip
+                sents += [x for x in extra if x not in sents]
         labels = {kk: v for kk, v in k.clip.labels.items() if kk != "kitml"}
         labels["content"] = k.content
         items.append(

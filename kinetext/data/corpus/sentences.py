@@ -422,15 +422,26 @@ def _article(word: str) -> str:
     return "an" if word[:1] in "aeiou" else "a"
 
 
+EXTRA = "extra"  # the part of the extra training bank: its verb phrases, the training bank's other words
+
+
+def fill_part(part: str) -> str:
+    """The bank of subjects, styles, directions and frames a `part` uses ("extra" uses the training one)."""
+    return "train" if part == EXTRA else part
+
+
 def verb_phrases(m: Motif, part: str) -> list[tuple[str, str]]:
-    """All (present, gerund) verb phrases for a motif from the `part` ("train" or "test") bank, filled in."""
+    """All (present, gerund) verb phrases for a motif from the `part` ("train", "test" or "extra") bank, filled
+    in; the extra bank (`extra_phrases.EXTRA_VERB_PHRASES`, filtered by `extra_phrases.usable`) may have none."""
     if m.content not in VERB_PHRASES:
         raise ValueError(f"no phrasings for content label {m.content!r}")
+    bank = VERB_PHRASES[m.content][part] if part != EXTRA else extra_bank(m.content)
+    part = fill_part(part)
     travel = TRAVEL_WORDS[m.direction.travel][part]
     turn = _turn_words(m.direction)[part] if m.direction.turn else [""]
     hands = _hand_words(m.hand)
     out: list[tuple[str, str]] = []
-    for present, gerund in VERB_PHRASES[m.content][part]:
+    for present, gerund in bank:
         for d in travel if "{dir}" in present else [""]:
             for t in turn if "{turn}" in present else [""]:
                 fill = {"dir": d, "turn": t, **hands}
@@ -450,9 +461,13 @@ def _style_words(style: str, part: str) -> dict[str, list[str]]:
 
 
 def single_sentences(m: Motif, part: str, n: int, rng: np.random.Generator, max_tries: int = 200) -> list[str]:
-    """n distinct sentences for one clip from the `part` bank ("train" or "test"), drawn with `rng`."""
-    sw = _style_words(m.style, part)
+    """n distinct sentences for one clip from the `part` bank ("train", "test" or "extra"), drawn with `rng`
+    (fewer, or none, where the bank has fewer)."""
     vps = verb_phrases(m, part)
+    part = fill_part(part)
+    sw = _style_words(m.style, part)
+    if not vps:
+        return []
     subjects = SUBJECTS_PLAIN[part] + (SUBJECTS_PLAIN["train"] if part == "test" else [])
     nouns = SUBJECT_NOUNS[part] + (SUBJECT_NOUNS["train"] if part == "test" else [])
     frames = [f for f in FRAMES[part] if "{adj}" not in f or any(sw["adj"])]
@@ -538,3 +553,24 @@ def check_sentence(s: str) -> str:
     if not ALLOWED.match(s):
         raise ValueError(f"sentence has characters outside [a-z ,]: {s!r}")
     return s
+
+
+def bank_words(part: str) -> frozenset[str]:
+    """Every word the `part` ("train" or "test") banks can put in a sentence: verb phrases, directions, turns,
+    styles, subjects, frames, connectors (`extra_phrases.usable` compares the two)."""
+    dirs = [Direction(t, s, a, False) for t in TRAVEL_WORDS for s in ("", "left", "right") for a in (False, True)]
+    texts = [p for v in VERB_PHRASES.values() for pair in v[part] for p in pair]
+    texts += [w for v in TRAVEL_WORDS.values() for w in v[part]]
+    texts += [w for d in dirs if d.turn for w in _turn_words(d)[part]]
+    texts += [w for st in STYLES.values() for kind in st.values() for w in kind[part]]
+    texts += [w for hand in ("left", "right", "both", "") for w in _hand_words(hand).values()]  # either part's
+    texts += SUBJECTS_PLAIN[part] + SUBJECT_NOUNS[part] + list(FRAMES[part]) + list(SUPER_FRAMES[part])
+    texts += [c for cs in SEQ_CONNECTORS[part].values() for c in cs]
+    return frozenset(w for t in texts for w in re.findall(r"[a-z]+", re.sub(r"\{\w+\}", " ", t).lower()))
+
+
+def extra_bank(content: str) -> list[tuple[str, str]]:
+    """The extra bank's verb phrases for `content` that use no held-out word (`extra_phrases.usable`)."""
+    from kinetext.data.corpus.extra_phrases import EXTRA_VERB_PHRASES, usable
+
+    return [pair for pair in EXTRA_VERB_PHRASES.get(content, []) if usable(" ".join(pair))]

@@ -42,6 +42,10 @@ class CorpusConfig:
     # Single clips: sentences per clip (drawn from the training phrasings) and held-out test phrasings per clip.
     phrasings_per_clip: int = 6
     test_phrasings_per_clip: int = 3
+    # kinetext's (0 = off, the corpus as before): this many more training sentences per single template clip, from
+    # the extra verb-phrase bank (`sentences.EXTRA_VERB_PHRASES`), drawn from their own seeded stream so the other
+    # sentences, the held-out phrasings and the splits stay as they are
+    extra_phrasings: int = 0
     # Sequential compositions (2-3 clips one after another); 0 disables them.
     n_sequential: int = 400
     sequential_min_clips: int = 2
@@ -75,7 +79,7 @@ class CorpusConfig:
             )
         if len(self.ratios) != 3 or abs(sum(self.ratios) - 1.0) > 1e-6 or min(self.ratios) <= 0:
             raise ValueError(f"CorpusConfig: ratios must be three positive numbers summing to 1, got {self.ratios}")
-        for name in ("phrasings_per_clip", "test_phrasings_per_clip", "transition_frames"):
+        for name in ("phrasings_per_clip", "test_phrasings_per_clip", "transition_frames", "extra_phrasings"):
             if getattr(self, name) < 0:
                 raise ValueError(f"CorpusConfig: {name} must be >= 0, got {getattr(self, name)}")
         if self.phrasings_per_clip < 1:
