@@ -12,8 +12,10 @@ vocabulary by a vocabulary word of the same inflection found through WordNet 3.0
 - the first of these groups holding a lemma whose inflected form (same inflection as the word: base, -s, -ing,
   -ed) is in the vocabulary wins; within a group, the lemma seen in most training sentences. Multi-word lemmas
   ("turn_out", "go_back") are not used: the model reads words one by one, and "turns out" would read as a turn.
-A side word WordNet lacks or leaves without a side ("leftwards", "clockwise": `SIDE_PHRASES`) is read as its phrase
-("to the left", "to the right") where the vocabulary holds that phrase's words.
+An unknown verb with no such relative, followed by its object, is read as the vocabulary verb whose first sense
+WordNet defines by both ("changes direction" -> "turns": to turn is to "change orientation or direction";
+`Lexicon.phrase_replacement`). A side word WordNet lacks or leaves without a side ("leftwards", "clockwise":
+`SIDE_PHRASES`) is read as its phrase ("to the left", "to the right") where the vocabulary holds that phrase's words.
 Words in the vocabulary, and words with no such verb, are left as they are: the sentence only changes where the
 model would otherwise read a word it never saw. The vocabulary is the checkpoint's (`words.word_counts` over the
 training sentences, header field "vocabulary"); a checkpoint without one is read as written.
