@@ -222,7 +222,8 @@ def test_extra_phrasings_add_training_sentences_and_change_nothing_else(clips, c
         assert a.kind == "single" or not new  # compositions keep their sentences
         added += len(new)
         for s in new:  # grammatical words only, and none of the words the held-out phrasings test
-            assert re.fullmatch(r"[a-z]+( [a-z]+|, [a-z]+)*", s) and not set(s.replace(",", "").split()) & held_out_words()
+            assert re.fullmatch(r"[a-z]+( [a-z]+|, [a-z]+)*", s)
+            assert not set(s.replace(",", "").split()) & held_out_words()
             assert s not in a.sentences
     singles = sum(i.kind == "single" for i in corpus)
     assert added >= 3 * singles  # about four more per single clip (fewer only where the bank has fewer)
