@@ -202,6 +202,32 @@ def test_each_part_of_a_long_trial_is_labelled_by_its_own_motion():
     assert all(it.split == splits[it.id.rsplit("_part", 1)[0]] for it in corpus.items)  # parts share their trial's
 
 
+def test_extra_phrasings_reach_cmu_template_clips_only():
+    """`CorpusConfig.extra_phrasings`: a walk (Bandai's verb bank) and a jump (CMU's own) get more training
+    sentences from the extra bank; their own sentences, held-out phrasings and splits stay as they were."""
+    from test_corpus_units import make_clip
+
+    from kinetext.data.corpus.cmu import build_corpus
+    from kinetext.data.corpus.extra_phrases import held_out_words
+    from kinetext.data.corpus.types import CorpusConfig, SourceClip
+    from kinetext.motion.types import Motion
+
+    walk = make_clip(100, step_fwd=60)
+    jump = make_clip(40)
+    jump[15:22, :, 1] += np.array([60, 140, 200, 220, 190, 120, 50], np.float32)[:, None]
+    labels = {"content": "", "style": "normal"}
+    clips = [
+        SourceClip(f"cmu_01_0{k}", f"01_0{k}.npy", Motion(p, FPS, f"01_0{k}"), {"description": d, **labels})
+        for k, (d, p) in enumerate((("walk", walk), ("jump", jump)), 1)
+    ]
+    plain, more = build_corpus(clips, seed=0), build_corpus(clips, seed=0, config=CorpusConfig(extra_phrasings=3))
+    assert [it.labels["content"] for it in plain.items] == ["walk", "jump"]
+    for a, b in zip(plain.items, more.items, strict=True):
+        assert (a.split, a.test_sentences, a.sentences) == (b.split, b.test_sentences, b.sentences[: len(a.sentences)])
+        new = b.sentences[len(a.sentences) :]
+        assert len(new) == 3 and not {w for x in new for w in x.replace(",", "").split()} & held_out_words()
+
+
 # ---- malformed inputs -----------------------------------------------------------------------------------------
 def _write_table(path, rows, header=("Subject", "Trial #", "Motion Description", "framerate")):
     with open(path, "w", newline="") as f:
