@@ -226,3 +226,25 @@ def test_kitml_items_are_judged_on_their_sentence(clips):
     assert units[turn.id] == ["walk-turn-left"] and dance.id not in units
     others = [r for r in store.clips if r.kind == "single" and r not in (turn, dance)]
     assert all(units[r.id] == [r.labels["content"]] for r in others)  # a template's sentence: judged on its label
+
+
+def test_fresh_phrasings_give_each_sentence_one_unit(clips):
+    """experiments/fresh_fidelity.py: every sentence of a phrasings file is one item, paired with a judged clip of its
+    action in turn; actions without one are left out; the committed sets have 12 sentences for each of 21 actions."""
+    import json
+    from pathlib import Path
+
+    from fresh_fidelity import fresh_items  # experiments/
+
+    store = _Store([c for c in clips if _passes(c)])
+    contents = {r.labels["content"] for r in store.clips if r.kind == "single"}
+    turns = [r.id for r in store.clips if r.kind == "single" and r.labels["content"] == "walk-turn-left"]
+    phrasings = {"walk-turn-left": [f"someone turns left {k}" for k in range(5)], "no-such-action": ["a person x"]}
+    items = fresh_items(store, phrasings, "test", None)
+    assert [it.sentence for it in items] == phrasings["walk-turn-left"]
+    assert all(it.units[0].content == "walk-turn-left" and it.clip_id in turns for it in items)
+    assert len({it.clip_id for it in items}) == min(5, len(turns))  # the clips in turn, each once before reuse
+    for name in ("fresh-a.json", "fresh-b.json"):
+        sets = json.loads((Path(__file__).parents[1] / "experiments" / "phrasings" / name).read_text())
+        assert len(sets) == 21 and all(len(v) == 12 and len(set(v)) == 12 for v in sets.values())
+        assert "walk-turn-left" in sets and contents & set(sets)
