@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -205,6 +205,7 @@ class Lexicon:
         self.vocabulary = {str(w).lower(): int(c) for w, c in vocabulary.items()}
         self._wordnet = wordnet
         self._memo: dict[str, str | None] = {}
+        self._defined: list[tuple[str, str, str, frozenset[str]]] | None = None  # `_defined_verbs`, on first use
 
     @property
     def wordnet(self) -> WordNetVerbs:
@@ -213,9 +214,17 @@ class Lexicon:
     def replacement(self, word: str, base_form: bool = False) -> str | None:
         """The known word that stands for the unknown lower-case verb `word`, or None; a base form
         ("jog") only with `base_form` (the word stands where a verb's base form does)."""
-        key = f"{word}|{base_form}"
-        if key in self._memo:
-            return self._memo[key]
+        return self._memoised(f"{word}|{base_form}", lambda: self._replacement(word, base_form))
+
+    def _memoised(self, key: str, compute: Callable[[], str | None]) -> str | None:
+        """`compute()`'s answer, kept under `key` (at most MEMO_WORDS answers: cleared when full)."""
+        if key not in self._memo:
+            if len(self._memo) >= MEMO_WORDS:
+                self._memo.clear()
+            self._memo[key] = compute()
+        return self._memo[key]
+
+    def _replacement(self, word: str, base_form: bool) -> str | None:
         best = None
         for base, form in self.wordnet.bases(word):
             if form == "" and not base_form:
@@ -234,9 +243,6 @@ class Lexicon:
                     break
             if best is not None:
                 break
-        if len(self._memo) >= MEMO_WORDS:
-            self._memo.clear()
-        self._memo[key] = best
         return best
 
     def phrase_replacement(self, word: str, noun: str, base_form: bool = False) -> str | None:
@@ -244,29 +250,30 @@ class Lexicon:
         word, in `word`'s inflection, whose first sense's first definition holds both `word`'s base form and
         `noun` ("changes direction" -> "turns": to turn is to "change orientation or direction"); the one in most
         training sentences where several are; None where none is. A base form only with `base_form`."""
-        key = f"{word} {noun}|{base_form}"
-        if key in self._memo:
-            return self._memo[key]
-        best = None
+        return self._memoised(f"{word} {noun}|{base_form}", lambda: self._phrase_replacement(word, noun, base_form))
+
+    def _phrase_replacement(self, word: str, noun: str, base_form: bool) -> str | None:
         for base, form in self.wordnet.bases(word):
             if form == "" and not base_form:
                 continue
-            found = []
+            found = [known for known, kb, kform, said in self._defined_verbs()
+                     if kform == form and kb != base and base in said and noun in said]  # fmt: skip
+            if found:
+                return max(found, key=lambda w: self.vocabulary[w])
+        return None
+
+    def _defined_verbs(self) -> list[tuple[str, str, str, frozenset[str]]]:
+        """(vocabulary word, its verb base, inflection, the words of that base's first definition) for every
+        vocabulary word that is an inflection of a verb whose first sense is not a root; built once per Lexicon."""
+        if self._defined is None:
+            self._defined = []
             for known in self.vocabulary:
                 for kb, kform in self.wordnet.bases(known):
                     senses = self.wordnet.index.get(kb, ())[:MEANS_SENSES]
-                    if kform != form or kb == base or not senses or self.wordnet.is_root(senses[0]):
-                        continue
-                    said = set(re.findall(r"[a-z]+", self.wordnet.definition(senses[0])))
-                    if base in said and noun in said:
-                        found.append(known)
-            if found:
-                best = max(found, key=lambda w: self.vocabulary[w])
-                break
-        if len(self._memo) >= MEMO_WORDS:
-            self._memo.clear()
-        self._memo[key] = best
-        return best
+                    if senses and not self.wordnet.is_root(senses[0]):
+                        said = frozenset(re.findall(r"[a-z]+", self.wordnet.definition(senses[0])))
+                        self._defined.append((known, kb, kform, said))
+        return self._defined
 
     def rewrite(self, sentence: str) -> tuple[str, list[tuple[str, str]]]:
         """`sentence` with each unknown verb replaced, and the (word, replacement) pairs, in order. A word is read
