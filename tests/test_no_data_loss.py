@@ -7,6 +7,10 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -14,7 +18,7 @@ from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_feat
 from synthetic_data import write_kitml_folder
 
 from kinetext import cli
-from kinetext.atomic import atomic_path, remove_stale_temps
+from kinetext.atomic import atomic_path, claim, remove_stale_temps
 from kinetext.data.store import DatasetStore
 from kinetext.models.checkpoint import save_checkpoint
 from kinetext.models.registry import build_model
@@ -114,32 +118,60 @@ def test_train_device_cuda_without_cuda_is_one_line(store, tmp_path, capsys):
     assert "--device cuda: no CUDA device is available" in _error(capsys)
 
 
+def killed_claim(target, kind: str = "file", suffix: str = ".tmp", data: bytes = b"half"):
+    """What SIGKILL leaves mid-write: a process claims an owned temp beside `target` (kinetext.atomic.claim), writes
+    into it and is killed (no cleanup runs). Returns the temp's path."""
+    code = (
+        "import os, signal, sys; from pathlib import Path; from kinetext.atomic import claim\n"
+        f"o = claim(Path({str(target)!r}), {suffix!r}, {kind!r})\n"
+        "p = o.path / 'features.npy' if o.kind == 'dir' else o.path\n"
+        f"p.write_bytes({data!r}) if o.kind != 'old' else None\n"
+        "print(o.path, flush=True); os.kill(os.getpid(), signal.SIGKILL)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == -signal.SIGKILL, r.stderr
+    return Path(r.stdout.strip())
+
+
 def test_killed_training_leftovers_are_removed_and_metrics_not_repeated(store, tmp_path):
     out = tmp_path / "run"
     cfg = tiny_config(epochs=3)  # 8 items / batch 4: 2 steps per epoch
     Trainer(cfg, store, out, word_features(), ENCODER_INFO, progress=False).fit(epochs=1)
     # what SIGKILL during epoch 1 leaves: half-written temp checkpoints and rows written after the last checkpoint
-    for name in (".best.safetensors.ab12cd34.tmp", ".latest.safetensors.zz99yy88.tmp"):
-        (out / name).write_bytes(b"\0" * 1000)
+    stale = [killed_claim(out / "best.safetensors"), killed_claim(out / "latest.safetensors")]
+    assert all(p.exists() for p in stale)
+    # the user's hidden files that merely look like temps (issue 33, 2): no owner record, never touched
+    mine = {".metrics.csv.20240101": "k", ".config.json.abcdefgh": "k", ".best.safetensors.ab12cd34.tmp": "k"}
+    for name, text in mine.items():
+        (out / name).write_text(text)
     (out / "notes.txt").write_text("mine")
     with open(out / "metrics.csv", "a") as fh:
         fh.write("1,4,train,joint,0.001,0.1,1.0,1.0\n")
     result = Trainer(cfg, store, out, word_features(), ENCODER_INFO, progress=False).fit(resume=True)
     assert result.steps == 6
-    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == sorted(mine)
+    assert all((out / n).read_text() == t for n, t in mine.items())
     assert (out / "notes.txt").read_text() == "mine"
     with open(out / "metrics.csv") as fh:
         keys = [(r["epoch"], r["phase"]) for r in csv.DictReader(fh)]
     assert len(keys) == len(set(keys)) == 6, keys  # each epoch's train and val row once
 
 
-def test_remove_stale_temps_touches_only_the_named_files_temps(tmp_path):
-    (tmp_path / ".latest.safetensors.ab12cd34.tmp").write_text("x")
-    (tmp_path / ".latest.safetensors.keep").write_text("not a temp name")
-    (tmp_path / ".other.ab12cd34.tmp").write_text("another file's")
+def test_remove_stale_temps_touches_only_owned_temps_of_ended_processes(tmp_path):
+    stale = killed_claim(tmp_path / "latest.safetensors")
+    other = killed_claim(tmp_path / "other")
+    live = claim(tmp_path / "latest.safetensors")  # this (running) process's: kept
+    (tmp_path / ".latest.safetensors.ab12cd34.tmp").write_text("looks like a temp, has no record")
     removed = remove_stale_temps(tmp_path, ["latest.safetensors"])
-    assert [p.name for p in removed] == [".latest.safetensors.ab12cd34.tmp"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".latest.safetensors.keep", ".other.ab12cd34.tmp"]
+    assert removed == [stale] and not stale.exists() and other.exists() and live.path.exists()
+    assert (tmp_path / ".latest.safetensors.ab12cd34.tmp").read_text() == "looks like a temp, has no record"
+    # a forged record naming a file that is not its own temp removes nothing
+    (tmp_path / "precious").write_text("x")
+    forged = {"format": "kinetext-temp-owner/1", "temp": "precious", "target": "precious", "kind": "file", "pid": 1}
+    (tmp_path / ".precious.abcdefgh.kinetext-owner").write_text(json.dumps(forged))
+    assert remove_stale_temps(tmp_path) == [other]
+    assert (tmp_path / "precious").read_text() == "x"
+    live.discard()
 
 
 def test_disk_full_names_the_users_path_not_the_temp(tmp_path):
@@ -201,14 +233,35 @@ def test_prepare_never_deletes_other_files(tmp_path, capsys):
 
 def test_killed_prepare_leftovers_are_removed_by_the_rerun(tmp_path):
     src = write_kitml_folder(tmp_path / "kit", n=3)
-    dead = 2**22 + 12345  # above any pid this machine hands out (pid_max 4,194,304)
-    stale = tmp_path / f".s.tmp-{dead}-abc123"
-    stale.mkdir()
-    (stale / "features.npy").write_bytes(b"\0" * 10000)
-    live = tmp_path / f".s.tmp-{os.getppid()}-abc123"  # a running process's work in progress is kept
-    live.mkdir()
+    stale = killed_claim(tmp_path / "s", "dir")
+    assert (stale / "features.npy").exists()
+    live = claim(tmp_path / "s", ".tmp", "dir")  # a running process's work in progress is kept
+    # hidden folders named like an older version's work folders, made by the user (issue 33, 1): kept
+    for name in (".s.old-20240101", f".s.tmp-{2**22 + 12345}-abc123", ".s.old-1"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "f").write_text("x")
     assert _prepare(src, tmp_path / "s") == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["kit", "s", live.name])
+    left = {p.name for p in tmp_path.iterdir()}
+    assert stale.name not in left and live.path.name in left and live.record.name in left
+    assert {".s.old-20240101", f".s.tmp-{2**22 + 12345}-abc123", ".s.old-1"} <= left
+    assert all((tmp_path / n / "f").read_text() == "x" for n in (".s.old-20240101", ".s.old-1"))
+    live.discard()
+
+
+def test_a_kill_between_the_store_swaps_is_undone_by_the_rerun(tmp_path):
+    """SIGKILL after the old store was moved aside and before the new one took its place: the rerun puts the old
+    store back (its owner record says so) instead of deleting it."""
+    src = write_kitml_folder(tmp_path / "kit", n=3)
+    assert _prepare(src, tmp_path / "s") == 0
+    before = (tmp_path / "s" / "index.json").read_bytes()
+    old = killed_claim(tmp_path / "s", "old", ".old")
+    os.replace(tmp_path / "s", old)  # the first rename of the swap; the process is gone before the second
+    assert _prepare(src, tmp_path / "t") == 0  # another store's write does not touch it
+    assert old.exists() and not (tmp_path / "s").exists()
+    from kinetext.data.store import remove_stale_work
+
+    assert remove_stale_work(tmp_path / "s") == [old]
+    assert (tmp_path / "s" / "index.json").read_bytes() == before and not old.exists()
 
 
 @pytest.mark.parametrize(

@@ -15,13 +15,13 @@ import json
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import claim, remove_stale_temps
 from kinetext.motion.contacts import ContactConfig, foot_contacts
 from kinetext.motion.representation import FEATURE_DIM, to_features
 from kinetext.skeleton import NUM_JOINTS
@@ -333,7 +333,8 @@ class DatasetStore:
         out.parent.mkdir(parents=True, exist_ok=True)
         check_replaceable(out)
         remove_stale_work(out)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=out.parent))
+        work = claim(out, ".tmp", "dir")  # an owned, unique folder beside `out`; its owner record says whose
+        tmp = work.path
         try:
             _save_npy(tmp / "features.npy", all_f)
             _save_npy(tmp / "positions.npy", np.concatenate(pos, axis=0))
@@ -344,9 +345,13 @@ class DatasetStore:
             (tmp / "index.json").write_text(json.dumps(index, indent=1))
             os.chmod(tmp, 0o755)
             _swap_in(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException as e:
+            work.discard()
+            if isinstance(e, OSError) and str(out) not in str(e):  # disk full: "[Errno 28]" names no file
+                msg = f"cannot write the dataset store {out}: {e.strerror or _first_line(e)}"
+                raise (OSError(e.errno, msg) if e.errno else OSError(msg)) from None
             raise
+        work.release()
         return DatasetStore.open(out)
 
 
@@ -384,8 +389,8 @@ def check_replaceable(out: Path) -> None:
     entries = sorted(p.name for p in out.iterdir())
     if not entries:
         return
-    try:
-        index = json.loads((out / "index.json").read_text(encoding="utf-8"))
+    try:  # bounded and regular files only: a FIFO index.json would hang, /dev/zero read without end
+        index = _read_json(out / "index.json", MAX_INDEX_BYTES)
         is_store = isinstance(index, dict) and {"version", "fps", "clips"} <= set(index)
     except (OSError, ValueError):
         is_store = False
@@ -403,34 +408,10 @@ def check_replaceable(out: Path) -> None:
 
 
 def remove_stale_work(out: Path) -> list[Path]:
-    """Remove the half-written `.<name>.tmp-<pid>-*` / `.<name>.old-<pid>` folders that an earlier `write` of
-    `out` left when it was killed (SIGKILL runs no cleanup); those of a process still running are kept."""
-    import re
-
-    pattern = re.compile(rf"^\.{re.escape(out.name)}\.(?:tmp-(\d+)-[A-Za-z0-9_]+|old-(\d+))$")
-    removed = []
-    if not out.parent.is_dir():
-        return removed
-    for p in out.parent.iterdir():
-        m = pattern.match(p.name)
-        if not m or not p.is_dir() or p.is_symlink():
-            continue
-        pid = int(m.group(1) or m.group(2))
-        if pid != os.getpid() and _alive(pid):
-            continue
-        shutil.rmtree(p, ignore_errors=True)
-        removed.append(p)
-    return removed
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
+    """Remove what an earlier `write` of `out` left when it was killed (SIGKILL runs no cleanup): its owned work
+    folders, by their owner records (`kinetext.atomic.remove_stale_temps`), and a displaced old store is put back
+    where the kill left `out` missing. Folders without a record, whatever their names, are never touched."""
+    return remove_stale_temps(out.parent, [out.name])
 
 
 def _swap_in(tmp: Path, out: Path) -> None:
@@ -443,7 +424,8 @@ def _swap_in(tmp: Path, out: Path) -> None:
         out.rmdir()
         os.replace(tmp, out)
         return
-    old = out.parent / f".{out.name}.old-{os.getpid()}"
-    os.replace(out, old)
+    old = claim(out, ".old", "old")  # owned: a kill between the renames leaves it to be put back by the rerun
+    os.replace(out, old.path)
     os.replace(tmp, out)
-    shutil.rmtree(old, ignore_errors=True)
+    shutil.rmtree(old.path, ignore_errors=True)
+    old.release()

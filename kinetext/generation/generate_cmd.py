@@ -11,12 +11,13 @@ continues after the last whole chunk; another batch, or files this batch did not
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
 import sys
 from pathlib import Path
 
-from kinetext.atomic import atomic_write_text
+from kinetext.atomic import atomic_write_text, folder_lock, no_replace, remove_stale_temps
 from kinetext.console import add_trust_argument, one_line_warnings
 from kinetext.render.export import FORMATS, ExportOptions, check_output_path, write_outputs
 
@@ -64,6 +65,9 @@ CHUNK_SENTENCES = 256  # batch mode generates and writes this many sentences at 
 MANIFEST = "manifest.json"
 JOURNAL = ".manifest.partial.jsonl"  # batch progress: one line per finished sentence, appended as files are written
 MAX_DPI = 600
+MAX_MANIFEST_BYTES = 1 << 30  # a 100,000-sentence batch's manifest is ~20 MB
+MAX_JOURNAL_BYTES = 1 << 30
+MAX_JOURNAL_LINE = 1 << 20  # one sentence's line is under 2 kB
 
 
 def read_sentences(path: Path) -> list[str]:
@@ -134,7 +138,11 @@ def _run(args: argparse.Namespace) -> int:
         if result.rewrites:
             print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
         opts = ExportOptions(sentence=args.text, model_id=gen.model_id, stick=stick, extra=_extra(result))
-        for path in write_outputs(outputs, result.positions, result.fps, opts):
+        for folder in {o.parent for o in outputs}:  # what a killed run left: temps its owner records say are stale
+            remove_stale_temps(folder, [o.name for o in outputs if o.parent == folder])
+        with no_replace(not args.overwrite):  # the binding check: at the rename (a file made meanwhile is kept)
+            written = write_outputs(outputs, result.positions, result.fps, opts)
+        for path in written:
             print(f"{path}  ({result.frames} frames, {result.frames / result.fps:.2f} s at {result.fps:g} fps)")
         return 0
     return _run_batch(args, stick, fit)
@@ -175,9 +183,12 @@ def _job(args: argparse.Namespace, sentences: list[str], formats: list[str], gen
 
 def _read_journal(path: Path) -> tuple[dict | None, list[dict], set[int]]:
     """(job, finished items, started chunks) of a batch journal; a last line cut short by a kill is ignored."""
+    from kinetext.io.textfile import require_regular
+
+    require_regular(path, "batch journal", MAX_JOURNAL_BYTES)  # a FIFO hangs, /dev/zero has no line end
     job, items, started = None, [], set()
-    with open(path, encoding="utf-8") as fh:
-        for k, line in enumerate(fh):
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for k, line in enumerate(iter(lambda: fh.readline(MAX_JOURNAL_LINE), "")):
             try:
                 row = json.loads(line)
             except ValueError:
@@ -215,13 +226,27 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
         lexicon=not args.literal,
     )  # fmt: skip
     job = _job(args, sentences, formats, gen)
+    made = not out_dir.exists()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with folder_lock(out_dir, "this batch folder"):  # a second batch here refuses instead of interleaving
+            return _run_locked_batch(args, stick, gen, out_dir, formats, sentences, job)
+    finally:
+        if made:  # refused before writing anything: leave no empty folder behind
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
+
+
+def _run_locked_batch(args, stick, gen, out_dir: Path, formats: list[str], sentences: list[str], job: dict) -> int:
     manifest, journal = out_dir / MANIFEST, out_dir / JOURNAL
     done: list[dict] = []
     started: set[int] = set()
     if manifest.exists() and not args.overwrite:
-        try:
-            old = json.loads(manifest.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+        from kinetext.io.textfile import read_utf8
+
+        try:  # bounded, regular files only: a FIFO would hang, a link to /dev/zero read without end
+            old = json.loads(read_utf8(manifest, "batch manifest", MAX_MANIFEST_BYTES))
+        except (OSError, ValueError, RecursionError):
             old = None
         if isinstance(old, dict) and old.get("job") == job:
             print(f"{out_dir}: already complete ({len(sentences)} sentences; {manifest})", file=sys.stderr)
@@ -241,13 +266,14 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
     chunk = max(CHUNK_SENTENCES // args.batch_size, 1) * args.batch_size
     first = (len(done) // chunk) * chunk  # only whole chunks are kept: a rerun makes the same motions
     done = done[:first]
+    ours: set[str] = set()
     if not args.overwrite:
         # ours: the files of a chunk an earlier run of this batch started (its journal says so)
         ours = {f"{stems[i]}.{f}" for c in started for i in range(c, min(c + chunk, len(sentences))) for f in formats}
         ours |= {name for item in done for name in item["files"]}
         planned = [out_dir / f"{stems[i]}.{f}" for i in range(first, len(sentences)) for f in formats]
         _refuse_existing([p for p in planned if p.name not in ours], f" in -o {out_dir}, not written by this batch")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(out_dir)  # temps a killed run of this batch left (by their owner records)
     if first == 0:
         atomic_write_text(journal, json.dumps({"job": job}) + "\n")
     else:  # drop the lines of a chunk cut short; it is made again
@@ -270,7 +296,9 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
             lines = []
             for i, r in enumerate(results, start=c):
                 opts = ExportOptions(sentence=r.sentence, model_id=gen.model_id, stick=stick, extra=_extra(r))
-                paths = write_outputs([out_dir / f"{stems[i]}.{f}" for f in formats], r.positions, r.fps, opts)
+                targets = [out_dir / f"{stems[i]}.{f}" for f in formats]
+                with no_replace(not args.overwrite and not any(t.name in ours for t in targets)):
+                    paths = write_outputs(targets, r.positions, r.fps, opts)
                 lines.append(json.dumps({"sentence": r.sentence, "frames": r.frames, "files": [p.name for p in paths]}))
             del results
             _append(journal, lines)

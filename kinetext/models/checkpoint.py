@@ -382,15 +382,29 @@ def load_training_state(path: str | os.PathLike, model: MotionTextModel, optimiz
     if "training_state" not in meta:
         raise CheckpointError(f"{path}: has no training state (only `latest` checkpoints can be resumed)")
     state = meta["training_state"]
-    model.load_state_dict(read_tensors(path, MODEL_PREFIX), strict=True)
-    optim_t = read_tensors(path, OPTIM_PREFIX)
-    per_param: dict[int, dict[str, torch.Tensor]] = {}
-    for key, t in optim_t.items():
-        pid, name = key.split(".", 1)
-        per_param.setdefault(int(pid), {})[name] = t
-    optimizer.load_state_dict({"state": per_param, "param_groups": state["optimizer_groups"]})
-    rng = read_tensors(path, RNG_PREFIX)
-    torch.set_rng_state(rng["torch"])
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: training_state must be an object, got {type(state).__name__}")
+    for key, kind in (("scheduler", dict), ("optimizer_groups", list)):
+        if not isinstance(state.get(key), kind):
+            raise CheckpointError(
+                f"{path}: training_state lacks {key!r} (or it is not a{'n object' if kind is dict else ' list'}); "
+                "it cannot be resumed"
+            )
+    try:
+        model.load_state_dict(read_tensors(path, MODEL_PREFIX), strict=True)
+        optim_t = read_tensors(path, OPTIM_PREFIX)
+        per_param: dict[int, dict[str, torch.Tensor]] = {}
+        for key, t in optim_t.items():
+            pid, name = key.split(".", 1)
+            per_param.setdefault(int(pid), {})[name] = t
+        optimizer.load_state_dict({"state": per_param, "param_groups": state["optimizer_groups"]})
+        rng = read_tensors(path, RNG_PREFIX)
+        torch.set_rng_state(rng["torch"])
+    except (KeyError, ValueError, TypeError, RuntimeError) as e:
+        if isinstance(e, CheckpointError):
+            raise
+        detail = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise CheckpointError(f"{path}: its training state cannot be restored ({type(e).__name__}: {detail})") from None
     if torch.cuda.is_available():
         cuda = [rng[k] for k in sorted(rng) if k.startswith("cuda")]
         if cuda:

@@ -319,7 +319,11 @@ class Trainer:
             return
         training_state = None
         if state is not None:
-            training_state = {**state.to_dict(), "scheduler": self.scheduler.state_dict()}
+            training_state = {
+                **state.to_dict(),
+                "scheduler": self.scheduler.state_dict(),
+                "store": self._store_digests(),
+            }
         save_checkpoint(
             self.out / name,
             self.model,
@@ -415,7 +419,19 @@ class Trainer:
             if _comparable(read_header(latest)["config"]) != _comparable(self.config.to_dict()):
                 raise ValueError(f"{latest}: was trained with a different config; resume with the same options")
             saved = dict(load_training_state(latest, self.model, self.optimizer))
-            self.scheduler.load_state_dict(saved.pop("scheduler"))
+            store = saved.pop("store", None)
+            mine = self._store_digests()
+            if isinstance(store, dict) and any(store.get(k) and mine[k] and store[k] != mine[k] for k in mine):
+                raise ValueError(
+                    f"{latest}: was trained on another dataset store (its index.json/stats.npz digests differ from "
+                    f"{self.store.path}'s); resume with the same --data, or start a new run with another --out"
+                )
+            try:
+                self.scheduler.load_state_dict(saved.pop("scheduler"))
+            except (KeyError, TypeError, ValueError) as e:
+                raise ValueError(
+                    f"{latest}: its scheduler state cannot be restored ({type(e).__name__}: {e})"
+                ) from None
             self._set_initial_pose(self.store)
             saved.pop("optimizer_groups", None)
             return TrainState.from_dict(saved)
@@ -555,6 +571,12 @@ class Trainer:
             self._save("best.safetensors", None)
         elif (self.out / "best.safetensors").exists():
             update_training_summary(self.out / "best.safetensors", self.summary)  # the finished run's numbers
+
+    def _store_digests(self) -> dict:
+        """What a resumed run checks it trains on the same data: the digests of the store's index.json, stats.npz."""
+        if not hasattr(self, "_store_identity"):
+            self._store_identity = store_identity(self.store)
+        return {k: self._store_identity.get(k) for k in ("index_sha256", "stats_sha256")}
 
     def _run_summary(self, state: TrainState) -> dict:
         """The run so far, for checkpoint headers: epochs, steps, the best epoch and its validation losses, wall
