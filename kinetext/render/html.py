@@ -1,142 +1,117 @@
-"""A self-contained interactive 3D view (.html): rotate, zoom, play/pause, scrub; opens offline in a browser.
+"""A light, self-contained interactive 3D view (.html) of one motion or several takes side by side; offline.
 
-Plotly draws it: one figure with the skeleton (bones as one line trace with gaps, joints as markers), the
-root's ground trail and the floor outline, one plotly frame per motion frame, a Play/Pause button pair and a
-slider. plotly.js is embedded in the file (include_plotlyjs=True), so it needs no network. The axes are fixed
-to the whole motion's extent at equal scale; the user zooms in with the mouse. Plot axes are (-x, z, y) so
-the picture is not mirrored (as in `render.stick`).
+The page is `viewer.html` (beside this module): a hand-written canvas-2D stick-figure viewer in plain JavaScript
+(no library: none on PyPI or npm ships a dependency-free 3D viewer of a few kB), with the motion embedded as JSON.
+It draws a perspective view of the floor grid (world-fixed, `GRID_MM`), the root's path on the floor (all of it
+faint, the part so far strong), the body's floor shadow and the bones (far to near, colours of `render.stick`), and
+offers orbit (drag), zoom (wheel, pinch), play/pause, scrub, speed, a follow camera (the root smoothed over ~1 s)
+and reset (double-click). Several takes share one clock and one orbit, each in its own panel with its own label.
+
+Embedding: joint positions rounded to whole mm, frame 0 as is, then each frame's difference from the previous one
+(small numbers, a few characters each): a 10 s motion is ~30 kB at 12.5 fps, ~0.1 MB at 60 fps; the page itself
+is ~13 kB. Nothing is fetched: no `src`/`href` to anything, no CDN. Axes: kinetext is right-handed y-up (+x the
+character's left); the view's camera is right-handed too, so the picture is not mirrored.
+
+The page exposes `window.kinetextViewer` (takes with their frame counts, `setTime`, `play`, `pause`, `state()`,
+`rootPosition(take)`) for scripts and tests; tests/test_viewer.py drives it in headless Chromium.
 """
 
 from __future__ import annotations
 
+import html
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from kinetext.atomic import atomic_write_text
 from kinetext.io.positions import check_positions
-from kinetext.skeleton import NUM_JOINTS, PARENTS
+from kinetext.render.stick import GRID_COLOUR, PART_COLOURS, TRAIL_COLOUR
+from kinetext.skeleton import BODY_PARTS, JOINT_INDEX, NUM_JOINTS, PARENTS, PART_NAMES
 
-MAX_HTML_FRAMES = 3000  # longer motions are subsampled (the frame duration is stretched to keep real time)
-
-
-def _bone_xyz(p: np.ndarray) -> tuple[list, list, list]:
-    xs, ys, zs = [], [], []
-    for j in range(1, NUM_JOINTS):
-        a, b = p[PARENTS[j]].tolist(), p[j].tolist()
-        xs += [a[0], b[0], None]
-        ys += [a[1], b[1], None]
-        zs += [a[2], b[2], None]
-    return xs, ys, zs
+FORMAT = "kinetext-viewer"
+VERSION = 1
+GRID_MM = 500.0
+MAX_TAKES = 12  # panels on one page
 
 
-def build_figure(positions: np.ndarray, fps: float, sentence: str = "") -> dict:
-    """(T,21,3) mm y-up -> a plotly figure dict with one animation frame per motion frame (up to MAX_HTML_FRAMES).
+@dataclass(frozen=True)
+class Take:
+    """One motion of a page: (T, 21, 3) mm y-up positions, their fps, and the panel's label (e.g. "seed 3")."""
 
-    Plain dicts, not graph_objects: validating thousands of frame traces costs seconds and they are built here."""
-    p = check_positions(positions, fps, "html")
-    step = int(np.ceil(len(p) / MAX_HTML_FRAMES))
-    idx = np.arange(0, len(p), step)
-    q = np.round(np.stack([-p[..., 0], p[..., 2], p[..., 1]], axis=-1), 1)  # plot axes, 0.1 mm precision
-    lo, hi = q.reshape(-1, 3).min(0), q.reshape(-1, 3).max(0)
-    lo[2], hi[2] = min(lo[2], 0.0), max(hi[2], 1800.0)
-    # equal scale on all axes: the ground box spans the travel (at least 2 m), the height the body
-    half = np.maximum((hi[:2] - lo[:2]) / 2 + 300.0, 1000.0)
-    centre = (lo[:2] + hi[:2]) / 2
-    ranges = [[centre[k] - half[k], centre[k] + half[k]] for k in range(2)] + [[lo[2], hi[2] + 100.0]]
-    extent = np.array([r[1] - r[0] for r in ranges])
-    aspect = extent / extent.max()
-    floor = {
-        "type": "scatter3d",
-        "x": [ranges[0][0], ranges[0][1], ranges[0][1], ranges[0][0], ranges[0][0]],
-        "y": [ranges[1][0], ranges[1][0], ranges[1][1], ranges[1][1], ranges[1][0]],
-        "z": [0.0] * 5,
-        "mode": "lines",
-        "line": {"color": "#aaaaaa", "width": 2},
-        "name": "floor",
-        "hoverinfo": "skip",
+    positions: np.ndarray
+    fps: float
+    label: str = ""
+
+
+def _part_of_joint() -> list[int]:
+    """The body part (index into PART_NAMES) of the bone that ends at each joint (the root's: the trunk)."""
+    part = [0] * NUM_JOINTS
+    for k, name in enumerate(PART_NAMES):
+        for j in BODY_PARTS[name]:
+            part[j] = k
+    return part
+
+
+def _encode(p: np.ndarray) -> list[int]:
+    """(T, 21, 3) mm -> whole mm, frame 0 then frame-to-frame differences, flat."""
+    q = np.rint(p.astype(np.float64)).astype(np.int64)
+    return np.concatenate([q[:1], np.diff(q, axis=0)]).reshape(-1).tolist()
+
+
+def viewer_data(takes: Sequence[Take], title: str = "") -> dict:
+    """The JSON the page embeds (checked: 1..MAX_TAKES takes, each a valid motion)."""
+    if not takes:
+        raise ValueError("html: no motion to show (give at least one take)")
+    if len(takes) > MAX_TAKES:
+        raise ValueError(f"html: {len(takes)} takes; a page shows at most {MAX_TAKES}")
+    out = []
+    for k, t in enumerate(takes):
+        p = check_positions(t.positions, t.fps, f"html take {k}" if len(takes) > 1 else "html")
+        out.append({"label": str(t.label), "fps": float(t.fps), "frames": int(len(p)), "delta": _encode(p)})
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "title": str(title),
+        "units": "mm",
+        "up": "+y",
+        "parents": list(PARENTS),
+        "part_of": _part_of_joint(),
+        "head": JOINT_INDEX["BUN"],
+        "grid_mm": GRID_MM,
+        "colours": {"parts": [PART_COLOURS[n] for n in PART_NAMES], "trail": TRAIL_COLOUR, "grid": GRID_COLOUR},
+        "takes": out,
     }
 
-    def traces(t: int) -> list:
-        bx, by, bz = _bone_xyz(q[t])
-        trail = q[: t + 1 : step, 0]
-        return [
-            {"type": "scatter3d", "x": bx, "y": by, "z": bz, "mode": "lines", "name": "bones",
-             "line": {"color": "#333333", "width": 6}},
-            {"type": "scatter3d", "x": q[t, :, 0].tolist(), "y": q[t, :, 1].tolist(), "z": q[t, :, 2].tolist(),
-             "mode": "markers", "marker": {"size": 3, "color": "#d62728"}, "name": "joints"},
-            {"type": "scatter3d", "x": trail[:, 0].tolist(), "y": trail[:, 1].tolist(), "z": [0.0] * len(trail),
-             "mode": "lines", "line": {"color": "#9467bd", "width": 3}, "name": "root trail"},
-        ]  # fmt: skip
 
-    frame_ms = 1000.0 * step / fps
-    frames = [{"data": traces(int(t)), "name": str(k), "traces": [1, 2, 3]} for k, t in enumerate(idx)]
-    slider = {
-        "active": 0,
-        "currentvalue": {"prefix": "t = ", "suffix": " s"},
-        "pad": {"t": 30},
-        "steps": [
-            {
-                "label": f"{t / fps:.2f}",
-                "method": "animate",
-                "args": [[str(k)], {"mode": "immediate", "frame": {"duration": 0, "redraw": True}}],
-            }
-            for k, t in enumerate(idx)
-        ],
-    }
-    play = {
-        "type": "buttons",
-        "showactive": False,
-        "direction": "left",
-        "x": 0.0,
-        "y": 1.0,
-        "xanchor": "left",
-        "yanchor": "top",
-        "buttons": [
-            {
-                "label": "Play",
-                "method": "animate",
-                "args": [
-                    None,
-                    {
-                        "frame": {"duration": frame_ms, "redraw": True},
-                        "fromcurrent": True,
-                        "transition": {"duration": 0},
-                    },
-                ],
-            },
-            {
-                "label": "Pause",
-                "method": "animate",
-                "args": [[None], {"frame": {"duration": 0, "redraw": False}, "mode": "immediate"}],
-            },
-        ],
-    }
-    layout = {
-        "title": {"text": sentence, "x": 0.5},
-        "showlegend": False,
-        "scene": {
-            "xaxis": {"range": ranges[0], "title": {"text": "-x (mm)"}},
-            "yaxis": {"range": ranges[1], "title": {"text": "z (mm)"}},
-            "zaxis": {"range": ranges[2], "title": {"text": "y up (mm)"}},
-            "aspectmode": "manual",
-            "aspectratio": {"x": float(aspect[0]), "y": float(aspect[1]), "z": float(aspect[2])},
-        },
-        "updatemenus": [play],
-        "sliders": [slider],
-        "margin": {"l": 0, "r": 0, "t": 40, "b": 0},
-        "meta": {"fps": float(fps), "frames": int(len(p)), "frame_step": step},
-    }
-    return {"data": [floor, *traces(0)], "layout": layout, "frames": frames}
+def viewer_page(takes: Sequence[Take], title: str = "") -> str:
+    """The whole page as text: `viewer.html` with the title and the data filled in."""
+    data = json.dumps(viewer_data(takes, title), separators=(",", ":"), ensure_ascii=True)
+    # inside <script>: no "</script>" or "<!--" can come out of a sentence
+    data = data.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+    page = resources.files("kinetext.render").joinpath("viewer.html").read_text(encoding="utf-8")
+    head, rest = page.split("__TITLE__", 1)
+    middle, tail = rest.split("__DATA__", 1)  # split, not replace: a title's own "__DATA__" stays text
+    return head + html.escape(title or "kinetext motion") + middle + data + tail
 
 
-def write_html(path: str | Path, positions: np.ndarray, fps: float, sentence: str = "") -> Path:
-    """Write the interactive view to `path` (.html), atomically. Returns the path."""
+def _check_path(path: str | Path) -> Path:
     path = Path(path)
     if path.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"{path}: an interactive view must end in .html")
-    fig = build_figure(positions, fps, sentence)
-    import plotly.io as pio
+    return path
 
-    html = pio.to_html(fig, include_plotlyjs=True, full_html=True, auto_play=False, validate=False)
-    return atomic_write_text(path, html)
+
+def write_html(path: str | Path, positions: np.ndarray, fps: float, sentence: str = "") -> Path:
+    """Write the interactive view of one motion to `path` (.html), atomically. Returns the path."""
+    path = _check_path(path)
+    return atomic_write_text(path, viewer_page([Take(positions, fps)], sentence))
+
+
+def write_takes_html(path: str | Path, takes: Sequence[Take], title: str = "") -> Path:
+    """Write several takes (e.g. one sentence's seeds) side by side in one view to `path` (.html), atomically."""
+    path = _check_path(path)
+    return atomic_write_text(path, viewer_page(takes, title))
