@@ -223,8 +223,7 @@ def remove_stale_temps(folder: str | os.PathLike, names: list[str] | tuple[str, 
 
 
 def _exists_error(path: Path) -> FileExistsError:
-    return FileExistsError(
-        errno.EEXIST,
+    return FileExistsError(  # no errno argument: the message is printed as it is, without "[Errno 17]"
         f"{path}: exists (it appeared while this command ran) and was not replaced; pass --overwrite to replace "
         "it, or choose another output",
     )

@@ -125,6 +125,23 @@ def load_methods(
     return checkpoints, words
 
 
+REPORT_FILES = ("report.md", "results.json")
+
+
+def refuse_reports(out: str | os.PathLike, splits: Sequence[str]) -> None:
+    """FileExistsError when `out` is a file or already holds a report (report.md, results.json, figure5_<split>.png,
+    a .csv): before minutes of evaluation, not after. The binding check is at each file's rename."""
+    from kinetext.atomic import refuse_existing
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: exists and is not a folder; --out names the report's folder")
+    if not out.is_dir():
+        return
+    names = [*REPORT_FILES, *(f"figure5_{s}.png" for s in splits)]
+    refuse_existing([out / n for n in names] + sorted(out.glob("*.csv")), f" in --out {out} (an earlier report?)")
+
+
 def evaluate_checkpoints(
     data: str | os.PathLike,
     paths: Sequence[str],
@@ -139,14 +156,20 @@ def evaluate_checkpoints(
     progress: bool = True,
     log: Callable[[str], None] = print,
     trust: bool = False,
+    overwrite: bool = False,
 ) -> list:
     """Evaluate checkpoints (`paths`) on `split` (and `novel_split` when it has clips) of the store `data` with
     `cfg` (a `pipeline.EvaluationConfig`), write the report into `out`, and return the `SplitResult`s. Without
-    `evaluator`, STORE/evaluator.safetensors is used when present; else the modern metrics are skipped."""
+    `evaluator`, STORE/evaluator.safetensors is used when present; else the modern metrics are skipped.
+    Report files that exist are refused (checked before the evaluation and again at each file's rename) unless
+    `overwrite`."""
+    from kinetext.atomic import no_replace
     from kinetext.data.store import DatasetStore
     from kinetext.evaluation import pipeline, report
     from kinetext.evaluation.evaluator.model import TextMotionEvaluator
 
+    if not overwrite:
+        refuse_reports(out, [split] + ([novel_split] if novel_split else []))
     store = DatasetStore.open(data)
     splits = [split]
     if novel_split and novel_split != "none" and novel_split != split:
@@ -187,14 +210,15 @@ def evaluate_checkpoints(
     extra.append(f"- evaluation time: {elapsed:.0f} s")
     header = pipeline.header_lines(command, str(store.path), cfg.protocol, cfg, extra)
     tables = pipeline.report_tables(results, cfg.protocol, ev_note)
-    written = report.write_report(out, tables, header)
-    for r in results:
-        png = report.plot_figure5(r.paper, out / f"figure5_{r.split}.png")
-        written[png.name] = png
-    report.atomic_write_text(
-        out / "results.json",
-        json.dumps({"header": header, "splits": [r.to_dict() for r in results]}, indent=1, default=str),
-    )
+    with no_replace(not overwrite):  # a report file made while this evaluation ran is kept, and the write refused
+        written = report.write_report(out, tables, header)
+        for r in results:
+            png = report.plot_figure5(r.paper, out / f"figure5_{r.split}.png")
+            written[png.name] = png
+        report.atomic_write_text(
+            out / "results.json",
+            json.dumps({"header": header, "splits": [r.to_dict() for r in results]}, indent=1, default=str),
+        )
     log(report.render_markdown(tables, header))
     log(f"wrote {out}/: " + ", ".join(sorted([*written, "results.json"])))
     return results

@@ -79,7 +79,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--train-evaluator", action="store_true", help="train the text–motion evaluator and exit")
     g.add_argument("--steps", type=int, help="evaluator training steps (default: 1500)")
     g.add_argument("--text-encoder", help="evaluator word features (default: glove)")
-    g.add_argument("--overwrite", action="store_true", help="replace an existing file at the evaluator's path")
+    g.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing output files: the report's (report.md, the CSVs, figures, fidelity.*) in --out, or "
+        "the evaluator's file with --train-evaluator",
+    )
 
 
 def _command_line(args: argparse.Namespace) -> str:
@@ -116,9 +121,35 @@ def _fidelity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_options(args: argparse.Namespace) -> None:
+    """Every number option, before anything is loaded (a bad one is one line, not a traceback minutes later)."""
+    if args.threads is not None and not 1 <= args.threads <= 1024:
+        raise ValueError(f"--threads must be in 1..1024, got {args.threads}")
+    if not 0 <= args.seed < 2**63:
+        raise ValueError(f"--seed must be a whole number in 0..2**63-1, got {args.seed}")
+    if not 1 <= args.code_window <= 10_000:
+        raise ValueError(f"--code-window must be in 1..10000 frames, got {args.code_window}")
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {args.steps}")
+    if args.mm_samples < 0:
+        raise ValueError(f"--mm-samples must be 0 (skip) or more, got {args.mm_samples}")
+
+
+def _refuse_fidelity_outputs(args: argparse.Namespace) -> None:
+    """--fidelity's files, refused before the evaluation (not after it) unless --overwrite."""
+    from kinetext.atomic import refuse_existing
+
+    out = Path(args.out or "evaluation")
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: exists and is not a folder; --out names the folder for fidelity.md/.json/.png")
+    if not args.overwrite:
+        refuse_existing([out / f"fidelity{ext}" for ext in (".md", ".json", ".png")], f" in --out {out}")
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    _check_options(args)
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.train_evaluator:
@@ -147,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
     if args.max_items is not None and args.max_items < 2:
         raise ValueError(f"--max-items must be at least 2, got {args.max_items}")
     if args.fidelity:
+        _refuse_fidelity_outputs(args)
         return _fidelity(args)
 
     from kinetext.evaluation.evaluate import evaluate_checkpoints
@@ -176,5 +208,6 @@ def run(args: argparse.Namespace) -> int:
         command=_command_line(args),
         progress=not args.no_progress,
         trust=args.trust_checkpoint,
+        overwrite=args.overwrite,
     )
     return 0

@@ -10,11 +10,12 @@ import csv
 import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kinetext.atomic import atomic_path
+from kinetext.atomic import atomic_write_text as _atomic_write_text
 from kinetext.evaluation.metrics import NOT_AVAILABLE, table_row_names
 from kinetext.evaluation.protocols import PaperMetrics
 
@@ -206,32 +207,18 @@ def plot_figure5(results: Mapping[str, PaperMetrics], path: str | os.PathLike) -
     axes[0].legend(fontsize=8)
     fig.suptitle(f"Lower is better (protocol {protocol})", fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120, format="png")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:  # owned temp; inside `no_replace` an existing file is kept
+            fig.savefig(tmp, dpi=120, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write text to path via a temp file in the same folder and os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    """Write text to path atomically (kinetext.atomic: an owned temp in the same folder, then the rename; inside
+    `no_replace` an existing file is refused at the rename)."""
+    return _atomic_write_text(path, text)
 
 
 def render_markdown(tables: Sequence[Table], header: Sequence[str] = ()) -> str:
