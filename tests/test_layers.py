@@ -25,8 +25,12 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("kinetext.evaluation",),  # measures what generation makes
     ("kinetext.render",),
     ("kinetext.demo",),
-    ("kinetext.cli", "*_cmd"),  # the commands: argument parsing on top of everything
+    ("kinetext.cli", "*_cmd", "kinetext.api"),  # the commands and the Python API: on top of everything
 )
+# The one import that points up on purpose: kinetext/__init__.py hands out the Python API (`kinetext.load`, ...)
+# from the top layer's kinetext.api in its module `__getattr__`, on first use only, so importing `kinetext` (which
+# every module does) loads nothing above it. test_the_facade_import_is_lazy keeps it inside that function.
+FACADE = ("kinetext", "kinetext.api")
 
 
 def layer_of(module: str) -> int:
@@ -72,7 +76,7 @@ def upward_imports() -> list[str]:
         mod = module_name(path)
         here = layer_of(mod)
         for line, target in imports(path):
-            if layer_of(target) > here:
+            if layer_of(target) > here and (mod, target) != FACADE:
                 rel = path.relative_to(PACKAGE.parent)
                 msg = f"{rel}:{line}: {mod} (layer {here}) imports {target} (layer {layer_of(target)})"
                 if msg not in bad:
@@ -96,3 +100,14 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     assert upward_imports() == [
         "kinetext/data/batches.py:2: kinetext.data.batches (layer 4) imports kinetext.training.config (layer 7)"
     ]
+
+
+def test_the_facade_import_is_lazy():
+    """kinetext/__init__.py imports kinetext.api only inside its module `__getattr__` (FACADE above)."""
+    tree = ast.parse((PACKAGE / "__init__.py").read_text())
+    lazy = [f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "__getattr__"]
+    inside = {id(n) for f in lazy for n in ast.walk(f)}
+    names = {n: [n.module or ""] if isinstance(n, ast.ImportFrom) else [a.name for a in n.names]
+             for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)}  # fmt: skip
+    ours = [n for n, mods in names.items() if any(m == "kinetext" or m.startswith("kinetext.") for m in mods)]
+    assert ours and all(id(n) in inside for n in ours), "kinetext/__init__.py imports kinetext.* outside __getattr__"

@@ -1,0 +1,86 @@
+"""The Python API (kinetext/api.py): `kinetext.load().generate(...)` is `kinetext generate`'s road (the same
+positions bit for bit, the same files byte for byte), `.save` round-trips, bad calls are refused with a reason,
+and `import kinetext` alone stays light."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import kinetext
+from kinetext import cli
+from kinetext.render.export import read_motion_file
+
+SENTENCE = "a person walks forward, then waves with the right hand"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return kinetext.load()  # the bundled model, as the README's example
+
+
+@pytest.fixture(scope="module")
+def motion(model):
+    return model.generate(SENTENCE, seconds=2, seed=3)
+
+
+def test_the_api_is_the_command(motion, tmp_path):
+    assert cli.main(["generate", SENTENCE, "--seconds", "2", "--seed", "3", "-o", str(tmp_path / "cmd.npy"),
+                     "-o", str(tmp_path / "cmd.json")]) == 0  # fmt: skip
+    cmd = np.load(tmp_path / "cmd.npy")
+    assert motion.positions.dtype == np.float32 and motion.positions.shape == (25, 21, 3) == cmd.shape
+    assert motion.positions.tobytes() == cmd.tobytes()  # bit for bit
+    assert motion.save(tmp_path / "api.npy").read_bytes() == (tmp_path / "cmd.npy").read_bytes()
+    assert motion.save(tmp_path / "api.json").read_bytes() == (tmp_path / "cmd.json").read_bytes()  # metadata too
+    assert (motion.fps, motion.frames, motion.seconds, motion.sentence, motion.seed) == (12.5, 25, 2.0, SENTENCE, 3)
+    assert len(motion.segments) == 2 and "kinetext-bandai-cmu-cpu" in motion.model_id
+
+
+def test_save_round_trips_through_npy_and_json(motion, tmp_path):
+    back = read_motion_file(motion.save(tmp_path / "m.npy"), fps=motion.fps)
+    np.testing.assert_array_equal(back.positions, motion.positions)
+    back = read_motion_file(motion.save(tmp_path / "m.json"))
+    np.testing.assert_allclose(back.positions, motion.positions, atol=0.005 + 1e-3)  # 0.01 mm rounding
+    assert back.fps == motion.fps and back.meta["sentence"] == SENTENCE
+    assert json.loads((tmp_path / "m.json").read_text())["seed"] == 3
+    html = motion.save(tmp_path / "m.html").read_text(encoding="utf-8")
+    assert '"frames":25' in html and "kinetextViewer" in html
+
+
+def test_options_pass_through_and_bad_calls_are_refused(model, motion, tmp_path):
+    page = motion.save(tmp_path / "t.png", titles=("seed 3",))  # an ExportOptions field, handed on
+    assert page.stat().st_size > 1000
+    with pytest.raises(ValueError, match=r"save: unknown option 'colour' \(known: sentence, "):
+        motion.save(tmp_path / "x.npy", colour="red")
+    with pytest.raises(ValueError, match=r"x\.obj: unknown output format '\.obj'"):
+        motion.save(tmp_path / "x.obj")
+    with pytest.raises(ValueError, match=r"seed must be a whole number in 0\.\.2\*\*63-1, got -1"):
+        model.generate(SENTENCE, seed=-1)
+    with pytest.raises(ValueError, match="seconds or frames, not both"):
+        model.generate(SENTENCE, seconds=2, frames=25)
+    with pytest.raises(FileNotFoundError, match="nope.safetensors: no such checkpoint"):
+        kinetext.load(tmp_path / "nope.safetensors")
+    assert not list(tmp_path.glob("x.*"))
+
+
+def test_takes_side_by_side(model, motion, tmp_path):
+    other = model.generate(SENTENCE, seconds=2, seed=4)
+    page = kinetext.save_takes(tmp_path / "takes.html", [motion, other]).read_text(encoding="utf-8")
+    assert '"label":"seed 3"' in page and '"label":"seed 4"' in page and f'"title":"{SENTENCE}"' in page
+    with pytest.raises(ValueError, match="no motions"):
+        kinetext.save_takes(tmp_path / "none.html", [])
+
+
+def test_import_kinetext_stays_light():
+    code = (
+        "import sys, kinetext; print(sorted({'kinetext.api', 'torch', 'numpy'} & set(sys.modules)));"
+        "print(kinetext.load.__module__, 'load' in dir(kinetext))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.split("\n")[:2] == ["[]", "kinetext.api True"]
+    with pytest.raises(AttributeError, match="module 'kinetext' has no attribute 'nope'"):
+        kinetext.nope  # noqa: B018
