@@ -242,7 +242,7 @@ def test_malformed_table_rows_are_one_line_errors(tmp_path):
     assert ok["01_02"].capture_fps == 120.0 and ok["03_04"].capture_fps is None
     with pytest.raises(MotionFormatError, match=r"line 2: framerate '90' is not one of 60, 120"):
         cmu.read_trials(_write_table(tmp_path / "b.csv", [[1, 2, "walk", 90]]))
-    with pytest.raises(MotionFormatError, match=r"line 3: Subject/Trial # must be integers"):
+    with pytest.raises(MotionFormatError, match=r"line 3: Subject/Trial # must be whole numbers"):
         cmu.read_trials(_write_table(tmp_path / "c.csv", [[1, 2, "walk", 120], ["x", 2, "walk", 120]]))
     with pytest.raises(MotionFormatError, match=r"line 3: trial 01_02 listed twice"):
         cmu.read_trials(_write_table(tmp_path / "d.csv", [[1, 2, "walk", 120], [1, 2, "run", 120]]))
@@ -265,7 +265,7 @@ def test_malformed_joint_files_and_annotations(tmp_path):
     with pytest.raises(MotionFormatError, match="not a readable .npy array"):
         cmu.read_joints(tmp_path / "junk.npy")
     (tmp_path / "ann.json").write_text('{"1": {"path": "CMU/1/1_2_poses", "duration": 1}}')
-    with pytest.raises(MotionFormatError, match=r"id 1: malformed entry \(KeyError"):
+    with pytest.raises(MotionFormatError, match=r"id 1: field 'annotations' must be a list"):
         cmu.read_kitml_cmu(tmp_path / "ann.json")
     (tmp_path / "ann2.json").write_text('{"1": {"path": "CMU/1/walk_poses", "duration": 1, "annotations": []}}')
     with pytest.raises(MotionFormatError, match="does not name a CMU trial"):

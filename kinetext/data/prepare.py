@@ -231,12 +231,14 @@ def _cmu_tables(root: str, annotations: str | None):
     trials = cmu.read_trials(r / "cmu-trials.csv")
     classes = cmu.read_pose_classes(r / "pose_clip.csv")
     ann = Path(annotations) if annotations else r / "annotations.json"
-    kit = cmu.read_kitml_cmu(ann) if (annotations or ann.exists()) else {}
+    kit = cmu.read_kitml_cmu(ann) if (annotations or ann.exists() or ann.is_symlink()) else {}
     frames = {}
     for tid in kit:
         f = r / "mocap_3djoints" / f"{tid}.npy"
-        if f.exists():
-            frames[tid] = int(np.load(f, mmap_mode="r").shape[0])
+        try:  # the header only; a bad file is skipped here and refused, named, when its own trial is read
+            frames[tid] = cmu.npy_frames(f)
+        except MotionFormatError:
+            continue
     return trials, classes, kit, cmu.subject_rates(trials, kit, frames)
 
 
@@ -324,10 +326,12 @@ def discover(cfg: PrepareConfig) -> list[str]:
     elif cfg.source == "cmu":
         if not (root / "cmu-trials.csv").exists():
             raise FileNotFoundError(f"{root}: no cmu-trials.csv (the unpacked cmu-mocap folder is expected)")
-        items = sorted(str(p) for p in (root / "mocap_3djoints").glob("*.npy"))
+        # regular files only (a folder named 01_01.npy, a FIFO are not trials)
+        items = sorted(str(p) for p in (root / "mocap_3djoints").glob("*.npy") if _regular(p))
         what = "CMU trials (mocap_3djoints/*.npy)"
-        if cfg.annotations is not None and not Path(cfg.annotations).exists():
-            raise FileNotFoundError(f"{cfg.annotations}: KIT-ML annotations not found")
+        if cfg.annotations is not None and not _regular(Path(cfg.annotations)):
+            raise FileNotFoundError(f"{cfg.annotations}: KIT-ML annotations not found (or not a regular file)")
+        _cmu_tables(str(root), str(cfg.annotations) if cfg.annotations else None)  # a bad table: one error, here
     else:
         from kinetext.io.humanml3d import read_splits
 

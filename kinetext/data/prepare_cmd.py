@@ -50,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
     sources = [s.strip() for s in args.source.split(",")]
     if len(sources) != len(args.input):
         raise ValueError(f"--source names {len(sources)} source(s) but {len(args.input)} --input folder(s) are given")
+    if args.annotations is not None and "cmu" not in sources:
+        raise ValueError(f"--annotations is read by --source cmu only (this run: {args.source}); leave it out")
+    if args.extra_phrasings and not {"bandai", "cmu"} & set(sources):
+        raise ValueError(f"--extra-phrasings applies to --source bandai and cmu only (this run: {args.source})")
     out = args.out
     if (out.exists() or out.is_symlink()) and not (out.is_dir() and not any(out.iterdir())):
         check_replaceable(out)  # a folder that is not a store, or a store with other files: refused even so

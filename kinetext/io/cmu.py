@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,59 +83,91 @@ class CMUTrial:
     capture_fps: float | None  # 120 or 60 as listed; None when the row has no rate
 
 
+MAX_TABLE_BYTES = 16 * 2**20  # cmu-trials.csv is 0.2 MB, pose_clip.csv a few kB
+MAX_ANNOTATIONS_BYTES = 256 * 2**20  # KIT-ML's annotations.json (all 6,018 motions) is ~3 MB
+MAX_FRAMES = 1_000_000  # stored frames (one per 10 captured): 23 hours at 12 fps; the longest trial has ~2,300
+
+
+def _text(path: Path, what: str, max_bytes: int) -> str:
+    """A table's text: regular file, at most `max_bytes`, UTF-8 (a BOM dropped); one MotionFormatError else."""
+    from kinetext.io.textfile import read_utf8
+
+    return read_utf8(path, what, max_bytes).removeprefix("\ufeff")
+
+
+def _rows(text: str) -> csv.DictReader:
+    return csv.DictReader(text.splitlines())
+
+
+def _csv_error(path: Path, reader: csv.DictReader, e: csv.Error) -> MotionFormatError:
+    # e.g. a field over csv's 131,072-character limit
+    return MotionFormatError(f"{path}: line {reader.line_num}: not a readable CSV row ({str(e)[:120]})")
+
+
 def read_trials(path: str | Path) -> dict[str, CMUTrial]:
     """cmu-trials.csv -> {trial id: CMUTrial}. A malformed row is an error naming the file, line and field."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: CMU trial table not found") from None
-    except UnicodeDecodeError as e:
-        raise MotionFormatError(f"{p}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    reader = csv.DictReader(text.splitlines())
+    if not (p.exists() or p.is_symlink()):
+        raise FileNotFoundError(f"{p}: CMU trial table not found")
+    reader = _rows(_text(p, "CMU trial table", MAX_TABLE_BYTES))
     need = ("Subject", "Trial #", "Motion Description", "framerate")
-    missing = [k for k in need if k not in (reader.fieldnames or [])]
-    if missing:
-        raise MotionFormatError(f"{p}: header lacks column(s) {missing} (got {reader.fieldnames})")
-    out: dict[str, CMUTrial] = {}
-    for row in reader:
-        line = reader.line_num
-        try:
-            subject, trial = int(row["Subject"]), int(row["Trial #"])
-        except (TypeError, ValueError):
-            raise MotionFormatError(
-                f"{p}: line {line}: Subject/Trial # must be integers, got {row['Subject']!r}/{row['Trial #']!r}"
-            ) from None
-        rate_s = (row["framerate"] or "").strip()
-        rate: float | None = None
-        if rate_s:
-            try:
-                rate = float(rate_s)
-            except ValueError:
-                raise MotionFormatError(f"{p}: line {line}: framerate {rate_s!r} is not a number") from None
-            if rate not in CAPTURE_RATES:
-                raise MotionFormatError(f"{p}: line {line}: framerate {rate_s!r} is not one of 60, 120")
-        tid = trial_id(subject, trial)
-        if tid in out:
-            raise MotionFormatError(f"{p}: line {line}: trial {tid} listed twice")
-        out[tid] = CMUTrial(tid, subject, trial, " ".join((row["Motion Description"] or "").split()), rate)
+    try:
+        missing = [k for k in need if k not in (reader.fieldnames or [])]
+        if missing:
+            raise MotionFormatError(f"{p}: header lacks column(s) {missing} (got {str(reader.fieldnames)[:200]})")
+        out: dict[str, CMUTrial] = {}
+        for row in reader:
+            out_row = _trial_row(p, reader.line_num, row)
+            if out_row.id in out:
+                raise MotionFormatError(f"{p}: line {reader.line_num}: trial {out_row.id} listed twice")
+            out[out_row.id] = out_row
+    except csv.Error as e:
+        raise _csv_error(p, reader, e) from None
     return out
+
+
+def _trial_row(p: Path, line: int, row: dict) -> CMUTrial:
+    try:
+        subject, trial = int(row["Subject"]), int(row["Trial #"])
+        if not (0 <= subject < 10_000 and 0 <= trial < 10_000):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise MotionFormatError(
+            f"{p}: line {line}: Subject/Trial # must be whole numbers 0..9999, got "
+            f"{str(row['Subject'])[:40]!r}/{str(row['Trial #'])[:40]!r}"
+        ) from None
+    rate_s = (row["framerate"] or "").strip()
+    rate: float | None = None
+    if rate_s:
+        try:
+            rate = float(rate_s)
+        except ValueError:
+            raise MotionFormatError(f"{p}: line {line}: framerate {rate_s[:40]!r} is not a number") from None
+        if rate not in CAPTURE_RATES:
+            raise MotionFormatError(f"{p}: line {line}: framerate {rate_s[:40]!r} is not one of 60, 120")
+    description = " ".join((row["Motion Description"] or "").split())[:1000]
+    return CMUTrial(trial_id(subject, trial), subject, trial, description, rate)
 
 
 def read_pose_classes(path: str | Path) -> dict[str, str]:
     """pose_clip.csv -> {trial id: coarse class} ({} when the file is absent)."""
     p = Path(path)
-    if not p.exists():
+    if not (p.exists() or p.is_symlink()):
         return {}
-    reader = csv.DictReader(p.read_text(encoding="utf-8-sig").splitlines())
-    if reader.fieldnames is None or not {"motion", "action_type"} <= set(reader.fieldnames):
-        raise MotionFormatError(f"{p}: header must have columns motion, action_type (got {reader.fieldnames})")
+    reader = _rows(_text(p, "CMU pose class table", MAX_TABLE_BYTES))
     out = {}
-    for row in reader:
-        m = TRIAL_RE.match((row["motion"] or "").strip())
-        if not m:
-            raise MotionFormatError(f"{p}: line {reader.line_num}: motion {row['motion']!r} is not SS_TT")
-        out[trial_id(*m.groups())] = (row["action_type"] or "").strip()
+    try:
+        if reader.fieldnames is None or not {"motion", "action_type"} <= set(reader.fieldnames):
+            raise MotionFormatError(
+                f"{p}: header must have columns motion, action_type (got {str(reader.fieldnames)[:200]})"
+            )
+        for row in reader:
+            m = TRIAL_RE.match((row["motion"] or "").strip())
+            if not m:
+                raise MotionFormatError(f"{p}: line {reader.line_num}: motion {str(row['motion'])[:40]!r} is not SS_TT")
+            out[trial_id(*m.groups())] = (row["action_type"] or "").strip()[:100]
+    except csv.Error as e:
+        raise _csv_error(p, reader, e) from None
     return out
 
 
@@ -147,15 +180,42 @@ class KitSentence:
     duration: float  # the KIT-ML motion's duration (s)
 
 
-def read_kitml_cmu(path: str | Path) -> dict[str, list[KitSentence]]:
-    """KIT-ML annotations.json (TMR layout) -> {CMU trial id: its sentences}; other KIT-ML motions are ignored."""
-    p = Path(path)
+MAX_DURATION_S = 24 * 3600.0
+
+
+def _seconds(v: object, what: str, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float | str):
+        raise MotionFormatError(f"{where}: {what} must be a number of seconds, got {str(v)[:40]!r}")
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: KIT-ML annotations not found") from None
+        x = float(v)
+    except (ValueError, OverflowError):
+        raise MotionFormatError(f"{where}: {what} must be a number of seconds, got {str(v)[:40]!r}") from None
+    if not (math.isfinite(x) and 0 <= x <= MAX_DURATION_S):
+        raise MotionFormatError(f"{where}: {what} must be finite seconds in 0..{MAX_DURATION_S:g}, got {x}")
+    return x
+
+
+def read_kitml_cmu(path: str | Path) -> dict[str, list[KitSentence]]:
+    """KIT-ML annotations.json (TMR layout) -> {CMU trial id: its sentences}; other KIT-ML motions are ignored.
+    Sentences are cleaned by `kinetext.text.words.validate_sentence` (one without words is dropped; any other
+    refusal, or " | " (the store's separator of KIT-ML sentences), names the file, the id and the sentence);
+    durations and times must be finite seconds."""
+    from kinetext.io.textfile import read_utf8
+    from kinetext.text.words import EmptySentenceError, SentenceError, validate_sentence
+
+    p = Path(path)
+    if not (p.exists() or p.is_symlink()):
+        raise FileNotFoundError(f"{p}: KIT-ML annotations not found")
+    try:
+        data = json.loads(read_utf8(p, "KIT-ML annotations file", MAX_ANNOTATIONS_BYTES))
     except json.JSONDecodeError as e:
         raise MotionFormatError(f"{p}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    except RecursionError:
+        raise MotionFormatError(f"{p}: JSON nested too deeply") from None
+    except ValueError as e:  # a 5,000-digit number; MotionFormatError (a ValueError) passes as it is
+        if isinstance(e, MotionFormatError):
+            raise
+        raise MotionFormatError(f"{p}: invalid JSON ({str(e)[:120]})") from None
     if not isinstance(data, dict):
         raise MotionFormatError(f"{p}: expected a JSON object keyed by KIT-ML id, got {type(data).__name__}")
     out: dict[str, list[KitSentence]] = {}
@@ -163,37 +223,86 @@ def read_kitml_cmu(path: str | Path) -> dict[str, list[KitSentence]]:
         path_s = v.get("path", "") if isinstance(v, dict) else ""
         if not isinstance(path_s, str) or not path_s.startswith("CMU/"):
             continue
+        where = f"{p}: id {kid[:40]}"
         name = path_s.rsplit("/", 1)[-1].removesuffix("_poses")
         m = TRIAL_RE.match(name)
-        if not m:
-            raise MotionFormatError(f"{p}: id {kid}: path {path_s!r} does not name a CMU trial SS_TT")
-        try:
-            duration = float(v["duration"])
-            for a in v["annotations"]:
-                text = " ".join(str(a["text"]).split())
-                if text:
-                    item = KitSentence(kid, text, float(a["start"]), float(a["end"]), duration)
-                    out.setdefault(trial_id(*m.groups()), []).append(item)
-        except (KeyError, TypeError, ValueError) as e:
-            raise MotionFormatError(f"{p}: id {kid}: malformed entry ({type(e).__name__}: {e})") from None
+        if not m or len(name) > 12:
+            raise MotionFormatError(f"{where}: path {path_s[:80]!r} does not name a CMU trial SS_TT")
+        if not isinstance(v.get("annotations"), list):
+            raise MotionFormatError(f"{where}: field 'annotations' must be a list")
+        duration = _seconds(v.get("duration"), "duration", where)
+        for k, a in enumerate(v["annotations"]):
+            if not isinstance(a, dict):
+                raise MotionFormatError(f"{where}: annotation {k} must be an object, got {type(a).__name__}")
+            try:
+                text = validate_sentence(a.get("text"))
+            except EmptySentenceError:
+                continue
+            except SentenceError as e:
+                raise MotionFormatError(f"{where}: annotation {k}: {e}") from None
+            if "|" in text:
+                raise MotionFormatError(f"{where}: annotation {k}: '|' is not allowed in a sentence: {text[:60]!r}")
+            start = _seconds(a.get("start"), f"annotation {k} start", where)
+            end = _seconds(a.get("end"), f"annotation {k} end", where)
+            out.setdefault(trial_id(*m.groups()), []).append(KitSentence(kid, text, start, end, duration))
     return out
 
 
-def read_joints(path: str | Path) -> np.ndarray:
-    """One SS_TT.npy -> (frames, 20, 3) float64 in CMU units, checked (shape, finite values, >= 1 frame)."""
-    p = Path(path)
+def npy_frames(path: str | Path) -> int:
+    """The frame count of a joints .npy from its header alone (nothing else is read); MotionFormatError when the
+    file is not a regular file, not a .npy of real numbers shaped (frames, 20, 3), or claims over MAX_FRAMES."""
+    return _npy_header(Path(path))[0][0]
+
+
+def _npy_header(p: Path) -> tuple[tuple[int, ...], np.dtype, bool, int]:
+    """(shape, dtype, fortran order, data offset) of a .npy, checked; nothing but the header is read."""
+    from kinetext.io.textfile import require_regular
+
+    size = require_regular(p, "CMU joints file")
     try:
-        a = np.load(p, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as e:
-        raise MotionFormatError(f"{p}: not a readable .npy array ({e})") from None
-    if a.ndim != 3 or a.shape[1:] != (CMU_JOINTS, 3) or a.shape[0] < 1:
-        raise MotionFormatError(f"{p}: shape {a.shape}, expected (frames, {CMU_JOINTS}, 3)")
-    if not np.issubdtype(a.dtype, np.floating):
-        raise MotionFormatError(f"{p}: dtype {a.dtype}, expected floating point")
-    if not np.isfinite(a).all():
-        k = int(np.argwhere(~np.isfinite(a))[0, 0])
+        with open(p, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=10_000)
+            elif version in ((2, 0), (3, 0)):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=10_000)
+            else:
+                raise ValueError(f"unsupported .npy version {version}")
+            offset = fh.tell()
+    except Exception as e:  # numpy: ValueError, EOFError (empty), SyntaxError, TokenError on a garbled header
+        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise MotionFormatError(f"{p}: not a readable .npy array ({msg})") from None
+    if dtype.hasobject or dtype.fields is not None or dtype.kind not in "fiu":
+        raise MotionFormatError(f"{p}: dtype {str(dtype)[:40]}, expected real numbers")
+    if len(shape) != 3 or shape[1:] != (CMU_JOINTS, 3):
+        raise MotionFormatError(f"{p}: shape {shape}, expected (frames, {CMU_JOINTS}, 3)")
+    if shape[0] < 1:
+        raise MotionFormatError(f"{p}: no frames")
+    if shape[0] > MAX_FRAMES:
+        raise MotionFormatError(f"{p}: {shape[0]} frames, at most {MAX_FRAMES} are allowed")
+    need = offset + shape[0] * CMU_JOINTS * 3 * dtype.itemsize
+    if size < need:
+        raise MotionFormatError(f"{p}: file is {size} bytes, its header says {need} (truncated?)")
+    return shape, dtype, fortran, offset
+
+
+def read_joints(path: str | Path) -> np.ndarray:
+    """One SS_TT.npy -> (frames, 20, 3) float64 in CMU units, checked (shape, finite values, >= 1 frame).
+    The header is checked first (regular file, numeric dtype, shape, at most MAX_FRAMES frames, the data all
+    there), then the data read through a memory map; never unpickled."""
+    p = Path(path)
+    shape, dtype, fortran, offset = _npy_header(p)
+    try:
+        a = np.memmap(p, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = np.array(a, dtype=np.float64)
+        del a
+    except (OSError, ValueError) as e:
+        raise MotionFormatError(f"{p}: cannot read the array ({str(e)[:120]})") from None
+    if not np.isfinite(out).all():
+        k = int(np.argwhere(~np.isfinite(out))[0, 0])
         raise MotionFormatError(f"{p}: frame {k}: non-finite value")
-    return a.astype(np.float64)
+    return out
 
 
 def chest_frames(j: np.ndarray) -> np.ndarray:
