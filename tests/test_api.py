@@ -5,8 +5,10 @@ and `import kinetext` alone stays light."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,6 +75,16 @@ def test_takes_side_by_side(model, motion, tmp_path):
     assert '"label":"seed 3"' in page and '"label":"seed 4"' in page and f'"title":"{SENTENCE}"' in page
     with pytest.raises(ValueError, match="no motions"):
         kinetext.save_takes(tmp_path / "none.html", [])
+
+
+def test_the_readme_example_runs(tmp_path, monkeypatch, capsys):
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", readme, re.S)
+    assert blocks and "kinetext.load()" in blocks[0] and len(blocks[0].strip().splitlines()) == 5
+    monkeypatch.chdir(tmp_path)
+    exec(compile(blocks[0], "README.md", "exec"), {})
+    assert capsys.readouterr().out.startswith("(50, 21, 3) 12.5 a person walks forward")
+    assert read_motion_file(tmp_path / "walk.bvh").positions.shape == (50, 21, 3)
 
 
 def test_import_kinetext_stays_light():

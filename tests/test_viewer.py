@@ -37,7 +37,7 @@ def test_a_10_s_motion_is_small_offline_and_embedded_to_the_mm(tmp_path):
         d = embedded(page)
         assert d["takes"][0]["frames"] == len(p) and d["takes"][0]["fps"] == fps and d["title"] == "a person walks"
         np.testing.assert_array_equal(decode(d["takes"][0]), np.rint(p.astype(np.float64)))
-    assert (tmp_path / "v12.5.html").stat().st_size < 60_000  # ~27 kB of motion + ~14 kB of page
+    assert (tmp_path / "v12.5.html").stat().st_size < 60_000  # the motion's ~27 kB + the viewer's ~15 kB
 
 
 def test_a_sentence_cannot_leave_its_script(tmp_path):
