@@ -91,6 +91,7 @@ def _errors(d) -> list:
 def test_the_page_plays_in_chromium(driver, tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
     from selenium.webdriver.support.ui import Select, WebDriverWait
 
     p = walking_turning(40)
@@ -118,6 +119,14 @@ def test_the_page_plays_in_chromium(driver, tmp_path):
     s = d.execute_script(v + "state()")
     assert not s["playing"] and s["speed"] == 2
     assert d.execute_script(v + "state()")["time"] == s["time"]  # paused: the clock stands
+    ActionChains(d).send_keys(" ").perform()  # space on the focused Play button: one toggle, not two
+    assert d.execute_script(v + "state()")["playing"]
+    d.execute_script("document.activeElement.blur()")
+    ActionChains(d).send_keys(" ").perform()  # space anywhere else: the page's own key
+    s = d.execute_script(v + "state()")
+    assert not s["playing"]
+    ActionChains(d).send_keys(Keys.ARROW_RIGHT).perform()  # one frame on
+    assert d.execute_script(v + "state()")["frames"][0] == s["frames"][0] + 1
 
     canvas = d.find_element(By.CSS_SELECTOR, "canvas")
     before, picture = s, _canvas(d)
