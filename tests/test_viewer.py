@@ -27,9 +27,17 @@ def decode(take: dict, joints: int = 21) -> np.ndarray:
     return np.cumsum(np.asarray(take["delta"], dtype=np.int64).reshape(take["frames"], joints, 3), axis=0)
 
 
+def at_rate(p: np.ndarray, fps: float, to: float) -> np.ndarray:
+    """Linear resampling (a walk keeps its speed: the page's size depends on the motion per frame)."""
+    t = np.arange(0, (len(p) - 1) / fps + 1e-9, 1 / to)
+    flat = p.reshape(len(p), -1)
+    cols = [np.interp(t, np.arange(len(p)) / fps, flat[:, k]) for k in range(flat.shape[1])]
+    return np.stack(cols, axis=-1).reshape(len(t), *p.shape[1:]).astype(np.float32)
+
+
 def test_a_10_s_motion_is_small_offline_and_embedded_to_the_mm(tmp_path):
-    for fps in (12.5, 60.0):
-        p = walking_turning(int(10 * fps))
+    for fps in (12.5, 240.0):  # the generator's rate and export's highest (render.export.MAX_FPS)
+        p = at_rate(walking_turning(126), 12.5, fps)
         out = write_html(tmp_path / f"v{fps:g}.html", p, fps, "a person walks")
         page = out.read_text(encoding="utf-8")
         assert out.stat().st_size <= LIMIT_BYTES, (fps, out.stat().st_size)

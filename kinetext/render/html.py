@@ -8,9 +8,9 @@ offers orbit (drag), zoom (wheel, pinch), play/pause, scrub, speed, a follow cam
 and reset (double-click). Several takes share one clock and one orbit, each in its own panel with its own label.
 
 Embedding: joint positions rounded to whole mm, frame 0 as is, then each frame's difference from the previous one
-(small numbers, a few characters each): a 10 s motion's page is ~36 kB at 12.5 fps, ~0.1 MB at 60 fps (the
-viewer itself ~15 kB). Nothing is fetched: no `src`/`href` to anything, no CDN. Axes: kinetext is right-handed
-y-up (+x the character's left); the view's camera is right-handed too, so the picture is not mirrored.
+(small numbers, a few characters each): a 10 s motion's page is ~36 kB at 12.5 fps, ~0.1 MB at 60 fps, ~0.33 MB
+at 240 fps (the viewer itself ~15 kB). Nothing is fetched: no `src`/`href` to anything, no CDN. Axes: kinetext is
+right-handed y-up (+x the character's left); the view's camera is right-handed too, so the picture is not mirrored.
 
 The page exposes `window.kinetextViewer` (takes with their frame counts, `setTime`, `play`, `pause`, `state()`,
 `rootPosition(take)`) for scripts and tests; tests/test_viewer.py drives it in headless Chromium.
