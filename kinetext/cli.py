@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "features": ("kinetext.text.features_cmd", "precompute the word-feature cache for a store"),
     "train": ("kinetext.training.train_cmd", "train a model (ours, an ablation, or a baseline)"),
+    "train-tokenizer": ("kinetext.training.tokenizer_cmd", "train the motion tokenizer (residual VQ-VAE) on a store"),
     "evaluate": ("kinetext.evaluation.evaluate_cmd", "the paper's metrics and tables for checkpoints"),
     "generate": ("kinetext.generation.generate_cmd", "sentence(s) -> animation files"),
     "render": ("kinetext.render.render_cmd", "render a dataset item beside its generation"),
