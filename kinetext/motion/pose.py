@@ -16,7 +16,10 @@ Global rotations, solved top-down for every frame:
     data (kinetext's own rig hangs each lateral child from a zero-length helper, which makes every joint exact);
   - one driven child with a non-zero offset, or `aim=k` (a leaf aimed at KIT joint k, e.g. SMPL's foot at the toe
     tip, which a BVH End Site shows): the smallest rotation, in the parent's frame, turning the rest direction to
-    the observed one (so no twist relative to the parent);
+    the direction from where the joint is (by forward kinematics so far) to where its child is observed (so no
+    twist relative to the parent). On rigs without helpers in the pelvis (mixamo, smpl) a hip is only as exact as
+    the pelvis is rigid (6.7 mm at most on a generated walk); aiming each bone from where the joint is keeps the
+    joints below from adding to it (knees and feet within 5.4 mm there, planted feet still to 2.2 mm per frame);
   - otherwise the parent's orientation (leaves, joints whose children are all at rest).
 Positions by forward kinematics keep every bone at its offset's length in every frame: a rigid body.
 The solver is hand-written because no PyPI package turns joint positions into rotations of an arbitrary tree; the
@@ -213,9 +216,11 @@ def solve(rig: Rig, positions: np.ndarray, offsets: np.ndarray | None = None) ->
     off = rest_offsets(rig, p) if offsets is None else np.asarray(offsets, dtype=np.float64)
     frames = _frames(rig, p)
     glob = np.empty((t, len(rig.joints), 3, 3))
+    at = np.empty((t, len(rig.joints), 3))  # where forward kinematics puts each joint, as the solve goes
     eye = np.broadcast_to(np.eye(3), (t, 3, 3))
     for i, j in enumerate(rig.joints):
         parent_rot = glob[:, j.parent] if j.parent >= 0 else eye
+        at[:, i] = q[:, 0] if j.parent < 0 else at[:, j.parent] + parent_rot @ off[i]
         if i in frames:
             glob[:, i] = frames[i]
             continue
@@ -229,7 +234,7 @@ def solve(rig: Rig, positions: np.ndarray, offsets: np.ndarray | None = None) ->
         if target is None:
             glob[:, i] = parent_rot
             continue
-        d, ok = _unit(target - q[:, i])
+        d, ok = _unit(target - at[:, i])
         local_d = np.einsum("tji,tj->ti", parent_rot, d)
         rest_u = _unit(rest)[0]
         if not ok.all():  # a zero-length bone in some frame: keep the rest direction

@@ -1,0 +1,135 @@
+"""Looping a cyclic action (walk, run, wave): `--loop` cuts the motion where it comes back to its first pose and
+blends the end into the start, so that played in a loop (with the root's travel carried on, as a game engine's
+root motion does) the last frame steps into the first like any two neighbouring frames.
+
+- Poses are compared in the body's own frame (`local_pose`: the root's ground position and the hips' heading
+  taken out, the height kept). The cycle's end `e` is the frame in the second half of the motion, at least
+  `min_cycle_s` in, whose local pose and local joint velocities are nearest the first frame's.
+- Blend: over the last `blend_s` before e, every joint's local rotation (`kinetext.motion.pose`, rig kinetext) is
+  turned by a growing share w (smoothstep 0 -> 1) of the rotation that takes its rotation at e to its rotation at
+  frame 0, and so is the pelvis's tilt (not its heading); the root height moves by w times its difference. At e the
+  pose is frame 0's, so frames 0 .. e-1 loop: the seam step e-1 -> 0 is the motion's own step e-1 -> e, changed
+  by the blend. Bones keep their lengths (forward kinematics); the ground path is the motion's.
+  A motion whose bones change length (`--no-fit`) has its local positions blended instead.
+- `seam_jump` measures a loop: the largest joint move (mm) between the local poses of the last and the first
+  frame; `step_jumps` the same between neighbouring frames, for comparison with a captured cycle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from kinetext.motion.pose import KIT_RIG, Pose, solve
+from kinetext.motion.resample import is_rigid
+from kinetext.skeleton import JOINT_INDEX
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    min_cycle_s: float = 0.8
+    blend_s: float = 0.4
+    velocity_weight: float = 1.0  # how much a velocity mismatch (mm per frame) counts against a pose mismatch (mm)
+
+
+def headings(positions: np.ndarray) -> np.ndarray:
+    """(T, 21, 3) -> (T,) the angle about +y from +z to the hips' forward ((LH - RH) x up)."""
+    p = np.asarray(positions, dtype=np.float64)
+    across = p[:, JOINT_INDEX["LH"]] - p[:, JOINT_INDEX["RH"]]
+    # forward = across x up = (-across_z, 0, across_x)
+    return np.arctan2(-across[:, 2], across[:, 0])
+
+
+def local_pose(positions: np.ndarray) -> np.ndarray:
+    """(T, 21, 3) -> (T, 21, 3): every frame relative to its root's ground position, turned to face +z."""
+    p = np.asarray(positions, dtype=np.float64)
+    rel = p.copy()
+    rel[..., 0] -= p[:, :1, 0]
+    rel[..., 2] -= p[:, :1, 2]
+    h = headings(p)
+    c, s = np.cos(-h)[:, None], np.sin(-h)[:, None]
+    x, z = rel[..., 0].copy(), rel[..., 2].copy()
+    rel[..., 0] = c * x + s * z
+    rel[..., 2] = -s * x + c * z
+    return rel
+
+
+def step_jumps(positions: np.ndarray) -> np.ndarray:
+    """(T, 21, 3) -> (T-1,): the largest joint move (mm) between the local poses of neighbouring frames."""
+    loc = local_pose(positions)
+    return np.linalg.norm(np.diff(loc, axis=0), axis=-1).max(axis=-1)
+
+
+def seam_jump(positions: np.ndarray) -> float:
+    """The largest joint move (mm) from the last frame's local pose to the first's: the step a loop plays."""
+    loc = local_pose(positions)
+    return float(np.linalg.norm(loc[0] - loc[-1], axis=-1).max())
+
+
+def cycle_end(positions: np.ndarray, fps: float, config: LoopConfig = LoopConfig()) -> int:
+    """The frame e that comes back nearest to frame 0 (module docstring)."""
+    p = np.asarray(positions, dtype=np.float64)
+    lo = max(2, int(np.ceil(config.min_cycle_s * fps)), (len(p) + 1) // 2)
+    if len(p) - 1 < lo:
+        raise ValueError(
+            f"--loop: the motion is {len(p)} frames ({(len(p) - 1) / fps:.2f} s at {fps:g} fps); a loop needs at "
+            f"least {max(2 * lo - 1, lo + 1)} frames (two cycles of {config.min_cycle_s:g} s to choose from)"
+        )
+    loc = local_pose(p)
+    vel = np.gradient(loc, axis=0)
+    cand = np.arange(lo, len(p))
+    pose_err = np.linalg.norm(loc[cand] - loc[0], axis=-1).mean(axis=-1)
+    vel_err = np.linalg.norm(vel[cand] - vel[0], axis=-1).mean(axis=-1)
+    return int(cand[np.argmin(pose_err + config.velocity_weight * vel_err)])
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _yaw(angle: np.ndarray) -> np.ndarray:
+    return Rotation.from_euler("y", np.asarray(angle)[:, None]).as_matrix()
+
+
+def make_loop(positions: np.ndarray, fps: float, config: LoopConfig = LoopConfig(), closed: bool = False) -> np.ndarray:
+    """(T, 21, 3) mm -> (e, 21, 3) float32 frames that loop (module docstring); with `closed`, e + 1 frames, the
+    last being the closing pose (frame 0's pose where the cycle ends) for periodic resampling."""
+    p = np.asarray(positions, dtype=np.float64)
+    e = cycle_end(p, fps, config)
+    n = max(1, min(int(round(config.blend_s * fps)), e // 2))
+    w = _smoothstep((np.arange(e + 1) - (e - n)) / n)  # 0 before the window, 1 at e
+    cycle = p[: e + 1]
+    out = _blend_rotations(cycle, w) if is_rigid(cycle) else _blend_local(cycle, w)
+    return (out if closed else out[:e]).astype(np.float32)
+
+
+def _blend_rotations(p: np.ndarray, w: np.ndarray) -> np.ndarray:
+    pose = solve(KIT_RIG, p)
+    local = pose.local.copy()
+    e = len(p) - 1
+    h = headings(p)
+    tilt = np.einsum("tji,tjk->tik", _yaw(h), local[:, 0])  # Ry(h)^T @ R_root
+    for j in range(local.shape[1]):
+        cur = tilt if j == 0 else local[:, j]
+        delta = Rotation.from_matrix(cur[0] @ cur[e].T).as_rotvec()
+        step = Rotation.from_rotvec(w[:, None] * delta[None]).as_matrix()
+        blended = step @ cur
+        local[:, j] = _yaw(h) @ blended if j == 0 else blended
+    root = pose.root.copy()
+    root[:, 1] -= w * (root[e, 1] - root[0, 1])
+    return Pose(KIT_RIG, root, local, pose.offsets).kit_positions()
+
+
+def _blend_local(p: np.ndarray, w: np.ndarray) -> np.ndarray:
+    loc = local_pose(p)
+    e = len(p) - 1
+    new = loc - w[:, None, None] * (loc[e] - loc[0])[None]
+    h = headings(p)
+    c, s = np.cos(h)[:, None], np.sin(h)[:, None]
+    out = new.copy()
+    out[..., 0] = c * new[..., 0] + s * new[..., 2] + p[:, :1, 0]
+    out[..., 2] = -s * new[..., 0] + c * new[..., 2] + p[:, :1, 2]
+    return out
