@@ -222,10 +222,13 @@ def test_pickle_bytes_inside_a_safetensors_file_stay_data(good, tmp_path, marker
     meta["length_model"] = json.dumps(pickle.dumps(_Payload()).hex())  # a pickle in the header, as text
     p = tmp_path / "p.safetensors"
     save_file(dict(tensors, **{"model.payload": payload}), str(p), metadata=meta)
+    refused(p, "length model: must be an object, got str")  # the header is checked before the tensors
+    meta["length_model"] = "null"
+    save_file(dict(tensors, **{"model.payload": payload}), str(p), metadata=meta)
     refused(p, "Unexpected key")
+    meta["length_model"] = json.dumps(pickle.dumps(_Payload()).hex())
     save_file(tensors, str(p), metadata=meta)
-    ck = load_checkpoint(p)
-    assert isinstance(ck.length_model, str)
+    refused(p, "length model: must be an object, got str")  # refused as data, never unpickled
     assert not marker.exists()
 
 
@@ -239,3 +242,49 @@ def test_loading_uses_no_pickle(good, monkeypatch):
     assert ck.kind == "ours"
     source = Path(ckpt_mod.__file__).read_text()
     assert "torch.load" not in source and "import pickle" not in source
+
+
+# ---- issue 33: tampered but checksum-valid header values --------------------------------------------------------
+
+
+def _length_model(**changes) -> dict:
+    lm = {"version": 1, "kind": "ridge-log-frames", "mean": [0.0] * 4, "scale": [1.0] * 4, "weights": [0.0] * 4,
+          "bias": 3.0, "min_frames": 10, "max_frames": 100, "alpha": 1.0, "fps": 12.5, "meta": {}}  # fmt: skip
+    return {**lm, **changes}
+
+
+@pytest.mark.parametrize(
+    ("changes", "match"),
+    [
+        ({"config": "MODEL_LIST"}, "section 'model' must be an object, got list"),
+        ({"length_model": "abc"}, "length model: must be an object, got str"),
+        ({"length_model": [1, 2]}, "length model: must be an object, got list"),
+        ({"length_model": _length_model(meta=5)}, "field 'meta' must be an object"),
+        ({"length_model": _length_model(max_frames=10**9)}, r"'max_frames' must be a whole number in 1\.\.1500"),
+        ({"length_model": _length_model(min_frames=0)}, "'min_frames' must be a whole number"),
+        ({"length_model": _length_model(max_frames=-5)}, "'max_frames' must be a whole number"),
+        ({"length_model": _length_model(max_frames=1e300)}, "'max_frames' must be a whole number"),
+        ({"length_model": _length_model(scale=[0.0] * 4)}, "'scale' must be positive"),
+        ({"length_model": _length_model(min_frames=50, max_frames=20)}, "min_frames 50 is more than max_frames 20"),
+        ({"length_model": _length_model(weights=[True] * 4)}, "'weights' must hold numbers only"),
+        ({"body": {"bone_lengths_mm": [1e6] * 20}}, "bone_lengths_mm, numbers in 1..1000 mm"),
+        ({"body": {"bone_lengths_mm": [1e-300] * 20}}, "bone_lengths_mm"),
+        ({"body": {"bone_lengths_mm": [True] * 20}}, "bone_lengths_mm"),
+        ({"stats": {"mean": [1e30] * 64, "std": [1.0] * 64}}, "finite means of at most 1e\\+06"),
+        ({"stats": {"mean": [0.0] * 64, "std": [1e30] * 64}}, "stds in 1e-06..1e\\+06"),
+        ({"format_version": True}, "format version True"),
+    ],
+)
+def test_tampered_header_values_are_refused_in_one_line(good, tmp_path, changes, match):
+    if changes.get("config") == "MODEL_LIST":
+        header, _ = _parts(good)
+        changes = {"config": {**json.loads(header["__metadata__"]["config"]), "model": [1]}}
+    refused(_with_meta(good, tmp_path / "t.safetensors", **changes), match, trust=True)
+
+
+def test_a_bounded_length_model_bounds_the_default_length():
+    from kinetext.models.length import LengthModel
+
+    lm = LengthModel.from_dict(_length_model(bias=float(np.log(5e4))))  # predicts 50,000 frames
+    assert lm.predict(np.zeros((1, 4)))[0] == 100  # clipped to its max_frames, which is at most 120 s
+    assert lm.predict(np.full((1, 4), np.nan))[0] in range(10, 101)

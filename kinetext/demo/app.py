@@ -119,7 +119,7 @@ def clean_seconds(value: object, max_seconds: float) -> float:
     except (TypeError, ValueError):
         raise DemoInputError(f"length must be a number of seconds, got {value!r}") from None
     if not np.isfinite(s) or not 0 <= s <= max_seconds:
-        raise DemoInputError(f"length must be between 0 (automatic) and {max_seconds:g} seconds, got {s:g}")
+        raise DemoInputError(f"length must be between 0 (automatic) and {max_seconds:g} seconds, got {s:.12g}")
     return s
 
 
@@ -177,10 +177,23 @@ class DemoBackend:
         with self._model_lock:
             if seconds > 0:
                 return gen.generate(sentence, seconds=seconds, seed=seed)
+            if self._predicted_frames(sentence) > self.config.max_seconds * gen.fps:  # cap first, not after
+                return gen.generate(sentence, seconds=self.config.max_seconds, seed=seed)
             g = gen.generate(sentence, seed=seed)  # the checkpoint's length model
-            if g.frames > self.config.max_seconds * g.fps:
+            if g.frames > self.config.max_seconds * g.fps:  # the estimate read the words as written: rare
                 g = gen.generate(sentence, seconds=self.config.max_seconds, seed=seed)
             return g
+
+    def _predicted_frames(self, sentence: str) -> int:
+        """The default length the generator would choose (its clause plan and length model), before generating:
+        a request for "automatic" never generates more than max_seconds."""
+        from kinetext.generation.clauses import split_clauses
+
+        gen = self.generator
+        try:
+            return int(sum(gen._segment_lengths(split_clauses(sentence), None)))
+        except (ValueError, AttributeError):  # no usable length model: the generation itself says so
+            return 0
 
     def run(self, sentence: object, seconds: object = None, seed: object = 0) -> DemoResult:
         try:

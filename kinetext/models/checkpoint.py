@@ -164,7 +164,8 @@ def read_header(path: str | os.PathLike) -> dict:
         raise CheckpointError(f"{path}: header JSON is nested too deeply") from None
     except ValueError as e:  # e.g. a 5,000-digit number
         raise CheckpointError(f"{path}: header is not valid JSON ({str(e)[:80]})") from None
-    if meta.get("format_version") != FORMAT_VERSION:
+    version = meta.get("format_version")
+    if isinstance(version, bool) or version != FORMAT_VERSION:
         raise CheckpointError(
             f"{path}: checkpoint format version {meta.get('format_version')!r} (kinetext "
             f"{meta.get('kinetext_version')}), this kinetext {__version__} reads version {FORMAT_VERSION} only"
@@ -209,6 +210,7 @@ def load_checkpoint(
         raise CheckpointError(f"{path}: config in the header is nested too deeply") from None
     except (TypeError, ValueError, AttributeError) as e:
         raise CheckpointError(f"{path}: config in the header is not understood: {e}") from None
+    _check_sections(path, config)
     if config.model.kind != kind:
         raise CheckpointError(f"{path}: header kind {kind!r} disagrees with config kind {config.model.kind!r}")
     _check_header(path, meta, config)
@@ -322,15 +324,23 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
         mean = np.asarray(stats["mean"], dtype=np.float64)
     except (TypeError, ValueError):
         raise CheckpointError(f"{path}: stats in the header are not numbers") from None
-    if not (np.isfinite(std).all() and (std > 0).all()):
-        raise CheckpointError(f"{path}: stats in the header have a non-finite or non-positive std")
-    if not np.isfinite(mean).all():
-        raise CheckpointError(f"{path}: stats in the header have a non-finite mean")
+    if not (np.isfinite(std).all() and (std >= MIN_STAT_STD).all() and (std <= MAX_STAT).all()):
+        raise CheckpointError(f"{path}: stats in the header must have stds in {MIN_STAT_STD:g}..{MAX_STAT:g}")
+    if not (np.isfinite(mean).all() and (np.abs(mean) <= MAX_STAT).all()):
+        raise CheckpointError(f"{path}: stats in the header must have finite means of at most {MAX_STAT:g}")
     fps = meta.get("fps")
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= 1000):
         raise CheckpointError(f"{path}: header field 'fps' must be a number in (0, 1000], got {str(fps)[:40]!r}")
-    if meta.get("length_model") is not None and not _finite_numbers(meta["length_model"]):
-        raise CheckpointError(f"{path}: the length model in the header holds non-finite or non-numeric values")
+    if meta.get("length_model") is not None:
+        from kinetext.models.length import LengthModel
+
+        if not _finite_numbers(meta["length_model"]):
+            raise CheckpointError(f"{path}: the length model in the header holds non-finite or non-numeric values")
+        try:  # every value, so that a default length stays bounded (1..120 s)
+            LengthModel.from_dict(meta["length_model"])
+        except ValueError as e:
+            raise CheckpointError(f"{path}: {e}") from None
+    _check_body(path, meta.get("body"))
     vocab = meta.get("vocabulary")
     if vocab is not None and not (
         isinstance(vocab, dict)
@@ -360,6 +370,45 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
 
 
 MAX_NORMALISED = 1e3  # a normalised feature (in training-set stds) beyond this is not a pose
+MAX_STAT = 1e6  # feature means/stds (mm, mm per frame, radians): 1 km is not a body
+MIN_STAT_STD = 1e-6
+MIN_BONE_MM, MAX_BONE_MM = 1.0, 1000.0  # the longest human bone (femur) is ~500 mm
+
+
+def _check_sections(path: Path, config: TrainConfig) -> None:
+    """Each section of the header's config (model, data, optim...) has its own type: `"model": [1]` is refused
+    here, not an AttributeError later."""
+    from dataclasses import fields, is_dataclass
+
+    default = TrainConfig()
+    for f in fields(TrainConfig):
+        want = getattr(default, f.name)
+        if is_dataclass(want) and not isinstance(getattr(config, f.name), type(want)):
+            raise CheckpointError(
+                f"{path}: config in the header: section {f.name!r} must be an object, got "
+                f"{type(getattr(config, f.name)).__name__}"
+            )
+
+
+def _check_body(path: Path, body: object) -> None:
+    """The header's `body` (kinetext.training.body): NUM_BONES bone lengths, numbers in MIN..MAX_BONE_MM."""
+    if body is None:
+        return
+    from kinetext.motion.skeleton_fit import NUM_BONES
+
+    values = body.get("bone_lengths_mm") if isinstance(body, dict) else None
+    if not (
+        isinstance(values, list)
+        and len(values) == NUM_BONES
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+        and all(MIN_BONE_MM <= v <= MAX_BONE_MM for v in values)
+    ):
+        raise CheckpointError(
+            f"{path}: header field 'body' must hold {NUM_BONES} bone_lengths_mm, numbers in "
+            f"{MIN_BONE_MM:g}..{MAX_BONE_MM:g} mm"
+        )
+
+
 MAX_VOCABULARY = 200_000  # words in a header vocabulary (a training corpus has thousands)
 
 

@@ -44,6 +44,7 @@ class LengthModel:
         if x.ndim != 2 or x.shape[1] != self.dim:
             raise ValueError(f"length model: pooled features must be (M, {self.dim}), got {tuple(x.shape)}")
         y = ((x - self.mean) / self.scale) @ self.weights + self.bias
+        y = np.clip(np.nan_to_num(y, nan=0.0), np.log(self.min_frames), np.log(self.max_frames))  # no overflow
         frames = np.rint(np.exp(y))
         return np.clip(frames, self.min_frames, self.max_frames).astype(np.int64)
 
@@ -67,26 +68,64 @@ class LengthModel:
         }
 
     @staticmethod
-    def from_dict(d: dict) -> LengthModel:
+    def from_dict(d: object) -> LengthModel:
+        """A length model from a checkpoint header, every value checked (a tampered header is one ValueError
+        naming the field): vectors of at most MAX_DIM finite numbers, scales positive, 1 <= min_frames <=
+        max_frames <= MAX_SECONDS at its fps (MAX_FPS when it has none), so a default length stays bounded."""
+        if not isinstance(d, dict):
+            raise ValueError(f"length model: must be an object, got {type(d).__name__}")
         for key in ("mean", "scale", "weights", "bias", "min_frames", "max_frames"):
             if key not in d:
                 raise ValueError(f"length model: field {key!r} missing")
-        if d.get("version", LENGTH_MODEL_VERSION) != LENGTH_MODEL_VERSION:
-            raise ValueError(f"length model: unsupported version {d.get('version')!r}")
-        mean, scale, w = (np.asarray(d[k], dtype=np.float64) for k in ("mean", "scale", "weights"))
-        if not (mean.shape == scale.shape == w.shape and w.ndim == 1):
+        if d.get("version", LENGTH_MODEL_VERSION) != LENGTH_MODEL_VERSION or isinstance(d.get("version"), bool):
+            raise ValueError(f"length model: unsupported version {str(d.get('version'))[:40]!r}")
+        mean, scale, w = (_vector(d[k], k) for k in ("mean", "scale", "weights"))
+        if not (mean.shape == scale.shape == w.shape):
             raise ValueError(f"length model: mean/scale/weights shapes differ: {mean.shape}, {scale.shape}, {w.shape}")
-        return LengthModel(
-            mean=mean,
-            scale=scale,
-            weights=w,
-            bias=float(d["bias"]),
-            min_frames=int(d["min_frames"]),
-            max_frames=int(d["max_frames"]),
-            alpha=float(d.get("alpha", 1.0)),
-            fps=None if d.get("fps") is None else float(d["fps"]),
-            meta=dict(d.get("meta", {})),
-        )
+        if not (scale > 0).all():
+            raise ValueError("length model: field 'scale' must be positive")
+        fps = d.get("fps")
+        if fps is not None:
+            fps = _number(fps, "fps")
+            if not 0 < fps <= MAX_FPS:
+                raise ValueError(f"length model: field 'fps' must be in (0, {MAX_FPS:g}], got {fps:g}")
+        cap = int(MAX_SECONDS * (fps or MAX_FPS))
+        lo, hi = d["min_frames"], d["max_frames"]
+        for name, v in (("min_frames", lo), ("max_frames", hi)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= cap:
+                raise ValueError(
+                    f"length model: field {name!r} must be a whole number in 1..{cap}, got {str(v)[:40]!r}"
+                )
+        if lo > hi:
+            raise ValueError(f"length model: min_frames {lo} is more than max_frames {hi}")
+        meta = d.get("meta", {})
+        if not isinstance(meta, dict):
+            raise ValueError(f"length model: field 'meta' must be an object, got {type(meta).__name__}")
+        alpha = _number(d.get("alpha", 1.0), "alpha")
+        return LengthModel(mean=mean, scale=scale, weights=w, bias=_number(d["bias"], "bias"), min_frames=lo,
+                           max_frames=hi, alpha=alpha, fps=fps, meta=dict(meta))  # fmt: skip
+
+
+MAX_SECONDS = 120.0  # the longest motion kinetext generates (kinetext.generation.generate.MAX_SECONDS)
+MAX_FPS = 1000.0
+MAX_DIM = 4096  # word-feature width K (GloVe 300, MiniLM 384, BERT 768)
+
+
+def _number(v: object, name: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(float(v)):
+        raise ValueError(f"length model: field {name!r} must be a finite number, got {str(v)[:40]!r}")
+    return float(v)
+
+
+def _vector(v: object, name: str) -> np.ndarray:
+    if not isinstance(v, list) or not 1 <= len(v) <= MAX_DIM:
+        raise ValueError(f"length model: field {name!r} must be a list of 1..{MAX_DIM} numbers")
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+        raise ValueError(f"length model: field {name!r} must hold numbers only")
+    a = np.asarray(v, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError(f"length model: field {name!r} holds non-finite values")
+    return a
 
 
 def pool_words(word_features: list[np.ndarray]) -> np.ndarray:
