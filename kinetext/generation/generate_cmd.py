@@ -19,7 +19,15 @@ from pathlib import Path
 
 from kinetext.atomic import atomic_write_text, folder_lock, no_replace, remove_stale_temps
 from kinetext.console import add_trust_argument, one_line_warnings
-from kinetext.render.export import FORMATS, ExportOptions, check_output_path, write_outputs
+from kinetext.render.export import (
+    FORMATS,
+    ExportOptions,
+    add_export_arguments,
+    check_output_path,
+    export_job_fields,
+    export_settings,
+    write_outputs,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -50,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1: fastest for generation)")
     p.add_argument("--dpi", type=int, default=100, help="resolution of .mp4/.gif renders (10..600)")
+    add_export_arguments(p, "the checkpoint's, 12.5 for the bundled model")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
     add_trust_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")  # fmt: skip
@@ -108,6 +117,7 @@ def _check_options(args: argparse.Namespace) -> None:
     from kinetext.training.train_cmd import check_device
 
     check_device(args.device)
+    export_settings(args)  # --fps, --rig, --trim: refused before anything is loaded
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -137,7 +147,9 @@ def _run(args: argparse.Namespace) -> int:
         )
         if result.rewrites:
             print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
-        opts = ExportOptions(sentence=args.text, model_id=gen.model_id, stick=stick, extra=_extra(result))
+        opts = ExportOptions(
+            sentence=args.text, model_id=gen.model_id, stick=stick, extra=_extra(result), **export_settings(args)
+        )
         for folder in {o.parent for o in outputs}:  # what a killed run left: temps its owner records say are stale
             remove_stale_temps(folder, [o.name for o in outputs if o.parent == folder])
         with no_replace(not args.overwrite):  # the binding check: at the rename (a file made meanwhile is kept)
@@ -178,6 +190,7 @@ def _job(args: argparse.Namespace, sentences: list[str], formats: list[str], gen
         "batch_size": args.batch_size,
         "dpi": args.dpi,
         **({"literal": True} if args.literal else {}),  # only when set: a job written before --literal still matches
+        **export_job_fields(args),  # likewise --fps, --rig, --trim, --loop
     }
 
 
@@ -295,7 +308,9 @@ def _run_locked_batch(args, stick, gen, out_dir: Path, formats: list[str], sente
             _append(journal, [json.dumps({"chunk": c})])  # before its files: a rerun knows they are this batch's
             lines = []
             for i, r in enumerate(results, start=c):
-                opts = ExportOptions(sentence=r.sentence, model_id=gen.model_id, stick=stick, extra=_extra(r))
+                opts = ExportOptions(
+                    sentence=r.sentence, model_id=gen.model_id, stick=stick, extra=_extra(r), **export_settings(args)
+                )
                 targets = [out_dir / f"{stems[i]}.{f}" for f in formats]
                 with no_replace(not args.overwrite and not any(t.name in ours for t in targets)):
                     paths = write_outputs(targets, r.positions, r.fps, opts)

@@ -69,6 +69,40 @@ def check_options(options: ExportOptions) -> ExportOptions:
     return options
 
 
+def add_export_arguments(p, what: str = "the motion's") -> None:
+    """The options every command that writes motions takes: --fps, --rig, --trim, --loop (an argparse parser)."""
+    p.add_argument("--fps", type=float, help=f"output frame rate, {MIN_FPS:g}..{MAX_FPS:g} (default: {what})")
+    p.add_argument("--rig", default="kinetext", help="skeleton of .bvh and .glb outputs: kinetext, mixamo or smpl")
+    p.add_argument("--trim", metavar="START:END", help="keep only these seconds (either side may be left out: :2, 1:)")
+    p.add_argument(
+        "--loop",
+        action="store_true",
+        help="for cyclic actions: cut where the pose comes back, blend the end into the start",
+    )
+
+
+def export_settings(args, rig: str | None = None) -> dict:
+    """The ExportOptions fields of add_export_arguments' options, checked (ValueError naming the option)."""
+    from kinetext.motion.trim import parse_trim
+
+    out = {
+        "fps": args.fps,
+        "rig": args.rig if rig is None else rig,
+        "trim": None if args.trim is None else parse_trim(args.trim),
+        "loop": bool(args.loop),
+    }
+    check_options(ExportOptions(**out))
+    return out
+
+
+def export_job_fields(args) -> dict:
+    """The export options as a batch job records them: nothing when all are the defaults (old journals match)."""
+    d = export_settings(args)
+    if d == {"fps": None, "rig": "kinetext", "trim": None, "loop": False}:
+        return {}
+    return {"export": {**d, "trim": None if d["trim"] is None else list(d["trim"])}}
+
+
 def prepare_motion(positions: np.ndarray, fps: float, options: ExportOptions) -> tuple[np.ndarray, float]:
     """The motion every format is written from: trimmed, looped and resampled as `options` say (module docstring)."""
     from kinetext.motion.resample import resample_body

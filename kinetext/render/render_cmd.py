@@ -1,7 +1,10 @@
 """`kinetext render`: a dataset item's generation beside its ground truth, or a motion file as a video / plot.
 
   kinetext render --item ID --store STORE [--checkpoint PATH] [--sentence K] [--seed N] -o OUT.mp4 [-o OUT.png]
-  kinetext render --input motion.{npy,json,bvh} [--fps F] [--rig NAME] [--title TEXT] -o OUT.{mp4,gif,png,html}
+  kinetext render --input motion.{npy,json,bvh} [--input-fps F] [--input-rig NAME] [--title TEXT] -o OUT.EXT
+      [--fps F] [--rig kinetext|mixamo|smpl] [--trim START:END] [--loop]     (OUT.EXT: any `kinetext generate` format)
+--fps / --rig / --trim / --loop are the output's (render.export); an .npy input's rate is --input-fps, else --fps (then
+not resampled), else 12.5; a .bvh input's rig map is --input-rig, else --rig (so `--rig bandai` still reads Bandai).
 With --item, .mp4/.gif show [generated | ground truth] side by side and .png their two Fig. 4 trajectories; the
 generated motion has the item's length (the ground truth resampled to the checkpoint's fps if the store's differs).
 """
@@ -15,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.console import add_trust_argument, one_line_warnings
+from kinetext.render.export import add_export_arguments
 
 SIDE_BY_SIDE = (".mp4", ".gif", ".png")
 
@@ -28,8 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sentence", type=int, default=0, help="which of the item's sentences to generate from")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once")
-    p.add_argument("--fps", type=float, help="frame rate of an --input .npy (default 12.5)")
-    p.add_argument("--rig", default="kinetext", help="rig map of an --input .bvh (kinetext, bandai, ...)")
+    p.add_argument("--input-fps", type=float, help="frame rate of an --input .npy (default: --fps, else 12.5)")
+    p.add_argument("--input-rig", help="rig map of an --input .bvh (kinetext, bandai, mixamo, smpl; default: --rig)")
+    add_export_arguments(p, "the input's")
     p.add_argument("--title", default=None, help="title of an --input render (default: its sentence, if any)")
     p.add_argument("--dpi", type=int, default=100)
     p.add_argument("--device", default="cpu")
@@ -45,15 +50,27 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from kinetext.generation.generate_cmd import MAX_DPI, _refuse_existing
-    from kinetext.render.export import ExportOptions, check_output_path, read_motion_file, write_outputs
+    from kinetext.io.target_rigs import TARGET_RIGS
+    from kinetext.render.export import (
+        ExportOptions,
+        check_output_path,
+        export_settings,
+        read_motion_file,
+        write_outputs,
+    )
     from kinetext.render.stick import StickConfig
     from kinetext.training.train_cmd import check_device
 
     outputs = [check_output_path(o) for o in args.output]
     if not 10 <= args.dpi <= MAX_DPI:
         raise ValueError(f"--dpi must be in 10..{MAX_DPI}, got {args.dpi}")
-    if args.fps is not None and not (math.isfinite(args.fps) and 1 <= args.fps <= 1000):
-        raise ValueError(f"--fps must be in 1..1000, got {args.fps}")
+    if args.input_fps is not None and not (math.isfinite(args.input_fps) and 1 <= args.input_fps <= 1000):
+        raise ValueError(f"--input-fps must be in 1..1000, got {args.input_fps}")
+    rigged = any(o.suffix.lower() in (".bvh", ".glb") for o in outputs)
+    # --rig bandai (a rig kinetext reads, not writes) without .bvh/.glb outputs names the input's rig only
+    settings = export_settings(args, rig=args.rig if args.rig in TARGET_RIGS or rigged else "kinetext")
+    if args.item is not None and (args.loop or args.trim):
+        raise ValueError("--loop and --trim apply to --input (an --item's two panels keep the item's length)")
     if not 0 <= args.seed < 2**63:
         raise ValueError(f"--seed must be a whole number in 0..2**63-1, got {args.seed}")
     check_device(args.device)
@@ -61,10 +78,10 @@ def _run(args: argparse.Namespace) -> int:
         _refuse_existing(outputs)
     stick = StickConfig(dpi=args.dpi)
     if args.input is not None:
-        m = read_motion_file(args.input, fps=args.fps or 12.5, rig=args.rig)
+        m = read_motion_file(args.input, fps=args.input_fps or args.fps or 12.5, rig=args.input_rig or args.rig)
         title = args.title if args.title is not None else m.meta.get("sentence", "")
-        for path in write_outputs(outputs, m.positions, m.fps, ExportOptions(sentence=title, stick=stick)):
-            print(f"{path}  ({m.frames} frames at {m.fps:g} fps)")
+        for path in write_outputs(outputs, m.positions, m.fps, ExportOptions(sentence=title, stick=stick, **settings)):
+            print(f"{path}  (from {m.frames} frames at {m.fps:g} fps)")
         return 0
 
     bad = [str(o) for o in outputs if o.suffix.lower() not in SIDE_BY_SIDE]
@@ -99,10 +116,15 @@ def _run(args: argparse.Namespace) -> int:
         truth = resample_positions(truth, store.fps, gen.fps)
     result = gen.generate(sentence, frames=len(truth), seed=args.seed, split=not args.no_split)
     titles = ("generated", f"ground truth ({record.id})")
+    fps, panels = gen.fps, [result.positions, truth]
+    if settings["fps"] is not None:  # both panels at the output rate, the same way every export resamples
+        from kinetext.motion.resample import resample_body
+
+        fps, panels = settings["fps"], [resample_body(q, gen.fps, settings["fps"]) for q in panels]
     for out in outputs:
         if out.suffix.lower() == ".png":
-            path = render_trajectory([result.positions, truth], gen.fps, out, sentence=sentence, titles=titles)
+            path = render_trajectory(panels, fps, out, sentence=sentence, titles=titles)
         else:
-            path = render_stick([result.positions, truth], gen.fps, out, sentence=sentence, titles=titles, config=stick)
-        print(f"{path}  ({len(truth)} frames at {gen.fps:g} fps)")
+            path = render_stick(panels, fps, out, sentence=sentence, titles=titles, config=stick)
+        print(f"{path}  ({len(panels[1])} frames at {fps:g} fps)")
     return 0
