@@ -87,7 +87,9 @@ def read_sentences(path: Path) -> list[str]:
 
     text = read_utf8(path, "sentence file", MAX_SENTENCE_FILE_BYTES)
     out = []
-    for number, line in enumerate(text.splitlines(), start=1):
+    # lines end at \n (or \r\n) only: str.splitlines would also split at U+2028, \x0c, \x85, \x1c... inside a sentence
+    for number, line in enumerate(text.removesuffix("\n").split("\n"), start=1):
+        line = line.removesuffix("\r")
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         try:

@@ -251,58 +251,18 @@ def read_kitml_cmu(path: str | Path) -> dict[str, list[KitSentence]]:
 def npy_frames(path: str | Path) -> int:
     """The frame count of a joints .npy from its header alone (nothing else is read); MotionFormatError when the
     file is not a regular file, not a .npy of real numbers shaped (frames, 20, 3), or claims over MAX_FRAMES."""
-    return _npy_header(Path(path))[0][0]
+    from kinetext.io.positions import npy_header
 
-
-def _npy_header(p: Path) -> tuple[tuple[int, ...], np.dtype, bool, int]:
-    """(shape, dtype, fortran order, data offset) of a .npy, checked; nothing but the header is read."""
-    from kinetext.io.textfile import require_regular
-
-    size = require_regular(p, "CMU joints file")
-    try:
-        with open(p, "rb") as fh:
-            version = np.lib.format.read_magic(fh)
-            if version == (1, 0):
-                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=10_000)
-            elif version in ((2, 0), (3, 0)):
-                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=10_000)
-            else:
-                raise ValueError(f"unsupported .npy version {version}")
-            offset = fh.tell()
-    except Exception as e:  # numpy: ValueError, EOFError (empty), SyntaxError, TokenError on a garbled header
-        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
-        raise MotionFormatError(f"{p}: not a readable .npy array ({msg})") from None
-    if dtype.hasobject or dtype.fields is not None or dtype.kind not in "fiu":
-        raise MotionFormatError(f"{p}: dtype {str(dtype)[:40]}, expected real numbers")
-    if len(shape) != 3 or shape[1:] != (CMU_JOINTS, 3):
-        raise MotionFormatError(f"{p}: shape {shape}, expected (frames, {CMU_JOINTS}, 3)")
-    if shape[0] < 1:
-        raise MotionFormatError(f"{p}: no frames")
-    if shape[0] > MAX_FRAMES:
-        raise MotionFormatError(f"{p}: {shape[0]} frames, at most {MAX_FRAMES} are allowed")
-    need = offset + shape[0] * CMU_JOINTS * 3 * dtype.itemsize
-    if size < need:
-        raise MotionFormatError(f"{p}: file is {size} bytes, its header says {need} (truncated?)")
-    return shape, dtype, fortran, offset
+    return npy_header(Path(path), "CMU joints file", (CMU_JOINTS, 3), MAX_FRAMES)[0][0]
 
 
 def read_joints(path: str | Path) -> np.ndarray:
     """One SS_TT.npy -> (frames, 20, 3) float64 in CMU units, checked (shape, finite values, >= 1 frame).
-    The header is checked first (regular file, numeric dtype, shape, at most MAX_FRAMES frames, the data all
-    there), then the data read through a memory map; never unpickled."""
-    p = Path(path)
-    shape, dtype, fortran, offset = _npy_header(p)
-    try:
-        a = np.memmap(p, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
-        with np.errstate(over="ignore", invalid="ignore"):
-            out = np.array(a, dtype=np.float64)
-        del a
-    except (OSError, ValueError) as e:
-        raise MotionFormatError(f"{p}: cannot read the array ({str(e)[:120]})") from None
-    if not np.isfinite(out).all():
-        k = int(np.argwhere(~np.isfinite(out))[0, 0])
-        raise MotionFormatError(f"{p}: frame {k}: non-finite value")
-    return out
+    The header is checked first (`kinetext.io.positions.npy_header`: regular file, real numbers, shape, at most
+    MAX_FRAMES frames, the data all there), then the data read through a memory map; never unpickled."""
+    from kinetext.io.positions import read_npy_array
+
+    return read_npy_array(Path(path), "CMU joints file", (CMU_JOINTS, 3), MAX_FRAMES)
 
 
 def chest_frames(j: np.ndarray) -> np.ndarray:

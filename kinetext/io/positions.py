@@ -1,16 +1,29 @@
-"""The argument check every writer and renderer makes on a motion: (frames > 0, 21, 3) finite positions, fps > 0.
+"""The checks every writer, renderer and motion-array reader makes on a motion, in one place.
 
-One place for it so that the BVH writer, the exporter and the three renderers reject the same inputs with the
-same one-line message, prefixed by who is asking (`where`, e.g. "render") and naming the array (`what`).
+`check_positions`: (frames > 0, 21, 3) finite positions, fps > 0, so that the BVH writer, the exporter and the
+three renderers reject the same inputs with the same one-line message, prefixed by who is asking (`where`, e.g.
+"render") and naming the array (`what`).
+`npy_header` / `read_npy_positions`: a motion `.npy` (a CMU trial, a `--input` file) is read header first: a
+regular file, real numbers (not bool, datetime, structured or object), the expected trailing shape, at most
+`max_frames` frames and the data all there (a sparse 4 kB file may claim millions of frames), then the data
+through a memory map; never unpickled. Every refusal is one MotionFormatError naming the file.
+`check_motion_fps`: a file's frame rate in MIN_FPS..MAX_FPS (the BVH reader's range).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
+from kinetext.motion.types import MotionFormatError
 from kinetext.skeleton import NUM_JOINTS
+
+MAX_FRAMES = 1_000_000  # 22 hours at 12.5 fps, 2.3 h at 120 fps; 252 MB as float32 positions
+MIN_FPS, MAX_FPS = 0.1, 10_000.0  # as the BVH reader (Frame Time 1e-4..10 s)
+MAX_HEADER_BYTES = 10_000
 
 
 def check_positions(positions: np.ndarray, fps: float, where: str, what: str = "positions") -> np.ndarray:
@@ -33,3 +46,75 @@ def check_motions(motions: np.ndarray | Sequence[np.ndarray], fps: float, where:
     if not checked:
         raise ValueError(f"{where}: no motion given")
     return checked
+
+
+def check_motion_fps(fps: object, where: str) -> float:
+    """`fps` as a float in MIN_FPS..MAX_FPS, or MotionFormatError naming `where` (a file and field)."""
+    if (
+        isinstance(fps, bool)
+        or not isinstance(fps, int | float)
+        or not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS)
+    ):
+        raise MotionFormatError(f"{where}: fps must be a number in {MIN_FPS:g}..{MAX_FPS:g}, got {str(fps)[:40]!r}")
+    return float(fps)
+
+
+def npy_header(
+    path: str | Path, what: str, trailing: tuple[int, ...], max_frames: int = MAX_FRAMES
+) -> tuple[tuple[int, ...], np.dtype, bool, int]:
+    """(shape, dtype, fortran order, data offset) of a motion .npy shaped (frames, *trailing), checked from its
+    header alone (see the module doc)."""
+    from kinetext.io.textfile import require_regular
+
+    p = Path(path)
+    size = require_regular(p, what)
+    try:
+        with open(p, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=MAX_HEADER_BYTES)
+            elif version in ((2, 0), (3, 0)):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=MAX_HEADER_BYTES)
+            else:
+                raise ValueError(f"unsupported .npy version {version}")
+            offset = fh.tell()
+    except Exception as e:  # numpy: ValueError, EOFError (empty), SyntaxError, TokenError on a garbled header
+        msg = (str(e).splitlines() or [type(e).__name__])[0][:200]
+        raise MotionFormatError(f"{p}: not a readable .npy array ({msg})") from None
+    if dtype.hasobject or dtype.fields is not None or dtype.kind not in "fiu":
+        raise MotionFormatError(f"{p}: dtype {str(dtype)[:40]}, expected real numbers")
+    if len(shape) != 1 + len(trailing) or tuple(shape[1:]) != tuple(trailing):
+        raise MotionFormatError(f"{p}: shape {shape}, expected (frames, {', '.join(map(str, trailing))})")
+    if shape[0] < 1:
+        raise MotionFormatError(f"{p}: no frames")
+    if shape[0] > max_frames:
+        raise MotionFormatError(f"{p}: {shape[0]} frames, at most {max_frames} are allowed")
+    need = offset + int(np.prod(shape)) * dtype.itemsize
+    if size < need:
+        raise MotionFormatError(f"{p}: file is {size} bytes, its header says {need} (truncated?)")
+    return shape, dtype, fortran, offset
+
+
+def read_npy_array(
+    path: str | Path, what: str, trailing: tuple[int, ...], max_frames: int = MAX_FRAMES, dtype=np.float64
+) -> np.ndarray:
+    """The checked array of a motion .npy (`npy_header`), as `dtype`, finite (beyond-float32 values refused when
+    `dtype` is float32); the data is read through a memory map."""
+    p = Path(path)
+    shape, file_dtype, fortran, offset = npy_header(p, what, trailing, max_frames)
+    try:
+        a = np.memmap(p, dtype=file_dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = np.array(a, dtype=dtype)
+        del a
+    except (OSError, ValueError) as e:
+        raise MotionFormatError(f"{p}: cannot read the array ({str(e)[:120]})") from None
+    if not np.isfinite(out).all():
+        k = int(np.argwhere(~np.isfinite(out))[0, 0])
+        raise MotionFormatError(f"{p}: frame {k}: non-finite value")
+    return out
+
+
+def read_npy_positions(path: str | Path, max_frames: int = MAX_FRAMES) -> np.ndarray:
+    """A (frames, 21, 3) positions .npy (mm) -> float32, checked (`npy_header`)."""
+    return read_npy_array(path, ".npy motion", (NUM_JOINTS, 3), max_frames, np.float32)

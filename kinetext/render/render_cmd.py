@@ -43,6 +43,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", action="append", default=[], required=True, help="output file (repeatable)")
 
 
+MAX_RENDER_FRAMES = 20_000  # .mp4/.gif/.png of an --input: ~6.5 ms a frame, so at most ~2 min of drawing
+RENDERED = (".mp4", ".gif", ".png")
+
+
+def _check_input(path: Path, outputs: list[Path], trimmed: bool) -> None:
+    """An --input .npy's frame count from its header, before anything is read (kinetext.io.positions)."""
+    if path.suffix.lower() == ".npy":
+        from kinetext.io.positions import NUM_JOINTS, npy_header
+
+        frames = npy_header(path, ".npy motion", (NUM_JOINTS, 3))[0][0]
+        _check_frames(path, frames, outputs, trimmed)
+
+
+def _check_frames(path: Path, frames: int, outputs: list[Path], trimmed: bool) -> None:
+    drawn = [o for o in outputs if o.suffix.lower() in RENDERED]
+    if drawn and not trimmed and frames > MAX_RENDER_FRAMES:
+        raise ValueError(
+            f"{path}: {frames} frames; {drawn[0].suffix} renders at most {MAX_RENDER_FRAMES} (about "
+            f"{MAX_RENDER_FRAMES * 0.0065 / 60:.0f} min of drawing): write .npy/.json/.bvh, or render a part"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     with one_line_warnings("render"):
         return _run(args)
@@ -78,7 +100,9 @@ def _run(args: argparse.Namespace) -> int:
         _refuse_existing(outputs)
     stick = StickConfig(dpi=args.dpi)
     if args.input is not None:
+        _check_input(args.input, outputs, bool(getattr(args, "trim", None)))
         m = read_motion_file(args.input, fps=args.input_fps or args.fps or 12.5, rig=args.input_rig or args.rig)
+        _check_frames(args.input, m.frames, outputs, bool(getattr(args, "trim", None)))
         title = args.title if args.title is not None else m.meta.get("sentence", "")
         for path in write_outputs(outputs, m.positions, m.fps, ExportOptions(sentence=title, stick=stick, **settings)):
             print(f"{path}  (from {m.frames} frames at {m.fps:g} fps)")
