@@ -4,6 +4,7 @@ MAX_RENDER_FRAMES, and the motion-array layer (`kinetext.io.positions`) refuses 
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -74,3 +75,52 @@ def test_fps_out_of_the_bvh_range_is_refused(fps):
     with pytest.raises(MotionFormatError, match=r"m.json: fps must be a number in 0.1..10000"):
         check_motion_fps(fps, "m.json")
     assert check_motion_fps(12.5, "m.json") == 12.5
+
+
+def _json_motion(tmp_path, **changes):
+    from kinetext.render.export import ExportOptions, motion_json
+
+    d = motion_json(np.ones((3, 21, 3)), 12.5, ExportOptions(sentence="a person walks"))
+    d.update(changes)
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(d))
+    return path
+
+
+def _read_json(path):
+    from kinetext.io.positions import read_json_motion
+    from kinetext.render.export import JSON_FORMAT
+    from kinetext.skeleton import JOINT_NAMES
+
+    return read_json_motion(path, JSON_FORMAT, JOINT_NAMES, 16 * 2**20)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"joints": 5}, "field 'joints' is not the 21 KIT joints"),
+        ({"sentence": {}}, "field 'sentence' must be a string"),
+        ({"fps": 0.001}, "field 'fps': fps must be a number in 0.1..10000"),
+        ({"fps": 1e300}, "fps must be a number"),
+        ({"fps": True}, "fps must be a number"),
+        ({"positions": 5}, "field 'positions' must be a list"),
+        ({"positions": [[[1, 2]]]}, "must be (frames, 21, 3)"),
+        ({"positions": [[["x"] * 3] * 21]}, "not a numeric array"),
+        ({"positions": [[[1e300] * 3] * 21]}, "beyond float32"),
+        ({"format": "other"}, "field 'format' must be 'kinetext-motion'"),
+    ],
+)
+def test_json_motions_are_checked_field_by_field(tmp_path, changes, message):
+    path = _json_motion(tmp_path, **changes)
+    with pytest.raises(MotionFormatError) as e:
+        _read_json(path)
+    assert message in str(e.value) and str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_json_motion_nesting_and_round_trip(tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(MotionFormatError, match="nested too deeply"):
+        _read_json(deep)
+    m = _read_json(_json_motion(tmp_path))
+    assert m.frames == 3 and m.fps == 12.5 and m.meta["sentence"] == "a person walks"

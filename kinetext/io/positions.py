@@ -118,3 +118,55 @@ def read_npy_array(
 def read_npy_positions(path: str | Path, max_frames: int = MAX_FRAMES) -> np.ndarray:
     """A (frames, 21, 3) positions .npy (mm) -> float32, checked (`npy_header`)."""
     return read_npy_array(path, ".npy motion", (NUM_JOINTS, 3), max_frames, np.float32)
+
+
+def read_json_motion(path: str | Path, format_name: str, joint_names: Sequence[str], max_bytes: int):
+    """A kinetext-motion .json -> Motion, every field checked (one MotionFormatError naming the file and field):
+    `format` is `format_name`; `fps` in MIN_FPS..MAX_FPS; `joints`, when there, the list `joint_names`;
+    `positions` (frames in 1..MAX_FRAMES, 21, 3) finite numbers within float32; `sentence` and `model_id`, when
+    there, strings of at most 1,000 characters. Regular files of at most `max_bytes` only; deep nesting refused."""
+    import json
+
+    from kinetext.io.textfile import read_utf8
+    from kinetext.motion.types import Motion
+
+    p = Path(path)
+    try:
+        d = json.loads(read_utf8(p, ".json motion", max_bytes))
+    except json.JSONDecodeError as e:
+        raise MotionFormatError(f"{p}: line {e.lineno}: invalid JSON ({e.msg})") from None
+    except RecursionError:
+        raise MotionFormatError(f"{p}: JSON nested too deeply") from None
+    except ValueError as e:
+        if isinstance(e, MotionFormatError):
+            raise
+        raise MotionFormatError(f"{p}: invalid JSON ({str(e)[:120]})") from None
+    if not isinstance(d, dict) or d.get("format") != format_name:
+        raise MotionFormatError(f"{p}: field 'format' must be {format_name!r}")
+    for key in ("fps", "positions"):
+        if key not in d:
+            raise MotionFormatError(f"{p}: field {key!r} missing")
+    fps = check_motion_fps(d["fps"], f"{p}: field 'fps'")
+    joints = d.get("joints", list(joint_names))
+    if not isinstance(joints, list) or joints != list(joint_names):
+        raise MotionFormatError(f"{p}: field 'joints' is not the {len(joint_names)} KIT joints in order")
+    rows = d["positions"]
+    if not isinstance(rows, list) or not 1 <= len(rows) <= MAX_FRAMES:
+        raise MotionFormatError(f"{p}: field 'positions' must be a list of 1..{MAX_FRAMES} frames")
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            arr = np.asarray(rows, dtype=np.float32)
+    except (TypeError, ValueError, OverflowError):
+        raise MotionFormatError(f"{p}: field 'positions' is not a numeric array") from None
+    if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
+        raise MotionFormatError(f"{p}: field 'positions' must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        k = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise MotionFormatError(f"{p}: field 'positions': frame {k}: non-finite value (or beyond float32)")
+    meta = {}
+    for key in ("sentence", "model_id"):
+        if key in d:
+            if not isinstance(d[key], str) or len(d[key]) > 1000:
+                raise MotionFormatError(f"{p}: field {key!r} must be a string of at most 1000 characters")
+            meta[key] = d[key]
+    return Motion(arr, fps=fps, name=p.stem, meta=meta)
