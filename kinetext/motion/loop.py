@@ -9,8 +9,10 @@ root motion does) the last frame steps into the first like any two neighbouring 
   turned by a growing share w (smoothstep 0 -> 1) of the rotation that takes its rotation at e to its rotation at
   frame 0, and so is the pelvis's tilt (not its heading); the root height moves by w times its difference. At e the
   pose is frame 0's, so frames 0 .. e-1 loop: the seam step e-1 -> 0 is the motion's own step e-1 -> e, changed
-  by the blend. Bones keep their lengths (forward kinematics); the ground path is the motion's.
-  A motion whose bones change length (`--no-fit`) has its local positions blended instead.
+  by the blend. The motion is moved by what the blend changes in the rigid body (forward kinematics of the blended
+  rotations minus that of the motion's own), so rigid bones keep their lengths, a motion whose bones change length
+  (`--no-fit`, or a capture's neck-to-shoulder) keeps those changes, and frames before the window are untouched.
+  The ground path is the motion's.
 - `seam_jump` measures a loop: the largest joint move (mm) between the local poses of the last and the first
   frame; `step_jumps` the same between neighbouring frames, for comparison with a captured cycle.
 """
@@ -23,7 +25,6 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinetext.motion.pose import KIT_RIG, Pose, solve
-from kinetext.motion.resample import is_rigid
 from kinetext.skeleton import JOINT_INDEX
 
 
@@ -101,12 +102,13 @@ def make_loop(positions: np.ndarray, fps: float, config: LoopConfig = LoopConfig
     e = cycle_end(p, fps, config)
     n = max(1, min(int(round(config.blend_s * fps)), e // 2))
     w = _smoothstep((np.arange(e + 1) - (e - n)) / n)  # 0 before the window, 1 at e
-    cycle = p[: e + 1]
-    out = _blend_rotations(cycle, w) if is_rigid(cycle) else _blend_local(cycle, w)
+    out = _blend_rotations(p[: e + 1], w)
     return (out if closed else out[:e]).astype(np.float32)
 
 
 def _blend_rotations(p: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The motion moved by what the blend changes in the rigid body: p + FK(blended) - FK(as is). For a rigid motion
+    that is FK(blended); for one whose bones change length the changes are kept where the blend does nothing."""
     pose = solve(KIT_RIG, p)
     local = pose.local.copy()
     e = len(p) - 1
@@ -120,16 +122,5 @@ def _blend_rotations(p: np.ndarray, w: np.ndarray) -> np.ndarray:
         local[:, j] = _yaw(h) @ blended if j == 0 else blended
     root = pose.root.copy()
     root[:, 1] -= w * (root[e, 1] - root[0, 1])
-    return Pose(KIT_RIG, root, local, pose.offsets).kit_positions()
-
-
-def _blend_local(p: np.ndarray, w: np.ndarray) -> np.ndarray:
-    loc = local_pose(p)
-    e = len(p) - 1
-    new = loc - w[:, None, None] * (loc[e] - loc[0])[None]
-    h = headings(p)
-    c, s = np.cos(h)[:, None], np.sin(h)[:, None]
-    out = new.copy()
-    out[..., 0] = c * new[..., 0] + s * new[..., 2] + p[:, :1, 0]
-    out[..., 2] = -s * new[..., 0] + c * new[..., 2] + p[:, :1, 2]
-    return out
+    moved = Pose(KIT_RIG, root, local, pose.offsets).kit_positions() - pose.kit_positions()
+    return p + moved
