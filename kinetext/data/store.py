@@ -40,7 +40,7 @@ _FIELD_TYPES: dict[str, type] = {"id": str, "source_file": str, "sentences": lis
                                  "frames": int, "test_sentences": list, "labels": dict, "synthesised": bool,
                                  "kind": str, "segments": list, "source_ids": list}  # fmt: skip
 _TYPE_NAMES = {str: "a string", list: "a list", int: "a whole number", dict: "an object", bool: "true or false"}
-MAX_INDEX_BYTES = 1 << 30  # index.json of 100,000 clips is ~100 MB
+MAX_INDEX_BYTES = 256 << 20  # index.json of 100,000 clips is ~100 MB
 
 
 def _first_line(e: BaseException) -> str:
