@@ -270,8 +270,8 @@ def _length_model(**changes) -> dict:
         ({"body": {"bone_lengths_mm": [1e6] * 20}}, "bone_lengths_mm, numbers in 1..1000 mm"),
         ({"body": {"bone_lengths_mm": [1e-300] * 20}}, "bone_lengths_mm"),
         ({"body": {"bone_lengths_mm": [True] * 20}}, "bone_lengths_mm"),
-        ({"stats": {"mean": [1e30] * 64, "std": [1.0] * 64}}, "finite means of at most 1e\\+06"),
-        ({"stats": {"mean": [0.0] * 64, "std": [1e30] * 64}}, "stds in 1e-06..1e\\+06"),
+        ({"stats": {"mean": [1e30] * 64, "std": [1.0] * 64}}, "a non-finite mean, or one beyond 1e\\+06"),
+        ({"stats": {"mean": [0.0] * 64, "std": [1e30] * 64}}, "or one outside 1e-06..1e\\+06"),
         ({"format_version": True}, "format version True"),
     ],
 )

@@ -325,9 +325,12 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
     except (TypeError, ValueError):
         raise CheckpointError(f"{path}: stats in the header are not numbers") from None
     if not (np.isfinite(std).all() and (std >= MIN_STAT_STD).all() and (std <= MAX_STAT).all()):
-        raise CheckpointError(f"{path}: stats in the header must have stds in {MIN_STAT_STD:g}..{MAX_STAT:g}")
+        raise CheckpointError(
+            f"{path}: stats in the header have a non-finite or non-positive std, or one outside "
+            f"{MIN_STAT_STD:g}..{MAX_STAT:g}"
+        )
     if not (np.isfinite(mean).all() and (np.abs(mean) <= MAX_STAT).all()):
-        raise CheckpointError(f"{path}: stats in the header must have finite means of at most {MAX_STAT:g}")
+        raise CheckpointError(f"{path}: stats in the header have a non-finite mean, or one beyond {MAX_STAT:g}")
     fps = meta.get("fps")
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= 1000):
         raise CheckpointError(f"{path}: header field 'fps' must be a number in (0, 1000], got {str(fps)[:40]!r}")
