@@ -27,7 +27,9 @@ from kinetext.training.tokenizer import (
     BEST,
     LATEST,
     METRICS,
+    losses,
     reconstruction_report,
+    root_path,
     train_tokenizer,
 )
 
@@ -166,13 +168,16 @@ def test_moving_average_and_dead_code_reset():
     assert torch.equal(book.vectors[2], torch.tensor([9.0, 9.0]))
 
 
-def test_tiny_training_lowers_the_loss(trained):
+def test_tiny_training_lowers_the_loss(trained, store):
+    x = _batch(store)
+    mask = torch.ones(x.shape[:2], dtype=torch.bool)
+    stats = (torch.from_numpy(store.stats.mean), torch.from_numpy(store.stats.std))
+    torch.manual_seed(0)
+    before = losses(RVQVAE(tiny().model).eval(), x, mask, tiny(), stats)[1]  # the model the run started from
+    after = losses(load_tokenizer(trained / BEST).model, x, mask, tiny(), stats)[1]
+    assert after["loss"] < 0.8 * before["loss"] and after["rec"] < 0.6 * before["rec"], (before, after)
     rows = [json.loads(line) for line in (trained / METRICS).read_text().splitlines()]
-    train_rows = [r for r in rows if "loss" in r]
     val_rows = [r for r in rows if "val_rec" in r]
-    first = np.mean([r["rec"] for r in train_rows[:3]])
-    last = np.mean([r["rec"] for r in train_rows[-3:]])
-    assert last < 0.7 * first, (first, last)
     assert [r["step"] for r in val_rows] == [25, 50, 75, 100]
     assert val_rows[-1]["val_rec"] < val_rows[0]["val_rec"]
     assert "finished: 100 steps" in (trained / "train.log").read_text()
@@ -278,3 +283,14 @@ def test_command_trains_reports_and_refuses_to_overwrite(store, tmp_path, capsys
     assert main([*args, "--resume", "--steps", "9"]) == 1
     assert main(["train-tokenizer", "--data", str(store.path), "--out", str(tmp_path / "none"), "--resume"]) == 1
     assert "no latest.safetensors to --resume" in capsys.readouterr().err
+
+
+def test_root_path_integrates_like_the_representation(store):
+    from kinetext.motion.representation import trajectory
+
+    f = np.asarray(store.clip_features(3), np.float64)
+    xz, heading = trajectory(f)
+    path = root_path(torch.from_numpy(f[None, :, 61:64]))[0].numpy()
+    assert np.abs(path[:, :2] - xz).max() < 1e-6 and np.ptp(xz[:, 1]) > 500  # the clip walks
+    ahead = np.stack([xz[:, 0] + 1000 * np.sin(heading), xz[:, 1] + 1000 * np.cos(heading)], -1)
+    assert np.abs(path[:, 2:] - ahead).max() < 1e-6

@@ -111,6 +111,9 @@ class RVQTrainConfig:
     commitment: float = 0.02  # weight of the commitment loss (MoMask: 0.02)
     lambda_vel: float = 0.5  # weight of the loss on frame-to-frame differences of the features
     smooth_l1_beta: float = 1.0  # in units of the normalised features
+    # weight of the root path integrated over each crop from the trajectory channels (kinetext.training.tokenizer)
+    lambda_traj: float = 1.0
+    traj_scale_mm: float = 500.0  # the path's mm are divided by this (smooth-l1 with beta 1: linear beyond it)
     log_every: int = 25  # steps between training log lines
     val_every: int = 250  # steps between validations (and `latest` checkpoints)
     val_clips: int = 256  # at most this many validation clips (evenly spaced over the split), each decoded whole
@@ -126,9 +129,11 @@ class RVQTrainConfig:
             raise ValueError(f"config RVQTrainConfig.lr must be positive, got {self.lr}")
         if not 0.0 <= self.min_lr_ratio <= 1.0:
             raise ValueError(f"config RVQTrainConfig.min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
-        for name in ("weight_decay", "grad_clip", "commitment", "lambda_vel"):
+        for name in ("weight_decay", "grad_clip", "commitment", "lambda_vel", "lambda_traj"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"config RVQTrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.traj_scale_mm > 0:
+            raise ValueError(f"config RVQTrainConfig.traj_scale_mm must be positive, got {self.traj_scale_mm}")
         if not self.smooth_l1_beta > 0:
             raise ValueError(f"config RVQTrainConfig.smooth_l1_beta must be positive, got {self.smooth_l1_beta}")
         return self
@@ -187,16 +192,16 @@ def _from_dict(cls, d: Any):
 
 def tokenizer_preset(name: str) -> TokenizerConfig:
     """`tiny`: a few thousand parameters, for tests. `cpu`: sized for 45 minutes on one core of these machines
-    (docs/tokenizer.md): width 192, x4 down-sampling, 6 layers of 512 x 64 codes, 6,000 steps of 32 crops of
+    (docs/tokenizer.md): width 192, x4 down-sampling, 6 layers of 512 x 64 codes, 5,000 steps of 32 crops of
     48 frames."""
     if name == "tiny":
         model = RVQConfig(width=32, depth=1, downsamples=2, code_dim=16, codebook_size=8, num_quantizers=3)
-        train = RVQTrainConfig(steps=100, batch_size=8, window=16, min_frames=8, lr=3e-3, warmup_steps=5,
+        train = RVQTrainConfig(steps=100, batch_size=16, window=16, min_frames=8, lr=1e-2, warmup_steps=5,
                                log_every=5, val_every=25, val_clips=8)  # fmt: skip
         return TokenizerConfig(model, train, "tiny").validate()
     if name == "cpu":
         model = RVQConfig(width=192, depth=2, downsamples=2, code_dim=64, codebook_size=512, num_quantizers=6)
-        train = RVQTrainConfig(steps=6000, batch_size=32, window=48, lr=4e-4, warmup_steps=200, val_every=250)
+        train = RVQTrainConfig(steps=5000, batch_size=32, window=48, lr=4e-4, warmup_steps=200, val_every=250)
         return TokenizerConfig(model, train, "cpu").validate()
     raise ValueError(f"unknown tokenizer preset {name!r} (known: {', '.join(TOKENIZER_PRESETS)})")
 

@@ -5,7 +5,10 @@
   than the window whole, padded with copies of its last frame that the loss leaves out; clips under `min_frames`
   are left out), from a numpy generator seeded by (seed, step), so where the data stream stands is the step alone;
 - loss = smooth-l1(reconstruction) + lambda_vel * smooth-l1(frame-to-frame differences) + commitment * |z - q|^2,
-  on features normalised with the store's statistics; AdamW, linear warm-up then a cosine decay per step;
+  on features normalised with the store's statistics, + lambda_traj * smooth-l1 of the root's path integrated
+  over the crop from the trajectory channels (root x/z and a point 1 m ahead of it, in units of traj_scale_mm):
+  without it the small errors of the velocity channels add up over a clip; AdamW, linear warm-up then a cosine
+  decay per step;
 - every `val_every` steps: validation on up to `val_clips` validation clips, each encoded and decoded whole with
   every quantizer layer: `val_rec` (mean absolute error of the normalised features, the selection criterion) and
   `val_mpjpe_mm` (global joint positions, the store's way); `best.safetensors` when `val_rec` improves, then
@@ -136,15 +139,46 @@ def _masked(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, beta: 
     return (err * mask).sum() / mask.sum().clamp_min(1)
 
 
-def losses(model: RVQVAE, batch: torch.Tensor, mask: torch.Tensor, config: TokenizerConfig):
-    """The training objective on one batch (`mask`: real frames): (total, parts for the log, the forward's output)."""
+def root_path(trajectory: torch.Tensor, ahead_mm: float = 1000.0) -> torch.Tensor:
+    """Raw trajectory channels (B, T, 3) (local x/z velocity in mm per frame, heading change in rad per frame, each
+    for the step t -> t+1) -> (B, T, 4): the root's x/z and those of a point `ahead_mm` in front of it, integrated
+    from the origin facing +z, as `kinetext.motion.representation.trajectory` integrates them."""
+    b, t, _ = trajectory.shape
+    zero = trajectory.new_zeros(b, 1)
+    heading = torch.cat([zero, torch.cumsum(trajectory[:, :-1, 2], dim=1)], dim=1)
+    c, s = torch.cos(heading), torch.sin(heading)
+    vx, vz = trajectory[..., 0], trajectory[..., 1]
+    step_x, step_z = c * vx + s * vz, -s * vx + c * vz  # the local velocity turned by the heading (rotate about y)
+    x = torch.cat([zero, torch.cumsum(step_x[:, :-1], dim=1)], dim=1)
+    z = torch.cat([zero, torch.cumsum(step_z[:, :-1], dim=1)], dim=1)
+    return torch.stack([x, z, x + ahead_mm * s, z + ahead_mm * c], dim=-1)
+
+
+def losses(
+    model: RVQVAE,
+    batch: torch.Tensor,
+    mask: torch.Tensor,
+    config: TokenizerConfig,
+    stats: tuple[torch.Tensor, torch.Tensor] | None = None,
+):
+    """The training objective on one batch (`mask`: real frames; `stats`: the store's (mean, std) (64,), needed
+    for the trajectory term): (total, parts for the log, the forward's output)."""
     tc = config.train
     out = model(batch)
     m = mask.to(batch.dtype)
     rec = _masked(out.features, batch, m, tc.smooth_l1_beta)
     vel = _masked(out.features.diff(dim=1), batch.diff(dim=1), m[:, 1:] * m[:, :-1], tc.smooth_l1_beta)
-    total = rec + tc.lambda_vel * vel + tc.commitment * out.commitment
-    parts = {k: float(v.detach()) for k, v in (("loss", total), ("rec", rec), ("vel", vel), ("commit", out.commitment))}
+    traj = batch.new_zeros(())
+    if tc.lambda_traj > 0:
+        if stats is None:
+            raise ValueError("the trajectory term (train.lambda_traj > 0) needs the store's statistics")
+        mean, std = stats[0][61:64], stats[1][61:64]
+        pred = root_path(out.features[..., 61:64] * std + mean) / tc.traj_scale_mm
+        true = root_path(batch[..., 61:64] * std + mean) / tc.traj_scale_mm
+        traj = _masked(pred, true, m, 1.0)
+    total = rec + tc.lambda_vel * vel + tc.commitment * out.commitment + tc.lambda_traj * traj
+    named = (("loss", total), ("rec", rec), ("vel", vel), ("commit", out.commitment), ("traj", traj))
+    parts = {k: float(v.detach()) for k, v in named}
     return total, parts, out
 
 
@@ -275,6 +309,7 @@ def train_tokenizer(
         save_tokenizer(out / name, model, config, data.mean, data.std, st.fps, ident, summary,
                        asdict(state) if with_state else None, optimizer if with_state else None)  # fmt: skip
 
+    stats = (torch.from_numpy(data.mean), torch.from_numpy(data.std))
     start = time.monotonic()
     base_wall = state.wall_seconds
     session_wall = 0.0
@@ -284,7 +319,7 @@ def train_tokenizer(
         lr = learning_rate(config, state.step)
         for g in optimizer.param_groups:
             g["lr"] = lr
-        total, parts, fwd = losses(model, *data.batch(state.step), config)
+        total, parts, fwd = losses(model, *data.batch(state.step), config, stats)
         optimizer.zero_grad(set_to_none=True)
         total.backward()
         if tc.grad_clip > 0:
@@ -301,9 +336,9 @@ def train_tokenizer(
                    "seconds": round(state.wall_seconds, 1)}  # fmt: skip
             log.record(row)
             log.line(
-                f"step {state.step}: loss {parts['loss']:.4f} rec {parts['rec']:.4f} vel {parts['vel']:.4f} commit "
-                f"{parts['commit']:.4f} layers {fwd.n_layers} perplexity {[round(p) for p in fwd.perplexity]} "
-                f"reset {fwd.reset} lr {lr:.2e} ({state.wall_seconds:.0f} s)"
+                f"step {state.step}: loss {parts['loss']:.4f} rec {parts['rec']:.4f} vel {parts['vel']:.4f} traj "
+                f"{parts['traj']:.4f} commit {parts['commit']:.4f} layers {fwd.n_layers} perplexity "
+                f"{[round(p) for p in fwd.perplexity]} reset {fwd.reset} lr {lr:.2e} ({state.wall_seconds:.0f} s)"
             )
         out_of_time = minutes is not None and session_wall >= minutes * 60
         if state.step % tc.val_every == 0 or state.step == tc.steps or state.step == stop_at or out_of_time:
