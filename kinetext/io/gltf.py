@@ -9,7 +9,8 @@ The file (valid under the Khronos glTF validator, tests/test_gltf.py):
   made sign-continuous) and a translation channel on the root; key times are frame / fps, so the last key is at
   (frames - 1) / fps. `asset.extras` and the animation's `extras` state the fps, the rig and the sentence.
 - A simple mesh skinned to it so that a viewer shows a body without extra work: one box per bone (and one along
-  each leaf's end, the head's among them), each bound wholly to the bone's upper joint (rigid skinning).
+  each leaf's end, the head's among them), each bound wholly to the bone's upper joint (rigid skinning); the trunk's
+  boxes 20 cm wide, the head's 15 cm (and 20 cm tall), a limb's a quarter of its length (1..10 cm).
 Joint rotations come from `kinetext.motion.pose` (the same solve as the BVH export), so every KIT joint the rig
 places is where the motion has it. Written with pygltflib (accessors, buffer views, the GLB container).
 """
@@ -26,9 +27,23 @@ from kinetext.atomic import atomic_path
 from kinetext.io.positions import check_positions
 from kinetext.io.target_rigs import load_target_rig
 from kinetext.motion.pose import Pose, end_site, solve
+from kinetext.skeleton import JOINT_INDEX
 
 MM_PER_M = 1000.0
 BODY_COLOUR = [0.62, 0.68, 0.78, 1.0]
+TORSO_M, HEAD_M, HEAD_TALL_M = 0.2, 0.15, 0.2  # box widths of the trunk (pelvis to neck) and head; limbs by length
+_TRUNK = {JOINT_INDEX[n] for n in ("BP", "BT", "BLN")}
+
+
+def _on_trunk(at: object) -> bool:
+    """Is a joint placed on the trunk (lower back, thorax, lower neck, or a point between them)?"""
+    if isinstance(at, tuple):
+        return at[0] in _TRUNK and at[1] in _TRUNK
+    return at in _TRUNK
+
+
+def _limb_width(length_m: float) -> float:
+    return float(np.clip(0.25 * length_m, 0.01, 0.1))
 
 
 class _Blob:
@@ -95,18 +110,25 @@ def _box(a: np.ndarray, b: np.ndarray, width: float) -> tuple[np.ndarray, np.nda
 def _body_mesh(pose: Pose, rest: np.ndarray, positions_mm: np.ndarray) -> tuple[np.ndarray, ...]:
     """Boxes for every bone and leaf end in the bind pose: positions, normals (float32), joints (uint16), indices."""
     rig = pose.rig
-    boxes: list[tuple[np.ndarray, np.ndarray, int]] = []
+    boxes: list[tuple[np.ndarray, np.ndarray, int, float]] = []
     for i, j in enumerate(rig.joints):
         if j.parent >= 0 and np.linalg.norm(pose.offsets[i]) > 1.0:
-            boxes.append((rest[j.parent], rest[i], j.parent))
+            width = _limb_width(float(np.linalg.norm(pose.offsets[i])) / MM_PER_M)
+            if _on_trunk(j.at):
+                width = TORSO_M
+            elif rig.joints[j.parent].at == JOINT_INDEX["BUN"]:  # a head top (mixamo)
+                width = HEAD_M
+            boxes.append((rest[j.parent], rest[i], j.parent, width))
         if not rig.children(i):
             end = end_site(rig, i, pose.offsets, positions_mm) / MM_PER_M
-            if np.linalg.norm(end) > 1e-3:
-                boxes.append((rest[i], rest[i] + end, i))
+            if j.at == JOINT_INDEX["BUN"]:  # the head: a box 20 cm tall at least
+                end = end / max(np.linalg.norm(end), 1e-9) * max(np.linalg.norm(end), HEAD_TALL_M)
+                boxes.append((rest[i], rest[i] + end, i, HEAD_M))
+            elif np.linalg.norm(end) > 1e-3:
+                boxes.append((rest[i], rest[i] + end, i, _limb_width(float(np.linalg.norm(end)))))
     pos, nrm, jnt, idx = [], [], [], []
-    for a, b, joint in boxes:
-        length = float(np.linalg.norm(b - a))
-        verts, normals = _box(a, b, float(np.clip(0.3 * length, 0.01, 0.12)))
+    for a, b, joint, width in boxes:
+        verts, normals = _box(a, b, width)
         base = 24 * len(pos)
         pos.append(verts)
         nrm.append(normals)
