@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pygltflib
 import pytest
 from PIL import Image
 from synthetic_motion import walking_turning
@@ -18,7 +19,7 @@ FPS = 12.5
 
 def test_every_format_from_one_motion(tmp_path):
     p = walking_turning(12)
-    names = ["m.npy", "m.json", "m.bvh", "m.gif", "m.html", "m.png"] + (["m.mp4"] if find_ffmpeg() else [])
+    names = ["m.npy", "m.json", "m.bvh", "m.glb", "m.gif", "m.html", "m.png"] + (["m.mp4"] if find_ffmpeg() else [])
     opts = ExportOptions(sentence="a person walks", model_id="test-model", stick=StickConfig(dpi=30))
     written = write_outputs([tmp_path / n for n in names], p, FPS, opts)
     assert [w.name for w in written] == names
@@ -37,6 +38,10 @@ def test_every_format_from_one_motion(tmp_path):
     assert bvh.motion.shape[0] == 12 and bvh.fps == pytest.approx(FPS)
     err = np.abs(read_motion_file(tmp_path / "m.bvh").positions - p)
     assert np.delete(err, 7, axis=1).max() < 0.1  # exact but for LW, whose forearm changes length in this motion
+    meta = pygltflib.GLTF2().load(str(tmp_path / "m.glb")).asset.extras
+    assert (meta["fps"], meta["frames"], meta["sentence"], meta["rig"]) == (FPS, 12, "a person walks", "kinetext")
+    glb = pygltflib.GLTF2().load(str(tmp_path / "m.glb"))
+    assert len(glb.skins[0].joints) == 25 and len(glb.animations[0].channels) == 26  # 25 rotations + root translation
     gif = Image.open(tmp_path / "m.gif")
     assert gif.n_frames == 12 and gif.info["duration"] == 80
     html = (tmp_path / "m.html").read_text()
@@ -77,3 +82,17 @@ def test_bad_motion_and_bad_files(tmp_path):
     (tmp_path / "b.json").write_text('{"format": "other"}')
     with pytest.raises(ValueError, match="'format'"):
         read_motion_file(tmp_path / "b.json")
+
+
+def test_options_reach_every_format_and_are_checked_first(tmp_path):
+    p = walking_turning(40)
+    opts = ExportOptions(fps=25, rig="smpl", trim=(0.4, 2.4))
+    written = write_outputs([tmp_path / "a.json", tmp_path / "a.bvh"], p, FPS, opts)
+    d = json.loads(written[0].read_text())
+    assert (d["fps"], d["frames"], d["source_fps"], d["trim_s"]) == (25.0, 51, FPS, [0.4, 2.4])
+    bvh = parse_bvh(written[1])
+    assert bvh.motion.shape[0] == 51 and bvh.joints[0].name == "pelvis"
+    for bad, message in ((ExportOptions(rig="bandai"), "unknown rig"), (ExportOptions(fps=500), "--fps must be")):
+        with pytest.raises(ValueError, match=message):
+            write_outputs([tmp_path / "b.npy"], p, FPS, bad)
+    assert not (tmp_path / "b.npy").exists()
