@@ -114,3 +114,19 @@ def test_trim_in_the_exporter_and_the_json(tmp_path):
     d = json.loads(out.read_text())
     assert d["frames"] == 16 and d["trim_s"] == [0.8, 2.0]
     np.testing.assert_allclose(np.asarray(d["positions"]), p[10:26], atol=0.01)
+
+
+def test_generate_trims_and_loops(tmp_path):
+    from model_fixtures import toy_glove_checkpoint
+
+    from kinetext import cli
+
+    ckpt = toy_glove_checkpoint(tmp_path / "toy.safetensors")
+    out = tmp_path / "loop.json"
+    argv = ["generate", "a person walks", "--checkpoint", str(ckpt), "--seconds", "5", "--quiet", "-o", str(out)]
+    assert cli.main([*argv, "--trim", "0.5:4.5", "--loop"]) == 0
+    d = json.loads(out.read_text())
+    assert d["trim_s"] == [0.5, 4.5] and d["loop"] is True and 25 <= d["frames"] < 50
+    q = np.asarray(d["positions"])
+    assert seam_jump(q) <= step_jumps(q).max()
+    assert cli.main([*argv, "--overwrite", "--trim", "4:1"]) == 1

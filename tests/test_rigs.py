@@ -178,3 +178,20 @@ def test_docs_show_each_rig_mapping():
             name = read_map(rig)[kit]
             if not name.endswith("_end"):
                 assert name.replace("mixamorig:", "") in rows[kit], (rig, kit, name)
+
+
+def test_generate_writes_each_rig(tmp_path):
+    from model_fixtures import toy_glove_checkpoint
+
+    from kinetext import cli
+    from kinetext.io.bvh import parse_bvh
+
+    ckpt = toy_glove_checkpoint(tmp_path / "toy.safetensors")
+    argv = ["generate", "a person walks", "--checkpoint", str(ckpt), "--seconds", "2", "--quiet"]
+    for rig, root in (("mixamo", "mixamorig:Hips"), ("smpl", "pelvis")):
+        out = tmp_path / f"{rig}.bvh"
+        assert cli.main([*argv, "--rig", rig, "-o", str(out), "-o", str(tmp_path / f"{rig}.glb")]) == 0
+        assert parse_bvh(out).joints[0].name == root
+        assert (tmp_path / f"{rig}.glb").stat().st_size > 1000
+    assert cli.main([*argv, "--rig", "bandai", "-o", str(tmp_path / "x.bvh")]) == 1  # a rig kinetext only reads
+    assert not (tmp_path / "x.bvh").exists()
