@@ -362,6 +362,7 @@ def folder_lock(folder: str | os.PathLike, what: str = "this folder") -> Iterato
     folder = Path(folder)
     lock = folder / LOCK_NAME
     flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    ours = True  # a lock file made by kinetext (empty or a pid): rewritten and removed; anything else only locked
     while True:
         try:
             fd = os.open(lock, flags, 0o644)
@@ -385,15 +386,19 @@ def folder_lock(folder: str | os.PathLike, what: str = "this folder") -> Iterato
         except FileNotFoundError:
             same = False
         if same:
+            head = os.pread(fd, 33, 0)
+            ours = not head or (len(head) <= 32 and head.strip().isdigit())
             break
         os.close(fd)
     try:
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
+        if ours:
+            os.ftruncate(fd, 0)
+            os.write(fd, str(os.getpid()).encode())
         yield lock
     finally:
         try:
-            lock.unlink(missing_ok=True)
+            if ours:
+                lock.unlink(missing_ok=True)
         finally:
             os.close(fd)
 

@@ -223,3 +223,26 @@ def test_report_writes_refuse_at_the_rename_and_leave_no_fixed_temp(tmp_path):
 def test_evaluate_refuses_bad_numbers_in_one_line(tmp_path, capsys, flags, message):
     assert cli.main(["evaluate", "x.safetensors", "--data", str(tmp_path), *flags]) == 1
     assert message in _error(capsys)
+
+
+def test_a_users_file_named_like_the_lock_is_locked_but_kept(tmp_path):
+    (tmp_path / ".kinetext.lock").write_text("my notes")
+    with folder_lock(tmp_path):
+        assert (tmp_path / ".kinetext.lock").read_text() == "my notes"
+    assert (tmp_path / ".kinetext.lock").read_text() == "my notes"
+    (tmp_path / "x").mkdir()
+    with folder_lock(tmp_path / "x") as lock:
+        assert lock.read_text() == str(os.getpid())
+    assert not (tmp_path / "x" / ".kinetext.lock").exists()  # its own lock file removed
+
+
+def test_demo_prunes_only_its_own_request_folders(tmp_path):
+    from kinetext.demo.app import DemoBackend, DemoConfig
+
+    backend = DemoBackend(DemoConfig(workdir=str(tmp_path), keep_requests=2), generator=object())
+    mine = backend.requests / "my-results"
+    mine.mkdir()
+    (mine / "take.mp4").write_bytes(b"x")
+    made = [backend.new_folder() for _ in range(4)]
+    assert (mine / "take.mp4").exists()
+    assert sum(p.exists() for p in made) == 2

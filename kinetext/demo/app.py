@@ -133,6 +133,9 @@ def clean_seed(value: object) -> int:
     return int(f)
 
 
+REQUEST_MARK = ".kinetext-demo-request"  # in every request folder the demo makes; a folder without it is not pruned
+
+
 class DemoBackend:
     """What a request runs: checked inputs -> a motion -> files in a fresh request folder."""
 
@@ -155,6 +158,7 @@ class DemoBackend:
         self._prune()
         folder = self.requests / uuid.uuid4().hex
         folder.mkdir()
+        (folder / REQUEST_MARK).touch()  # whose it is: pruning removes only folders with this mark
         return folder
 
     @staticmethod
@@ -167,7 +171,10 @@ class DemoBackend:
 
     def _prune(self) -> None:
         with self._prune_lock:
-            folders = sorted((p for p in self.requests.iterdir() if p.is_dir()), key=lambda p: p.stat().st_mtime)
+            ours = (
+                p for p in self.requests.iterdir() if p.is_dir() and not p.is_symlink() and (p / REQUEST_MARK).is_file()
+            )
+            folders = sorted(ours, key=lambda p: p.stat().st_mtime)
             for old in folders[: max(0, len(folders) - self.config.keep_requests + 1)]:
                 shutil.rmtree(old, ignore_errors=True)
 
