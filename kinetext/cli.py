@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("kinetext.training.train_cmd", "train a model (ours, an ablation, or a baseline)"),
     "train-tokenizer": ("kinetext.training.tokenizer_cmd", "train the motion tokenizer (residual VQ-VAE) on a store"),
     "evaluate": ("kinetext.evaluation.evaluate_cmd", "the paper's metrics and tables for checkpoints"),
+    "judge": ("kinetext.evaluation.judge_cmd", "does a motion file do what an action label says?"),
     "generate": ("kinetext.generation.generate_cmd", "sentence(s) -> animation files"),
     "render": ("kinetext.render.render_cmd", "render a dataset item beside its generation"),
     "demo": ("kinetext.demo.demo_cmd", "start the web demo"),

@@ -1,12 +1,11 @@
 """Action fidelity: does a generated motion do what its sentence says? (kinetext's benchmark, not the paper's.)
 
-Every judged unit is a labelled action that has a rule (`rules.has_rule`: Bandai's actions and CMU's jump, sit,
-squat, stairs, sidestep, turn; CMU's "other", "dance", ... are not judged): a single clip, each segment of a
-sequential composition ("A, then B"), and both streams of a superimposed one ("A while B": the leg action on the
-whole motion, the arm action on the same motion with the on-the-spot rule waived, since the legs walk). A unit passes
-when `kinetext.data.corpus.rules.contradiction(content, measure(positions))` finds nothing: the one rule per action
-that the corpus used to check its own labels, applied to ground truth and generations alike (the corpus's
-minimum clip length is not applied: a segment's length is not its action's business).
+Every judged unit is a labelled action that has a rule (`kinetext.evaluation.judge.RULES`; punch, dance, CMU's
+"other", ... are not judged, `judge.NOT_JUDGED` says why): a single clip, each segment of a sequential composition
+("A, then B"), and both streams of a superimposed one ("A while B": the leg action on the whole motion, the arm action
+on the same motion with the on-the-spot condition waived, since the legs walk). A unit passes when the judge's rule
+for its action passes (`kinetext.evaluation.judge.judge`), on ground truth and generations alike, each cut at the
+same relative segment bounds (the ground truth's, scaled to the motion's length).
 
 A clip whose text is a human's (KIT-ML's sentence, label "kitml_ids") is judged on what that sentence names, not on
 its label alone: the label comes from CMU's description and the motion, and a sentence may name another action or
@@ -22,7 +21,7 @@ Two paths are scored per checkpoint:
   the checkpoint's length model, the clause splitter on ("A, then B" decoded clause by clause; segment bounds
   from the splitter), words the model never saw read through WordNet where the checkpoint holds its training
   vocabulary (`kinetext.text.lexicon`). `user-whole` is the same with the splitter off (the whole sentence decoded
-  at once; segment bounds scaled from the ground truth's).
+  at once). Both judge a sequential unit on the ground truth's segment bounds scaled to the generation's length.
 - `paper`: the evaluation path of the paper: the same phrasing as written, the ground truth's first pose and length,
   the whole sentence.
 Per action the report gives the number of units, ground truth's pass rate, the model's, and the medians of the
@@ -34,37 +33,39 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from kinetext.data.corpus.cmu import parse_description
-from kinetext.data.corpus.measure import ClipMeasurement, measure
-from kinetext.data.corpus.rules import HAND_ACTIONS, contradiction, has_rule
+from kinetext.evaluation.judge import is_judged
+from kinetext.evaluation.judge import judge as judge_action
+from kinetext.evaluation.judge_measures import Measures
 
 PATHS = ("user", "user-whole", "paper")
-# The measured quantity reported per action (ClipMeasurement field, unit); anything else: pose_motion_mm.
+# The measured quantity reported per action (judge_measures.Measures field, unit); anything else: body_motion_mm.
 KEY_QUANTITY: dict[str, tuple[str, str]] = {
-    "walk": ("mean_speed_mm_s", "mm/s"),
-    "run": ("mean_speed_mm_s", "mm/s"),
-    "dash": ("mean_speed_mm_s", "mm/s"),
+    "walk": ("median_speed_mm_s", "mm/s"),
+    "run": ("median_speed_mm_s", "mm/s"),
+    "dash": ("median_speed_mm_s", "mm/s"),
     "walk-turn-left": ("heading_change_deg", "deg"),
     "walk-turn-right": ("heading_change_deg", "deg"),
-    "walk-back": ("forward_mm", "mm"),
+    "walk-back": ("median_speed_mm_s", "mm/s"),
     "walk-left": ("travel_heading_deg", "deg"),
     "walk-right": ("travel_heading_deg", "deg"),
-    "raise-up-left-hand": ("left_hand_raise_mm", "mm"),
-    "raise-up-right-hand": ("right_hand_raise_mm", "mm"),
-    "raise-up-both-hands": ("both_hands_raise_mm", "mm"),
-    "wave-left-hand": ("left_hand_mm", "mm"),
-    "wave-right-hand": ("right_hand_mm", "mm"),
-    "wave-both-hands": ("both_hands_mm", "mm"),
-    "bow": ("head_lowering_mm", "mm"),
+    "raise-up-left-hand": ("left_over_head_mm", "mm"),
+    "raise-up-right-hand": ("right_over_head_mm", "mm"),
+    "raise-up-both-hands": ("both_over_head_mm", "mm"),
+    "wave-left-hand": ("left_reversals", "swings"),
+    "wave-right-hand": ("right_reversals", "swings"),
+    "wave-both-hands": ("both_reversals", "swings"),
+    "wave": ("either_reversals", "swings"),
+    "bow": ("head_drop_mm", "mm"),
     "jump": ("root_rise_mm", "mm"),
     "sit": ("root_drop_mm", "mm"),
     "squat": ("root_drop_mm", "mm"),
-    "kick": ("foot_lift_mm", "mm"),
+    "kick": ("kick_mm", "mm"),
     "turn": ("max_abs_heading_deg", "deg"),
     "walk-up-stairs": ("vertical_travel_mm", "mm"),
     "walk-down-stairs": ("vertical_travel_mm", "mm"),
@@ -109,23 +110,20 @@ class FidelityItem:
     bounds: list[tuple[int, int]]  # ground truth's segment bounds in frames (one per sequential segment)
 
 
-def key_value(content: str, m: ClipMeasurement) -> float:
-    name = KEY_QUANTITY.get(content, ("pose_motion_mm", "mm"))[0]
-    if name == "both_hands_raise_mm":
-        return min(m.left_hand_raise_mm, m.right_hand_raise_mm)
-    if name == "both_hands_mm":
-        return min(m.left_hand_mm, m.right_hand_mm)
+def key_value(content: str, m: Measures) -> float:
+    name = KEY_QUANTITY.get(content, ("body_motion_mm", "mm"))[0]
+    if name.startswith(("both_", "either_")):
+        pick = min if name.startswith("both_") else max
+        field_ = name.split("_", 1)[1]
+        return float(pick(getattr(m, f"left_{field_}"), getattr(m, f"right_{field_}")))
     return float(getattr(m, name))
 
 
 def judge(unit: Unit, positions: np.ndarray, fps: float) -> Judgement:
-    """Pass or fail one unit on a (T, 21, 3) motion (the whole motion, or the unit's segment of it)."""
-    m = measure(positions, fps)
-    judged = m
-    if unit.stream == "upper" and unit.content in HAND_ACTIONS:
-        judged = replace(m, net_mm=0.0)  # the arms' action over walking legs: the on-the-spot rule is waived
-    reason = contradiction(unit.content, judged, 0.0)
-    return Judgement(unit, reason is None, reason or "", key_value(unit.content, m), m.heading_change_deg)
+    """Pass or fail one unit on a (T, 21, 3) motion (the whole motion, or the unit's segment of it); the upper
+    stream of a superimposed item (the arms' action over walking legs) waives the on-the-spot condition."""
+    v = judge_action(unit.content, positions, fps, upper=unit.stream == "upper")
+    return Judgement(unit, v.passed, v.reason, key_value(unit.content, v.measures), v.measures.heading_change_deg)
 
 
 PHRASINGS = ("held-out", "training")
@@ -159,7 +157,7 @@ def items_from_store(
     if phrasing not in PHRASINGS:
         raise ValueError(f"fidelity phrasing must be one of {PHRASINGS}, got {phrasing!r}")
     out: list[FidelityItem] = []
-    for ci in store.split(split):  # actions without a rule (CMU's "other", "dance", ...) are not judged
+    for ci in store.split(split):  # actions without a rule (punch, CMU's "other", "dance", ...) are not judged
         rec = store.clips[ci]
         if source is not None and rec.source != source:
             continue
@@ -174,7 +172,7 @@ def items_from_store(
             segs = [s for s in rec.segments if "stream" not in s]
             if len(segs) != len(names):
                 continue
-            units = [Unit(rec.id, kind, c, k, "") for k, c in enumerate(names) if has_rule(c)]
+            units = [Unit(rec.id, kind, c, k, "") for k, c in enumerate(names) if is_judged(c)]
             bounds = [(int(s["start"]), int(s["end"])) for s in segs]
         elif kind == "superimposed":
             lower, upper = rec.labels.get("lower_content"), rec.labels.get("upper_content")
@@ -183,12 +181,12 @@ def items_from_store(
             units = [
                 Unit(rec.id, kind, str(c), 0, stream)
                 for c, stream in ((lower, "lower"), (upper, "upper"))
-                if has_rule(c)
+                if is_judged(c)
             ]
         else:
-            if rec.labels.get("kitml_ids") and has_rule(content):  # a human's sentence: judged on what it names
+            if rec.labels.get("kitml_ids") and is_judged(content):  # a human's sentence: judged on what it names
                 content = human_sentence_content(content, sentence) or ""
-            units = [Unit(rec.id, kind, content, 0, "")] if content and has_rule(content) else []
+            units = [Unit(rec.id, kind, content, 0, "")] if content and is_judged(content) else []
         if not units:
             continue
         out.append(
@@ -240,13 +238,12 @@ def generate_path(generator, items: Sequence[FidelityItem], path: str, batch_siz
     if path in ("user", "user-whole"):
         gens = generator.generate_batch(sentences, split=path == "user", batch_size=batch_size)
         out = []
-        for it, g in zip(items, gens, strict=True):
-            if path == "user":
-                bounds = [(s["start"], s["end"]) for s in g.segments]
-            else:
-                bounds = _scaled_bounds(it.bounds, len(it.positions), g.frames)
-            out.append((g.positions, bounds))
-        return out
+        # the ground truth's bounds scaled to the generation's length, so both are cut alike (the splitter's own
+        # bounds would judge the generation on other frames than its ground truth)
+        return [
+            (g.positions, _scaled_bounds(it.bounds, len(it.positions), g.frames))
+            for it, g in zip(items, gens, strict=True)
+        ]
     out: list[tuple[np.ndarray, list[tuple[int, int]]] | None] = [None] * len(items)
     by_len: dict[int, list[int]] = {}
     for i, it in enumerate(items):

@@ -2,11 +2,12 @@
 
 The template banks of `sentences.VERB_PHRASES` and `cmu.CMU_VERBS` give each action five or six training verb
 phrases, so a model trained on them reads little of how people phrase an action. This bank adds about fifteen more
-per action, written for kinetext (2026-12-18) by a separate writing session that saw only the training banks (not the
-held-out ones, not any test sentence): the same placeholders ({dir}, {turn}, {hand}, {arm}, {with}) and form
-((present, gerund) pairs; present-tense phrases for CMU's actions). `usable` keeps the held-out phrasings held out:
-a phrase that uses any word of the held-out banks that no training bank uses (`held_out_words`: "veers", "ambles",
-"springs", ...) is not used.
+per action, written for kinetext (2026-12-18) by a separate writing session: the same placeholders ({dir}, {turn},
+{hand}, {arm}, {with}) and form ((present, gerund) pairs; present-tense phrases for CMU's actions). That session was
+meant to see only the training banks, yet 24 of the 73 held-out verb phrases turned up in its bank verbatim, so the
+bank is not trusted to be disjoint: `usable` drops every phrase that holds a word of the held-out banks that no
+training bank uses (`held_out_words`: "veers", "ambles", "springs", ...), a word pair only the held-out banks use
+(`held_out_bigrams`: "steps to", ...) or a held-out verb phrase itself (tests/test_disjoint_text.py).
 """
 
 from __future__ import annotations
@@ -720,6 +721,23 @@ EXTRA_CMU_VERBS: dict[str, list[str]] = {
 }
 
 
+def _words(text: str) -> list[str]:
+    """A phrase's words, a placeholder ({dir}, {hand}, ...) breaking the run (no bigram spans it)."""
+    return re.sub(r"\{\w+\}", " | ", text.lower()).split()
+
+
+def _bigrams(text: str) -> set[tuple[str, str]]:
+    w = _words(text)
+    return {(a, b) for a, b in zip(w, w[1:], strict=False) if "|" not in (a, b)}
+
+
+def _bank_phrases(part: str) -> list[str]:
+    from kinetext.data.corpus import cmu, sentences
+
+    texts = [p for v in sentences.VERB_PHRASES.values() for pair in v[part] for p in pair]
+    return texts + [v for b in cmu.CMU_VERBS.values() for v in b[part]]
+
+
 @cache
 def held_out_words() -> frozenset[str]:
     """The words the held-out phrasings test: in a held-out bank (Bandai's or CMU's), in no training bank."""
@@ -729,8 +747,27 @@ def held_out_words() -> frozenset[str]:
     return test - sentences.bank_words("train") - cmu.bank_words("train")
 
 
+@cache
+def held_out_phrases() -> tuple[str, ...]:
+    """The held-out verb phrases (Bandai's and CMU's), as word strings with each placeholder as "|"."""
+    return tuple(sorted({" ".join(_words(t)) for t in _bank_phrases("test")}))
+
+
+@cache
+def held_out_bigrams() -> frozenset[tuple[str, str]]:
+    """Word pairs of the held-out verb phrases that no training verb phrase has ("springs up", "steps to")."""
+    train = set().union(*(_bigrams(t) for t in _bank_phrases("train")))
+    return frozenset(set().union(*(_bigrams(t) for t in _bank_phrases("test"))) - train)
+
+
 def usable(text: str) -> bool:
-    """Whether a phrase is plain lower-case words (no hyphen or apostrophe: the corpus's sentences are words and
-    commas, `sentences.ALLOWED`) and uses no held-out word (see the module docstring); placeholders are no words."""
+    """Whether a phrase may train: plain lower-case words (no hyphen or apostrophe: the corpus's sentences are
+    words and commas, `sentences.ALLOWED`), no held-out word, no held-out-only word pair, and no held-out verb phrase
+    inside it (placeholders are no words); so no held-out sentence can be written from the extra bank."""
     plain = re.sub(r"\{\w+\}", " ", text)
-    return bool(re.fullmatch(r"[a-z ]+", plain)) and not set(plain.split()) & held_out_words()
+    if not re.fullmatch(r"[a-z ]+", plain) or set(plain.split()) & held_out_words():
+        return False
+    if _bigrams(text) & held_out_bigrams():
+        return False
+    words = f" {' '.join(_words(text))} "
+    return not any(f" {h} " in words for h in held_out_phrases() if h.replace("|", "").strip())

@@ -570,7 +570,7 @@ def bank_words(part: str) -> frozenset[str]:
 
 
 def extra_bank(content: str) -> list[tuple[str, str]]:
-    """The extra bank's verb phrases for `content` that use no held-out word (`extra_phrases.usable`)."""
+    """The extra bank's verb phrases for `content` that hold nothing held out (`extra_phrases.usable`)."""
     from kinetext.data.corpus.extra_phrases import EXTRA_VERB_PHRASES, usable
 
-    return [pair for pair in EXTRA_VERB_PHRASES.get(content, []) if usable(" ".join(pair))]
+    return [pair for pair in EXTRA_VERB_PHRASES.get(content, []) if all(usable(p) for p in pair)]
