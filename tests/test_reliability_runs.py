@@ -126,3 +126,15 @@ def test_demo_length_message_shows_the_value_given():
 
     with pytest.raises(DemoInputError, match=r"got 12.0000001"):
         clean_seconds(12.0000001, 12.0)
+
+
+def test_resume_does_not_wait_on_a_fifo_metrics_file(stores, tmp_path, capsys, fake_words):
+    a, _ = stores
+    out = tmp_path / "run"
+    assert _train(a, out) == 0
+    capsys.readouterr()
+    (out / "metrics.csv").unlink()
+    os.mkfifo(out / "metrics.csv")
+    assert _train(a, out, "--resume", "--max-steps", "4") == 1
+    err = _error(capsys)
+    assert "metrics.csv: cannot read metrics file (it is a FIFO" in err

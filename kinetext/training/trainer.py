@@ -12,6 +12,7 @@ Logs: a tqdm bar with running losses, TensorBoard under RUN_DIR/tb, RUN_DIR/metr
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -190,6 +191,9 @@ def _stage(config: TrainConfig, epoch: int) -> str:
     return "pose" if epoch < config.pose_stage_epochs else "text"
 
 
+MAX_METRICS_BYTES = 256 * 2**20  # a row per epoch and phase: a million epochs' log is ~100 MB
+
+
 class _CsvLog:
     def __init__(self, path: Path, enabled: bool):
         self.path, self.enabled = path, enabled
@@ -198,20 +202,28 @@ class _CsvLog:
             with open(path, "w", newline="") as fh:
                 csv.DictWriter(fh, CSV_FIELDS).writeheader()
         elif enabled:  # a resumed run keeps the columns its file has (one written before a loss key was added)
-            with open(path, newline="") as fh:
-                self.fields = tuple(next(csv.reader(fh), None) or CSV_FIELDS)
+            try:
+                self.fields = tuple(next(csv.reader(io.StringIO(self._text(), newline="")), None) or CSV_FIELDS)
+            except csv.Error as e:
+                raise ValueError(f"{path}: not a readable CSV file ({e})") from None
+
+    def _text(self) -> str:
+        """metrics.csv, bounded and a regular file only (a FIFO would hang the resume, /dev/zero never end)."""
+        from kinetext.io.textfile import read_utf8
+
+        return read_utf8(self.path, "metrics file", MAX_METRICS_BYTES)
 
     def drop_after(self, step: int) -> None:
         """Keep only the rows up to optimiser step `step` (rewritten atomically)."""
         if not (self.enabled and self.path.exists()):
             return
-        with open(self.path, newline="") as fh:
-            rows = list(csv.DictReader(fh))
+        try:
+            rows = list(csv.DictReader(io.StringIO(self._text(), newline="")))
+        except csv.Error as e:
+            raise ValueError(f"{self.path}: not a readable CSV file ({e})") from None
         keep = [r for r in rows if _int_or_none(r.get("step")) is not None and int(r["step"]) <= step]
         if len(keep) == len(rows):
             return
-        import io
-
         buf = io.StringIO(newline="")
         w = csv.DictWriter(buf, self.fields, extrasaction="ignore")
         w.writeheader()
