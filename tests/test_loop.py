@@ -11,6 +11,7 @@ from synthetic_motion import walking_turning
 
 from kinetext.io.bvh import read_bvh
 from kinetext.motion.loop import local_pose, make_loop, seam_jump, step_jumps
+from kinetext.motion.resample import STILL_MM, foot_points, still_feet
 from kinetext.motion.trim import parse_trim, trim, trim_slice
 from kinetext.render.export import ExportOptions, write_outputs
 from kinetext.skeleton import KIT
@@ -129,3 +130,19 @@ def test_generate_trims_and_loops(tmp_path):
     assert d["trim_s"] == [0.5, 4.5] and d["loop"] is True and 25 <= d["frames"] < 50
     assert np.asarray(d["positions"]).shape == (d["frames"], 21, 3)  # (the toy model's body is not a walk)
     assert cli.main([*argv, "--overwrite", "--trim", "4:1"]) == 1
+
+
+@pytest.mark.parametrize(("name", "most_mm"), [("walk_active_001", STILL_MM), ("walk_normal_002", 10.0)])
+def test_planted_feet_stay_planted_through_the_blend(bandai_dir, name, most_mm):
+    """Where a foot stands still in the capture inside the blend window, the loop's foot moves less than STILL_MM
+    a frame, or, when that contact lasts to the cycle's end (it must reach the closing pose's place), glides there
+    at under 10 mm a frame (without the planting: 62 mm in one frame on walk_normal_002)."""
+    fps = 30.0
+    p = _walk(bandai_dir, name, fps)[:180]
+    loop = make_loop(p, fps)
+    e = len(loop)
+    window = np.arange(e - 1) >= e - 1 - round(0.4 * fps)
+    held = still_feet(p[:e])[: e - 1] & window[:, None]
+    assert held.sum() >= 5
+    steps = np.linalg.norm(np.diff(foot_points(loop), axis=0), axis=-1)
+    assert steps[held].max() < most_mm, steps[held].max()

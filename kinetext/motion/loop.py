@@ -12,7 +12,9 @@ root motion does) the last frame steps into the first like any two neighbouring 
   by the blend. The motion is moved by what the blend changes in the rigid body (forward kinematics of the blended
   rotations minus that of the motion's own), so rigid bones keep their lengths, a motion whose bones change length
   (`--no-fit`, or a capture's neck-to-shoulder) keeps those changes, and frames before the window are untouched.
-  The ground path is the motion's.
+  The ground path is the motion's. A foot that stands still in the source inside the window is held where it
+  landed (`resample.pin_feet`); one whose contact lasts to the cycle's end glides with the blend to where the
+  closing pose puts it.
 - `seam_jump` measures a loop: the largest joint move (mm) between the local poses of the last and the first
   frame; `step_jumps` the same between neighbouring frames, for comparison with a captured cycle.
 """
@@ -25,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kinetext.motion.pose import KIT_RIG, Pose, solve
-from kinetext.skeleton import JOINT_INDEX
+from kinetext.skeleton import JOINT_INDEX, KIT
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,7 @@ def make_loop(positions: np.ndarray, fps: float, config: LoopConfig = LoopConfig
     e = cycle_end(p, fps, config)
     n = max(1, min(int(round(config.blend_s * fps)), e // 2))
     w = _smoothstep((np.arange(e + 1) - (e - n)) / n)  # 0 before the window, 1 at e
-    out = _blend_rotations(p[: e + 1], w)
+    out = _plant_in_window(_blend_rotations(p[: e + 1], w), p[: e + 1], w, e - n, fade=max(1, round(0.1 * fps)))
     return (out if closed else out[:e]).astype(np.float32)
 
 
@@ -124,3 +126,30 @@ def _blend_rotations(p: np.ndarray, w: np.ndarray) -> np.ndarray:
     root[:, 1] -= w * (root[e, 1] - root[0, 1])
     moved = Pose(KIT_RIG, root, local, pose.offsets).kit_positions() - pose.kit_positions()
     return p + moved
+
+
+def _plant_in_window(out: np.ndarray, src: np.ndarray, w: np.ndarray, start: int, fade: int) -> np.ndarray:
+    """Feet that stand still in the source inside the blend window stand still in the loop too (`resample.pin_feet`)
+    where they are at the contact's first frame; a contact that lasts to the cycle's end instead glides, with the
+    blend's share w, to where the closing pose puts the foot, so the seam is unchanged."""
+    from kinetext.motion.resample import foot_points, pin_feet, still_feet
+
+    still = still_feet(src)
+    contact = np.zeros((len(src), 2), dtype=bool)
+    contact[:-1] |= still
+    contact[1:] |= still
+    contact[:start] = False
+    point = foot_points(out)
+    targets = point.copy()
+    for side in range(2):
+        m = np.concatenate([[False], contact[:, side], [False]])
+        edges = np.flatnonzero(m[1:] != m[:-1])
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            first, last = point[a, side], point[b - 1, side]
+            if b < len(src):  # held where it landed
+                targets[a:b, side] = first
+            else:  # to the closing pose's place, as the blend goes
+                share = (w[a:b] - w[a]) / max(1.0 - w[a], 1e-9)
+                targets[a:b, side] = first + share[:, None] * (last - first)
+    lengths = np.median(KIT.bone_lengths(src), axis=0)
+    return pin_feet(out, contact, targets, lengths, fade)

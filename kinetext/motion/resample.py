@@ -136,26 +136,45 @@ def resample_body(positions: np.ndarray, src_fps: float, dst_fps: float) -> np.n
 def hold_feet(out: np.ndarray, src: np.ndarray, at: np.ndarray, lengths: np.ndarray, fade: int) -> np.ndarray:
     """Rigid positions `out` (T', 21, 3) sampled at fractional source frames `at` of `src` (T, 21, 3) -> the same
     with each foot, wherever it stands still in the source (`still_feet`), moved horizontally onto the source's
-    foot point (linear between the two source frames) by two-bone IK from the hip (pole: the knee), the ball and
-    toe carried along; the correction fades in and out over `fade` frames around those contacts."""
-    from kinetext.motion.foot_lock import LEGS
-    from kinetext.motion.skeleton_fit import two_bone_ik
-
-    res = np.asarray(out, dtype=np.float64).copy()
+    foot point (linear between the two source frames) by `pin_feet`."""
+    res = np.asarray(out, dtype=np.float64)
     if len(src) < 2:
-        return res
+        return res.copy()
     still = still_feet(src)
     k = np.clip(np.floor(at + 1e-6).astype(np.int64), 0, len(src) - 2)
     on_source = np.abs(at - np.round(at)) < 1e-6
     contacts = still[k] | (on_source[:, None] & still[np.maximum(k - 1, 0)])
+    point = foot_points(src)
+    targets = np.stack(
+        [np.stack([np.interp(at, np.arange(len(src)), point[:, s, c]) for c in range(2)], -1) for s in range(2)], 1
+    )
+    return pin_feet(res, contacts, targets, lengths, fade)
+
+
+def foot_points(positions: np.ndarray) -> np.ndarray:
+    """(T, 21, 3) -> (T, 2, 2): each foot's point on the floor (x, z of the mean of ball and toe), left then right."""
+    from kinetext.motion.foot_lock import LEGS
+
+    p = np.asarray(positions, dtype=np.float64)
+    return np.stack([0.5 * (p[:, leg[3], [0, 2]] + p[:, leg[4], [0, 2]]) for leg in LEGS], axis=1)
+
+
+def pin_feet(out: np.ndarray, contacts: np.ndarray, targets: np.ndarray, lengths: np.ndarray, fade: int) -> np.ndarray:
+    """Rigid positions (T, 21, 3) with each foot, where `contacts` (T, 2) says, moved horizontally so that its floor
+    point (`foot_points`) is at `targets` (T, 2, 2): the ankle by two-bone IK from the hip (pole: the knee), the ball
+    and toe carried along, so bones keep their lengths; the move fades in and out over `fade` frames around each
+    contact."""
+    from kinetext.motion.foot_lock import LEGS
+    from kinetext.motion.skeleton_fit import two_bone_ik
+
+    res = np.asarray(out, dtype=np.float64).copy()
     frames = np.arange(len(res))
+    point = foot_points(res)
     for side, (hip, knee, ankle, ball, toe) in enumerate(LEGS):
         hold = np.flatnonzero(contacts[:, side])
         if not hold.size:
             continue
-        src_point = 0.5 * (src[:, ball, [0, 2]] + src[:, toe, [0, 2]])
-        target = np.stack([np.interp(at, np.arange(len(src)), src_point[:, c]) for c in range(2)], axis=-1)
-        delta = target - 0.5 * (res[:, ball, [0, 2]] + res[:, toe, [0, 2]])
+        delta = targets[:, side] - point[:, side]
         pos = np.clip(np.searchsorted(hold, frames), 1, len(hold)) - 1  # nearest held frames before / after
         dist = np.minimum(np.abs(frames - hold[pos]), np.abs(frames - hold[np.minimum(pos + 1, len(hold) - 1)]))
         w = np.clip(1.0 - dist / (fade + 1.0), 0.0, 1.0)
