@@ -124,3 +124,33 @@ def test_json_motion_nesting_and_round_trip(tmp_path):
         _read_json(deep)
     m = _read_json(_json_motion(tmp_path))
     assert m.frames == 3 and m.fps == 12.5 and m.meta["sentence"] == "a person walks"
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"joints": 5}, "field 'joints'"),
+        ({"sentence": {}}, "field 'sentence' must be a string"),
+        ({"fps": 0.001}, "fps must be a number in 0.1..10000"),
+        ({"fps": 1e300}, "fps must be a number in 0.1..10000"),
+    ],
+)
+def test_render_input_json_fields_are_one_line(tmp_path, capsys, changes, message):
+    src = _json_motion(tmp_path, **changes)
+    assert cli.main(["render", "--input", str(src), "-o", str(tmp_path / "x.gif")]) == 1
+    err = _error(capsys)
+    assert str(src) in err and message in err
+
+
+def test_render_input_structured_and_lying_npy_are_one_line(tmp_path, capsys):
+    np.save(tmp_path / "s.npy", np.zeros((2, 21, 3), dtype=[("a", "<f4")]))
+    assert cli.main(["render", "--input", str(tmp_path / "s.npy"), "-o", str(tmp_path / "x.npy")]) == 1
+    assert "expected real numbers" in _error(capsys)
+    with open(tmp_path / "l.npy", "wb") as fh:
+        np.lib.format.write_array_header_1_0(fh, {"descr": "<f4", "fortran_order": False, "shape": (900_000, 21, 3)})
+    assert cli.main(["render", "--input", str(tmp_path / "l.npy"), "-o", str(tmp_path / "x.json")]) == 1
+    assert "truncated" in _error(capsys)
+    deep = tmp_path / "d.json"
+    deep.write_text("[" * 100_000)
+    assert cli.main(["render", "--input", str(deep), "-o", str(tmp_path / "x.npy")]) == 1
+    assert "nested too deeply" in _error(capsys)

@@ -56,6 +56,21 @@ def _check_input(path: Path, outputs: list[Path], trimmed: bool) -> None:
         _check_frames(path, frames, outputs, trimmed)
 
 
+def _read_input(path: Path, fps: float, rig: str):
+    """The --input motion: .npy and .json through kinetext.io.positions (header-first, every field checked),
+    anything else through render.export.read_motion_file."""
+    from kinetext.io.positions import read_json_motion, read_npy_positions
+    from kinetext.motion.types import Motion
+    from kinetext.render.export import JOINT_NAMES, JSON_FORMAT, MAX_MOTION_BYTES, read_motion_file
+
+    ext = path.suffix.lower()
+    if ext == ".npy":
+        return Motion(read_npy_positions(path), fps=fps, name=path.stem)
+    if ext == ".json":
+        return read_json_motion(path, JSON_FORMAT, JOINT_NAMES, MAX_MOTION_BYTES)
+    return read_motion_file(path, fps=fps, rig=rig)
+
+
 def _check_frames(path: Path, frames: int, outputs: list[Path], trimmed: bool) -> None:
     drawn = [o for o in outputs if o.suffix.lower() in RENDERED]
     if drawn and not trimmed and frames > MAX_RENDER_FRAMES:
@@ -77,7 +92,6 @@ def _run(args: argparse.Namespace) -> int:
         ExportOptions,
         check_output_path,
         export_settings,
-        read_motion_file,
         write_outputs,
     )
     from kinetext.render.stick import StickConfig
@@ -101,7 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     stick = StickConfig(dpi=args.dpi)
     if args.input is not None:
         _check_input(args.input, outputs, bool(getattr(args, "trim", None)))
-        m = read_motion_file(args.input, fps=args.input_fps or args.fps or 12.5, rig=args.input_rig or args.rig)
+        m = _read_input(args.input, args.input_fps or args.fps or 12.5, args.input_rig or args.rig)
         _check_frames(args.input, m.frames, outputs, bool(getattr(args, "trim", None)))
         title = args.title if args.title is not None else m.meta.get("sentence", "")
         for path in write_outputs(outputs, m.positions, m.fps, ExportOptions(sentence=title, stick=stick, **settings)):
