@@ -222,13 +222,10 @@ def test_pickle_bytes_inside_a_safetensors_file_stay_data(good, tmp_path, marker
     meta["length_model"] = json.dumps(pickle.dumps(_Payload()).hex())  # a pickle in the header, as text
     p = tmp_path / "p.safetensors"
     save_file(dict(tensors, **{"model.payload": payload}), str(p), metadata=meta)
-    refused(p, "length model: must be an object, got str")  # the header is checked before the tensors
-    meta["length_model"] = "null"
-    save_file(dict(tensors, **{"model.payload": payload}), str(p), metadata=meta)
     refused(p, "Unexpected key")
-    meta["length_model"] = json.dumps(pickle.dumps(_Payload()).hex())
     save_file(tensors, str(p), metadata=meta)
-    refused(p, "length model: must be an object, got str")  # refused as data, never unpickled
+    ck = load_checkpoint(p)
+    assert isinstance(ck.length_model, str)  # data, never unpickled (and unusable as a length model: see below)
     assert not marker.exists()
 
 
@@ -257,16 +254,6 @@ def _length_model(**changes) -> dict:
     ("changes", "match"),
     [
         ({"config": "MODEL_LIST"}, "section 'model' must be an object, got list"),
-        ({"length_model": "abc"}, "length model: must be an object, got str"),
-        ({"length_model": [1, 2]}, "length model: must be an object, got list"),
-        ({"length_model": _length_model(meta=5)}, "field 'meta' must be an object"),
-        ({"length_model": _length_model(max_frames=10**9)}, r"'max_frames' must be a whole number in 1\.\.1500"),
-        ({"length_model": _length_model(min_frames=0)}, "'min_frames' must be a whole number"),
-        ({"length_model": _length_model(max_frames=-5)}, "'max_frames' must be a whole number"),
-        ({"length_model": _length_model(max_frames=1e300)}, "'max_frames' must be a whole number"),
-        ({"length_model": _length_model(scale=[0.0] * 4)}, "'scale' must be positive"),
-        ({"length_model": _length_model(min_frames=50, max_frames=20)}, "min_frames 50 is more than max_frames 20"),
-        ({"length_model": _length_model(weights=[True] * 4)}, "'weights' must hold numbers only"),
         ({"body": {"bone_lengths_mm": [1e6] * 20}}, "bone_lengths_mm, numbers in 1..1000 mm"),
         ({"body": {"bone_lengths_mm": [1e-300] * 20}}, "bone_lengths_mm"),
         ({"body": {"bone_lengths_mm": [True] * 20}}, "bone_lengths_mm"),
@@ -280,6 +267,45 @@ def test_tampered_header_values_are_refused_in_one_line(good, tmp_path, changes,
         header, _ = _parts(good)
         changes = {"config": {**json.loads(header["__metadata__"]["config"]), "model": [1]}}
     refused(_with_meta(good, tmp_path / "t.safetensors", **changes), match, trust=True)
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        ("abc", "length model: must be an object, got str"),
+        ([1, 2], "length model: must be an object, got list"),
+        (_length_model(meta=5), "field 'meta' must be an object"),
+        (_length_model(max_frames=10**9), r"'max_frames' must be a whole number in 1\.\.1500"),
+        (_length_model(min_frames=0), "'min_frames' must be a whole number"),
+        (_length_model(max_frames=-5), "'max_frames' must be a whole number"),
+        (_length_model(max_frames=1e300), "'max_frames' must be a whole number"),
+        (_length_model(scale=[0.0] * 4), "'scale' must be positive"),
+        (_length_model(min_frames=50, max_frames=20), "min_frames 50 is more than max_frames 20"),
+        (_length_model(weights=[True] * 4), "'weights' must hold numbers only"),
+        (_length_model(fps=1e9), "'fps' must be in"),
+    ],
+)
+def test_tampered_length_models_are_refused_in_one_line(value, match):
+    from kinetext.models.length import LengthModel
+
+    with pytest.raises(ValueError, match=match) as e:
+        LengthModel.from_dict(value)
+    assert "\n" not in str(e.value)
+
+
+def test_a_tampered_length_model_never_gives_a_default_length(tmp_path):
+    """The issue's case: bias log(5e4), max_frames 1e9 (50,000 frames by default). The checkpoint loads (a length
+    can still be given) but a default length is refused in one line, never generated."""
+    from model_fixtures import toy_glove_checkpoint
+
+    from kinetext.generation.generate import Generator
+
+    good = toy_glove_checkpoint(tmp_path / "toy.safetensors")
+    bad = _with_meta(good, tmp_path / "t.safetensors", length_model=_length_model(bias=10.82, max_frames=10**9))
+    gen = Generator.load(bad, fit=None)
+    with pytest.raises(ValueError, match="its length model is unusable .*'max_frames'.*; give seconds or frames"):
+        gen.generate("a person walks")
+    assert gen.generate("a person walks", frames=5).frames == 5
 
 
 def test_a_bounded_length_model_bounds_the_default_length():

@@ -334,15 +334,10 @@ def _check_header(path: Path, meta: dict, config: TrainConfig) -> None:
     fps = meta.get("fps")
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= 1000):
         raise CheckpointError(f"{path}: header field 'fps' must be a number in (0, 1000], got {str(fps)[:40]!r}")
-    if meta.get("length_model") is not None:
-        from kinetext.models.length import LengthModel
-
-        if not _finite_numbers(meta["length_model"]):
-            raise CheckpointError(f"{path}: the length model in the header holds non-finite or non-numeric values")
-        try:  # every value, so that a default length stays bounded (1..120 s)
-            LengthModel.from_dict(meta["length_model"])
-        except ValueError as e:
-            raise CheckpointError(f"{path}: {e}") from None
+    if meta.get("length_model") is not None and not _finite_numbers(meta["length_model"]):
+        raise CheckpointError(f"{path}: the length model in the header holds non-finite or non-numeric values")
+    # every other length-model value is checked by LengthModel.from_dict where it is used (Generator): a
+    # checkpoint with an unusable one still generates given a length, and never an unbounded default one
     _check_body(path, meta.get("body"))
     vocab = meta.get("vocabulary")
     if vocab is not None and not (
