@@ -1,14 +1,17 @@
 """Action fidelity on phrasings written apart from the project: every sentence of a phrasings file is generated
-once on the user path and judged by its action's rule (with a judged single clip of that action as its ground truth).
+once on the user path and judged by its action's rule (kinetext.evaluation.judge).
 
     python experiments/fresh_fidelity.py NAME=CKPT ... --data STORE --phrasings FILE.json [--source cmu]
         [--split test] [--out DIR] [--literal]
 
 FILE.json maps an action label to a list of sentences ({"walk": ["a man strolls ahead", ...], ...}). The user path's
-motion depends on the sentence alone (start pose and length come from it), so each sentence is one unit; an action
-without a judged single clip in the split is left out. The held-out phrasings of the store are written
-by the corpus's templates, and generation's rules for unseen words (kinetext.text.lexicon) were written looking at
-some of them; a file written without either is the fairer test of what a user's own words get.
+motion depends on the sentence alone (start pose and length come from it), so each sentence is one unit, keyed by its
+action and its index in the file (`fresh:ACTION:K`: paired comparisons resample sentences, never merge them). There
+is no per-sentence ground truth; the "GT pass" column is the share of the split's captured single clips of that
+action that pass the same rule (how often real motion meets it). Actions the judge does not judge (punch, ...) and
+actions without captured clips in the split are left out. The held-out phrasings of the store are written by the
+corpus's templates, and generation's rules for unseen words (kinetext.text.lexicon) were written looking at some
+of them; a file written without either is the fairer test of what a user's own words get.
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ from kinetext.generation.generate import DEFAULT_FIT, Generator
 
 
 def fresh_items(store, phrasings: dict[str, list[str]], split: str, source: str | None) -> list[F.FidelityItem]:
-    """One item per phrasing: the k-th sentence of an action goes with the k-th (modulo their number) judged single
-    clip of that action (its ground truth for the report; the user path's motion depends on the sentence only)."""
+    """One item per phrasing, keyed `fresh:ACTION:K`; its positions are a captured clip of that action (the
+    generation's judge needs none: the item only carries the sentence and the unit)."""
     by_action: dict[str, list[F.FidelityItem]] = {}
     for it in F.items_from_store(store, split, source=source):
         if it.kind == "single" and len(it.units) == 1:
@@ -36,8 +39,23 @@ def fresh_items(store, phrasings: dict[str, list[str]], split: str, source: str 
     out = []
     for action, pool in sorted(phrasings.items()):
         clips = sorted(by_action.get(action, []), key=lambda it: zlib.crc32(it.clip_id.encode()))
-        out += [replace(clips[k % len(clips)], sentence=s) for k, s in enumerate(pool)] if clips else []
+        for k, sentence in enumerate(pool):
+            if not clips:
+                break
+            key = f"fresh:{action}:{k}"
+            unit = F.Unit(key, "single", action, 0, "")
+            out.append(replace(clips[k % len(clips)], clip_id=key, sentence=sentence, units=[unit]))
     return out
+
+
+def captured_rates(store, split: str, source: str | None) -> dict[str, tuple[int, float]]:
+    """Per action: (captured single clips of the split, share passing the action's rule)."""
+    fps = float(store.fps)
+    out: dict[str, list[bool]] = {}
+    for it in F.items_from_store(store, split, source=source):
+        if it.kind == "single" and len(it.units) == 1:
+            out.setdefault(it.units[0].content, []).append(F.judge(it.units[0], it.positions, fps).passed)
+    return {a: (len(v), float(sum(v) / len(v))) for a, v in out.items()}
 
 
 def main() -> None:
@@ -58,7 +76,7 @@ def main() -> None:
     if not items:
         raise SystemExit(f"{args.phrasings}: no judged single clip of split {args.split!r} has a phrasing")
     fps = float(store.fps)
-    gt = [j for it in items for j in F.judge_motion(it, it.positions, it.bounds, fps)]
+    captured = captured_rates(store, args.split, args.source)
     takes = F.train_takes(store, args.source)
     results = []
     for spec in args.checkpoints:
@@ -66,9 +84,10 @@ def main() -> None:
         gen = Generator.load(path, fit=DEFAULT_FIT, lexicon=not args.literal)
         motions = F.generate_path(gen, items, "user")
         judged = [j for it, (pos, b) in zip(items, motions, strict=True) for j in F.judge_motion(it, pos, b, fps)]
-        results.append(F.summarise(name, "user", gt, judged, takes))
-    meta = {"split": args.split, "phrasing": f"fresh ({args.phrasings})", "items": len(items), "units": len(gt),
-            "fps": fps, "train_takes": takes, "source": args.source or "all"}  # fmt: skip
+        results.append(F.summarise(name, "user", None, judged, takes, captured))
+    meta = {"split": args.split, "phrasing": f"fresh ({args.phrasings})", "items": len(items), "units": len(items),
+            "fps": fps, "train_takes": takes, "source": args.source or "all",
+            "captured": {a: {"clips": n, "pass": r} for a, (n, r) in captured.items()}}  # fmt: skip
     text = F.markdown(results, meta)
     print(text)
     if args.out:

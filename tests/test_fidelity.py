@@ -231,22 +231,28 @@ def test_kitml_items_are_judged_on_their_sentence(clips):
 
 
 def test_fresh_phrasings_give_each_sentence_one_unit(clips):
-    """experiments/fresh_fidelity.py: every sentence of a phrasings file is one item, paired with a judged clip of its
-    action in turn; actions without one are left out; the committed sets have 12 sentences for each of 21 actions."""
+    """experiments/fresh_fidelity.py: every sentence of a phrasings file is one item and one unit of its own
+    (`fresh:ACTION:K`, so a paired comparison never merges two sentences); actions without a judged captured clip are
+    left out; the ground-truth column is the captured clips' pass rate; the committed sets have 12 sentences for
+    each of their actions."""
     import json
     from pathlib import Path
 
-    from fresh_fidelity import fresh_items  # experiments/
+    from fresh_fidelity import captured_rates, fresh_items  # experiments/
 
     store = _Store([c for c in clips if _passes(c)])
     contents = {r.labels["content"] for r in store.clips if r.kind == "single"}
-    turns = [r.id for r in store.clips if r.kind == "single" and r.labels["content"] == "walk-turn-left"]
     phrasings = {"walk-turn-left": [f"someone turns left {k}" for k in range(5)], "no-such-action": ["a person x"]}
     items = fresh_items(store, phrasings, "test", None)
     assert [it.sentence for it in items] == phrasings["walk-turn-left"]
-    assert all(it.units[0].content == "walk-turn-left" and it.clip_id in turns for it in items)
-    assert len({it.clip_id for it in items}) == min(5, len(turns))  # the clips in turn, each once before reuse
-    for name in ("fresh-a.json", "fresh-b.json"):
+    assert [it.clip_id for it in items] == [f"fresh:walk-turn-left:{k}" for k in range(5)]
+    assert all([u.content for u in it.units] == ["walk-turn-left"] for it in items)
+    n, rate = captured_rates(store, "test", None)["walk-turn-left"]
+    assert n == sum(r.labels["content"] == "walk-turn-left" for r in store.clips if r.kind == "single") and rate == 1.0
+    gen = [F.Judgement(u, k % 2 == 0, "", 1.0, 90.0) for k, it in enumerate(items) for u in it.units]
+    r = F.summarise("m", "user", None, gen, {}, {"walk-turn-left": (n, rate)})
+    assert r.rows[0].gt_pass == 1.0 and r.rows[0].model_pass == pytest.approx(0.6)
+    for name, actions in (("fresh-a.json", 21), ("fresh-b.json", 21), ("fresh-c.json", 22)):
         sets = json.loads((Path(__file__).parents[1] / "experiments" / "phrasings" / name).read_text())
-        assert len(sets) == 21 and all(len(v) == 12 and len(set(v)) == 12 for v in sets.values())
+        assert len(sets) == actions and all(len(v) == 12 and len(set(v)) == 12 for v in sets.values())
         assert "walk-turn-left" in sets and contents & set(sets)

@@ -33,7 +33,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -301,9 +301,28 @@ class PathResult:
 
 
 def summarise(
-    name: str, path: str, gt: Sequence[Judgement], gen: Sequence[Judgement], train_takes: dict[str, int] | None = None
+    name: str,
+    path: str,
+    gt: Sequence[Judgement] | None,
+    gen: Sequence[Judgement],
+    train_takes: dict[str, int] | None = None,
+    captured: dict[str, tuple[int, float]] | None = None,
 ) -> PathResult:
-    """Per-action rates and medians from paired ground-truth / generated judgements (same units, same order)."""
+    """Per-action rates and medians from paired ground-truth / generated judgements (same units, same order). With
+    `gt=None` (sentences with no ground truth of their own) the ground-truth rate is `captured`'s: (clips, share of
+    the split's captured clips of the action passing), and the medians and turn errors are the generation's alone."""
+    if gt is None:
+        nan = Judgement(Unit("", "", "", 0, ""), False, "", math.nan, math.nan)
+        rates = captured or {}
+        gt = [replace(nan, unit=j.unit, passed=rates.get(j.unit.content, (0, math.nan))[1] >= 0.5) for j in gen]
+        result = summarise(name, path, gt, gen, train_takes)
+        for row in result.rows:
+            row.gt_pass = rates.get(row.action, (0, math.nan))[1]
+            row.ratio = row.model_pass / row.gt_pass if row.gt_pass else math.nan
+        result.overall_gt = math.nan
+        for j in result.judgements:
+            j.pop("gt_passed", None)
+        return result
     rows = []
     actions = sorted({j.unit.content for j in gt}, key=lambda a: (-(train_takes or {}).get(a, 0), a))
     for a in actions:

@@ -726,7 +726,7 @@ def _words(text: str) -> list[str]:
     return re.sub(r"\{\w+\}", " | ", text.lower()).split()
 
 
-def _bigrams(text: str) -> set[tuple[str, str]]:
+def bigrams(text: str) -> set[tuple[str, str]]:
     w = _words(text)
     return {(a, b) for a, b in zip(w, w[1:], strict=False) if "|" not in (a, b)}
 
@@ -756,8 +756,8 @@ def held_out_phrases() -> tuple[str, ...]:
 @cache
 def held_out_bigrams() -> frozenset[tuple[str, str]]:
     """Word pairs of the held-out verb phrases that no training verb phrase has ("springs up", "steps to")."""
-    train = set().union(*(_bigrams(t) for t in _bank_phrases("train")))
-    return frozenset(set().union(*(_bigrams(t) for t in _bank_phrases("test"))) - train)
+    train = set().union(*(bigrams(t) for t in _bank_phrases("train")))
+    return frozenset(set().union(*(bigrams(t) for t in _bank_phrases("test"))) - train)
 
 
 def usable(text: str) -> bool:
@@ -767,7 +767,7 @@ def usable(text: str) -> bool:
     plain = re.sub(r"\{\w+\}", " ", text)
     if not re.fullmatch(r"[a-z ]+", plain) or set(plain.split()) & held_out_words():
         return False
-    if _bigrams(text) & held_out_bigrams():
+    if bigrams(text) & held_out_bigrams():
         return False
     words = f" {' '.join(_words(text))} "
     return not any(f" {h} " in words for h in held_out_phrases() if h.replace("|", "").strip())
