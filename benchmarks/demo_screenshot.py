@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"status: {status}")
             frame = driver.find_element("css selector", "#view iframe")
             driver.switch_to.frame(frame)
-            WebDriverWait(driver, 60).until(lambda d: d.find_elements("css selector", ".plotly .main-svg"))
+            WebDriverWait(driver, 60).until(lambda d: d.find_elements("css selector", ".panel canvas"))
             driver.switch_to.default_content()
             time.sleep(2)  # the video's first frames
             fd, part = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=".png")

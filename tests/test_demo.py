@@ -42,7 +42,7 @@ def test_a_request_gives_video_view_and_downloads(backend):
     assert r.folder.parent == backend.requests
     assert r.video.suffix == ".mp4" and r.video.stat().st_size > 1000
     assert r.video.read_bytes()[4:8] == b"ftyp"
-    assert r.view_html.lstrip().lower().startswith("<!doctype html>") and "Plotly.newPlot" in r.view_html
+    assert r.view_html.lstrip().lower().startswith("<!doctype html>") and "kinetextViewer" in r.view_html
     frame = view_iframe(r.view_html)
     assert frame.startswith("<iframe") and 'sandbox="allow-scripts"' in frame and "<script" not in frame
     assert sorted(p.suffix for p in r.files) == [".bvh", ".json", ".npy"]

@@ -60,8 +60,8 @@ def test_generate_and_download_in_chromium(demo_url, tmp_path):
         assert status.startswith("25 frames (2.0 s"), status
         frame = driver.find_element(By.CSS_SELECTOR, "#view iframe")
         assert frame.get_attribute("sandbox") == "allow-scripts"
-        driver.switch_to.frame(frame)  # the interactive view drew its plot
-        assert driver.find_elements(By.CSS_SELECTOR, ".plotly .main-svg")
+        driver.switch_to.frame(frame)  # the interactive view loaded its 25 frames
+        assert driver.execute_script("return kinetextViewer.takes[0].frames") == 25
         driver.switch_to.default_content()
         download_link(driver, ".bvh").click()
         bvh = wait_for_download(downloads, ".bvh")

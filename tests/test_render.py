@@ -1,8 +1,7 @@
-"""Rendering: stick-figure mp4/gif (frame count, fps, ffmpeg fallback, camera), Fig. 4 trajectory, HTML view."""
+"""Rendering: stick-figure mp4/gif (frame count, fps, ffmpeg fallback, camera), Fig. 4 trajectory (the HTML view:
+tests/test_viewer.py)."""
 
 from __future__ import annotations
-
-import shutil
 
 import numpy as np
 import pytest
@@ -10,7 +9,6 @@ from PIL import Image
 from synthetic_motion import walking_turning
 
 from kinetext.io.bvh import read_bvh
-from kinetext.render.html import build_figure, write_html
 from kinetext.render.stick import StickConfig, camera_track, find_ffmpeg, render_stick
 from kinetext.render.trajectory import footsteps, render_trajectory
 
@@ -106,52 +104,6 @@ def test_trajectory_png(tmp_path, real_walk):
     green = np.all(np.abs(im - [44, 160, 44]) < 30, axis=-1).sum()
     black = np.all(im < 40, axis=-1).sum()
     assert orange > 20 and green > 20 and black > 100
-
-
-def test_html_is_self_contained_with_one_frame_per_motion_frame(tmp_path):
-    p = walking_turning(20)
-    fig = build_figure(p, 12.5, "a person walks")
-    assert len(fig["frames"]) == 20
-    assert fig["layout"]["meta"]["fps"] == 12.5
-    assert len(fig["layout"]["sliders"][0]["steps"]) == 20
-    play = fig["layout"]["updatemenus"][0]["buttons"][0]["args"][1]
-    assert play["frame"]["duration"] == pytest.approx(80.0)
-    out = write_html(tmp_path / "v.html", p, 12.5, "a person walks")
-    text = out.read_text()
-    assert "<script src=" not in text.replace('<script src="data:', "")  # plotly.js is inline
-    assert len(text) > 3_000_000  # plotly.js itself
-
-
-@pytest.mark.browser
-def test_html_plays_in_headless_chromium(tmp_path):
-    webdriver = pytest.importorskip("selenium.webdriver")
-    chrome, driver = shutil.which("chromium") or shutil.which("chromium-browser"), shutil.which("chromedriver")
-    if not (chrome and driver):
-        pytest.skip("no chromium / chromedriver")
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service
-
-    out = write_html(tmp_path / "v.html", walking_turning(30), 12.5)
-    opts = Options()
-    for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"):
-        opts.add_argument(a)
-    opts.binary_location = chrome
-    d = webdriver.Chrome(service=Service(driver), options=opts)
-    try:
-        d.set_page_load_timeout(60)
-        d.get(out.as_uri())
-        js = "var g = document.getElementsByClassName('plotly-graph-div')[0];"
-        assert d.execute_script(js + "return [typeof Plotly, g._transitionData._frames.length]") == ["object", 30]
-        d.execute_script(js + "Plotly.animate(g, ['12'], {mode: 'immediate', frame: {duration: 0, redraw: true}});")
-        d.implicitly_wait(1)
-        import time
-
-        deadline = time.time() + 10
-        while time.time() < deadline and d.execute_script(js + "return g.data[3].x.length") != 13:
-            time.sleep(0.2)
-        assert d.execute_script(js + "return g.data[3].x.length") == 13  # the trail has grown to frame 12
-    finally:
-        d.quit()
 
 
 def test_mp4_with_an_ffmpeg_without_libx264(tmp_path, monkeypatch):

@@ -1,6 +1,6 @@
 """The web demo: a Gradio page around `generation.Generator`, `io.export` and `render.html`.
 
-A sentence, a length and a seed go in; an mp4 stick figure, the interactive plotly view (in a sandboxed iframe)
+A sentence, a length and a seed go in; an mp4 stick figure, the interactive 3D view (in a sandboxed iframe)
 and downloads (BVH, npy, json) come out. Gradio draws the page and runs the queue; this module only checks the
 inputs, bounds the work, and keeps every request's files in its own folder under one demo folder.
 
@@ -17,7 +17,7 @@ inputs, bounds the work, and keeps every request's files in its own folder under
   are kept. Gradio copies what it serves into `<workdir>/gradio-cache` (GRADIO_TEMP_DIR), pruned hourly.
 - Request size: an ASGI middleware (`BodyLimit`, hand-written: Starlette has no body-size limit) answers 413 to
   any HTTP body over `max_body_bytes`. Uploads are off (`NoUploads`: the page has no file input).
-- Memory: Gradio keeps every session's last outputs (the 3D view page is a few MB) for the newest `max_sessions`
+- Memory: Gradio keeps every session's last outputs (the 3D view page: tens of kB) for the newest `max_sessions`
   sessions only, and after each request `release_memory` collects its figures and trims the heap, so a server's
   memory stays bounded however many requests it serves (tests/test_demo_memory.py).
 """
@@ -68,7 +68,7 @@ class DemoConfig:
     concurrency: int = 2
     max_queue: int = 64
     keep_requests: int = 64
-    max_sessions: int = 16  # Gradio keeps each browser session's last outputs (MBs: the 3D view) in memory
+    max_sessions: int = 16  # Gradio keeps each browser session's last outputs in memory
     trust_checkpoint: bool = False  # see kinetext.models.checkpoint.load_checkpoint
     max_body_bytes: int = 64 * 1024  # any HTTP request body (the page sends a few hundred bytes)
     device: str = "cpu"
@@ -92,7 +92,7 @@ class DemoConfig:
 @dataclass
 class DemoResult:
     video: Path
-    view_html: str  # the self-contained plotly page
+    view_html: str  # the self-contained viewer page (render.html)
     files: list[Path]  # the downloads: .bvh, .npy, .json
     status: str
     folder: Path
@@ -238,7 +238,7 @@ _release_lock = threading.Lock()
 
 
 def release_memory() -> None:
-    """After a request: collect the reference cycles it left (matplotlib figures, plotly dicts) and hand freed
+    """After a request: collect the reference cycles it left (matplotlib figures) and hand freed
     heap pages back to the system (glibc `malloc_trim`; threads get their own malloc arenas, which otherwise keep
     what a request used). Without this the server's RSS grew request after request (tests/test_demo_memory.py)."""
     import ctypes
@@ -255,7 +255,7 @@ def release_memory() -> None:
 
 
 def view_iframe(page: str, height: int = 520) -> str:
-    """The plotly page inside a sandboxed iframe (scripts only: no access to the demo page)."""
+    """The viewer page inside a sandboxed iframe (scripts only: no access to the demo page)."""
     return (
         f'<iframe id="kinetext-view" title="interactive 3D view" sandbox="allow-scripts" scrolling="no" '
         f'style="width:100%;height:{height}px;border:0" srcdoc="{html.escape(page, quote=True)}"></iframe>'
