@@ -183,6 +183,15 @@ def test_every_label_is_judged_or_says_why():
         measure(np.zeros((10, 20, 3)), FPS)
 
 
+def test_judge_command_reads_captured_bvh(bandai_dir):
+    wave = next(bandai_dir.glob("*/data/dataset-2_wave-right-hand_normal_001.bvh"))
+    run = [sys.executable, "-m", "kinetext.cli", "judge", str(wave), "--rig", "bandai", "--json", "--action"]
+    ok = json.loads(subprocess.run([*run, "wave-right-hand"], capture_output=True, text=True, check=True).stdout)
+    assert ok["passed"] and ok["measures"]["right_reversals"] >= 3
+    out = subprocess.run([*run, "raise-up-right-hand"], capture_output=True, text=True)
+    assert out.returncode == 1 and "a wave, not a raise" in json.loads(out.stdout)["reason"]
+
+
 def test_judge_command(captured, tmp_path):
     walk = next(p for p in captured["walk"] if _passes("walk", p))
     f = tmp_path / "walk.npy"

@@ -245,3 +245,22 @@ def test_training_body_is_the_median_of_the_training_bones():
     assert np.allclose(body["bone_lengths_mm"], bone_lengths_of(p[0]), atol=2.0)
     assert "train" in body["source"]
     assert training_body(Store([np.zeros((10, 21, 3))])) is None  # no bones: generation falls back to the pose
+
+
+def test_body_of_action_skating_is_height_based():
+    """A toe on the floor that slides counts as skating (velocity-based contact labels would call it no contact);
+    a planted one does not; a lifted, moving one is not on the floor."""
+    from kinetext.evaluation.plausibility import TOES, body_of_action
+
+    T, fps = 50, 12.5
+    p = np.zeros((T, 21, 3))
+    p[:, :, 1] = np.linspace(0, 1700, 21)[None]  # every joint above the floor but the toes
+    p[:, list(TOES), 1] = 10.0
+    assert body_of_action(p, fps)["skate"] == 0.0
+    slide = p.copy()
+    slide[:, TOES[0], 0] = 1000.0 * np.arange(T) / fps  # 1 m/s along the floor
+    assert body_of_action(slide, fps)["skate"] == 0.5  # one of the two toes, every step
+    lifted = slide.copy()
+    lifted[:, TOES[0], 1] = 200.0
+    b = body_of_action(lifted, fps)
+    assert b["skate"] == 0.0 and b["toe_p95_mm"] == 200.0 and b["float_mm"] == 0.0

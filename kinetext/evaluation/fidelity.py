@@ -298,6 +298,35 @@ class PathResult:
     run_speed_ratio: float  # median generated / ground truth speed over run units
     per_kind: dict[str, float] = field(default_factory=dict)  # pass rate per item kind
     judgements: list[dict] = field(default_factory=list)
+    body: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)  # action -> gt/model -> figure
+
+
+BODY_FIGURES = (("skate", "skating", "{:.2f}"), ("float_mm", "lowest joint", "{:.0f} mm"),
+                ("toe_p95_mm", "toe p95", "{:.0f} mm"), ("jerk_mean", "jerk", "{:.0f} m/s³"))  # fmt: skip
+
+
+BODY_NOTE = (
+    "Skating: share of toe steps within 50 mm of the floor that move faster than 0.5 m/s (height-based contact); "
+    "lowest joint: median over frames; toe p95: 95th percentile of toe height; jerk: mean."
+)
+
+
+def body_by_action(items: Sequence[FidelityItem], motions: Sequence[np.ndarray], fps: float) -> dict:
+    """Per action of the single items: the mean of `plausibility.body_of_action` over ground truth's clips and over
+    the generations, {action: {"gt": {...}, "model": {...}, "clips": n}}."""
+    from kinetext.evaluation.plausibility import body_of_action
+
+    acc: dict[str, dict[str, list[dict]]] = {}
+    for it, pos in zip(items, motions, strict=True):
+        if it.kind == "single" and len(it.units) == 1 and len(pos) >= 4 and len(it.positions) >= 4:
+            a = acc.setdefault(it.units[0].content, {"gt": [], "model": []})
+            a["gt"].append(body_of_action(it.positions, fps))
+            a["model"].append(body_of_action(pos, fps))
+    out = {}
+    for action, d in acc.items():
+        out[action] = {k: {f: float(np.nanmean([x[f] for x in v])) for f, _, _ in BODY_FIGURES} for k, v in d.items()}
+        out[action]["clips"] = len(d["gt"])
+    return out
 
 
 def summarise(
@@ -406,6 +435,7 @@ def evaluate_fidelity(
             motions = generate_path(gen, items, path)
             judged = [j for it, (pos, b) in zip(items, motions, strict=True) for j in judge_motion(it, pos, b, fps)]
             results.append(summarise(name, path, gt, judged, takes))
+            results[-1].body = body_by_action(items, [pos for pos, _ in motions], fps)
     meta = {"split": split, "phrasing": phrasing, "items": len(items), "units": len(gt), "fps": fps,
             "train_takes": takes, "source": source or "all"}  # fmt: skip
     return results, meta
@@ -493,6 +523,17 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
                 f"- {r.name}: by kind {kinds}; turns: median |heading error| {r.turn_error_deg:.0f} deg, "
                 f"left/right confused {r.confusion:.1%}; run: median speed {r.run_speed_ratio:.0%} of ground truth's"
             )
+    for r in results:
+        if r.path != "user" or not r.body:
+            continue
+        lines += ["", f"## Body per action: {r.name}, path `user` (captured -> generated, single items)", "",
+                  "| action | clips | " + " | ".join(t for _, t, _ in BODY_FIGURES) + " |",
+                  "| --- | ---: |" + " ---: |" * len(BODY_FIGURES)]  # fmt: skip
+        for action, d in sorted(r.body.items()):
+            cells = [f"{fmt.format(d['gt'][f])} -> {fmt.format(d['model'][f])}" for f, _, fmt in BODY_FIGURES]
+            lines.append(f"| {action} | {d['clips']} | " + " | ".join(cells) + " |")
+        lines.append("")
+        lines.append(BODY_NOTE)
     lines += ["", "## Targets (issue 17), path `user`", ""]
     for r in results:
         if r.path != "user":

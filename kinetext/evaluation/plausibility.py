@@ -105,6 +105,25 @@ def foot_skating(positions: np.ndarray, fps: float, config: PlausibilityConfig =
     }
 
 
+def body_of_action(positions: np.ndarray, fps: float, config: PlausibilityConfig = PlausibilityConfig()) -> dict:
+    """The body figures reported per action beside captured motion (docs/evaluation.md "Body per action"):
+    `skate` the share of toe steps within `contact_height_mm` of the floor in both frames that move faster than
+    `skate_speed_mm_s` (the field's height-based definition, no window: a foot that slides is still on the floor);
+    `float_mm` the median lowest-joint height; `toe_p95_mm` the 95th percentile of the toes' height; `jerk_mean`."""
+    p = _check(positions)
+    feet = p[:, list(TOES)]
+    low = feet[..., 1] < config.contact_height_mm
+    contact = low[:-1] & low[1:]
+    speed = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1) * fps
+    _, jerk = derivatives(p, fps) if len(p) >= 4 else (None, np.zeros(1))
+    return {
+        "skate": float((speed[contact] > config.skate_speed_mm_s).mean()) if contact.any() else float("nan"),
+        "float_mm": float(np.median(p[..., 1].min(axis=1))),
+        "toe_p95_mm": float(np.percentile(feet[..., 1], 95)),
+        "jerk_mean": float(jerk.mean()),
+    }
+
+
 def floor_contact(positions: np.ndarray, config: PlausibilityConfig = PlausibilityConfig()) -> dict[str, float]:
     """{"penetration_mm", "float_mm", "float_share"} for one clip (see the module docstring)."""
     lowest = _check(positions)[..., 1].min(axis=1)
