@@ -138,3 +138,17 @@ def test_resume_does_not_wait_on_a_fifo_metrics_file(stores, tmp_path, capsys, f
     assert _train(a, out, "--resume", "--max-steps", "4") == 1
     err = _error(capsys)
     assert "metrics.csv: cannot read metrics file (it is a FIFO" in err
+
+
+def test_a_second_train_into_a_running_runs_folder_is_refused(stores, tmp_path, capsys, fake_words):
+    from kinetext.atomic import folder_lock
+
+    a, _ = stores
+    out = tmp_path / "run"
+    out.mkdir()
+    with folder_lock(out, "this run folder"):  # as a first `train` holds it while it runs
+        assert _train(a, out) == 1
+        err = _error(capsys)
+        assert f"another kinetext command (pid {os.getpid()}) is writing this run folder" in err
+        assert sorted(p.name for p in out.iterdir()) == [".kinetext.lock"]  # nothing of the second run
+    assert _train(a, out) == 0 and not (out / ".kinetext.lock").exists()

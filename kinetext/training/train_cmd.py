@@ -130,10 +130,16 @@ def run(args: argparse.Namespace) -> int:
         check_run_dir(out, args.resume, args.overwrite)
     if main_rank and args.overwrite and not args.resume:
         (out / "metrics.csv").unlink(missing_ok=True)  # the user asked: the new run's history starts afresh
+    from kinetext.atomic import folder_lock
     from kinetext.training.trainer import train
 
     cfg = build_config(args)
-    result = train(cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress)
+    if main_rank:  # a second `train` into this folder refuses instead of interleaving checkpoints and metrics
+        out.mkdir(parents=True, exist_ok=True)
+        with folder_lock(out, "this run folder"):
+            result = train(cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress)
+    else:
+        result = train(cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress)
     if result.stopped_early:
         stopped = "early stopping"
     elif cfg.max_steps is not None and result.steps >= cfg.max_steps:
