@@ -142,3 +142,17 @@ def test_generate_and_render_take_fps(tmp_path):
     assert parse_bvh(tmp_path / "walk60.bvh").fps == pytest.approx(60.0, rel=1e-7)
     assert cli.main([*argv, "--fps", "500", "-o", str(tmp_path / "x.npy")]) == 1
     assert not (tmp_path / "x.npy").exists()
+
+
+def test_a_batch_at_another_rate_says_so_in_its_manifest(tmp_path):
+    ckpt = toy_glove_checkpoint(tmp_path / "toy.safetensors")
+    sentences = tmp_path / "s.txt"
+    sentences.write_text("a person walks\na person waves\n")
+    out = tmp_path / "batch"
+    argv = ["generate", "--from-file", str(sentences), "--checkpoint", str(ckpt), "--seconds", "2", "--quiet"]
+    assert cli.main([*argv, "--fps", "30", "--format", "json,bvh", "-o", str(out)]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["fps"] == 30.0 and manifest["job"]["export"]["fps"] == 30.0
+    for item in manifest["items"]:
+        d = json.loads((out / item["files"][0]).read_text())
+        assert d["fps"] == 30.0 and item["frames"] == d["frames"] == len(d["positions"])

@@ -26,6 +26,7 @@ from kinetext.render.export import (
     check_output_path,
     export_job_fields,
     export_settings,
+    prepared_frames,
     write_outputs,
 )
 
@@ -316,7 +317,8 @@ def _run_locked_batch(args, stick, gen, out_dir: Path, formats: list[str], sente
                 targets = [out_dir / f"{stems[i]}.{f}" for f in formats]
                 with no_replace(not args.overwrite and not any(t.name in ours for t in targets)):
                     paths = write_outputs(targets, r.positions, r.fps, opts)
-                lines.append(json.dumps({"sentence": r.sentence, "frames": r.frames, "files": [p.name for p in paths]}))
+                frames = prepared_frames(r.positions, r.fps, opts)  # as written (--fps, --trim, --loop)
+                lines.append(json.dumps({"sentence": r.sentence, "frames": frames, "files": [p.name for p in paths]}))
             del results
             _append(journal, lines)
             if bar is not None:
@@ -346,7 +348,8 @@ def _write_manifest(manifest: Path, journal: Path, job: dict, gen, args: argpars
     """manifest.json from the journal, atomically, item by item (nothing of the batch is held in memory)."""
     from kinetext.atomic import atomic_path
 
-    head = {"model_id": gen.model_id, "fps": gen.fps, "seed": args.seed, "split": not args.no_split, "job": job}
+    fps = args.fps or gen.fps  # the files' rate
+    head = {"model_id": gen.model_id, "fps": fps, "seed": args.seed, "split": not args.no_split, "job": job}
     with atomic_path(manifest, suffix=".tmp") as tmp, open(tmp, "w", encoding="utf-8") as out:
         out.write(json.dumps(head, indent=1)[:-2] + ',\n "items": [')
         with open(journal, encoding="utf-8") as fh:

@@ -126,6 +126,13 @@ def prepare_motion(positions: np.ndarray, fps: float, options: ExportOptions) ->
     return p, out_fps
 
 
+def prepared_frames(positions: np.ndarray, fps: float, options: ExportOptions) -> int:
+    """How many frames the files of `options` hold (the motion's own count when no option changes it)."""
+    if options.fps is None and options.trim is None and not options.loop:
+        return int(len(positions))
+    return int(len(prepare_motion(check_positions(positions, fps, "export"), float(fps), options)[0]))
+
+
 def _prepared(positions: np.ndarray, fps: float, options: ExportOptions) -> tuple[np.ndarray, float, ExportOptions]:
     """Check, then prepare (trim, loop, fps); the .json's extra fields record what was done."""
     check_options(options)
