@@ -152,3 +152,11 @@ def test_a_second_train_into_a_running_runs_folder_is_refused(stores, tmp_path, 
         assert f"another kinetext command (pid {os.getpid()}) is writing this run folder" in err
         assert sorted(p.name for p in out.iterdir()) == [".kinetext.lock"]  # nothing of the second run
     assert _train(a, out) == 0 and not (out / ".kinetext.lock").exists()
+
+
+def test_train_with_a_bad_store_leaves_no_folder(tmp_path, capsys):
+    assert (
+        cli.main(["train", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "run"), "--no-progress"]) == 1
+    )
+    assert f"{tmp_path / 'nowhere'}: not a dataset store" in _error(capsys)
+    assert not (tmp_path / "run").exists()

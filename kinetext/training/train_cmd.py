@@ -135,9 +135,16 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     if main_rank:  # a second `train` into this folder refuses instead of interleaving checkpoints and metrics
+        made = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
-        with folder_lock(out, "this run folder"):
-            result = train(cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress)
+        try:
+            with folder_lock(out, "this run folder"):
+                result = train(
+                    cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress
+                )
+        finally:
+            if made and not any(out.iterdir()):  # refused before writing anything (a bad --data): no empty folder
+                out.rmdir()
     else:
         result = train(cfg, args.data, args.out, args.text_cache, args.device, args.resume, not args.no_progress)
     if result.stopped_early:
