@@ -157,8 +157,9 @@ def _run(args: argparse.Namespace) -> int:
             remove_stale_temps(folder, [o.name for o in outputs if o.parent == folder])
         with no_replace(not args.overwrite):  # the binding check: at the rename (a file made meanwhile is kept)
             written = write_outputs(outputs, result.positions, result.fps, opts)
+        frames, fps = prepared_frames(result.positions, result.fps, opts), opts.fps or result.fps  # as written
         for path in written:
-            print(f"{path}  ({result.frames} frames, {result.frames / result.fps:.2f} s at {result.fps:g} fps)")
+            print(f"{path}  ({frames} frames, {frames / fps:.2f} s at {fps:g} fps)")
         return 0
     return _run_batch(args, stick, fit)
 
