@@ -194,11 +194,8 @@ class DemoBackend:
     def _predicted_frames(self, sentence: str) -> int:
         """The default length the generator would choose (its clause plan and length model), before generating:
         a request for "automatic" never generates more than max_seconds."""
-        from kinetext.generation.clauses import split_clauses
-
-        gen = self.generator
         try:
-            return int(sum(gen._segment_lengths(split_clauses(sentence), None)))
+            return self.generator.planned_frames(sentence)
         except (ValueError, AttributeError):  # no usable length model: the generation itself says so
             return 0
 

@@ -115,6 +115,7 @@ def _fidelity(args: argparse.Namespace) -> int:
     text, written = run_fidelity(
         args.checkpoints, args.data, Path(args.out or "evaluation"), args.split, paths, args.names, args.max_items,
         args.seed, args.phrasing, not args.no_fit, args.trust_checkpoint, args.source, not args.literal,
+        overwrite=args.overwrite,
     )  # fmt: skip
     print(text)
     print("wrote " + ", ".join(str(p) for p in written))

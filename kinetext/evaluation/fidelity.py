@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kinetext.atomic import atomic_path, write_new_text
 from kinetext.data.corpus.cmu import parse_description
 from kinetext.evaluation.judge import is_judged
 from kinetext.evaluation.judge import judge as judge_action
@@ -545,7 +546,7 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figure(results: Sequence[PathResult], path: Path, which: str = "user") -> None:
+def figure(results: Sequence[PathResult], path: Path, which: str = "user", overwrite: bool = False) -> None:
     """Bars of the pass rate per action: ground truth and each checkpoint, on one path."""
     import matplotlib
 
@@ -568,14 +569,14 @@ def figure(results: Sequence[PathResult], path: Path, which: str = "user") -> No
     ax.set_title(f"Action fidelity, path '{which}'")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(path, suffix=".png", exclusive=not overwrite) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    tmp.replace(path)
 
 
-def write_report(results: Sequence[PathResult], meta: dict, out_dir: Path) -> list[Path]:
-    """fidelity.md, fidelity.json and fidelity.png (path `user`) in `out_dir`, each written atomically."""
+def write_report(results: Sequence[PathResult], meta: dict, out_dir: Path, overwrite: bool = False) -> list[Path]:
+    """fidelity.md, fidelity.json and fidelity.png (path `user`) in `out_dir`, each written atomically through an
+    owned temporary; an existing one is refused (at the rename) unless `overwrite`."""
     out_dir.mkdir(parents=True, exist_ok=True)
     md = out_dir / "fidelity.md"
     js = out_dir / "fidelity.json"
@@ -584,10 +585,8 @@ def write_report(results: Sequence[PathResult], meta: dict, out_dir: Path) -> li
         (md, markdown(results, meta)),
         (js, json.dumps({"meta": meta, "results": [asdict(r) for r in results]}, indent=1, default=float)),
     ):
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(p)
-    figure(results, png)
+        write_new_text(p, text, overwrite)
+    figure(results, png, overwrite=overwrite)
     return [md, js, png]
 
 
@@ -605,6 +604,7 @@ def run_fidelity(
     trust: bool = False,
     source: str | None = None,
     lexicon: bool = True,
+    overwrite: bool = False,
 ) -> tuple[str, list[Path]]:
     """`kinetext evaluate CHECKPOINT... --fidelity`: load, score, write -> (markdown, written files). `fit`:
     judge the generations as written (fitted to the rigid body with planted feet, the default) or unfitted.
@@ -627,4 +627,4 @@ def run_fidelity(
     meta["store"] = str(store_path)
     meta["fit"] = "rigid body, planted feet" if fit else "none (positions as predicted)"
     meta["lexicon"] = "user paths: unseen words read through WordNet" if lexicon else "none (words as written)"
-    return markdown(results, meta), write_report(results, meta, out_dir)
+    return markdown(results, meta), write_report(results, meta, out_dir, overwrite)

@@ -249,6 +249,12 @@ class Generator:
             return int(frames)
         return None
 
+    def planned_frames(self, sentence: str) -> int:
+        """The default length (frames) `generate` would choose for `sentence`: its clause plan and length model."""
+        from kinetext.generation.clauses import split_clauses
+
+        return int(sum(self._segment_lengths(split_clauses(sentence), None)))
+
     def _segment_lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
         k = len(plan.segments)
         if total is not None and (k == 1 or self._length_error):
@@ -256,6 +262,8 @@ class Generator:
         else:
             texts = [t for s in plan.segments for t in (s.upper, s.lower)]
             pred = self.predict_frames(texts).reshape(-1, 2).max(axis=1)  # a pair lasts as long as its longer clause
+        if total is None and pred.sum() > MAX_SECONDS * self.fps:  # many clauses: the default stays within the cap
+            total = int(MAX_SECONDS * self.fps)
         if total is None:
             return [int(n) for n in pred]
         if total < k:

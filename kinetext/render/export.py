@@ -28,10 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.atomic import atomic_path, atomic_write_text
-from kinetext.io.positions import check_positions
-from kinetext.io.textfile import read_utf8, require_regular
-from kinetext.motion.types import Motion, MotionFormatError
-from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from kinetext.io.positions import check_positions, read_json_motion, read_npy_positions
+from kinetext.motion.types import Motion
+from kinetext.skeleton import JOINT_NAMES, PARENTS
 
 JSON_FORMAT = "kinetext-motion"
 JSON_VERSION = 1
@@ -261,35 +260,7 @@ def read_motion_file(path: str | Path, fps: float | None = None, rig: str = "kin
     if ext == ".npy":
         if fps is None:
             raise ValueError(f"{path}: a .npy motion has no frame rate inside; give fps")
-        require_regular(path, ".npy motion", MAX_MOTION_BYTES)  # a FIFO would hang np.load
-        try:
-            arr = np.load(path, allow_pickle=False)
-        except (OSError, ValueError, EOFError) as e:
-            raise MotionFormatError(f"{path}: not a readable .npy array ({e})") from None
-        if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
-            raise MotionFormatError(f"{path}: array must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
-        return Motion(arr, fps=fps, name=path.stem)
+        return Motion(read_npy_positions(path), fps=fps, name=path.stem)  # header checked before the data is read
     if ext == ".json":
-        try:
-            d = json.loads(read_utf8(path, ".json motion", MAX_MOTION_BYTES))
-        except json.JSONDecodeError as e:
-            raise MotionFormatError(f"{path}: line {e.lineno}: invalid JSON ({e.msg})") from None
-        if not isinstance(d, dict) or d.get("format") != JSON_FORMAT:
-            raise MotionFormatError(f"{path}: field 'format' must be {JSON_FORMAT!r}")
-        for key in ("fps", "positions"):
-            if key not in d:
-                raise MotionFormatError(f"{path}: field {key!r} missing")
-        if list(d.get("joints", JOINT_NAMES)) != list(JOINT_NAMES):
-            raise MotionFormatError(f"{path}: field 'joints' is not the 21 KIT joints in order")
-        try:
-            arr = np.asarray(d["positions"], dtype=np.float32)
-        except (TypeError, ValueError):
-            raise MotionFormatError(f"{path}: field 'positions' is not a numeric array") from None
-        if arr.ndim != 3 or arr.shape[1:] != (NUM_JOINTS, 3):
-            raise MotionFormatError(f"{path}: field 'positions' must be (frames, {NUM_JOINTS}, 3), got {arr.shape}")
-        fps_ = d["fps"]
-        if isinstance(fps_, bool) or not isinstance(fps_, int | float) or not (math.isfinite(fps_) and fps_ > 0):
-            raise MotionFormatError(f"{path}: field 'fps' must be a positive number, got {str(fps_)[:40]!r}")
-        meta = {k: d[k] for k in ("sentence", "model_id") if k in d}
-        return Motion(arr, fps=float(fps_), name=path.stem, meta=meta)
+        return read_json_motion(path, JSON_FORMAT, JOINT_NAMES, MAX_MOTION_BYTES)
     raise ValueError(f"{path}: cannot read motions from {ext or '(no extension)'!r} (readable: .npy, .json, .bvh)")

@@ -166,9 +166,11 @@ def _figure(motions: list[np.ndarray], fps: float, titles: Sequence[str], senten
         ax = fig.add_subplot(1, n, k + 1, projection="3d")
         panels.append(_Panel(fig, ax, m, fps, config))
         if k < len(titles) and titles[k]:  # figure text: the axes' own title would sit above the figure
-            fig.text((k + 0.5) / n, 0.86 if sentence else 0.95, titles[k], ha="center", va="top", fontsize=9)
+            y = 0.86 if sentence else 0.95
+            fig.text((k + 0.5) / n, y, titles[k], ha="center", va="top", fontsize=9, parse_math=False)
     if sentence:
-        fig.suptitle("\n".join(textwrap.wrap(sentence, width=int(70 * (1 + 0.6 * (n - 1))))), fontsize=10)
+        title = "\n".join(textwrap.wrap(sentence, width=int(70 * (1 + 0.6 * (n - 1)))))
+        fig.suptitle(title, fontsize=10, parse_math=False)  # a "$" in a sentence is text, not mathtext
     # the axes reach above the figure: the projected box's top corners are empty, the body fills the frame
     fig.subplots_adjust(left=0.0, right=1.0, bottom=0.03, top=1.25, wspace=0.0)
     return fig, panels

@@ -102,11 +102,11 @@ def render_trajectory(
         ax.set_ylabel("mm (forward ↑)", fontsize=8)
         ax.tick_params(labelsize=7)
         if k < len(titles):
-            ax.set_title(titles[k], fontsize=9)
+            ax.set_title(titles[k], fontsize=9, parse_math=False)
         if k == 0:
             ax.legend(fontsize=7, loc="best")
     if sentence:
-        fig.suptitle("\n".join(textwrap.wrap(sentence, width=int(60 * n))), fontsize=9)
+        fig.suptitle("\n".join(textwrap.wrap(sentence, width=int(60 * n))), fontsize=9, parse_math=False)
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, format="png")
