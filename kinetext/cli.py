@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "features": ("kinetext.text.features_cmd", "precompute the word-feature cache for a store"),
     "train": ("kinetext.training.train_cmd", "train a model (ours, an ablation, or a baseline)"),
     "train-tokenizer": ("kinetext.training.tokenizer_cmd", "train the motion tokenizer (residual VQ-VAE) on a store"),
+    "train-masked": ("kinetext.training.masked_cmd", "train the text-conditioned masked token generator"),
     "evaluate": ("kinetext.evaluation.evaluate_cmd", "the paper's metrics and tables for checkpoints"),
     "judge": ("kinetext.evaluation.judge_cmd", "does a motion file do what an action label says?"),
     "generate": ("kinetext.generation.generate_cmd", "sentence(s) -> animation files"),

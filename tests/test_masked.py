@@ -1,0 +1,322 @@
+"""The text-conditioned token generator (kinetext.models.masked) and its training (kinetext.training.masked): the
+masking schedule, guidance off = the conditional logits, seeds, batched = alone, a tiny training run, bit-for-bit
+resume, the file format's refusals, the command."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+from synthetic_motion import walking_turning, yaw
+
+from kinetext.cli import main
+from kinetext.data.store import ClipRecord, DatasetStore
+from kinetext.models.checkpoint import CheckpointError
+from kinetext.models.masked import (
+    TokenGenerator,
+    load_masked,
+    mask_ratio,
+    masked_count,
+    masked_preset,
+    tokens_for_frames,
+)
+from kinetext.models.rvq import load_tokenizer, tokenizer_preset
+from kinetext.training.masked import BEST, LATEST, METRICS, MaskedData, losses, train_masked, validate
+from kinetext.training.tokenizer import BEST as TOKENIZER_BEST
+from kinetext.training.tokenizer import train_tokenizer
+
+
+class HashEncoder:
+    """A stand-in sentence encoder: a unit vector per sentence from its SHA-256 (no model to load)."""
+
+    identity = "test-hash:8"
+    dim = 8
+
+    def encode(self, sentences: list[str]) -> np.ndarray:
+        out = []
+        for s in sentences:
+            rng = np.random.default_rng(int.from_bytes(hashlib.sha256(s.encode()).digest()[:8], "little"))
+            v = rng.standard_normal(self.dim)
+            out.append(v / np.linalg.norm(v))
+        return np.asarray(out, np.float32)
+
+
+def _store(path: Path) -> DatasetStore:
+    """24 clips: walking turns, or the same with the body bobbing up 150 mm every 8 frames (jumps); 16/4/4."""
+    rng = np.random.default_rng(0)
+    records, positions = [], []
+    for i in range(24):
+        split = "train" if i < 16 else "val" if i < 20 else "test"
+        frames = int(rng.integers(24, 90))
+        p = yaw(walking_turning(frames).astype(np.float64), float(rng.uniform(-np.pi, np.pi)))
+        jump = i % 2 == 0
+        if jump:
+            p[:, :, 1] += 150.0 * (np.arange(frames) % 8 < 3)[:, None]
+        sentences = ["a person jumps", "someone hops up and down"] if jump else ["a person walks", "someone strolls"]
+        records.append(ClipRecord(f"c{i:02d}", f"c{i}.bvh", sentences, split))
+        positions.append(p.astype(np.float32))
+    return DatasetStore.write(path, records, positions, 12.5, "synthetic")
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory) -> DatasetStore:
+    return _store(tmp_path_factory.mktemp("store") / "s")
+
+
+@pytest.fixture(scope="module")
+def tokenizer(store, tmp_path_factory) -> Path:
+    """The tiny tokenizer preset (8 codes x 3 layers, x4 down-sampling) trained for 30 steps."""
+    cfg = tokenizer_preset("tiny")
+    cfg.train.steps = 30
+    out = tmp_path_factory.mktemp("tok") / "t"
+    torch.set_num_threads(1)
+    train_tokenizer(cfg.validate(), store, out, threads=1)
+    return out / TOKENIZER_BEST
+
+
+def tiny(**train):
+    cfg = masked_preset("tiny")
+    for k, v in train.items():
+        setattr(cfg.train, k, v)
+    return cfg.validate()
+
+
+@pytest.fixture(scope="module")
+def trained(store, tokenizer, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "r"
+    train_masked(tiny(), store, tokenizer, out, encoder=HashEncoder(), threads=1)
+    return out
+
+
+def _model(seed: int = 0) -> TokenGenerator:
+    torch.manual_seed(seed)
+    return TokenGenerator(masked_preset("tiny").model).eval()
+
+
+# ---- schedule and lengths ------------------------------------------------------------------------------------
+
+
+def test_cosine_schedule_masks_all_at_the_start_none_at_the_end_and_never_rises():
+    assert float(mask_ratio(0.0)) == 1.0 and float(mask_ratio(1.0)) == 0.0
+    grid = mask_ratio(torch.linspace(0, 1, 101))
+    assert (grid.diff() <= 0).all() and float(mask_ratio(0.5)) == pytest.approx(np.cos(np.pi / 4))
+    for steps in (1, 4, 10, 17):
+        for length in (1, 7, 32, 64):
+            counts = [masked_count(i, steps, length) for i in range(steps + 1)]
+            assert counts[0] == length and counts[-1] == 0
+            assert all(a >= b for a, b in zip(counts, counts[1:], strict=False)), counts
+    assert [masked_count(i, 10, 32) for i in range(11)] == [32, 31, 30, 28, 25, 22, 18, 14, 9, 5, 0]
+    with pytest.raises(ValueError, match="step must be in 0..10"):
+        masked_count(11, 10, 32)
+
+
+def test_lengths_in_tokens_from_frames():
+    assert [tokens_for_frames(f, 4, 64) for f in (1, 4, 5, 125, 256)] == [1, 1, 2, 32, 64]
+    with pytest.raises(ValueError, match="257 frames need 65 tokens; this generator makes at most 64"):
+        tokens_for_frames(257, 4, 64)
+    with pytest.raises(ValueError, match="frames must be a whole number >= 1"):
+        tokens_for_frames(0, 4, 64)
+
+
+# ---- guidance, seeds, batches ----------------------------------------------------------------------------------
+
+
+def test_guidance_off_is_the_conditional_logits_exactly():
+    g = _model()
+    torch.manual_seed(1)
+    ids = torch.randint(10, (2, 9))  # codes 0..7, 8 = [MASK], 9 = [PAD]
+    text, lengths = torch.randn(2, 8), torch.tensor([9, 6])
+    with torch.no_grad():
+        cond = g.base(ids, text, lengths)
+        assert torch.equal(g.guided(g.base, (ids,), text, lengths, 0.0), cond)
+        guided = g.guided(g.base, (ids,), text, lengths, 2.0)
+        uncond = g.base(ids, text, lengths, torch.ones(2, dtype=torch.bool))
+        assert not torch.allclose(guided, cond)
+        torch.testing.assert_close(guided, cond + 2.0 * (cond - uncond), rtol=1e-5, atol=1e-5)
+        codes = torch.randint(8, (2, 9, 3))
+        res = g.residual(codes, 2, text, lengths)
+        assert torch.equal(g.guided(g.residual, (codes, 2), text, lengths, 0.0), res)
+    # and decoding with guidance 0 never runs the null condition: it matches a model whose null token is garbage
+    h = _model()
+    with torch.no_grad():
+        h.base.trunk.null.fill_(1e6)
+        h.residual.trunk.null.fill_(1e6)
+    a = g.sample(text, [9, 6], [3, 4], iterations=4, guidance=0.0)
+    b = h.sample(text, [9, 6], [3, 4], iterations=4, guidance=0.0)
+    assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_seeds_are_reproducible_bit_for_bit_and_different_seeds_give_different_takes():
+    g = _model()
+    text = torch.randn(1, 8)
+    kw = {"iterations": 5, "temperature": 1.0, "guidance": 1.5, "residual_temperature": 1.0}
+    first = g.sample(text, [14], [7], **kw)[0]
+    again = _model().sample(text, [14], [7], **kw)[0]
+    assert first.shape == (14, 3) and first.dtype == torch.int64 and int(first.max()) < 8
+    assert torch.equal(first, again)
+    others = [g.sample(text, [14], [s], **kw)[0] for s in (8, 9, 10)]
+    assert all(not torch.equal(first, o) for o in others)
+    greedy = [g.sample(text, [14], [s], temperature=0.0, iterations=5)[0] for s in (1, 2)]
+    assert torch.equal(*greedy)  # no sampling: the seed does not matter
+
+
+def test_a_batch_gives_each_request_the_codes_it_gets_alone():
+    g = _model()
+    torch.manual_seed(5)
+    text = torch.randn(4, 8)
+    lengths, seeds = [5, 16, 9, 1], [11, 12, 13, 14]
+    kw = {"iterations": 6, "temperature": 1.0, "top_k": 5, "guidance": 2.0, "residual_temperature": 0.7,
+          "residual_guidance": 1.0}  # fmt: skip
+    batched = g.sample(text, lengths, seeds, **kw)
+    for r in range(4):
+        alone = g.sample(text[r : r + 1], [lengths[r]], [seeds[r]], **kw)[0]
+        assert alone.shape == (lengths[r], 3)
+        assert torch.equal(batched[r], alone), r
+    assert len({tuple(b[:5, 0].tolist()) for b in batched[:3]}) > 1
+
+
+def test_bad_sampling_arguments_are_refused_with_one_line():
+    g = _model()
+    text = torch.randn(1, 8)
+    cases = (({"iterations": 0}, "iterations must be"), ({"temperature": -1.0}, "temperature must be"),
+             ({"top_k": -2}, "top_k must be"), ({"guidance": float("nan")}, "guidance must be"))  # fmt: skip
+    for kw, message in cases:
+        with pytest.raises(ValueError, match=message):
+            g.sample(text, [4], [0], **kw)
+    with pytest.raises(ValueError, match="lengths must be whole numbers in 1..16"):
+        g.sample(text, [17], [0])
+    with pytest.raises(ValueError, match="one seed per request"):
+        g.sample(text, [4], [0, 1])
+
+
+# ---- training ------------------------------------------------------------------------------------------------
+
+
+def test_tiny_training_lowers_the_validation_loss_and_writes_its_files(trained, store, tokenizer):
+    cfg = tiny()
+    data = MaskedData(store, load_tokenizer(tokenizer), "x" * 64, HashEncoder(), cfg.fit(8, 3, 4, 8), trained)
+    torch.manual_seed(cfg.seed)
+    initial = validate(TokenGenerator(cfg.model), data, cfg)
+    ckpt = load_masked(trained / LATEST)
+    final = validate(ckpt.model, data, cfg)
+    assert final["val_base_loss"] < initial["val_base_loss"] - 0.3, (initial, final)
+    assert final["val_res_loss"] < initial["val_res_loss"] - 0.3, (initial, final)
+    assert final["val_base_acc"] > initial["val_base_acc"]
+    rows = [json.loads(ln) for ln in (trained / METRICS).read_text().splitlines()]
+    train_rows = [r for r in rows if "loss" in r]
+    assert train_rows[-1]["loss"] < train_rows[0]["loss"]
+    assert [r["step"] for r in rows if "val_loss" in r] == [20, 40, 60]
+    header = ckpt.metadata
+    assert header["tokenizer"]["sha256"] == hashlib.sha256(tokenizer.read_bytes()).hexdigest()
+    assert header["text_encoder"] == {"identity": "test-hash:8", "dim": 8}
+    assert header["training"]["steps"] == 60 and "training_state" in header
+    assert "training_state" not in load_masked(trained / BEST).metadata
+    ckpt.check_tokenizer(tokenizer)
+    with pytest.raises(CheckpointError, match="not the tokenizer this generator was trained on"):
+        ckpt.check_tokenizer(trained / BEST)
+    # the trained generator's codes decode to motion with the tokenizer
+    codes = ckpt.model.sample(torch.from_numpy(HashEncoder().encode(["a person jumps"])), [10], [0])[0]
+    assert load_tokenizer(tokenizer).detokenize(codes.numpy(), 38).shape == (38, 64)
+
+
+def test_one_loss_step_masks_only_real_positions(store, tokenizer, trained):
+    from kinetext.training.masked import _step_generator, base_inputs
+
+    cfg = tiny().fit(8, 3, 4, 8)
+    data = MaskedData(store, load_tokenizer(tokenizer), "y" * 64, HashEncoder(), cfg, trained)
+    batch = data.batch(3)
+    ids, masked = base_inputs(batch, cfg, _step_generator(0, 3))
+    real = torch.arange(ids.shape[1]) < batch["lengths"][:, None]
+    assert (masked <= real).all() and (masked.sum(1) >= 1).all()
+    assert (ids[~real] == 9).all() and (ids[real] <= 8).all()
+    assert torch.equal(data.batch(3)["codes"], batch["codes"])  # the step alone says what the batch is
+    total, parts = losses(TokenGenerator(cfg.model), batch, cfg, _step_generator(0, 3))
+    assert total.requires_grad and set(parts) == {"loss", "base", "base_acc", "res", "res_acc"}
+
+
+def test_resume_continues_bit_for_bit(store, tokenizer, trained, tmp_path):
+    out = tmp_path / "r"
+    train_masked(tiny(), store, tokenizer, out, encoder=HashEncoder(), threads=1, max_steps=20)
+    result = train_masked(tiny(), store, tokenizer, out, encoder=HashEncoder(), threads=1, resume=True)
+    assert result.finished and result.steps == 60
+    with safe_open(str(trained / LATEST), "pt") as a, safe_open(str(out / LATEST), "pt") as b:
+        keys = [k for k in a.keys() if k.startswith(("model.", "optim."))]  # noqa: SIM118
+        assert keys and all(torch.equal(a.get_tensor(k), b.get_tensor(k)) for k in keys)
+    assert [json.loads(ln)["step"] for ln in (out / METRICS).read_text().splitlines()] == [
+        json.loads(ln)["step"] for ln in (trained / METRICS).read_text().splitlines()
+    ]
+    with pytest.raises(CheckpointError, match="text encoder"):
+
+        class Other(HashEncoder):
+            identity = "test-other:8"
+
+        train_masked(tiny(), store, tokenizer, out, encoder=Other(), threads=1, resume=True)
+
+
+# ---- the file ------------------------------------------------------------------------------------------------
+
+
+def _rewrite(src: Path, dst: Path, raw: dict | None = None, **changes) -> Path:
+    """A copy of `src` with header fields replaced: `changes` as JSON, `raw` as given (not JSON)."""
+    with safe_open(str(src), "pt") as f:
+        meta = dict(f.metadata())
+        tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    meta |= {key: json.dumps(value) for key, value in changes.items()} | (raw or {})
+    save_file(tensors, str(dst), metadata=meta)
+    return dst
+
+
+def test_a_tampered_header_is_refused_with_one_line(trained, tmp_path):
+    src = trained / BEST
+    config = load_masked(src).config.to_dict()
+    wide = json.loads(json.dumps(config))
+    wide["model"]["width"] = 48
+    bad_tok = dict(load_masked(src).tokenizer, codebook_size=16)
+    cases = {
+        "width": ({"config": wide}, "tensor .* has shape"),
+        "digest": ({"weights_sha256": "0" * 64}, "do not match the header's checksum"),
+        "format": ({"format": "kinetext-checkpoint"}, "not a kinetext token generator"),
+        "version": ({"format_version": 2}, "format version 2"),
+        "json": ({"raw": {"config": "{not json"}}, "not valid JSON"),
+        "unknown": ({"config": dict(config, extra=1)}, "unknown field"),
+        "tokenizer": ({"tokenizer": bad_tok}, "tokenizer.codebook_size"),
+        "encoder": ({"text_encoder": {"identity": "x", "dim": 3}}, "text_encoder"),
+    }
+    for name, (changes, message) in cases.items():
+        path = _rewrite(src, tmp_path / f"{name}.safetensors", **changes)
+        with pytest.raises(CheckpointError, match=message) as e:
+            load_masked(path)
+        assert "\n" not in str(e.value) and str(path) in str(e.value), name
+    half = tmp_path / "half.safetensors"
+    half.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_masked(half)
+
+
+# ---- the command ---------------------------------------------------------------------------------------------
+
+
+def test_the_command_trains_with_minilm_sentence_vectors_and_refuses_to_overwrite(store, tokenizer, tmp_path, capsys):
+    out = tmp_path / "cmd"
+    args = ["train-masked", "--data", str(store.path), "--tokenizer", str(tokenizer), "--out", str(out), "--preset",
+            "tiny", "--steps", "3", "--threads", "1"]  # fmt: skip
+    assert main(args) == 0
+    ckpt = load_masked(out / BEST)
+    assert ckpt.config.model.text_dim == 384 and ckpt.text_encoder["identity"].startswith("sentence:all-MiniLM-L6-v2")
+    assert "finished at step 3" in capsys.readouterr().out
+    assert main(args) == 1
+    assert "holds another run" in capsys.readouterr().err
+    assert main([*args[:-4], "--resume", "--threads", "1"]) == 0  # finished: resumes and stops at once
+    from kinetext.models.masked import MiniLMSentenceEncoder
+
+    enc = MiniLMSentenceEncoder()
+    v = enc.encode(["a person jumps", "someone hops up and down", "the bank raised its interest rates"])
+    assert v.shape == (3, 384) and np.allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-5)
+    assert float(v[0] @ v[1]) > float(v[0] @ v[2]) + 0.2  # a sentence space: jumping is nearer hopping than banks
+    assert np.allclose(enc.encode(["a person jumps"])[0], v[0], atol=1e-5)
