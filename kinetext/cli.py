@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "generate": ("kinetext.generation.generate_cmd", "sentence(s) -> animation files"),
     "render": ("kinetext.render.render_cmd", "render a dataset item beside its generation"),
     "demo": ("kinetext.demo.demo_cmd", "start the web demo"),
+    "blender-addon": ("kinetext.render.blender_addon_cmd", "write the Blender add-on's installable zip"),
 }
 
 
