@@ -8,8 +8,8 @@ FILE.json maps an action label to a list of sentences ({"walk": ["a man strolls 
 motion depends on the sentence alone (start pose and length come from it), so each sentence is one unit, keyed by its
 action and its index in the file (`fresh:ACTION:K`: paired comparisons resample sentences, never merge them). There
 is no per-sentence ground truth; the "GT pass" column is the share of the split's captured single clips of that
-action that pass the same rule (how often real motion meets it). Actions the judge does not judge (punch, ...) and
-actions without captured clips in the split are left out. The held-out phrasings of the store are written by the
+action that pass the same rule (how often real motion meets it; n/a where the split has none, e.g. squat). Actions
+the judge does not judge (punch, ...) are left out. The held-out phrasings of the store are written by the
 corpus's templates, and generation's rules for unseen words (kinetext.text.lexicon) were written looking at some
 of them; a file written without either is the fairer test of what a user's own words get.
 """
@@ -30,15 +30,20 @@ from kinetext.generation.generate import DEFAULT_FIT, Generator
 
 
 def fresh_items(store, phrasings: dict[str, list[str]], split: str, source: str | None) -> list[F.FidelityItem]:
-    """One item per phrasing, keyed `fresh:ACTION:K`; its positions are a captured clip of that action (the
-    generation's judge needs none: the item only carries the sentence and the unit)."""
+    """One item per phrasing of a judged action, keyed `fresh:ACTION:K`; its positions are a captured clip of that
+    action, or of another where the split has none (the generation's judge needs none: the item carries the sentence
+    and the unit)."""
     by_action: dict[str, list[F.FidelityItem]] = {}
     for it in F.items_from_store(store, split, source=source):
         if it.kind == "single" and len(it.units) == 1:
             by_action.setdefault(it.units[0].content, []).append(it)
     out = []
+    anyclip = [it for items in by_action.values() for it in items][:1]
     for action, pool in sorted(phrasings.items()):
-        clips = sorted(by_action.get(action, []), key=lambda it: zlib.crc32(it.clip_id.encode()))
+        if not F.is_judged(action):
+            continue
+        # an action with no captured clip in the split (squat) is judged all the same, on a stand-in item
+        clips = sorted(by_action.get(action, []), key=lambda it: zlib.crc32(it.clip_id.encode())) or anyclip
         for k, sentence in enumerate(pool):
             if not clips:
                 break
