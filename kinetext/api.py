@@ -62,14 +62,14 @@ class GeneratedMotion:
 
 
 def _export_options(motion: GeneratedMotion, options: dict):
-    from kinetext.generation.generate_cmd import _extra  # the command's metadata, so the files are the same
+    from kinetext.generation.generate_cmd import output_metadata  # the command's, so the files are the same
     from kinetext.render.export import ExportOptions
 
     known = [f.name for f in dataclasses.fields(ExportOptions)]
     unknown = sorted(set(options) - set(known))
     if unknown:
         raise ValueError(f"save: unknown option {unknown[0]!r} (known: {', '.join(known)})")
-    base = {"sentence": motion.sentence, "model_id": motion.model_id, "extra": _extra(motion)}
+    base = {"sentence": motion.sentence, "model_id": motion.model_id, "extra": output_metadata(motion)}
     return ExportOptions(**{**base, **options})
 
 

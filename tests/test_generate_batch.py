@@ -12,7 +12,7 @@ import torch
 from model_fixtures import toy_glove_checkpoint
 
 from kinetext import cli
-from kinetext.generation import generate_cmd
+from kinetext.generation import batch, generate_cmd
 from kinetext.generation.generate import Generator
 
 SENTENCES = [f"a person {verb} {how}" for verb in ("walks", "waves", "jumps") for how in ("slowly", "quickly")]
@@ -43,7 +43,7 @@ def _error(capsys) -> str:
 
 
 def test_batch_streams_chunks_and_a_killed_run_continues(checkpoint, sentences, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(generate_cmd, "CHUNK_SENTENCES", 2)
+    monkeypatch.setattr(batch, "CHUNK_SENTENCES", 2)
     sizes = []
     real = Generator.generate_batch
 
@@ -56,7 +56,7 @@ def test_batch_streams_chunks_and_a_killed_run_continues(checkpoint, sentences, 
     assert _batch(checkpoint, sentences, whole) == 0
     assert sizes == [2, 2, 2]  # never more than a chunk in memory
     reference = json.loads((whole / "manifest.json").read_text())
-    assert [m["sentence"] for m in reference["items"]] == SENTENCES and not (whole / generate_cmd.JOURNAL).exists()
+    assert [m["sentence"] for m in reference["items"]] == SENTENCES and not (whole / batch.JOURNAL).exists()
 
     # killed while writing sentence 3: chunk 0's files and journal lines stay, no manifest yet
     out = tmp_path / "out"
@@ -72,7 +72,7 @@ def test_batch_streams_chunks_and_a_killed_run_continues(checkpoint, sentences, 
     monkeypatch.setattr(generate_cmd, "write_outputs", dies)
     assert _batch(checkpoint, sentences, out) == 130
     assert not (out / "manifest.json").exists()
-    journal = (out / generate_cmd.JOURNAL).read_text().splitlines()
+    journal = (out / batch.JOURNAL).read_text().splitlines()
     assert len(journal) == 5  # the job, chunk 0, its 2 sentences, chunk 1 begun
     monkeypatch.setattr(generate_cmd, "write_outputs", write)
     capsys.readouterr()

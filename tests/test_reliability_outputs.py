@@ -17,7 +17,7 @@ from model_fixtures import toy_glove_checkpoint
 from kinetext import cli
 from kinetext.atomic import OWNER_SUFFIX, atomic_path, atomic_write_text, folder_lock, no_replace
 from kinetext.evaluation import report
-from kinetext.generation import generate_cmd
+from kinetext.generation import batch
 from kinetext.generation.generate import Generator
 
 
@@ -119,7 +119,7 @@ def _batch(checkpoint, src, out, *extra):
 
 
 def test_a_second_batch_in_the_same_folder_is_refused_while_the_first_writes(checkpoint, tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(generate_cmd, "CHUNK_SENTENCES", 2)
+    monkeypatch.setattr(batch, "CHUNK_SENTENCES", 2)
     src = tmp_path / "s.txt"
     src.write_text("\n".join(SENTENCES) + "\n")
     out = tmp_path / "out"
@@ -173,10 +173,10 @@ def test_a_fifo_or_dev_zero_in_the_batch_folder_is_refused_not_waited_on(checkpo
     assert _batch(checkpoint, src, out) == 1
     assert "manifest.json: exists" in _error(capsys)
     os.unlink(out / "manifest.json")
-    (out / generate_cmd.JOURNAL).symlink_to("/dev/zero")
+    (out / batch.JOURNAL).symlink_to("/dev/zero")
     assert _batch(checkpoint, src, out) == 1
     err = _error(capsys)
-    assert generate_cmd.JOURNAL in err and "character device" in err
+    assert batch.JOURNAL in err and "character device" in err
 
 
 # ---- evaluate's reports --------------------------------------------------------------------------------------

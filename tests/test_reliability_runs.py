@@ -94,7 +94,7 @@ def test_prepare_does_not_wait_on_a_fifo_index_and_names_the_store_on_a_full_dis
 
 
 def test_from_file_lines_end_at_newlines_only(tmp_path):
-    from kinetext.generation.generate_cmd import read_sentences
+    from kinetext.generation.batch import read_sentences
 
     src = tmp_path / "s.txt"
     src.write_text("a person walks\u2028forward slowly\r\n\n# a comment\na person\x85runs\x0c fast\x1c\n")

@@ -7,7 +7,7 @@ import ipaddress
 import sys
 from pathlib import Path
 
-from kinetext.console import add_trust_argument
+from kinetext.console import add_trust_argument, check_device
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +33,6 @@ def _is_loopback(host: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from kinetext.demo.app import DemoConfig, launch
-    from kinetext.training.train_cmd import check_device
 
     check_device(args.device)
     if not 1 <= args.port <= 65535:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kinetext.console import add_trust_argument, one_line_warnings
+from kinetext.console import add_trust_argument, check_device, check_dpi, one_line_warnings, refuse_existing
 from kinetext.render.export import add_export_arguments
 
 SIDE_BY_SIDE = (".mp4", ".gif", ".png")
@@ -86,7 +86,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from kinetext.generation.generate_cmd import MAX_DPI, _refuse_existing
     from kinetext.io.target_rigs import TARGET_RIGS
     from kinetext.render.export import (
         ExportOptions,
@@ -95,11 +94,9 @@ def _run(args: argparse.Namespace) -> int:
         write_outputs,
     )
     from kinetext.render.stick import StickConfig
-    from kinetext.training.train_cmd import check_device
 
     outputs = [check_output_path(o) for o in args.output]
-    if not 10 <= args.dpi <= MAX_DPI:
-        raise ValueError(f"--dpi must be in 10..{MAX_DPI}, got {args.dpi}")
+    check_dpi(args.dpi)
     if args.input_fps is not None and not (math.isfinite(args.input_fps) and 1 <= args.input_fps <= 1000):
         raise ValueError(f"--input-fps must be in 1..1000, got {args.input_fps}")
     rigged = any(o.suffix.lower() in (".bvh", ".glb") for o in outputs)
@@ -111,7 +108,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed must be a whole number in 0..2**63-1, got {args.seed}")
     check_device(args.device)
     if not args.overwrite:
-        _refuse_existing(outputs)
+        refuse_existing(outputs)
     stick = StickConfig(dpi=args.dpi)
     if args.input is not None:
         _check_input(args.input, outputs, bool(getattr(args, "trim", None)))

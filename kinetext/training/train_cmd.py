@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 from kinetext.config import ABLATIONS, PRESETS
+from kinetext.console import check_device
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,22 +93,6 @@ def check_run_dir(out: Path, resume: bool, overwrite: bool) -> None:
             f"{out}: holds another run ({', '.join(present)}); pass --resume to continue it, --overwrite to start "
             "afresh there (its checkpoints and metrics.csv are replaced), or choose another --out"
         )
-
-
-def check_device(device: str) -> None:
-    """`cpu`, `cuda` or `cuda:N` that exists here, else one line naming it."""
-    import re
-
-    import torch
-
-    if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
-        raise ValueError(f"--device {device!r}: use cpu, cuda or cuda:N")
-    if device.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise ValueError(f"--device {device}: no CUDA device is available")
-        index = int(device.split(":")[1]) if ":" in device else 0
-        if index >= torch.cuda.device_count():
-            raise ValueError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
 
 
 def run(args: argparse.Namespace) -> int:
