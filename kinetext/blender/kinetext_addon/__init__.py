@@ -525,20 +525,21 @@ class KINETEXT_PT_panel(bpy.types.Panel):
         settings = context.scene.kinetext
         layout = self.layout
         layout.prop(settings, "sentence", text="")
-        row = layout.row(align=True)
-        row.prop(settings, "seconds")
-        row.prop(settings, "seed")
+        col = layout.column(align=True)
+        col.prop(settings, "seconds")
+        col.prop(settings, "seed")
         layout.prop(settings, "rig")
-        layout.prop(settings, "target", expand=True)
+        layout.column(align=True).prop(settings, "target", expand=True)
         col = layout.column()
         col.scale_y = 1.4
         running = "job" in _RUNNING
         label = "Generating..." if running else "Generate"
         col.operator(KINETEXT_OT_generate.bl_idname, text=label, icon="ARMATURE_DATA")
-        layout.label(text=f"at the scene's {scene_fps(context.scene):g} fps")
+        layout.label(text=f"{scene_fps(context.scene):g} fps, from frame {context.scene.frame_current}")
         if settings.status:
             icon = "ERROR" if ("failed" in settings.status or "not found" in settings.status) else "INFO"
-            for k, chunk in enumerate(_wrap(settings.status, 44)):
+            chars = int(context.region.width / (8 * context.preferences.system.ui_scale)) - 4  # ~8 px a character
+            for k, chunk in enumerate(_wrap(settings.status, max(chars, 16))):
                 layout.label(text=chunk, icon=icon if k == 0 else "BLANK1")
 
 
