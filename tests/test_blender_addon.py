@@ -64,7 +64,7 @@ def test_the_command_writes_an_installable_zip(tmp_path, capsys):
 
 
 FAKE = """#!{python}
-import json, shutil, sys
+import json, shutil, sys, time
 args = sys.argv[1:]
 with open({log!r}, "a") as f:
     f.write(json.dumps(args) + "\\n")
@@ -74,11 +74,14 @@ if {fail!r}:
     sys.exit(1)
 rig = args[args.index("--rig") + 1]
 print("generating", flush=True)
+if args[-1].startswith("slow"):
+    print("step 1 of 3", end="\\r", flush=True)  # a progress bar's carriage return
+    time.sleep(60)
 shutil.copy({fixtures!r} + "/" + rig + ".bvh", args[args.index("-o") + 1])
 """
 
 BLENDER_SCRIPT = r"""
-import json, sys, traceback
+import json, os, sys, time
 import bpy
 zip_path, fake, failing, out = sys.argv[sys.argv.index("--") + 1:]
 bpy.ops.preferences.addon_install(filepath=zip_path)
@@ -160,6 +163,25 @@ results["smpl"]["bones"] = [b.name for b in bpy.data.objects["kinetext smpl"].da
 bpy.context.view_layer.objects.active = bpy.data.objects["kinetext"]
 run("wrong_rig", fake, "smpl", "SELECTED")
 run("missing", "/nonexistent/bin/kinetext", "kinetext")
+path = os.environ["PATH"]
+os.environ["PATH"] = os.path.dirname(fake) + os.pathsep + path
+run("on_path", "", "kinetext")  # the default preference: kinetext on PATH
+without = [p for p in path.split(os.pathsep) if not os.path.exists(os.path.join(p, "kinetext"))]
+os.environ["PATH"] = os.pathsep.join(without)
+run("not_on_path", "", "kinetext")
+os.environ["PATH"] = path
+
+# the panel's way (invoke): the command runs in the background, polled; its progress line, then Esc
+addon = sys.modules["kinetext_addon"]
+prefs.executable, s.sentence = fake, "slow: " + SENTENCE
+job = addon.start_job(bpy.context)
+t0 = time.time()
+while "step 1 of 3" not in job.progress() and time.time() - t0 < 20:
+    time.sleep(0.05)
+results["background"] = {"progress": job.progress(), "done_before": job.done(), "tmp": os.path.isdir(job.tmpdir)}
+job.cancel()
+job.cleanup()
+results["background"].update(done=job.done(), tmp_after=os.path.isdir(job.tmpdir), waited=time.time() - t0)
 run("fails", failing, "mixamo")
 with open(out, "w") as f:
     json.dump(results, f)
@@ -222,8 +244,9 @@ def test_the_command_gets_the_panel_settings_and_the_scene_rate(blender_run):
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    assert len(calls) == 5  # new, mixamo, selected, smpl, failing (the wrong rig and the missing one never run)
-    for call, rig in zip(calls, ("kinetext", "mixamo", "mixamo", "smpl"), strict=False):
+    assert len(calls) == 7  # new, mixamo, selected, smpl, on_path, failing, background (3 refused before running)
+    assert results["on_path"]["ret"] == ["FINISHED"], results["on_path"]  # the default: kinetext on PATH
+    for call, rig in zip(calls, ("kinetext", "mixamo", "mixamo", "smpl", "kinetext"), strict=False):
         assert call[0] == "generate"
         args = parser.parse_args(call[1:])  # what the real command reads
         assert (args.text, args.seconds, args.seed, args.fps, args.rig) == (SENTENCE, 2.5, 7, 24.0, rig)
@@ -262,9 +285,25 @@ def test_retarget_onto_a_selected_armature_named_after_the_rig(blender_run):
 
 def test_errors_are_one_line_reports(blender_run):
     results, _, _ = blender_run
-    missing, fails = results["missing"], results["fails"]
+    missing, fails, nowhere = results["missing"], results["fails"], results["not_on_path"]
     assert missing["status"].startswith("kinetext not found: /nonexistent/bin/kinetext is not an executable file")
     assert "Preferences > Add-ons > kinetext" in missing["status"]
+    assert nowhere["status"].startswith("kinetext not found: no 'kinetext' on PATH; install kinetext")
     assert fails["status"] == "kinetext failed (exit 1): kinetext generate: error: --rig 'mixamo': the model is tired"
-    for r in (missing, fails):
+    for r in (missing, fails, nowhere):
         assert "\n" not in r["status"] and r["status"] in r["error"]  # the operator's error report
+
+
+def test_the_panel_run_is_polled_shows_the_progress_line_and_cancels(blender_run):
+    results, _, _ = blender_run
+    bg = results["background"]
+    assert not bg["done_before"] and bg["tmp"]  # still running while Blender polls it
+    assert bg["progress"].startswith("kinetext: ") and bg["progress"].endswith("step 1 of 3")
+    assert bg["done"] and not bg["tmp_after"] and bg["waited"] < 15  # Esc: stopped at once, its temp folder gone
+
+
+def test_the_addon_files_are_package_data():
+    import tomllib
+
+    data = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert "blender/kinetext_addon/*.py" in data["tool"]["setuptools"]["package-data"]["kinetext"]

@@ -41,7 +41,6 @@ bl_info = {
     "blender": (3, 4, 0),
     "location": "View3D > Sidebar > kinetext",
     "description": "Type a sentence, get an animation (runs the kinetext command)",
-    "doc_url": "https://github.com/kinetext/kinetext/blob/main/docs/generation.md",
     "category": "Animation",
 }
 
