@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from kinetext.data.corpus import compose, rules, sentences
+from kinetext.data.corpus.common import clip_parts, stable_hash
 from kinetext.data.corpus.measure import ClipMeasurement, measure
 from kinetext.data.corpus.types import Corpus, CorpusConfig, CorpusItem, ExcludedClip, SourceClip
 from kinetext.data.splits import assign_splits
@@ -99,14 +100,6 @@ def _rng(seed: int, stage: str, *more: int) -> np.random.Generator:
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, _STAGE[stage], *more])
 
 
-def _parts(positions: np.ndarray, fps: float, max_seconds: float) -> list[np.ndarray]:
-    n = int(np.ceil(len(positions) / (max_seconds * fps)))
-    if n <= 1:
-        return [positions]
-    edges = np.linspace(0, len(positions), n + 1).round().astype(int)
-    return [positions[a:b] for a, b in itertools.pairwise(edges)]
-
-
 def _choose_novel_style_pairs(
     kept: list[_Kept], n: int, min_clips: int, rng: np.random.Generator
 ) -> list[tuple[str, str]]:
@@ -186,14 +179,14 @@ def _scaled(n: int, split: str, config: CorpusConfig) -> int:
 def _single_items(kept: list[_Kept], split_of: dict[str, str], seed: int, config: CorpusConfig) -> list[CorpusItem]:
     items = []
     for k in kept:
-        rng = _rng(seed, "single", _stable_hash(k.id))
+        rng = _rng(seed, "single", stable_hash(k.id))
         split = split_of[k.clip.id]
         sents = sentences.single_sentences(k.motif, "train", config.phrasings_per_clip, rng)
         tests = (
             sentences.single_sentences(k.motif, "test", config.test_phrasings_per_clip, rng) if split != "train" else []
         )
         if config.extra_phrasings:  # their own stream: the draws above are those of a corpus without them
-            more = _rng(seed, "extra", _stable_hash(k.id))
+            more = _rng(seed, "extra", stable_hash(k.id))
             sents += [x for x in sentences.single_sentences(k.motif, sentences.EXTRA, config.extra_phrasings, more)
                       if x not in sents]  # fmt: skip
         items.append(
@@ -212,14 +205,6 @@ def _single_items(kept: list[_Kept], split_of: dict[str, str], seed: int, config
             )
         )
     return items
-
-
-def _stable_hash(s: str) -> int:
-    """A seed-independent, run-independent 32-bit number for a string (Python's hash() is salted per run)."""
-    h = 2166136261
-    for b in s.encode("utf-8"):
-        h = ((h ^ b) * 16777619) & 0xFFFFFFFF
-    return h
 
 
 def _sentence_sets(make, n: int, rng: np.random.Generator) -> list:
@@ -422,7 +407,7 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         if why is not None:
             excluded.append(ExcludedClip(c.id, c.source_file, why, m.as_dict()))
             continue
-        parts = _parts(c.motion.positions, fps, config.max_clip_seconds)
+        parts = clip_parts(c.motion.positions, fps, config.max_clip_seconds)
         for i, p in enumerate(parts):
             part_id = c.id if len(parts) == 1 else f"{c.id}_part{i + 1}"
             kept.append(_Kept(c, part_id, p, m if len(parts) == 1 else measure(p, fps)))
@@ -441,7 +426,7 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         if (k.content, k.style) not in held:
             groups[(k.clip.labels.get("dataset", ""), k.content)].add(k.clip.id)
     for key in sorted(groups):
-        group_seed = (int(seed) * 1_000_003 + _stable_hash("/".join(key))) & 0xFFFFFFFF
+        group_seed = (int(seed) * 1_000_003 + stable_hash("/".join(key))) & 0xFFFFFFFF
         split_of.update(assign_splits(sorted(groups[key]), group_seed, config.ratios, SPLIT_NAMES))
     for k in kept:
         if (k.content, k.style) in held:

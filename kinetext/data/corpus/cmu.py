@@ -4,7 +4,9 @@ human sentences where a trial has them, exclusions, splits by trial and the huma
 `build_corpus(clips, seed, config) -> Corpus` is what `kinetext prepare --source cmu` calls. Each SourceClip's
 labels carry "description" (CMU's text) and, for trials KIT-ML annotates, "kitml" (its sentences, joined by
 " | "). `parse_description` maps a description onto the content vocabulary of kinetext.data.corpus.rules
-(docs/data-card.md, "CMU"): one content per action clause, joined by ">" for multi-action descriptions.
+(docs/data-card.md, "CMU"): one content per action clause, joined by ">" for multi-action descriptions. Its
+tables (exclusions, clause rules, free verbs) are read from tables/cmu_descriptions.json, its verbs from
+tables/cmu_phrases.json (`phrases`).
 """
 
 from __future__ import annotations
@@ -15,162 +17,44 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinetext.data.corpus import rules, sentences
-from kinetext.data.corpus.bandai import _parts, _stable_hash
+from kinetext.data.corpus import rules, sentences, tables
+from kinetext.data.corpus.common import clip_parts, stable_hash
+from kinetext.data.corpus.extra_phrases import EXTRA_CMU_VERBS, usable
 from kinetext.data.corpus.measure import measure
+from kinetext.data.corpus.phrases import CMU_VERBS, CONNECTORS, cmu_words
+from kinetext.data.corpus.tables import PATTERN, TEXT, list_of, mapping, pair_of, tuple_of
 from kinetext.data.corpus.types import Corpus, CorpusConfig, CorpusItem, ExcludedClip, SourceClip
 from kinetext.data.splits import assign_splits
 
 SPLIT_NAMES = ("train", "val", "test")
 KITML_TEST_SHARE = 0.25  # of the kept trials with a KIT-ML sentence, this share forms the test_kitml split
 MAX_MULTI_SECONDS = 40.0  # a multi-action trial (its actions not aligned in time) longer than this is left out
-MAX_ACTIONS = 4
-# A "walk" whose motion contradicts a straight walk takes the first of these labels its motion fits.
-WALK_REFINEMENTS = (
-    "walk-turn-left",
-    "walk-turn-right",
-    "walk-left",
-    "walk-right",
-    "walk-back",
-)  # descriptions with more action clauses keep their first four
-
+MAX_ACTIONS = 4  # descriptions with more action clauses keep their first four
 SAYS_NOTHING = "the description says nothing about the motion"
-# Whole-description exclusions: (pattern, reason). A trial whose description says nothing is kept when KIT-ML
-# has a sentence for it; calibration moves and two-person trials are left out even then.
-EXCLUDE: tuple[tuple[str, str], ...] = (
-    (r"^(clean|unknown|none|misc|test)?$", SAYS_NOTHING),
-    (r"\(2 subjects", "two-person interaction: the partner is not in the data"),
-    (r"motorcycle", "motorcycle pose (a calibration move)"),
-    (r"range ?of ?motion|rom\b", "range of motion (a calibration move)"),
-    (r"\bt-? ?pose\b|static pose|calibrat", "T-pose / static pose (calibration)"),
+_TABLES = tables.load(
+    "cmu_descriptions",
+    {
+        "EXCLUDE": tuple_of(pair_of(PATTERN, TEXT)),
+        "COMPOUNDS": mapping(TEXT),
+        "CLAUSE_RULES": tuple_of(pair_of(PATTERN, TEXT)),
+        "WALK_REFINEMENTS": tuple_of(TEXT),
+        "FREE_VERBS": list_of(TEXT),
+        "IRREGULAR": mapping(TEXT),
+    },
 )
-# Compound words of the table, split before matching.
-_COMPOUNDS = {
-    "normalwalk": "normal walk",
-    "slowwalk": "slow walk",
-    "walkstraight": "walk straight",
-    "jumpforward": "jump forward",
-    "jumpturn": "jump turn",
-    "jumpsmallforward": "jump small forward",
-    "startrun": "start run",
-    "up and down stairs": "up stairs, down stairs",
-    "up and down": "up, down",
-}
-# Clause -> content, first match wins.
-CLAUSE_RULES: tuple[tuple[str, str], ...] = (
-    (r"jumping ?jacks?", "jumping-jacks"),
-    (r"cartwheel", "cartwheel"),
-    (r"\b(up|climb\w*|ascend\w*)\b.*\b(stairs?|steps?)\b|stepping up|\bstep up\b", "walk-up-stairs"),
-    (r"\b(down|descend\w*)\b.*\bstairs?\b", "walk-down-stairs"),
-    (r"side ?steps?|sideways|shuffle", "sidestep"),
-    (r"backwards?", "walk-back"),
-    (r"kick", "kick"),
-    (r"punch|\bbox(ing)?\b|\bjab", "punch"),
-    (r"\bjump|\bhop|\bleap|\bskip", "jump"),
-    (r"\bsit|\bseated", "sit"),
-    (r"walk\w* .*crouch|crouch\w* .*walk", "walk"),
-    (r"squat|crouch|kneel", "squat"),
-    (r"climb|ladder", "climb"),
-    (r"stretch|yoga", "stretch"),
-    (r"throw|toss|\bpitch", "throw"),
-    (r"\bpick\w*\b.*\bup\b|\bpick up\b", "pick-up"),
-    (r"\bwav(e|es|ing)\b", "wave"),
-    (r"\bbow\b|curtsey", "bow"),
-    (r"danc|salsa|charleston|waltz|tango|ballet|arabesque|pirouette", "dance"),
-    (r"balanc", "balance"),
-    (r"\bturn|\bpivot|\bspin|\b(90|180|270|360)\b", "turn"),
-    (r"\b(run|runs|running|jog|jogging|sprint\w*|dash\w*)\b", "run"),
-    (r"walk|march|stroll|stride|wander|limp|sneak|tiptoe|stagger|strut", "walk"),
-)
-# Phrasings of the contents Bandai's bank (sentences.VERB_PHRASES) lacks, as present-tense verb phrases.
-CMU_VERBS: dict[str, dict[str, list[str]]] = {
-    "jump": {
-        "train": ["jumps", "jumps up", "leaps", "hops", "jumps in the air", "takes a jump"],
-        "test": ["springs up", "bounds into the air"],
-    },
-    "sit": {
-        "train": ["sits down", "takes a seat", "sits", "lowers into a seat", "sits down on a chair"],
-        "test": ["seats themselves", "settles into a seat"],
-    },
-    "squat": {
-        "train": ["squats", "squats down", "crouches down", "bends the knees into a squat", "crouches"],
-        "test": ["drops into a squat", "hunkers down"],
-    },
-    "sidestep": {
-        "train": ["steps sideways", "sidesteps", "shuffles sideways", "moves sideways", "takes side steps"],
-        "test": ["steps to the side", "edges sideways"],
-    },
-    "walk-up-stairs": {
-        "train": ["walks up the stairs", "climbs the stairs", "goes up some steps", "steps up the stairs"],
-        "test": ["ascends a staircase", "heads upstairs"],
-    },
-    "walk-down-stairs": {
-        "train": ["walks down the stairs", "goes down some steps", "steps down the stairs", "descends the stairs"],
-        "test": ["heads downstairs", "comes down a staircase"],
-    },
-    "turn": {
-        "train": ["turns", "turns around", "turns on the spot", "spins around", "pivots"],
-        "test": ["rotates in place", "swivels round"],
-    },
-    "climb": {
-        "train": ["climbs", "climbs up", "clambers up", "climbs onto something"],
-        "test": ["scrambles up", "scales something"],
-    },
-    "stretch": {
-        "train": ["stretches", "does some stretches", "stretches the body", "limbers up"],
-        "test": ["does stretching exercises", "loosens up"],
-    },
-    "jumping-jacks": {
-        "train": ["does jumping jacks", "performs jumping jacks", "does star jumps"],
-        "test": ["does a set of jumping jacks", "jumps with arms and legs spread"],
-    },
-    "cartwheel": {
-        "train": ["does a cartwheel", "turns a cartwheel", "performs a cartwheel"],
-        "test": ["wheels over sideways on the hands", "flips in a cartwheel"],
-    },
-    "throw": {
-        "train": ["throws something", "throws a ball", "makes a throw", "tosses something"],
-        "test": ["hurls an object", "pitches a ball"],
-    },
-    "pick-up": {
-        "train": ["picks something up", "picks up an object", "bends down and picks something up"],
-        "test": ["lifts an object off the floor", "grabs something from the ground"],
-    },
-    "wave": {
-        "train": ["waves", "waves a hand", "gives a wave", "waves hello"],
-        "test": ["signals with a wave", "greets someone with a wave"],
-    },
-    "dance": {
-        "train": ["dances", "does a dance", "performs a dance", "dances to music"],
-        "test": ["grooves to a beat", "moves to the rhythm"],
-    },
-    "balance": {
-        "train": ["balances", "keeps balance", "balances on one leg", "holds a balance"],
-        "test": ["steadies themselves", "stays balanced"],
-    },
-    "walk": {"train": ["walks", "strolls", "takes a walk", "goes on foot"], "test": ["ambles", "paces along"]},
-    "run": {"train": ["runs", "jogs", "runs along", "moves at a run"], "test": ["trots", "hurries at a jog"]},
-    "walk-back": {
-        "train": ["walks backwards", "steps backwards", "walks in reverse"],
-        "test": ["backs away", "retreats backwards"],
-    },
-    "walk-turn-left": {"train": ["walks and turns left", "walks and turns to the left"], "test": ["veers left"]},
-    "walk-turn-right": {"train": ["walks and turns right", "walks and turns to the right"], "test": ["veers right"]},
-    "kick": {"train": ["kicks", "kicks with a leg", "throws a kick"], "test": ["lashes out with a foot"]},
-    "punch": {"train": ["punches", "throws punches", "boxes"], "test": ["swings punches"]},
-    "bow": {"train": ["bows", "takes a bow"], "test": ["bows down respectfully"]},
-}
-_IRREGULAR = {"go": "goes", "do": "does", "have": "has", "be": "is"}
+# Whole-description exclusions: (pattern, reason). A trial whose description says nothing (SAYS_NOTHING) is kept
+# when KIT-ML has a sentence for it; calibration moves and two-person trials are left out even then.
+EXCLUDE: tuple[tuple[str, str], ...] = _TABLES["EXCLUDE"]
+if SAYS_NOTHING not in (why for _, why in EXCLUDE):
+    raise tables.TableError(f"tables/cmu_descriptions.json: EXCLUDE: no exclusion gives the reason {SAYS_NOTHING!r}")
+COMPOUNDS: dict[str, str] = _TABLES["COMPOUNDS"]  # compound words of the table, split before matching
+CLAUSE_RULES: tuple[tuple[str, str], ...] = _TABLES["CLAUSE_RULES"]  # clause -> content, first match wins
+# A "walk" whose motion contradicts a straight walk takes the first of these labels its motion fits.
+WALK_REFINEMENTS: tuple[str, ...] = _TABLES["WALK_REFINEMENTS"]
+IRREGULAR: dict[str, str] = _TABLES["IRREGULAR"]
 # Verbs a clause outside the vocabulary may start with (as written, or as "-ing"); it is then phrased from its
 # own words ("wash windows" -> "a person washes windows", content "other"). Other clauses are dropped.
-_FREE_VERBS_TEXT = (
-    "wash sweep mop laugh cry paint wait look poke play swing push pull carry lift reach drink eat point clap shake "
-    "stand get lie crawl roll fall lean bend twist salute direct conduct swim hang drop dangle rock lower go stumble "
-    "slip trip duck dodge hit catch dribble shoot putt swat scratch brush comb stir open close vacuum sneeze cough "
-    "yawn shrug nod shiver hug type write sew chop hammer saw screw unscrew coil pour step skip crawl flip "
-    "tumble roll dive rotate raise lift grab hold move bounce sway rest lay place"
-)
-FREE_VERBS = frozenset(_FREE_VERBS_TEXT.split())
+FREE_VERBS = frozenset(_TABLES["FREE_VERBS"])
 
 
 @dataclass(frozen=True)
@@ -182,7 +66,7 @@ class Action:
 
 def _clean(desc: str) -> str:
     d = " ".join(desc.lower().replace("_", " ").split())
-    for k, v in _COMPOUNDS.items():
+    for k, v in COMPOUNDS.items():
         d = d.replace(k, v)
     return d
 
@@ -208,7 +92,7 @@ def parse_description(desc: str) -> list[Action]:
     animal = re.fullmatch(r"([a-z][a-z ]*?) \(human subject\)", d)
     if animal:
         name = animal.group(1).split(" - ")[0].strip()
-        text = "imitates various animals" if "animals" in name else f"moves like {sentences._article(name)} {name}"
+        text = "imitates various animals" if "animals" in name else f"moves like {sentences.article(name)} {name}"
         return [Action("other", text)] if re.fullmatch(r"[a-z ]+", text) else []
     d = re.sub(r"\([^)]*\)", " ", d)
     parts = [p.strip() for p in re.split(r",|;|/| then | and |\bwhile\b", d) if p.strip()]
@@ -259,8 +143,8 @@ def _third_person(clause: str) -> str:
         return clause
     words = clause.split()
     w = words[0]
-    if w in _IRREGULAR:
-        v = _IRREGULAR[w]
+    if w in IRREGULAR:
+        v = IRREGULAR[w]
     elif w.endswith(("s", "sh", "ch", "x", "z", "o")):
         v = w + "es"
     elif w.endswith("y") and len(w) > 1 and w[-2] not in "aeiou":
@@ -287,19 +171,13 @@ def _verb(a: Action, part: str, rng: np.random.Generator) -> str:
     return v
 
 
-CONNECTORS = {"train": [", then ", " and then ", ", after that "], "test": [", next ", ", afterwards "]}
-
-
 def bank_words(part: str) -> frozenset[str]:
-    """Every word CMU's `part` ("train" or "test") verbs and connectors can put in a sentence."""
-    texts = [v for b in CMU_VERBS.values() for v in b[part]] + CONNECTORS[part]
-    return frozenset(w for t in texts for w in re.findall(r"[a-z]+", t))
+    """Every word CMU's `part` ("train" or "test") verbs and connectors can put in a sentence (`phrases.cmu_words`)."""
+    return cmu_words(part)
 
 
 def extra_cmu_bank(content: str) -> list[str]:
     """The extra bank's verb phrases for a CMU-only content that use no held-out word."""
-    from kinetext.data.corpus.extra_phrases import EXTRA_CMU_VERBS, usable
-
     return [v for v in EXTRA_CMU_VERBS.get(content, []) if usable(v)]
 
 
@@ -392,7 +270,7 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
             continue
         trial_group[c.id] = actions[0].content if actions else "other"  # every part's split is the trial's
         if len(actions) == 1 and not kit:
-            parts = _parts(c.motion.positions, fps, config.max_clip_seconds)
+            parts = clip_parts(c.motion.positions, fps, config.max_clip_seconds)
         else:
             parts = [c.motion.positions]
         for i, p in enumerate(parts):
@@ -420,13 +298,13 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
         if trial not in split_of:
             groups[group].add(trial)
     for key in sorted(groups):
-        group_seed = (int(seed) * 1_000_003 + _stable_hash("cmu/" + key)) & 0xFFFFFFFF
+        group_seed = (int(seed) * 1_000_003 + stable_hash("cmu/" + key)) & 0xFFFFFFFF
         split_of.update(assign_splits(sorted(groups[key]), group_seed, config.ratios, SPLIT_NAMES))
 
     items: list[CorpusItem] = []
     for k in kept:
         split = split_of[k.clip.id]
-        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 78, _stable_hash(k.id)])
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 78, stable_hash(k.id)])
         if k.kit:
             sents, tests = list(k.kit), (list(k.kit) if split != "train" else [])
         else:
@@ -440,7 +318,7 @@ def build_corpus(clips: list[SourceClip], seed: int, config: CorpusConfig | None
                 sents = description_sentences(k.actions, "train", n, rng)
                 tests = description_sentences(k.actions, "test", nt, rng) if split != "train" else []
             if config.extra_phrasings:  # their own stream: the draws above are those of a corpus without them
-                more = np.random.default_rng([int(seed) & 0xFFFFFFFF, 79, _stable_hash(k.id)])
+                more = np.random.default_rng([int(seed) & 0xFFFFFFFF, 79, stable_hash(k.id)])
                 ne = config.extra_phrasings
                 extra = (_single_bandai_sentences(one, m, sentences.EXTRA, ne, more) if m is not None
                          else description_sentences(k.actions, sentences.EXTRA, ne, more))  # fmt: skip

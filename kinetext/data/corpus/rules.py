@@ -1,52 +1,27 @@
 """From a content label and a clip's measurement to what the sentences may say, or why the clip is excluded.
 
-The thresholds are read off the measured distributions of all 3,076 Bandai-Namco clips (docs/data-card.md).
+The content labels are read from tables/labels.json; the thresholds are read off the measured distributions of all
+3,076 Bandai-Namco clips (docs/data-card.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from kinetext.data.corpus import tables
 from kinetext.data.corpus.measure import ClipMeasurement
+from kinetext.data.corpus.tables import TEXT, tuple_of
 
-LOCOMOTION = ("walk", "run", "dash", "walk-back", "walk-left", "walk-right", "walk-turn-left", "walk-turn-right")
-HAND_ACTIONS = (
-    "raise-up-both-hands",
-    "raise-up-left-hand",
-    "raise-up-right-hand",
-    "wave-both-hands",
-    "wave-left-hand",
-    "wave-right-hand",
-    "bye",
-    "byebye",
-    "guide",
-    "respond",
-    "call",
-)
-OTHER_ACTIONS = ("bow", "punch", "kick", "slash", "dance-short", "dance-long")
+_LABEL_LISTS = ("LOCOMOTION", "HAND_ACTIONS", "OTHER_ACTIONS", "CMU_CONTENTS", "RULED_CMU_CONTENTS")
+_LABELS = tables.load("labels", {k: tuple_of(TEXT) for k in _LABEL_LISTS})
+LOCOMOTION: tuple[str, ...] = _LABELS["LOCOMOTION"]
+HAND_ACTIONS: tuple[str, ...] = _LABELS["HAND_ACTIONS"]
+OTHER_ACTIONS: tuple[str, ...] = _LABELS["OTHER_ACTIONS"]
 KNOWN_CONTENTS = LOCOMOTION + HAND_ACTIONS + OTHER_ACTIONS
 # Contents that only the CMU corpus uses (kinetext.data.corpus.cmu); judged by `vertical_contradiction` and the
 # direction rules below. Bandai's contents keep their rules unchanged.
-CMU_CONTENTS = (
-    "jump",
-    "sit",
-    "squat",
-    "sidestep",
-    "walk-up-stairs",
-    "walk-down-stairs",
-    "turn",
-    "climb",
-    "stretch",
-    "jumping-jacks",
-    "cartwheel",
-    "throw",
-    "pick-up",
-    "wave",
-    "dance",
-    "balance",
-    "other",
-)
-RULED_CMU_CONTENTS = ("jump", "sit", "squat", "sidestep", "walk-up-stairs", "walk-down-stairs", "turn")
+CMU_CONTENTS: tuple[str, ...] = _LABELS["CMU_CONTENTS"]
+RULED_CMU_CONTENTS: tuple[str, ...] = _LABELS["RULED_CMU_CONTENTS"]  # those `cmu_contradiction` judges
 ALL_CONTENTS = KNOWN_CONTENTS + CMU_CONTENTS
 # Hand actions whose upper body can be put onto a locomotion clip (the two streams of the paper).
 SUPERIMPOSABLE_HANDS = HAND_ACTIONS[:6]
