@@ -19,7 +19,7 @@ import numpy as np
 from kinetext.evaluation.judge_measures import Measures, measure
 
 # Thresholds (mm, mm/s, degrees, seconds); the captured figures beside each are train-split percentiles.
-MIN_BODY_MOTION_MM = 100.0  # a joint's smoothed path spans at least this (captured: >= 190 for every action)
+MIN_BODY_MOTION_MM = 100.0  # a joint's smoothed path spans at least this (captured: >= 171 for every action)
 MIN_TRAVEL_MM = 1000.0  # locomotion gets at least this far
 MIN_STEPS = 2  # locomotion lands a foot at least this often (a glide lands none)
 MAX_STANDING_MM = 500.0  # an action on the spot drifts at most this far
