@@ -30,13 +30,15 @@ def main(argv: list[str] | None = None) -> int:
     from kinetext.data.batches import BatchSampler, PairDataset
     from kinetext.data.store import DatasetStore
     from kinetext.text.cache import text_features
-    from kinetext.training.trainer import _prefetch
 
     cfg = make_config(args.preset, None)
     store = DatasetStore.open(args.store)
     words, _ = text_features(cfg.data.text_encoder, args.text_cache)
     t = time.perf_counter()
-    _prefetch(store, words)  # fills the cache once (what `kinetext train` does before its first step)
+    # fills the cache once: the train and val sentences, as `kinetext train` does before its first step
+    sentences = sorted({s for split in ("train", "val") for i in store.split(split) for s in store.clips[i].sentences})
+    if sentences:
+        words(sentences)
     fill = time.perf_counter() - t
     ds = PairDataset(store, "train", words, cfg.data, cfg.seed)
     bs = cfg.optim.batch_size

@@ -22,9 +22,10 @@ from scipy.stats import wasserstein_distance
 from kinetext.data.store import DatasetStore
 from kinetext.evaluation import plausibility as pl
 from kinetext.evaluation.metrics import ape_table
-from kinetext.evaluation.pipeline import _fitted, _generate_default, select_items
-from kinetext.generation.generate import _encoder_fn
+from kinetext.evaluation.pipeline import generate_items, select_items
+from kinetext.generation.generate import Generator
 from kinetext.models.checkpoint import load_checkpoint
+from kinetext.motion.fit import fit_motion
 from kinetext.motion.representation import initial_state
 
 KEYS = ("bone_var_max", "bone_var_median", "skate_ratio", "skate_contact_share", "slide_mm_frame_median",
@@ -56,12 +57,12 @@ def main() -> None:
     rows["Ground truth"] |= {"ape_mean": 0.0, "accel_w1": 0.0}
     for name, path in zip(names, args.checkpoints, strict=True):
         ck = load_checkpoint(path)
+        gen = Generator(ck, fit=None, lexicon=False)  # its word features and body, as generation reads them
         torch.manual_seed(0)
-        raw, _ = _generate_default(
-            ck, _encoder_fn(ck.text_encoder), [it.sentence for it in items], [len(p) for p in gt],
-            [initial_state(p) for p in gt], 32, None,
-        )  # fmt: skip
-        for label, motions in ((f"{name}, unfitted", raw), (f"{name}, fitted", _fitted(ck, raw, fps))):
+        sentences, lengths, starts = [it.sentence for it in items], [len(p) for p in gt], [initial_state(p) for p in gt]
+        raw, _ = generate_items(ck, gen.word_features, sentences, lengths, None, starts, 32)  # None: its own start
+        fitted = [fit_motion(p, gen.bone_lengths(), fps) for p in raw]  # rigid body, feet planted
+        for label, motions in ((f"{name}, unfitted", raw), (f"{name}, fitted", fitted)):
             s = pl.summarise(motions, fps)
             s["ape_mean"] = float(ape_table(gt, motions)["Mean"])
             s["accel_w1"] = float(wasserstein_distance(gt_acc, accelerations(motions, fps)))

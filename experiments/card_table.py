@@ -9,8 +9,8 @@ column's pass rate; then all units, per kind, turn error / confusion and running
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 
@@ -34,9 +34,9 @@ def _pct(x: float | None) -> str:
 
 
 def main() -> None:
-    cols = [_result(s) for s in sys.argv[1:]]
-    if not cols:
-        raise SystemExit(__doc__)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("columns", nargs="+", metavar="COLUMN", help="HEADING=DIR:NAME:PATH")
+    cols = [_result(s) for s in ap.parse_args().columns]
     _, first, meta = cols[0]
     takes = meta.get("train_takes", {})
     print("| action (training takes) | ground truth | " + " | ".join(h for h, _, _ in cols) + " |")

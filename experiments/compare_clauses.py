@@ -1,5 +1,5 @@
 """The clause splitter (the CLI default) against whole-sentence generation, on the same composed test clips, with
-the same metrics (`kinetext.generation.compare.compare_split_whole`): the paper's APE/AVE on global positions and,
+the same metrics (experiments/compare_split_whole.py): the paper's APE/AVE on global positions and,
 with an evaluator, the compositional segment scores. Prints Markdown tables (docs/generation.md).
 
     python experiments/compare_clauses.py --data STORE [--checkpoint PATH] [--evaluator PATH] [--split test]
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from kinetext.generation.compare import KINDS, compare_split_whole
+from compare_split_whole import KINDS, compare_split_whole  # experiments/, this script's folder
 
 from kinetext.data.store import DatasetStore
 from kinetext.evaluation.metrics import MEAN_NO_TRAJECTORY_ROW, MEAN_ROW, TRAJECTORY_ROW
@@ -29,11 +29,11 @@ def main() -> None:
     store = DatasetStore.open(args.data)
     evaluator = words = None
     if args.evaluator:
-        from kinetext.evaluation.evaluate_cmd import _evaluator_words
+        from kinetext.evaluation.evaluate import evaluator_words
         from kinetext.evaluation.evaluator import TextMotionEvaluator
 
         evaluator = TextMotionEvaluator.load(args.evaluator)
-        words = _evaluator_words(evaluator, None)
+        words = evaluator_words(evaluator, None)
     rows = (TRAJECTORY_ROW, "Left Arm", "Right Arm", "Left Foot", "Right Foot", MEAN_NO_TRAJECTORY_ROW, MEAN_ROW)
     for kinds in [(k,) for k in KINDS]:
         t0 = time.time()

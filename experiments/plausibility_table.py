@@ -19,8 +19,8 @@ import torch
 from kinetext.data.store import DatasetStore
 from kinetext.evaluation import plausibility as pl
 from kinetext.evaluation.metrics import ape_table
-from kinetext.evaluation.pipeline import _generate_default, select_items
-from kinetext.generation.generate import BUNDLED_CHECKPOINT, _encoder_fn
+from kinetext.evaluation.pipeline import generate_items, select_items
+from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator
 from kinetext.io.bvh import read_bvh
 from kinetext.io.bvh_write import positions_to_bvh
 from kinetext.models.checkpoint import load_checkpoint
@@ -48,10 +48,10 @@ def main() -> None:
     ck = load_checkpoint(args.checkpoint)
     gt = [it.positions for it in items]
     torch.manual_seed(0)
-    raw, _ = _generate_default(
-        ck, _encoder_fn(ck.text_encoder), [it.sentence for it in items], [len(p) for p in gt],
-        [initial_state(p) for p in gt], 32, None,
-    )  # fmt: skip
+    words = Generator(ck, fit=None, lexicon=False).word_features  # the checkpoint's text encoder, as generation's
+    raw, _ = generate_items(
+        ck, words, [it.sentence for it in items], [len(p) for p in gt], None, [initial_state(p) for p in gt], 32
+    )  # initial poses None: the model's own start
     lengths = checkpoint_bone_lengths(ck)
     fps = store.fps
     rows = {"Ground truth": gt, "bundled model, unfitted": raw}

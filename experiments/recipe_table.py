@@ -8,8 +8,8 @@ held-out), single clips, turns, running speed, backward walks.
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 
@@ -27,7 +27,11 @@ def _turns(r: dict) -> str:
 
 
 def main() -> None:
-    args = sys.argv[1:]
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dirs", nargs="+", metavar="DIR", help="HELD_OUT_DIR TRAINING_DIR, pairs")
+    args = ap.parse_args().dirs
+    if len(args) % 2:
+        ap.error("give the folders in pairs: HELD_OUT_DIR TRAINING_DIR")
     print(
         "| recipe | user, held-out: all | single | turns pass (L/R) | turn error | run speed | walk-back | "
         "user, training phrasing: all | turns pass (L/R) | paper path, held-out: all |"

@@ -1,4 +1,4 @@
-"""Shared by the demo tests and benchmarks/demo_screenshot.py: a tiny trained checkpoint, a served demo, and a
+"""Shared by the demo tests and experiments/demo_screenshot.py: a tiny trained checkpoint, a served demo, and a
 headless Chromium driven through selenium (the system's chromium + chromedriver; nothing is downloaded)."""
 
 from __future__ import annotations

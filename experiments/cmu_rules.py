@@ -1,7 +1,7 @@
 """The fidelity rules on CMU ground truth: for every content, how many of the real trials whose description names
 that one action pass `rules.contradiction` (and, as a control, how many plain walks pass each rule).
 
-    python benchmarks/cmu_rules.py --input /path/to/cmu-mocap --annotations ../shared/data/kit-ml/annotations.json
+    python experiments/cmu_rules.py --input /path/to/cmu-mocap --annotations ../shared/data/kit-ml/annotations.json
 
 Trials are read as `kinetext prepare --source cmu` reads them (frame rate, skeleton, resampling, floor, checks);
 calibration / two-person / empty descriptions are left out first, as the corpus does. Prints a markdown table.

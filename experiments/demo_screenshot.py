@@ -1,6 +1,6 @@
 """Screenshot of the web demo for the README, made by driving the real page in headless Chromium.
 
-    python benchmarks/demo_screenshot.py [--checkpoint PATH] [--out docs/img/demo.png] [--sentence TEXT]
+    python experiments/demo_screenshot.py [--checkpoint PATH] [--out docs/img/demo.png] [--sentence TEXT]
 
 Serves the demo on a free loopback port, types the sentence, presses Generate, waits for the video and the 3D
 view, and saves the browser window as a PNG (written atomically). Also prints the request's timing.
