@@ -155,3 +155,51 @@ def test_from_file_refusals_name_the_line(checkpoint, tmp_path, capsys):
     err = _error(capsys)
     assert f"{src}: line 4: " in err and "no letters" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_batch_module_runs_on_its_own_with_any_writer(tmp_path, monkeypatch, capsys):
+    """kinetext.generation.batch without the command: a stand-in generator, a writer of text files; a run killed in
+    its second chunk continues on rerun after the first, and the manifest lists every sentence once."""
+    from types import SimpleNamespace
+
+    monkeypatch.setattr(batch, "CHUNK_SENTENCES", 2)
+    asked: list[list[str]] = []
+
+    class Gen:
+        fps, model_id, ckpt = 10.0, "stand-in", SimpleNamespace(metadata={"weights_sha256": "abc"})
+
+        def generate_batch(self, sentences, **kw):
+            asked.append(list(sentences))
+            return [SimpleNamespace(sentence=s, frames=kw["frames"]) for s in sentences]
+
+    def write(result, targets):
+        for t in targets:
+            t.write_text(result.sentence)
+        return targets, result.frames
+
+    spec = batch.BatchSpec(SENTENCES[:5], ["txt"], frames=7, batch_size=1, options={"dpi": 100})
+    out = tmp_path / "out"
+    calls = {"n": 0}
+
+    def dies(result, targets):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return write(result, targets)
+
+    with pytest.raises(KeyboardInterrupt):
+        batch.run_batch(Gen(), spec, out, dies, progress=False)
+    assert not (out / batch.MANIFEST).exists() and (out / "0002_a-person-waves-slowly.txt").exists()
+    asked.clear()
+    assert batch.run_batch(Gen(), spec, out, write, progress=False) == 0
+    assert asked == [SENTENCES[2:4], SENTENCES[4:5]]  # the first chunk kept, the cut one made again
+    assert "continuing after 2 of 5 sentences" in capsys.readouterr().err
+    manifest = json.loads((out / batch.MANIFEST).read_text())
+    assert manifest["job"] == batch.job_record(spec, Gen()) and manifest["job"]["dpi"] == 100
+    assert manifest["fps"] == 10.0 and manifest["job"]["weights"] == "abc"
+    assert [(m["sentence"], m["frames"], m["files"]) for m in manifest["items"]] == [
+        (s, 7, [f"{i:04d}_{batch.slug(s)}.txt"]) for i, s in enumerate(SENTENCES[:5])
+    ]
+    assert not (out / batch.JOURNAL).exists()
+    assert batch.run_batch(Gen(), spec, out, write, progress=False) == 0  # the same job again: nothing to do
+    assert "already complete" in capsys.readouterr().err
