@@ -109,8 +109,8 @@ def test_demo_caps_an_automatic_length_before_generating(tmp_path):
     class Gen:
         fps = 12.5
 
-        def _segment_lengths(self, plan, total):
-            return [50_000]  # a tampered length model's prediction
+        def planned_frames(self, sentence):
+            return 50_000  # a tampered length model's prediction
 
         def generate(self, sentence, seconds=None, seed=0):
             calls.append(seconds)
