@@ -12,35 +12,24 @@ prefix, a missing executable, a failing command. Blender skips only outside CI (
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import stat
-import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from blender_run import need_blender, run_script
 from synthetic_motion import walking_turning
 
 from kinetext.cli import main as cli_main
 from kinetext.io.bvh_write import write_bvh
 from kinetext.skeleton import JOINT_NAMES
 
-BLENDER = shutil.which("blender")
 FPS = 24
 FRAMES = 60
 SENTENCE = "a person walks in a curve and swings the left arm"
 MIXAMO = json.loads((Path(__file__).parents[1] / "kinetext" / "io" / "rigs" / "mixamo.json").read_text())["joints"]
-
-
-def _need_blender() -> str:
-    if BLENDER is None:
-        if os.environ.get("CI") == "true":
-            pytest.fail("blender is not installed, and CI=true: .ci/run installs Debian's blender")
-        pytest.skip("blender is not installed (apt-get install blender); CI runs these tests")
-    return BLENDER
 
 
 def _zip(tmp: Path) -> Path:
@@ -190,7 +179,7 @@ with open(out, "w") as f:
 
 @pytest.fixture(scope="module")
 def blender_run(tmp_path_factory):
-    blender = _need_blender()
+    need_blender()  # before writing the fixtures
     tmp = tmp_path_factory.mktemp("blender")
     motion = walking_turning(FRAMES)
     fixtures = tmp / "fixtures"
@@ -205,19 +194,11 @@ def blender_run(tmp_path_factory):
         )
         fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
         fakes[name] = fake
-    script = tmp / "run.py"
-    script.write_text(BLENDER_SCRIPT.replace("SENTENCE", repr(SENTENCE)))
-    out = tmp / "results.json"
-    home = tmp / "home"
-    env = dict(
-        os.environ, HOME=str(home), BLENDER_USER_SCRIPTS=str(home / "scripts"), BLENDER_USER_CONFIG=str(home / "config")
-    )
-    cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(script), "--"]
-    cmd += [str(_zip(tmp / "zip")), str(fakes["kinetext"]), str(fakes["kinetext-failing"]), str(out)]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0 and out.exists(), proc.stdout[-3000:] + proc.stderr[-3000:]
+    script = BLENDER_SCRIPT.replace("SENTENCE", repr(SENTENCE))
+    zip_path = _zip(tmp / "zip")
+    results = run_script(script, tmp / "run", str(zip_path), str(fakes["kinetext"]), str(fakes["kinetext-failing"]))
     calls = [json.loads(line) for line in (tmp / "calls.jsonl").read_text().splitlines()]
-    return json.loads(out.read_text()), calls, motion
+    return results, calls, motion
 
 
 def _blender_xyz(p_mm: np.ndarray) -> np.ndarray:

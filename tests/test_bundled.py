@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from blender_run import bvh_in_blender, need_blender, y_up_mm
 
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator
 from kinetext.io.bvh import parse_bvh
 from kinetext.models.checkpoint import load_checkpoint
-from kinetext.skeleton import JOINT_NAMES, NUM_JOINTS
+from kinetext.skeleton import NUM_JOINTS
 
 README_SENTENCE = "a person walks forward, then waves with the right hand"
 
@@ -70,24 +71,18 @@ def test_readme_command_offline(tmp_path: Path):
 
 
 def test_blender_imports_a_generated_bvh_as_the_npy(tmp_path: Path):
-    """Where Blender's Python module is importable (pip install bpy; not a kinetext dependency): the bundled model's
-    `.bvh` and `.npy` of one `kinetext generate` call are the same motion in Blender (issue: formats agree)."""
-    bpy = pytest.importorskip("bpy", reason="Blender's Python module (bpy) is not installed")
+    """The bundled model's `.bvh` and `.npy` of one `kinetext generate` call are the same motion in Debian's Blender,
+    run headless (tests/blender_run.py; issue: formats agree)."""
+    need_blender()  # before the 5 s generate
     cmd = [sys.executable, "-m", "kinetext.cli", "generate", "a person walks forward and turns left", "--seconds",
            "4", "-o", "g.bvh", "-o", "g.npy"]  # fmt: skip
     r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     pos = np.load(tmp_path / "g.npy")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    result = bpy.ops.import_anim.bvh(
-        filepath=str(tmp_path / "g.bvh"), global_scale=0.01, rotate_mode="NATIVE", axis_forward="-Z", axis_up="Y",
-        update_scene_fps=True, update_scene_duration=True,
-    )  # fmt: skip
-    assert result == {"FINISHED"}
-    scene = bpy.context.scene
-    arm = next(o for o in scene.objects if o.type == "ARMATURE")
-    for t in np.linspace(0, len(pos) - 1, 7).astype(int):
-        scene.frame_set(scene.frame_start + int(t))
-        heads = [arm.matrix_world @ arm.pose.bones[n].head for n in JOINT_NAMES]
-        got = np.array([[h.x, h.z, -h.y] for h in heads]) * 1000.0  # Blender z-up metres -> y-up mm
-        assert np.linalg.norm(got - pos[t], axis=-1).max() < 1.0, t
+    frames = [int(t) for t in np.linspace(0, len(pos) - 1, 7).astype(int)]
+    blender = bvh_in_blender(tmp_path / "g.bvh", frames, tmp_path / "blender")
+    assert blender.result == ["FINISHED"]
+    assert blender.fps == pytest.approx(parse_bvh(tmp_path / "g.bvh").fps, rel=1e-6)
+    got = y_up_mm(blender.heads)
+    for k, t in enumerate(frames):
+        assert np.linalg.norm(got[k] - pos[t], axis=-1).max() < 1.0, t

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from blender_run import bvh_in_blender, y_up_mm
 from scipy.spatial.transform import Rotation
 
 from kinetext.io.bvh import parse_bvh, read_bvh
@@ -151,22 +152,14 @@ def test_bad_input_is_named():
 
 
 def test_blender_imports_at_the_right_speed(tmp_path, bandai_walk):
-    """Runs where Blender's Python module is importable (pip install bpy; not a kinetext dependency)."""
-    bpy = pytest.importorskip("bpy")
+    """Debian's Blender, headless (tests/blender_run.py), imports the BVH at the clip's rate, the joints in place."""
     pos, fps = bandai_walk
     pos = pos[:40]
     path = write_bvh(tmp_path / "walk.bvh", pos, fps)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    result = bpy.ops.import_anim.bvh(
-        filepath=str(path), global_scale=0.01, rotate_mode="NATIVE", axis_forward="-Z", axis_up="Y",
-        update_scene_fps=True, update_scene_duration=True,
-    )  # fmt: skip
-    assert result == {"FINISHED"}
-    scene = bpy.context.scene
-    assert scene.render.fps / scene.render.fps_base == pytest.approx(fps, rel=1e-6)
-    arm = next(o for o in scene.objects if o.type == "ARMATURE")
-    for t in (0, 17, 39):
-        scene.frame_set(scene.frame_start + t)
-        heads = [arm.matrix_world @ arm.pose.bones[n].head for n in JOINT_NAMES]
-        got = np.array([[h.x, h.z, -h.y] for h in heads]) * 1000.0  # Blender z-up metres -> y-up mm
-        assert np.linalg.norm(got - pos[t], axis=-1).max() < 1.0
+    frames = (0, 17, 39)
+    blender = bvh_in_blender(path, frames, tmp_path / "blender")
+    assert blender.result == ["FINISHED"]
+    assert blender.fps == pytest.approx(fps, rel=1e-6)
+    got = y_up_mm(blender.heads)
+    for k, t in enumerate(frames):
+        assert np.linalg.norm(got[k] - pos[t], axis=-1).max() < 1.0, t

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from blender_run import bvh_in_blender, y_up_mm
 from scipy.spatial.transform import Rotation
 
 from kinetext.evaluation import plausibility as pl
@@ -200,23 +201,16 @@ def test_bvh_of_a_fitted_motion_matches_its_positions(tmp_path):
 
 
 def test_blender_imports_a_fitted_motion(tmp_path):
-    """Where Blender's Python module is importable (pip install bpy; not a kinetext dependency)."""
-    bpy = pytest.importorskip("bpy", reason="Blender's Python module (bpy) is not installed")
+    """Debian's Blender, headless (tests/blender_run.py), shows a fitted motion's BVH where its positions are."""
     fitted = fit_motion(stretch(rigid_clip(30), 0.25), bone_lengths_of(rigid_clip(1)[0]), FPS)
     path = write_bvh(tmp_path / "f.bvh", fitted, FPS)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    result = bpy.ops.import_anim.bvh(
-        filepath=str(path), global_scale=0.01, rotate_mode="NATIVE", axis_forward="-Z", axis_up="Y",
-        update_scene_fps=True, update_scene_duration=True,
-    )  # fmt: skip
-    assert result == {"FINISHED"}
-    scene = bpy.context.scene
-    arm = next(o for o in scene.objects if o.type == "ARMATURE")
-    for t in (0, 13, 29):
-        scene.frame_set(scene.frame_start + t)
-        heads = [arm.matrix_world @ arm.pose.bones[n].head for n in JOINT_NAMES]
-        got = np.array([[h.x, h.z, -h.y] for h in heads]) * 1000.0
-        assert np.linalg.norm(got - fitted[t], axis=-1).max() < 1.0
+    frames = (0, 13, 29)
+    blender = bvh_in_blender(path, frames, tmp_path / "blender")
+    assert blender.result == ["FINISHED"]
+    assert blender.fps == pytest.approx(FPS, rel=1e-6)
+    got = y_up_mm(blender.heads)
+    for k, t in enumerate(frames):
+        assert np.linalg.norm(got[k] - fitted[t], axis=-1).max() < 1.0, t
 
 
 def test_fit_config_switches():
