@@ -156,3 +156,16 @@ def test_concurrent_writers_merge(tmp_path):
     assert len(cache) == len(set(a) | set(b))
     for s, f in zip(a + b, cache.get(a + b), strict=True):
         np.testing.assert_array_equal(f, glove.encode([s])[0])
+
+
+def test_store_sentences_name_the_clip_of_a_bad_sentence(tmp_path):
+    """A store whose index holds a sentence the encoders refuse: one line naming the index, the clip and the field."""
+    import json
+
+    from kinetext.text.features_cmd import store_sentences
+
+    clips = [{"id": "ok", "sentences": ["a person walks"]}, {"id": "bad_01", "sentences": ["fine", "42 7"]}]
+    (tmp_path / "index.json").write_text(json.dumps({"clips": clips}))
+    with pytest.raises(ValueError, match=r"index.json: clips\[1\] \(bad_01\)\.sentences\[1\]: .*no letters") as e:
+        store_sentences(tmp_path)
+    assert "\n" not in str(e.value)

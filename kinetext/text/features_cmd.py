@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from kinetext.text.encoders import DEFAULT_ENCODER
+from kinetext.text.words import validate_sentence
 
 
 def store_sentences(store: str | Path) -> list[str]:
@@ -23,15 +24,29 @@ def store_sentences(store: str | Path) -> list[str]:
         raise ValueError(f"{index_file}: unreadable store index ({e})") from None
     out: dict[str, None] = {}
     for i, clip in enumerate(clips):
+        where = f"{index_file}: clips[{i}] ({str(clip.get('id', '?'))[:80]})" if isinstance(clip, dict) else ""
+        if not where:
+            raise ValueError(f"{index_file}: clips[{i}] must be an object")
         for key in ("sentences", "test_sentences"):
             vals = clip.get(key) or []
             if not isinstance(vals, list) or not all(isinstance(s, str) for s in vals):
-                raise ValueError(f"{index_file}: clips[{i}].{key} must be a list of strings")
+                raise ValueError(f"{where}.{key} must be a list of strings")
+            for k, s in enumerate(vals):
+                _check(s, f"{where}.{key}[{k}]")
             out.update(dict.fromkeys(vals))
         for seg in clip.get("segments") or []:
             if isinstance(seg, dict) and isinstance(seg.get("sentence"), str):
+                _check(seg["sentence"], f"{where}.segments")
                 out[seg["sentence"]] = None
     return list(out)
+
+
+def _check(sentence: str, where: str) -> None:
+    """The encoders' own rule (`validate_sentence`), with the store, clip and field named."""
+    try:
+        validate_sentence(sentence)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
 
 
 def default_threads() -> int:
