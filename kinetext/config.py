@@ -11,7 +11,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
-PRESETS = ("paper", "cpu", "cpu-follow")
+PRESETS = ("paper", "cpu", "cpu-follow", "bundled")
 ABLATIONS = ("wo-jt", "wo-2st", "wo-lo", "wo-bert", "wo-bert-sized")
 REFERENCE_TEXT_DIM = 1536  # K of the default text features (MiniLM, 4 layers x 384), which wo-bert-sized matches
 GLOVE_TEXT_DIM = 51
@@ -211,9 +211,21 @@ def preset(name: str) -> TrainConfig:
     """`paper`: the sizes of paper 4.2. `cpu`: small enough to converge on the Bandai corpus on 2 cores, the
     paper's objective. `cpu-follow`: the `cpu` sizes with kinetext's recipe for following the sentence (not the
     paper's; docs/model.md "Following the sentence"): start pose from the sentence, left/right mirroring, balanced
-    actions, the integrated-trajectory loss, a slower learning-rate decay."""
+    actions, the integrated-trajectory loss, a slower learning-rate decay. `bundled`: the recipe of the bundled
+    checkpoint, `cpu-follow` plus kinetext's extremes and windowed-extremes terms, the canonical side and the
+    decoder's code and clock inputs (its model card; train it on a store prepared with `--extra-phrasings 6`)."""
     if name == "paper":
         return TrainConfig(preset="paper").validate()
+    if name == "bundled":  # the recipe of the bundled checkpoint (its model card): cpu-follow + kinetext's terms
+        cfg = preset("cpu-follow")
+        cfg.preset = "bundled"
+        cfg.loss.lambda_extremes = 0.1
+        cfg.loss.lambda_window_extremes = 0.5
+        cfg.data.canonical_side = True
+        cfg.model.code_inputs = True
+        cfg.model.clock_inputs = True
+        cfg.patience = 20
+        return cfg.validate()
     if name in ("cpu", "cpu-follow"):
         cfg = TrainConfig(preset=name)
         cfg.model = ModelConfig(h1=16, h2=64, h=128, disc_hidden=32, disc_mlp=(64, 32))

@@ -273,3 +273,27 @@ def test_word_dropout_leaves_words_out_in_training_only():
     with pytest.raises(ValueError, match="word_dropout"):
         set_option(preset("cpu"), "data.word_dropout=1.0")
     assert preset("cpu-follow").data.word_dropout == 0 and preset("paper").data.word_dropout == 0
+
+
+def test_bundled_preset_is_the_bundled_checkpoints_recipe():
+    """`--preset bundled` is the config the bundled checkpoint was trained with (its header), field for field, but
+    for the text width the trainer takes from the encoder and the preset's own name."""
+    from dataclasses import asdict
+
+    from kinetext.config import preset
+    from kinetext.generation.generate import BUNDLED_CHECKPOINT
+    from kinetext.models.checkpoint import read_header
+
+    saved = read_header(BUNDLED_CHECKPOINT)["config"]
+    ours = asdict(preset("bundled"))
+    diffs = []
+    for section, fields in ours.items():
+        if not isinstance(fields, dict):
+            continue
+        for k, v in fields.items():
+            got = saved[section][k]
+            same = list(v) == list(got) if isinstance(v, list | tuple) else v == got
+            if not same and (section, k) != ("model", "text_dim"):
+                diffs.append(f"{section}.{k}: preset {v!r}, checkpoint {got!r}")
+    assert not diffs, diffs
+    assert ours["patience"] == saved["patience"] == 20
