@@ -486,7 +486,7 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
         f"# Action fidelity ({meta['split']} split{_of_source(meta)}, {meta.get('phrasing', 'held-out')} phrasings: "
         f"{meta['items']} items, {meta['units']} judged actions)",
         "",
-        "Pass = the corpus's own rule for the action finds no contradiction (kinetext.evaluation.fidelity). "
+        "Pass = the judge's rule for the action passes (kinetext.evaluation.judge; `kinetext judge --list`). "
         "Rates: share of units passing (model's 95 % Wilson interval in brackets); medians of the action's key "
         f"quantity. Training takes = single training clips of that action. Body fit: {meta.get('fit', 'n/a')}. "
         f"Unseen words: {meta.get('lexicon', 'n/a')}.",
