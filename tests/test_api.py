@@ -80,7 +80,8 @@ def test_takes_side_by_side(model, motion, tmp_path):
 def test_the_readme_example_runs(tmp_path, monkeypatch, capsys):
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
     blocks = re.findall(r"```python\n(.*?)```", readme, re.S)
-    assert blocks and "kinetext.load()" in blocks[0] and len(blocks[0].strip().splitlines()) == 5
+    code = [ln for ln in blocks[0].splitlines() if ln.strip()] if blocks else []
+    assert "kinetext.load()" in blocks[0] and len(code) == 5  # five lines of code
     monkeypatch.chdir(tmp_path)
     exec(compile(blocks[0], "README.md", "exec"), {})
     assert capsys.readouterr().out.startswith("(50, 21, 3) 12.5 a person walks forward")
