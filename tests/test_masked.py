@@ -235,6 +235,10 @@ def test_one_loss_step_masks_only_real_positions(store, tokenizer, trained):
     real = torch.arange(ids.shape[1]) < batch["lengths"][:, None]
     assert (masked <= real).all() and (masked.sum(1) >= 1).all()
     assert (ids[~real] == 9).all() and (ids[real] <= 8).all()
+    assert (ids[masked] != 8).any()  # training mixes in random and kept codes (BERT's recipe) ...
+    pure, same = base_inputs(batch, cfg, _step_generator(0, 3), mix=False)
+    assert torch.equal(same, masked) and (pure[masked] == 8).all()  # ... validation masks them all, as decoding
+    assert torch.equal(pure[~masked], ids[~masked])
     assert torch.equal(data.batch(3)["codes"], batch["codes"])  # the step alone says what the batch is
     total, parts = losses(TokenGenerator(cfg.model), batch, cfg, _step_generator(0, 3))
     assert total.requires_grad and set(parts) == {"loss", "base", "base_acc", "res", "res_acc"}

@@ -71,9 +71,9 @@ class MaskedModelConfig:
     num_quantizers: int = 6  # the tokenizer's layers: the base one plus num_quantizers - 1 residual ones
     factor: int = 4  # the tokenizer's temporal down-sampling: frames per base token
     text_dim: int = 384
-    width: int = 256
+    width: int = 192
     heads: int = 4
-    ff: int = 512
+    ff: int = 384
     base_layers: int = 3
     residual_layers: int = 2
     dropout: float = 0.1
@@ -196,8 +196,8 @@ class MaskedConfig:
 
 def masked_preset(name: str) -> MaskedConfig:
     """`tiny`: a few thousand parameters, for tests. `cpu`: sized from the speed budget (one 10 s motion within
-    100 ms on one thread of these machines, docs/masked.md): width 256, ff 512, a 3-layer base and a 2-layer
-    residual transformer, 10 decoding iterations; 6,000 steps of 64 clips."""
+    100 ms on one thread of these machines, docs/masked.md): width 192, ff 384, a 3-layer base and a 2-layer
+    residual transformer (2.8 M parameters), 10 decoding iterations with guidance; 6,000 steps of 64 clips."""
     if name == "tiny":
         model = MaskedModelConfig(codebook_size=8, num_quantizers=3, text_dim=8, width=32, heads=2, ff=64,
                                   base_layers=1, residual_layers=1, dropout=0.1, max_tokens=16)  # fmt: skip

@@ -15,9 +15,9 @@
   clip, cross entropy on every real position of layer q given the true layers below. The condition is dropped
   with probability `cond_drop` per clip in both. AdamW on their sum, linear warm-up then a cosine decay per step;
 - every `val_every` steps: on the validation clips (first sentence each, conditional), with masks fixed once for
-  the run: `val_base_loss` / `val_base_acc` (masked positions) and `val_res_loss` / `val_res_acc` (every layer
-  1..Q-1, given the true layers below); their summed loss selects `best.safetensors`; then `latest.safetensors`
-  (weights, optimizer moments, torch RNG, the training state), both atomic;
+  the run: `val_base_loss` / `val_base_acc` (masked positions, all [MASK] as in decoding) and `val_res_loss` /
+  `val_res_acc` (every layer 1..Q-1, given the true layers below); their summed loss selects `best.safetensors`;
+  then `latest.safetensors` (weights, optimizer moments, torch RNG, the training state), both atomic;
 - `minutes` stops the session after the step that crosses it, with `latest` saved; `resume` continues from
   `latest` and reproduces the uninterrupted run bit for bit (same machine, same threads);
 - `train.log` (text) and `metrics.jsonl` (one JSON object per line); on resume, lines past the resumed step are
@@ -208,8 +208,12 @@ def _step_generator(seed: int, step: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(np.random.default_rng([seed, step, 7]).integers(2**62)))
 
 
-def base_inputs(batch: dict, config: MaskedConfig, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """(ids (B, T) with masked / replaced / kept positions and padding, masked (B, T) bool: the positions scored)."""
+def base_inputs(
+    batch: dict, config: MaskedConfig, gen: torch.Generator, mix: bool = True
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(ids (B, T) with masked positions and padding, masked (B, T) bool: the positions scored). With `mix` (training)
+    some masked positions get a random code or keep theirs; without (validation) every one is [MASK], as in
+    decoding."""
     mc, tc = config.model, config.train
     target = batch["codes"][..., 0]
     b, t = target.shape
@@ -221,6 +225,8 @@ def base_inputs(batch: dict, config: MaskedConfig, gen: torch.Generator) -> tupl
     masked = rank < n_masked[:, None]
     kind = torch.rand(b, t, generator=gen)
     random_codes = torch.randint(mc.codebook_size, (b, t), generator=gen)
+    if not mix:
+        return torch.where(masked, mc.codebook_size, target).masked_fill(~real, mc.codebook_size + 1), masked
     ids = torch.where(masked & (kind < tc.random_replace), random_codes, target)
     ids = torch.where(masked & (kind >= tc.random_replace + tc.keep_original), mc.codebook_size, ids)
     return ids.masked_fill(~real, mc.codebook_size + 1), masked
@@ -263,7 +269,7 @@ def validate(model: TokenGenerator, data: MaskedData, config: MaskedConfig) -> d
         sums = {"base": 0.0, "base_acc": 0.0, "base_n": 0, "res": 0.0, "res_acc": 0.0, "res_n": 0}
         for batch in data.val_batches():
             codes, lengths, text = batch["codes"], batch["lengths"], batch["text"]
-            ids, masked = base_inputs(batch, config, gen)
+            ids, masked = base_inputs(batch, config, gen, mix=False)
             n = int(masked.sum())
             loss, acc = _ce(model.base(ids, text, lengths), codes[..., 0], masked)
             sums["base"] += float(loss) * n
