@@ -255,6 +255,13 @@ def test_resume_continues_bit_for_bit(store, tokenizer, trained, tmp_path):
     assert [json.loads(ln)["step"] for ln in (out / METRICS).read_text().splitlines()] == [
         json.loads(ln)["step"] for ln in (trained / METRICS).read_text().splitlines()
     ]
+    other_store = _store(tmp_path / "other")  # the same clips, but written elsewhere: the same content is accepted
+    assert train_masked(tiny(), other_store, tokenizer, out, encoder=HashEncoder(), resume=True).steps == 60
+    with pytest.raises(CheckpointError, match="another store"):
+        records = [ClipRecord(c.id, c.source_file, [*c.sentences, "x"], c.split) for c in other_store.clips]
+        changed = DatasetStore.write(tmp_path / "changed", records, [other_store.clip_positions(i) for i in
+                                     range(len(records))], 12.5, "synthetic")  # fmt: skip
+        train_masked(tiny(), changed, tokenizer, out, encoder=HashEncoder(), threads=1, resume=True)
     with pytest.raises(CheckpointError, match="text encoder"):
 
         class Other(HashEncoder):

@@ -370,6 +370,14 @@ def train_masked(
                 f"{out / LATEST}: was trained with text encoder {header['text_encoder']['identity'][:60]!r}, not "
                 f"{encoder.identity[:60]!r}"
             )
+        trained_on = (header.get("training") or {}).get("store") or {}
+        here = store_identity(st)
+        for key in ("index_sha256", "stats_sha256"):
+            if trained_on.get(key) and here[key] and trained_on[key] != here[key]:
+                raise CheckpointError(
+                    f"{out / LATEST}: was trained on another store than {st.path} ({key.split('_')[0]}.json/.npz "
+                    "differs)"
+                )
     tm = tok.config.model
     config.fit(tm.codebook_size, tm.num_quantizers, tm.factor, encoder.dim)
     tc = config.train
