@@ -21,7 +21,8 @@ After the description in MoMask (Guo et al., CVPR 2024, section 3.2); kinetext's
   (temperature 0) or sampled. Each request has its own `torch.Generator` seeded with its seed and draws the same
   noise whatever else is in the batch, and padding is never attended to, so a request gives the same codes alone
   or in a batch.
-- Lengths: `tokens_for_frames(frames)` = ceil(frames / 2^downsamples) base tokens, at most `max_tokens`.
+- Lengths: `tokens_for_frames(frames, factor, max_tokens)` = ceil(frames / factor) base tokens (factor =
+  2^downsamples of the tokenizer), at most `max_tokens`.
 
 The file format (`save_masked` / `load_masked`): one .safetensors file, weights under `model.`, a JSON header with
 the format and its version, the kinetext version, the full `MaskedConfig`, the tokenizer file's SHA-256 and
