@@ -104,7 +104,7 @@ def test_metric_functions_known_values():
     assert 1.0 < ev.diversity(emb, rng) <= np.sqrt(2)
     groups = np.stack([np.zeros((10, 3)), np.ones((10, 3))])  # identical generations -> 0
     assert ev.multimodality(groups, rng) == 0.0
-    est = ev._estimate([1.0, 2.0, 3.0])
+    est = ev.estimate([1.0, 2.0, 3.0])
     assert est.mean == 2.0 and est.ci == pytest.approx(1.96 * np.std([1, 2, 3]) / np.sqrt(3))
 
 

@@ -27,12 +27,7 @@ NOT_CODE = (REPO / "experiments" / "phrasings",)  # blind test sets: never opene
 
 # Private names still taken across modules in files outside issue 30's command/experiment part; each is a one-line
 # fix in that file (make the name public there). Remove an entry when it is fixed: a stale entry fails the test.
-KNOWN_PRIVATE = (
-    "kinetext/evaluation/evaluator/__init__.py: kinetext.evaluation.evaluator.scores._estimate",
-    "kinetext/evaluation/protocols.py: metrics._codes",
-    "kinetext/models/masked.py: kinetext.models.rvq._from_dict",
-    "kinetext/text/lexicon.py: kinetext.text.words._PUNCT",
-)
+KNOWN_PRIVATE: tuple[str, ...] = ()
 
 
 def node(module: str) -> str:

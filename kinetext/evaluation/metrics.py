@@ -112,7 +112,7 @@ def ave_table(gt: Sequence[np.ndarray], gen: Sequence[np.ndarray]) -> dict[str, 
     return table_rows(ave_per_joint(gt, gen), trajectory_ave(gt, gen))
 
 
-def _codes(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def code_arrays(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     zs = np.asarray(sentence_codes, dtype=np.float64)
     zp = np.asarray(pose_codes, dtype=np.float64)
     if zs.ndim != 2 or zs.shape != zp.shape:
@@ -130,14 +130,14 @@ def gram(codes: np.ndarray) -> np.ndarray:
 
 def cee(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> float:
     """Content Encoding Error: 1/(MN) sum_n sum_m |Z^s_m - Z^p_m| (the L2 norm of a scalar is its magnitude)."""
-    zs, zp = _codes(sentence_codes, pose_codes)
+    zs, zp = code_arrays(sentence_codes, pose_codes)
     n, m = zs.shape
     return float(np.abs(zs - zp).sum() / (m * n))
 
 
 def see(sentence_codes: np.ndarray, pose_codes: np.ndarray) -> float:
     """Style Encoding Error: 1/(MN) sum_n sum_m ||G_s[m] - G_p[m]||_2 over the rows m of the M x M Gram matrices."""
-    zs, zp = _codes(sentence_codes, pose_codes)
+    zs, zp = code_arrays(sentence_codes, pose_codes)
     n, m = zs.shape
     total = 0.0
     for i in range(n):  # one sample at a time: N x M x M can be large (M = 1024 -> 8 MB per sample)

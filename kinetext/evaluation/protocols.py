@@ -164,13 +164,13 @@ def _divisor(rows: int, n_sequences: int | None) -> int:
 
 def code_cee(sentence_codes: np.ndarray, pose_codes: np.ndarray, n_sequences: int | None = None) -> float:
     """eval_CEE_SEE.py: sum over rows (windows) of RMSE(z^p, z^s), divided by `n_sequences` (default: the rows)."""
-    zs, zp = metrics._codes(sentence_codes, pose_codes)
+    zs, zp = metrics.code_arrays(sentence_codes, pose_codes)
     return float(np.sqrt(((zs - zp) ** 2).mean(axis=1)).sum() / _divisor(len(zs), n_sequences))
 
 
 def code_see(sentence_codes: np.ndarray, pose_codes: np.ndarray, n_sequences: int | None = None) -> float:
     """eval_CEE_SEE.py: sum over rows (windows) of RMSE(z^p z^p^T, z^s z^s^T), divided by `n_sequences`."""
-    zs, zp = metrics._codes(sentence_codes, pose_codes)
+    zs, zp = metrics.code_arrays(sentence_codes, pose_codes)
     vals = [np.sqrt(((np.outer(s, s) - np.outer(p, p)) ** 2).mean()) for s, p in zip(zs, zp, strict=True)]
     return float(np.sum(vals) / _divisor(len(zs), n_sequences))
 

@@ -53,7 +53,7 @@ from torch import nn
 from kinetext import __version__
 from kinetext.atomic import atomic_path
 from kinetext.models.checkpoint import MODEL_PREFIX, OPTIM_PREFIX, RNG_PREFIX, CheckpointError, weights_digest
-from kinetext.models.rvq import _from_dict
+from kinetext.models.rvq import config_from_dict
 
 MASKED_FORMAT = "kinetext-masked"
 MASKED_FORMAT_VERSION = 1
@@ -180,7 +180,7 @@ class MaskedConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> MaskedConfig:
-        return _from_dict(MaskedConfig, d).validate()
+        return config_from_dict(MaskedConfig, d).validate()
 
     def validate(self) -> MaskedConfig:
         self.model.validate()

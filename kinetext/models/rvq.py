@@ -151,7 +151,7 @@ class TokenizerConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> TokenizerConfig:
-        return _from_dict(TokenizerConfig, d).validate()
+        return config_from_dict(TokenizerConfig, d).validate()
 
     def validate(self) -> TokenizerConfig:
         self.model.validate()
@@ -164,7 +164,7 @@ class TokenizerConfig:
         return self
 
 
-def _from_dict(cls, d: Any):
+def config_from_dict(cls, d: Any):
     if not isinstance(d, dict):
         raise ValueError(f"config {cls.__name__} must be a JSON object, got {type(d).__name__}")
     known = {f.name for f in fields(cls)}
@@ -175,7 +175,7 @@ def _from_dict(cls, d: Any):
     for name, value in d.items():
         default = getattr(cls(), name)
         if is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value)
+            kwargs[name] = config_from_dict(type(default), value)
             continue
         kind = type(default)
         ok = {

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
-from kinetext.text.words import _PUNCT
+from kinetext.text.words import PUNCT
 
 MAX_SENSES = 2  # senses of a base form tried, most frequent first
 MAX_DEPTH = 1  # hypernym steps up from a sense
@@ -281,12 +281,12 @@ class Lexicon:
         its base form only at the start of a clause or after "to", "and", "then", "or"."""
         out, changes = [], []
         tokens = sentence.split(" ")
-        cores = [t.strip(_PUNCT).lower() for t in tokens]
+        cores = [t.strip(PUNCT).lower() for t in tokens]
         skip = -1  # the object of a verb phrase read as one verb
         for k, token in enumerate(tokens):
             if k == skip:
                 continue
-            core = token.strip(_PUNCT)
+            core = token.strip(PUNCT)
             low = cores[k]
             before = "" if k == 0 or tokens[k - 1][-1:] in ",;:." else cores[k - 1]
             after = cores[k + 1] if k + 1 < len(tokens) else ""
@@ -311,7 +311,7 @@ class Lexicon:
                 new = self.phrase_replacement(low, after, base_form=before in _VERB_BEFORE_BASE)
                 if new is not None:  # "changes direction," -> "turns,": the object goes, its punctuation stays
                     nxt = tokens[k + 1]
-                    changes.append((f"{core} {nxt.strip(_PUNCT)}", new))
+                    changes.append((f"{core} {nxt.strip(PUNCT)}", new))
                     new = new[0].upper() + new[1:] if core[0].isupper() else new
                     out.append(new + nxt[nxt.lower().index(after) + len(after) :])
                     skip = k + 1

@@ -19,7 +19,7 @@ import string
 import unicodedata
 from collections.abc import Iterable
 
-_PUNCT = string.punctuation + "\u2018\u2019\u201c\u201d\u2013\u2014\u2026"
+PUNCT = string.punctuation + "\u2018\u2019\u201c\u201d\u2013\u2014\u2026"
 # The longest KIT-ML / Bandai training sentences are well under 300 characters; 1,000 leaves room for
 # multi-clause prompts while staying far below the 512-token limit of the BERT-family encoders.
 MAX_SENTENCE_CHARS = 1000
@@ -50,7 +50,7 @@ def validate_sentence(sentence: object, max_chars: int = MAX_SENTENCE_CHARS) -> 
     # invisible format/control characters are no words and no tokenizer keeps them; whitespace ones are spaces
     text = "".join(ch for ch in text if ch.isspace() or unicodedata.category(ch) not in ("Cf", "Cc"))
     text = " ".join(text.split())
-    if not any(w.strip(_PUNCT) for w in text.split()):
+    if not any(w.strip(PUNCT) for w in text.split()):
         raise EmptySentenceError(f"empty sentence (no words after removing punctuation): {_show(sentence)}")
     if len(text) > max_chars:
         raise SentenceError(f"sentence is {len(text)} characters long, at most {max_chars} are allowed")
@@ -61,7 +61,7 @@ def validate_sentence(sentence: object, max_chars: int = MAX_SENTENCE_CHARS) -> 
 
 def split_words(sentence: str) -> list[str]:
     """The words of `sentence`; SentenceError (a ValueError) if `validate_sentence` refuses it."""
-    words = [w.strip(_PUNCT) for w in validate_sentence(sentence).split()]
+    words = [w.strip(PUNCT) for w in validate_sentence(sentence).split()]
     return [w for w in words if w]
 
 
@@ -95,7 +95,7 @@ def mirror_sentence(sentence: str) -> str:
     counterclockwise) exchanged word by word, case and punctuation kept; other words unchanged."""
     out = []
     for token in sentence.split(" "):
-        core = token.strip(_PUNCT)
+        core = token.strip(PUNCT)
         swap = _MIRROR_WORDS.get(core.lower())
         if swap is None or not core:
             out.append(token)
@@ -116,7 +116,7 @@ MAX_MODIFIER_WORDS = 5
 
 
 def _is_modifier(part: str) -> bool:
-    words = [w.strip(_PUNCT).lower() for w in part.split()]
+    words = [w.strip(PUNCT).lower() for w in part.split()]
     words = [w for w in words if w]
     if not words or len(words) > MAX_MODIFIER_WORDS:
         return False

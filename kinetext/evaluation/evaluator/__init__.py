@@ -24,9 +24,9 @@ from kinetext.evaluation.evaluator.scores import (
     NOT_COMPARABLE,
     R_PRECISION_BATCH,
     Segment,
-    _estimate,
     compositional_scores,
     diversity,
+    estimate,
     fid,
     modern_metrics,
     multimodality,
@@ -38,5 +38,5 @@ __all__ = [
     "COMPOSITIONAL_COLUMNS", "EVALUATOR_FORMAT", "EVALUATOR_KIND", "MIN_MOTION_FRAMES", "MODERN_COLUMNS",
     "NOT_COMPARABLE", "R_PRECISION_BATCH", "EvaluatorConfig", "Segment", "TextMotionEvaluator", "TrainingPair",
     "compositional_scores", "diversity", "fid", "load_evaluator", "modern_metrics", "multimodality", "r_precision",
-    "save_evaluator", "store_pairs", "train_evaluator", "train_from_store", "_estimate",
+    "save_evaluator", "store_pairs", "train_evaluator", "train_from_store", "estimate",
 ]  # fmt: skip

@@ -85,7 +85,7 @@ def multimodality(groups: np.ndarray, rng: np.random.Generator, times: int = 10)
     return float(np.linalg.norm(groups[rows, a] - groups[rows, b], axis=-1).mean())
 
 
-def _estimate(values: Sequence[float]) -> Estimate:
+def estimate(values: Sequence[float]) -> Estimate:
     v = np.asarray([x for x in values if math.isfinite(x)], dtype=np.float64)
     if len(v) == 0:
         return Estimate(math.nan, math.nan)
@@ -119,7 +119,7 @@ def modern_metrics(
         vals["Diversity"].append(diversity(motion, rng))
         if mm_groups is not None:
             vals["MultiModality"].append(multimodality(mm_groups, rng))
-    out = {k: _estimate(v) for k, v in vals.items() if v}
+    out = {k: estimate(v) for k, v in vals.items() if v}
     return out
 
 
@@ -161,8 +161,8 @@ def compositional_scores(
         d = _dist(seg_motion[idx], seg_text[idx])  # rows: segments, columns: the composition's clauses
         own.extend((np.argmin(d, axis=1) == np.arange(len(idx))).astype(float))
     return {
-        "Segment R@1": _estimate(r1),
-        "Segment R@3": _estimate(r3),
-        "Segment MM-Dist": _estimate(mmd),
+        "Segment R@1": estimate(r1),
+        "Segment R@3": estimate(r3),
+        "Segment MM-Dist": estimate(mmd),
         "Segment own-clause acc.": Estimate(float(np.mean(own)), 0.0) if own else Estimate(math.nan, math.nan),
     }
