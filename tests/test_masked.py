@@ -331,3 +331,46 @@ def test_the_command_trains_with_minilm_sentence_vectors_and_refuses_to_overwrit
     assert v.shape == (3, 384) and np.allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-5)
     assert float(v[0] @ v[1]) > float(v[0] @ v[2]) + 0.2  # a sentence space: jumping is nearer hopping than banks
     assert np.allclose(enc.encode(["a person jumps"])[0], v[0], atol=1e-5)
+
+
+# ---- on the road to positions (kinetext.generation.masked) ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def masked_gen(trained, tokenizer):
+    from kinetext.generation.generate import Generator
+    from kinetext.generation.masked import MaskedGenerator
+
+    return MaskedGenerator.load(trained / BEST, tokenizer=tokenizer, lengths=Generator.load(), fit=None,
+                                encoder=HashEncoder())  # fmt: skip
+
+
+def test_generator_takes_are_seeded_batched_alike_and_positions(masked_gen):
+    sentences = ["a person walks", "a person jumps", "someone strolls"]
+    batch = masked_gen.generate_batch(sentences, frames=40, seeds=[0, 1, 2])
+    for s, seed, g in zip(sentences, [0, 1, 2], batch, strict=True):
+        alone = masked_gen.generate(s, frames=40, seed=seed)
+        assert g.seed == seed and g.positions.shape == (40, 21, 3) and g.fps == 12.5
+        np.testing.assert_array_equal(alone.positions, g.positions)  # a take is its sentence's and seed's alone
+    other = masked_gen.generate("a person walks", frames=40, seed=7)
+    assert not np.array_equal(other.features, batch[0].features)  # another seed, another take
+    default = masked_gen.generate("a person walks", seconds=2.0)
+    assert default.frames == 25
+    with pytest.raises(ValueError, match="takes no initial pose"):
+        masked_gen.generate_batch(["a person walks"], frames=10, initial_poses=np.zeros((1, 64), np.float32))
+
+
+def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp_path):
+    """`Generator.load` of a token-generator file returns a MaskedGenerator (here refusing the MiniLM sentence encoder,
+    since the test's generator was trained on another), with its tokenizer found beside it by name."""
+    import shutil
+
+    from kinetext.generation.generate import Generator
+    from kinetext.generation.masked import find_tokenizer
+
+    shutil.copy(trained / BEST, tmp_path / "gen.safetensors")
+    with pytest.raises(FileNotFoundError, match="its tokenizer 'best.safetensors' is not beside it"):
+        find_tokenizer(tmp_path / "gen.safetensors", "best.safetensors")
+    shutil.copy(tokenizer, tmp_path / "best.safetensors")
+    with pytest.raises(ValueError, match="trained with sentence encoder"):
+        Generator.load(tmp_path / "gen.safetensors")

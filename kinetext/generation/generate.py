@@ -190,6 +190,12 @@ class Generator:
             torch.set_num_threads(threads)
 
         p = resolve_checkpoint(path)
+        from kinetext.models.masked import is_masked_file
+
+        if is_masked_file(p):  # kinetext's generative family: the one place a second family plugs in
+            from kinetext.generation.masked import MaskedGenerator
+
+            return MaskedGenerator.load(p, fit=fit)
         ck = load_checkpoint(p, device=device, trust=trust)
         version = ck.kinetext_version
         model_id = f"{p.name} ({ck.kind}, kinetext {version})"

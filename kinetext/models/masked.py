@@ -613,6 +613,19 @@ def _one_line(e: BaseException) -> str:
     return text.splitlines()[0][:160] if text else type(e).__name__
 
 
+def is_masked_file(path: str | os.PathLike) -> bool:
+    """Whether `path` is a regular safetensors file whose header says it is a token generator (reads the header
+    only; False for anything else, which its own loader then judges)."""
+    p = Path(path)
+    if not p.is_file():
+        return False
+    try:
+        with safe_open(str(p), framework="pt") as f:
+            return (f.metadata() or {}).get("format") == json.dumps(MASKED_FORMAT)
+    except Exception:  # not safetensors: the paper model's loader says why
+        return False
+
+
 def read_masked_header(path: str | os.PathLike) -> dict:
     """The decoded, checked JSON header of a generator file; CheckpointError (one line, naming the file) if not."""
     path = Path(path)

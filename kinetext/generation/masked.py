@@ -1,0 +1,129 @@
+"""kinetext's generative family on the road to positions: a masked token generator (kinetext.models.masked) and its
+motion tokenizer (kinetext.models.rvq) turned into `Generation`s, as `Generator` turns the paper's model.
+
+`MaskedGenerator.generate_batch` takes the arguments `Generator.generate_batch` takes, so the benchmarks
+(`kinetext.evaluation.fidelity`, experiments/fresh_fidelity.py) score it unchanged. A take: the sentence's length
+(given, or the length model of a paper-model `Generator`, by default the bundled one), its sentence vector, codes
+sampled with the request's seed (several seeds: several takes; the same seed: the same take, alone or in a batch),
+features from the tokenizer, positions from the start state, fitted to that Generator's rigid body with planted
+feet. Not yet: the clause splitter's "then" segments decoded in turn (a sentence is decoded whole, one segment), the
+lexicon (the sentence vector reads any word), and a start pose given from outside (the paper path): refused.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinetext.generation.generate import MAX_SECONDS, Generation, Generator
+from kinetext.models.masked import MiniLMSentenceEncoder, load_masked, tokens_for_frames
+from kinetext.models.rvq import load_tokenizer
+from kinetext.motion.fit import FitConfig, fit_motion
+from kinetext.motion.representation import from_features
+from kinetext.text.words import validate_sentence
+
+DEFAULT_DECODING = {"iterations": 10, "temperature": 1.0, "guidance": 3.0}
+
+
+def find_tokenizer(masked_path: Path, named: str) -> Path:
+    """The tokenizer beside a generator file: the file its header names, in the same folder."""
+    p = masked_path.parent / named
+    if not p.is_file():
+        raise FileNotFoundError(f"{masked_path}: its tokenizer {named!r} is not beside it; pass the tokenizer's path")
+    return p
+
+
+class MaskedGenerator:
+    """A loaded masked token generator, its tokenizer and sentence encoder; the lengths and the body from `lengths`."""
+
+    def __init__(self, masked, tokenizer, encoder, lengths: Generator, fit: FitConfig | None, model_id: str,
+                 decoding: dict | None = None):  # fmt: skip
+        self.masked, self.tokenizer, self.encoder, self.lengths = masked, tokenizer, encoder, lengths
+        self.ckpt = masked  # `.metadata` for the batch job's record, as `Generator.ckpt`
+        self.fit, self.model_id = fit, model_id
+        self.fps = float(tokenizer.fps)
+        if abs(self.fps - lengths.fps) > 1e-6:
+            raise ValueError(f"the tokenizer is at {self.fps:g} fps, the length model's generator at {lengths.fps:g}")
+        self.decoding = {**DEFAULT_DECODING, **(decoding or {})}
+        self.factor = int(masked.tokenizer["factor"])
+        self.max_frames = int(masked.config.model.max_tokens) * self.factor
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, tokenizer: str | os.PathLike | None = None, lengths: Generator | None = None,
+             fit: FitConfig | None = None, encoder=None, decoding: dict | None = None) -> MaskedGenerator:  # fmt: skip
+        """`tokenizer`: its file (default: the one the header names, beside `path`; checked by its sha256).
+        `lengths`: the paper-model Generator whose length model and body are used (default: the bundled one).
+        `fit`: the body fit (default: `lengths`' own)."""
+        p = Path(path)
+        masked = load_masked(p)
+        tok_path = Path(tokenizer) if tokenizer is not None else find_tokenizer(p, str(masked.tokenizer["file"]))
+        masked.check_tokenizer(tok_path)
+        enc = encoder if encoder is not None else MiniLMSentenceEncoder()
+        if enc.identity != masked.text_encoder["identity"]:
+            raise ValueError(f"{p}: trained with sentence encoder {masked.text_encoder['identity']!r}, not "
+                             f"{enc.identity!r}")  # fmt: skip
+        gen = lengths if lengths is not None else Generator.load()
+        return cls(masked, load_tokenizer(tok_path), enc, gen, gen.fit if fit is None else fit,
+                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding)  # fmt: skip
+
+    def _frames(self, sentence: str, total: int | None) -> int:
+        n = total if total is not None else self.lengths.planned_frames(sentence)
+        return int(max(1, min(n, self.max_frames)))
+
+    def generate_batch(
+        self,
+        sentences: Sequence[str],
+        seconds: float | None = None,
+        frames: int | None = None,
+        seed: int = 0,
+        split: bool = True,
+        batch_size: int = 32,
+        progress: bool = False,
+        initial_poses: np.ndarray | None = None,
+        starts: Sequence[tuple[tuple[float, float], float]] | None = None,
+        lexicon: bool = True,
+        seeds: Sequence[int] | None = None,
+    ) -> list[Generation]:
+        """One take per sentence (`seeds`: one seed per sentence; default `seed` for all). `split` and `lexicon`
+        are accepted for `Generator`'s callers and do nothing here (module docstring); `initial_poses` is refused."""
+        if isinstance(sentences, str):
+            raise ValueError("generate_batch takes a list of sentences")
+        if initial_poses is not None:
+            raise ValueError("the masked generator starts from its own pose: it takes no initial pose")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        texts = [validate_sentence(s) for s in sentences]
+        seeds = [int(seed)] * len(texts) if seeds is None else [int(s) for s in seeds]
+        if len(seeds) != len(texts):
+            raise ValueError(f"{len(seeds)} seeds for {len(texts)} sentences")
+        if seconds is not None and frames is not None:
+            raise ValueError("give seconds or frames, not both")
+        if seconds is not None and not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
+            raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
+        total = frames if frames is not None else (max(1, round(seconds * self.fps)) if seconds is not None else None)
+        n_frames = [self._frames(s, total) for s in texts]
+        out: list[Generation] = []
+        bones = self.lengths.bone_lengths() if self.fit is not None else None
+        for a in range(0, len(texts), batch_size):
+            idx = range(a, min(a + batch_size, len(texts)))
+            vectors = torch.from_numpy(np.asarray(self.encoder.encode([texts[i] for i in idx]), np.float32))
+            tokens = [tokens_for_frames(n_frames[i], self.factor, self.masked.config.model.max_tokens) for i in idx]
+            codes = self.masked.model.sample(vectors, tokens, [seeds[i] for i in idx], **self.decoding)
+            for i, c in zip(idx, codes, strict=True):
+                raw = self.tokenizer.detokenize(c.numpy(), n_frames[i])
+                xz, heading = starts[i] if starts is not None else ((0.0, 0.0), 0.0)
+                pos = from_features(raw, xz, heading)
+                if bones is not None:
+                    pos = fit_motion(pos, bones, self.fps, self.fit)
+                segs = [{"start": 0, "end": len(raw), "upper": texts[i], "lower": texts[i]}]
+                out.append(Generation(texts[i], np.asarray(pos, np.float32), self.fps, raw, segs, self.model_id,
+                                      seeds[i]))  # fmt: skip
+        return out
+
+    def generate(self, sentence: str, seconds: float | None = None, frames: int | None = None, seed: int = 0,
+                 split: bool = True, lexicon: bool = True) -> Generation:  # fmt: skip
+        return self.generate_batch([sentence], seconds=seconds, frames=frames, seed=seed)[0]
