@@ -362,15 +362,18 @@ def test_generator_takes_are_seeded_batched_alike_and_positions(masked_gen):
 
 def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp_path):
     """`Generator.load` of a token-generator file returns a MaskedGenerator (here refusing the MiniLM sentence encoder,
-    since the test's generator was trained on another), with its tokenizer found beside it by name."""
+    since the test's generator was trained on another); its tokenizer is found beside it, else where it was."""
     import shutil
 
     from kinetext.generation.generate import Generator
     from kinetext.generation.masked import find_tokenizer
 
     shutil.copy(trained / BEST, tmp_path / "gen.safetensors")
-    with pytest.raises(FileNotFoundError, match="its tokenizer 'best.safetensors' is not beside it"):
-        find_tokenizer(tmp_path / "gen.safetensors", "best.safetensors")
+    recorded = {"file": "best.safetensors", "path": str(tokenizer)}
+    assert find_tokenizer(tmp_path / "gen.safetensors", recorded) == tokenizer  # where it was at training
+    with pytest.raises(FileNotFoundError, match="its tokenizer 'best.safetensors' is neither beside it nor at"):
+        find_tokenizer(tmp_path / "gen.safetensors", {"file": "best.safetensors", "path": str(tmp_path / "gone")})
     shutil.copy(tokenizer, tmp_path / "best.safetensors")
+    assert find_tokenizer(tmp_path / "gen.safetensors", recorded) == tmp_path / "best.safetensors"  # beside it
     with pytest.raises(ValueError, match="trained with sentence encoder"):
         Generator.load(tmp_path / "gen.safetensors")

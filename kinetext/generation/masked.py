@@ -29,12 +29,19 @@ from kinetext.text.words import validate_sentence
 DEFAULT_DECODING = {"iterations": 10, "temperature": 1.0, "guidance": 3.0}
 
 
-def find_tokenizer(masked_path: Path, named: str) -> Path:
-    """The tokenizer beside a generator file: the file its header names, in the same folder."""
-    p = masked_path.parent / named
-    if not p.is_file():
-        raise FileNotFoundError(f"{masked_path}: its tokenizer {named!r} is not beside it; pass the tokenizer's path")
-    return p
+def find_tokenizer(masked_path: Path, recorded: dict) -> Path:
+    """The tokenizer of a generator file: the file its header names, beside it, else where it was at training (the
+    header's `path`); the caller checks its sha256."""
+    beside = masked_path.parent / str(recorded.get("file", ""))
+    if beside.is_file() and beside.resolve() != masked_path.resolve():
+        return beside
+    trained_at = Path(str(recorded.get("path", "")))
+    if recorded.get("path") and trained_at.is_file():
+        return trained_at
+    raise FileNotFoundError(
+        f"{masked_path}: its tokenizer {recorded.get('file')!r} is neither beside it nor at "
+        f"{recorded.get('path') or 'a recorded path'}; put it beside the generator"
+    )
 
 
 class MaskedGenerator:
@@ -55,12 +62,12 @@ class MaskedGenerator:
     @classmethod
     def load(cls, path: str | os.PathLike, tokenizer: str | os.PathLike | None = None, lengths: Generator | None = None,
              fit: FitConfig | None = None, encoder=None, decoding: dict | None = None) -> MaskedGenerator:  # fmt: skip
-        """`tokenizer`: its file (default: the one the header names, beside `path`; checked by its sha256).
+        """`tokenizer`: its file (default: `find_tokenizer`; checked by its sha256).
         `lengths`: the paper-model Generator whose length model and body are used (default: the bundled one).
         `fit`: the body fit (default: `lengths`' own)."""
         p = Path(path)
         masked = load_masked(p)
-        tok_path = Path(tokenizer) if tokenizer is not None else find_tokenizer(p, str(masked.tokenizer["file"]))
+        tok_path = Path(tokenizer) if tokenizer is not None else find_tokenizer(p, masked.tokenizer)
         masked.check_tokenizer(tok_path)
         enc = encoder if encoder is not None else MiniLMSentenceEncoder()
         if enc.identity != masked.text_encoder["identity"]:

@@ -544,7 +544,7 @@ def file_sha256(path: str | os.PathLike) -> str:
 class MaskedCheckpoint:
     model: TokenGenerator
     config: MaskedConfig
-    tokenizer: dict  # {"sha256", "file", "fps", "factor", "codebook_size", "num_quantizers"}
+    tokenizer: dict  # {"sha256", "file", "path" (where it was at training), "fps", "factor", "codebook_size", ...}
     text_encoder: dict  # {"identity", "dim"}
     metadata: dict  # the whole decoded header
 

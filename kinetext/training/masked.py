@@ -92,8 +92,8 @@ class MaskedResult:
 
 def tokenizer_identity(path: Path, tokenizer: TokenizerCheckpoint) -> dict:
     m = tokenizer.config.model
-    return {"sha256": file_sha256(path), "file": path.name, "fps": float(tokenizer.fps), "factor": m.factor,
-            "codebook_size": m.codebook_size, "num_quantizers": m.num_quantizers}  # fmt: skip
+    return {"sha256": file_sha256(path), "file": path.name, "path": str(path.resolve()), "fps": float(tokenizer.fps),
+            "factor": m.factor, "codebook_size": m.codebook_size, "num_quantizers": m.num_quantizers}  # fmt: skip
 
 
 def _digest(obj) -> str:
