@@ -29,3 +29,20 @@ def test_dollar_signs_in_a_sentence_render(tmp_path):
                         "-o", str(out)], capture_output=True, text=True)  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert out.stat().st_size > 1000
+
+
+def test_takes_write_one_file_per_seed(tmp_path):
+    """--takes K: NAME-seedN.EXT for seeds --seed .. --seed+K-1, each recording its seed; refused with --from-file."""
+    import json
+
+    base = [sys.executable, "-m", "kinetext.cli", "generate"]
+    r = subprocess.run([*base, "a person walks", "--seconds", "2", "--seed", "5", "--takes", "2", "-o",
+                        str(tmp_path / "walk.json")], capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    for seed in (5, 6):
+        assert json.loads((tmp_path / f"walk-seed{seed}.json").read_text())["seed"] == seed
+    assert not (tmp_path / "walk.json").exists()
+    (tmp_path / "s.txt").write_text("a person walks\n")
+    r = subprocess.run([*base, "--from-file", str(tmp_path / "s.txt"), "--takes", "2", "-o", str(tmp_path / "out")],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode != 0 and "--takes applies to one sentence" in r.stderr

@@ -1,6 +1,6 @@
 """`kinetext generate`: sentence(s) -> animation files (.npy .json .bvh .mp4 .gif .html .png, by extension).
 
-  kinetext generate "TEXT" [--checkpoint PATH] [--seconds S | --frames N] [--seed N] -o OUT [-o OUT2 ...]
+  kinetext generate "TEXT" [--checkpoint PATH] [--seconds S | --frames N] [--seed N] [--takes K] -o OUT [-o OUT2 ...]
   kinetext generate --from-file sentences.txt -o OUT_DIR [--format npy,bvh,...] [--batch-size B]
 Batch mode is kinetext.generation.batch (a resumable job): OUT_DIR/NNNN_<words>.<ext> per sentence and format,
 written as they are made, then OUT_DIR/manifest.json; a rerun of the same batch continues after the last whole
@@ -39,8 +39,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seconds", type=float, help="total length in seconds (default: predicted from the sentence)")
     g.add_argument("--frames", type=int, help="total length in frames at the checkpoint's fps")
     p.add_argument(
-        "--seed", type=int, default=0, help="recorded in the outputs; no effect on these (deterministic) models"
+        "--seed",
+        type=int,
+        default=0,
+        help="the take of a generative (token) checkpoint; recorded in the outputs; the paper model is deterministic",
     )
+    p.add_argument(
+        "--takes", type=int, default=1,
+        help="K takes of one sentence, seeds --seed .. --seed+K-1, each output as NAME-seedN.EXT (a generative "
+        "checkpoint's takes differ; the paper model's are one motion)",
+    )  # fmt: skip
     p.add_argument("--no-split", action="store_true", help="generate the whole sentence at once (no clause splitting)")
     p.add_argument(
         "--literal",
@@ -70,6 +78,10 @@ def _check_options(args: argparse.Namespace) -> None:
     check_dpi(args.dpi)
     if not 0 <= args.seed < 2**63:
         raise ValueError(f"--seed must be a whole number in 0..2**63-1, got {args.seed}")
+    if not 1 <= args.takes <= 16:
+        raise ValueError(f"--takes must be in 1..16, got {args.takes}")
+    if args.takes > 1 and args.from_file is not None:
+        raise ValueError("--takes applies to one sentence, not --from-file")
     if not 1 <= args.batch_size <= 4096:
         raise ValueError(f"--batch-size must be in 1..4096, got {args.batch_size}")
     if not 1 <= args.threads <= 1024:
@@ -94,28 +106,35 @@ def _run(args: argparse.Namespace) -> int:
     fit = None if args.no_fit else FitConfig(feet=not args.no_feet)
     if args.from_file is None:
         outputs = [check_output_path(o) for o in args.output]  # refuse unknown formats before loading anything
+        if args.takes > 1:  # NAME-seedN.EXT per take
+            outputs = [
+                o.with_name(f"{o.stem}-seed{args.seed + k}{o.suffix}") for k in range(args.takes) for o in outputs
+            ]
         if not args.overwrite:
             refuse_existing(outputs)
         gen = Generator.load(
             args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
             lexicon=not args.literal,
         )  # fmt: skip
-        result = gen.generate(
-            args.text, seconds=args.seconds, frames=args.frames, seed=args.seed, split=not args.no_split
-        )
-        if result.rewrites:
-            print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
-        extra = output_metadata(result)
-        opts = ExportOptions(
-            sentence=args.text, model_id=gen.model_id, stick=stick, extra=extra, **export_settings(args)
-        )
-        for folder in {o.parent for o in outputs}:  # what a killed run left: temps its owner records say are stale
-            remove_stale_temps(folder, [o.name for o in outputs if o.parent == folder])
-        with no_replace(not args.overwrite):  # the binding check: at the rename (a file made meanwhile is kept)
-            written = write_outputs(outputs, result.positions, result.fps, opts)
-        frames, fps = prepared_frames(result.positions, result.fps, opts), opts.fps or result.fps  # as written
-        for path in written:
-            print(f"{path}  ({frames} frames, {frames / fps:.2f} s at {fps:g} fps)")
+        per_take = len(outputs) // args.takes
+        for k in range(args.takes):
+            result = gen.generate(
+                args.text, seconds=args.seconds, frames=args.frames, seed=args.seed + k, split=not args.no_split
+            )
+            if result.rewrites and k == 0:
+                print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
+            extra = output_metadata(result)
+            opts = ExportOptions(
+                sentence=args.text, model_id=gen.model_id, stick=stick, extra=extra, **export_settings(args)
+            )
+            mine = outputs[k * per_take : (k + 1) * per_take]
+            for folder in {o.parent for o in mine}:  # what a killed run left: temps its owner records say are stale
+                remove_stale_temps(folder, [o.name for o in mine if o.parent == folder])
+            with no_replace(not args.overwrite):  # the binding check: at the rename (a file made meanwhile is kept)
+                written = write_outputs(mine, result.positions, result.fps, opts)
+            frames, fps = prepared_frames(result.positions, result.fps, opts), opts.fps or result.fps  # as written
+            for path in written:
+                print(f"{path}  ({frames} frames, {frames / fps:.2f} s at {fps:g} fps, seed {result.seed})")
         return 0
     return _run_batch(args, stick, fit)
 
