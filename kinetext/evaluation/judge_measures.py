@@ -33,8 +33,6 @@ SPEED_WINDOW_S = 1.0  # the root's ground speed over this window (a stride or tw
 MOVING_MM_S = 400.0  # root ground speed above this: the body travels
 LIFT_MM = 40.0  # a foot whose lowest joint is this far above the floor is off it (flight, jumps)
 STEP_MM = 25.0  # a foot lifted this far and set down again is a step (a shuffling walk lifts its feet this far)
-CONTACT_MM = 50.0  # a foot within this of the floor is on it (the field's height-based contact)
-SKATE_MM_S = 500.0  # a foot on the floor moving faster than this skates
 SWING_MM = 60.0  # an oscillation reverses only after moving at least this far back (hysteresis)
 
 
