@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinetext.data.corpus.rules import travel_direction  # the corpus's direction words: >= 1 m, 12 / 70-110 / 150 deg
 from kinetext.evaluation.judge_measures import Measures, measure
 
 # Thresholds (mm, mm/s, degrees, seconds); the captured figures beside each are train-split percentiles.
@@ -30,9 +31,6 @@ JOG_SPEED_MM_S = 1200.0  # ... or at least this with flight phases on >= RUN_FLI
 RUN_FLIGHT = 0.1  # (captured walks: 98 % have none)
 DASH_SPEED_MM_S = 2500.0  # a dash: median speed at least this (captured dashes: 2.5-4.3 m/s)
 MAX_WALK_FLIGHT = 0.15  # a walk keeps a foot on the floor
-STRAIGHT_DEG = 12.0  # travel within this of the initial facing is straight ahead (the corpus's rule)
-SIDEWAYS_DEG = (70.0, 110.0)
-BACKWARD_DEG = 150.0
 TURN_DEG = 45.0  # a heading change beyond this is a turn
 MIN_TURN_DEG = 60.0  # an on-the-spot turn reaches at least this (captured CMU turns: 5th pct 55, median 102)
 ONE_HAND_RATIO = 2.0  # a one-hand action: that wrist's path is at least twice the other's
@@ -76,20 +74,6 @@ class Verdict:
     def as_dict(self) -> dict:
         d = {"action": self.action, "passed": self.passed, "reason": self.reason}
         return {**d, "measures": self.measures.as_dict()}
-
-
-def _direction(m: Measures) -> str:
-    if m.net_mm < MIN_TRAVEL_MM:
-        return ""
-    a = m.travel_heading_deg
-    side = "left" if a > 0 else "right"
-    if abs(a) < STRAIGHT_DEG:
-        return "forward"
-    if abs(a) > BACKWARD_DEG:
-        return "backward"
-    if SIDEWAYS_DEG[0] <= abs(a) <= SIDEWAYS_DEG[1]:
-        return side
-    return ("forward-" if abs(a) < SIDEWAYS_DEG[0] else "backward-") + side
 
 
 def _moving(m: Measures) -> str | None:
@@ -137,7 +121,7 @@ def _first(*checks: str | None) -> str | None:
 
 def _travels(want: str) -> Callable[[Measures], str | None]:
     def check(m: Measures) -> str | None:
-        d = _direction(m)
+        d = travel_direction(m)
         if d != want:
             return f"travels at {m.travel_heading_deg:+.0f} deg ({d or 'nowhere'}), not {want}"
         return None

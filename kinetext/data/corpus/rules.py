@@ -7,6 +7,7 @@ The content labels are read from tables/labels.json; the thresholds are read off
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 from kinetext.data.corpus import tables
 from kinetext.data.corpus.measure import ClipMeasurement
@@ -62,7 +63,16 @@ class Direction:
     in_place: bool
 
 
-def travel_direction(m: ClipMeasurement) -> str:
+class Travel(Protocol):
+    """What `travel_direction` reads: the corpus's `ClipMeasurement` and the judge's `Measures` both have it."""
+
+    net_mm: float
+    travel_heading_deg: float
+
+
+def travel_direction(m: Travel) -> str:
+    """ "forward", "backward", "left", "right", "forward-left", ... by the net displacement's direction relative to
+    the start facing, or "" below MIN_TRAVEL_MM."""
     if m.net_mm < MIN_TRAVEL_MM:
         return ""
     a = m.travel_heading_deg
