@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinetext.data.corpus.rules import travel_direction  # the corpus's direction words: >= 1 m, 12 / 70-110 / 150 deg
+# the corpus's direction words (>= 1 m; 12 / 70-110 / 150 deg) and gesturing hand (path >= 500 mm, 2x / half the other)
+from kinetext.data.corpus.rules import moving_hand, travel_direction
 from kinetext.evaluation.judge_measures import Measures, measure
 
 # Thresholds (mm, mm/s, degrees, seconds); the captured figures beside each are train-split percentiles.
@@ -33,9 +34,6 @@ DASH_SPEED_MM_S = 2500.0  # a dash: median speed at least this (captured dashes:
 MAX_WALK_FLIGHT = 0.15  # a walk keeps a foot on the floor
 TURN_DEG = 45.0  # a heading change beyond this is a turn
 MIN_TURN_DEG = 60.0  # an on-the-spot turn reaches at least this (captured CMU turns: 5th pct 55, median 102)
-ONE_HAND_RATIO = 2.0  # a one-hand action: that wrist's path is at least twice the other's
-BOTH_HANDS_RATIO = 0.5  # a two-hand action: the lesser wrist moves at least half as far as the other
-MIN_HAND_PATH_MM = 500.0
 MIN_ABOVE_HEAD_S = 0.4  # a raise holds the wrist above the head joint at least this long (captured raises: median 1.3)
 MAX_RAISE_REVERSALS = 2  # ... and does not swing it side to side (captured raises: <= 1)
 MIN_WAVE_REVERSALS = 3  # a wave swings the wrist side to side at least this often above the chest (median 8-10)
@@ -150,19 +148,8 @@ def _on_spot(m: Measures, upper: bool) -> str | None:
     return None
 
 
-def _hand_of(m: Measures) -> str:
-    lo, hi = sorted((m.left_hand_mm, m.right_hand_mm))
-    if hi < MIN_HAND_PATH_MM:
-        return ""
-    if lo >= BOTH_HANDS_RATIO * hi and lo >= MIN_HAND_PATH_MM:
-        return "both"
-    if hi >= ONE_HAND_RATIO * max(lo, 1e-6):
-        return "left" if m.left_hand_mm > m.right_hand_mm else "right"
-    return ""
-
-
 def _hands(side: str, m: Measures) -> str | None:
-    hand = _hand_of(m)
+    hand = moving_hand(m)
     if side and hand != side:
         return (f"the gesturing hand is {hand or 'neither'} (left wrist path {m.left_hand_mm:.0f} mm, right "
                 f"{m.right_hand_mm:.0f} mm), needs {side}")  # fmt: skip

@@ -70,6 +70,13 @@ class Travel(Protocol):
     travel_heading_deg: float
 
 
+class Hands(Protocol):
+    """What `moving_hand` reads: the corpus's `ClipMeasurement` and the judge's `Measures` both have it."""
+
+    left_hand_mm: float
+    right_hand_mm: float
+
+
 def travel_direction(m: Travel) -> str:
     """ "forward", "backward", "left", "right", "forward-left", ... by the net displacement's direction relative to
     the start facing, or "" below MIN_TRAVEL_MM."""
@@ -98,7 +105,7 @@ def direction_of(m: ClipMeasurement) -> Direction:
     )
 
 
-def moving_hand(m: ClipMeasurement) -> str:
+def moving_hand(m: Hands) -> str:
     """Which hand gestures: "left", "right", "both" or "" (neither moves enough)."""
     lo, hi = sorted((m.left_hand_mm, m.right_hand_mm))
     if hi < MIN_HAND_PATH_MM:
