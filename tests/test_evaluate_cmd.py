@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,8 +15,12 @@ from model_fixtures import tiny_config
 from kinetext import cli
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.evaluation import pipeline
+from kinetext.generation.generate import Generator
+from kinetext.generation.request import GenerationRequest
+from kinetext.models.base import MotionTextModel
 from kinetext.models.checkpoint import load_checkpoint, save_checkpoint
 from kinetext.models.registry import build_model
+from kinetext.motion.representation import initial_state
 from kinetext.text.cache import text_features
 
 
@@ -140,10 +144,10 @@ def test_bad_arguments_are_clear(setup, capsys):
     assert "unknown split 'nope'" in capsys.readouterr().err
 
 
-class _LengthDependent(torch.nn.Module):
+class _LengthDependent(MotionTextModel):
     """A generator whose every frame depends on the number of frames asked for (not causal)."""
 
-    def generate(self, words, lengths, n_frames, initial_pose, frames=None):
+    def generate_from_text(self, words, lengths, n_frames, initial_pose, frames=None):
         return torch.full((words.shape[0], n_frames, 64), n_frames / 100.0)
 
 
@@ -152,19 +156,60 @@ def test_batched_generation_matches_one_at_a_time(setup):
 
     words, _ = text_features("glove", cache)
     ckpt = load_checkpoint(ckpt_path)
+    gen = pipeline.evaluation_generator(ckpt, words)
     items = pipeline.select_items(store, "test", "one")
     lengths = [len(it.positions) for it in items]
     assert len(set(lengths)) > 1
     starts = [((0.0, 0.0), 0.0)] * len(items)
     init = np.stack([it.features[0] for it in items])
     sentences = [it.sentence for it in items]
-    assert pipeline.is_causal(ckpt, words(sentences[:1])[0], init[0])
-    pos, _ = pipeline.generate_items(ckpt, words, sentences, lengths, init, starts)
+    assert gen.causal(sentences[0])
+    pos, _ = pipeline.generate_items(gen, sentences, lengths, init, starts)
     for k in (0, len(items) - 1):
-        one, _ = pipeline.generate_items(ckpt, words, sentences[k : k + 1], lengths[k : k + 1], init[k : k + 1], starts)
+        one, _ = pipeline.generate_items(gen, sentences[k : k + 1], lengths[k : k + 1], init[k : k + 1], starts)
         np.testing.assert_allclose(pos[k], one[0], atol=1e-2)
-    fake = SimpleNamespace(model=_LengthDependent(), mean=np.zeros(64, np.float32), std=np.ones(64, np.float32))
-    assert not pipeline.is_causal(fake, words(sentences[:1])[0], init[0])
-    _, feats = pipeline.generate_items(fake, words, sentences, lengths, init, starts)
-    for f, n in zip(feats, lengths, strict=True):
-        assert f.shape == (n, 64) and np.allclose(f, n / 100.0)  # generated at its own length, not cropped
+    fake = pipeline.evaluation_generator(dataclasses.replace(ckpt, model=_LengthDependent()), words)
+    assert not fake.causal(sentences[0])
+    _, feats = pipeline.generate_items(fake, sentences, lengths, init, starts)
+    for f, n in zip(feats, lengths, strict=True):  # generated at its own length, not cropped
+        np.testing.assert_allclose(f, np.broadcast_to(n / 100.0 * ckpt.std + ckpt.mean, (n, 64)), rtol=1e-6)
+
+
+def test_pipeline_generates_what_the_generator_generates(setup):
+    """Every evaluation road is `Generator.run`: the same requests give the same positions and features, bit for
+    bit; the fitted rows are the Generator's own fit; the windows are requests chained on their last frames."""
+    store, ckpt_path, cache, _ = setup
+    words, _ = text_features("glove", cache)
+    ckpt = load_checkpoint(ckpt_path)
+    gen = pipeline.evaluation_generator(ckpt, words)
+    items = pipeline.select_items(store, "test", "one")[:7]
+    sentences = [it.sentence for it in items]
+    lengths = [len(it.positions) for it in items]
+    starts = [initial_state(it.positions) for it in items]
+    init = np.stack([it.features[0] for it in items])
+    for poses in (init, None):  # the ground truth's first pose; the model's own start
+        pos, feats = pipeline.generate_items(gen, sentences, lengths, poses, starts, batch=3)
+        want = gen.generate_batch(sentences[:1], frames=lengths[0], split=False, lexicon=False,
+                                  initial_poses=None if poses is None else poses[:1], starts=starts[:1])  # fmt: skip
+        np.testing.assert_allclose(feats[0], want[0].features, rtol=1e-5, atol=1e-4)  # alone: another batch shape
+        requests = [
+            GenerationRequest(s, n, None if poses is None else poses[i], starts[i], split=False, lexicon=False)
+            for i, (s, n) in enumerate(zip(sentences, lengths, strict=True))
+        ]
+        for g, p, f in zip(gen.run(requests, batch_size=3), pos, feats, strict=True):
+            np.testing.assert_array_equal(g.positions, p)
+            np.testing.assert_array_equal(g.features, f)
+    fitted = Generator(ckpt, words=words, lexicon=False)  # the user's default: the body fit on
+    fit_rows = fitted.run(requests, batch_size=3)
+    for g, p in zip(fit_rows, pos, strict=True):
+        np.testing.assert_array_equal(g.positions, gen.fit_body(p))
+    window, n_win = 8, [2, 0, 3, 1, 1, 2, 0]
+    out = pipeline.generate_windows(gen, sentences, n_win, init, window=window, batch=2)
+    for i, n in enumerate(n_win):
+        pose, chain = init[i], []
+        for _ in range(n):
+            f = gen.generate_batch([sentences[i]], frames=window, split=False, lexicon=False, initial_poses=pose[None])
+            chain.append(f[0].features)
+            pose = f[0].features[-1]
+        assert out[i].shape == (n * window, 64)
+        np.testing.assert_allclose(out[i], np.concatenate(chain) if chain else out[i], rtol=1e-5, atol=1e-4)

@@ -16,6 +16,7 @@ from synthetic_motion import walking_turning
 from kinetext import cli
 from kinetext.generation import generate as generate_mod
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator, resolve_checkpoint
+from kinetext.generation.request import GenerationRequest
 from kinetext.io.bvh import parse_bvh, read_bvh
 from kinetext.models.checkpoint import save_checkpoint
 from kinetext.models.length import fit_length_model, pool_words
@@ -314,3 +315,35 @@ def test_generation_ends_on_one_rigid_body_that_every_format_shows(tmp_path, che
         cli.main(["generate", LONG, "--checkpoint", str(checkpoint), "--frames", "60", "--no-fit", "-o", str(out)]) == 0
     )
     assert np.array_equal(np.load(out), raw.positions)
+
+
+def test_a_batch_of_requests_equals_the_requests_one_at_a_time(gen):
+    """`Generator.run` on a mixed list (lengths, clauses, given and own start poses, start states, seeds, split or
+    not) gives each request what it gives that request alone, in order; `generate_batch` is `run`, bit for bit."""
+    pose = gen.generate(SHORT, frames=9).features[-1]
+    requests = [
+        GenerationRequest(LONG, frames=40, seed=3),
+        GenerationRequest(SHORT, frames=12, initial_pose=pose, start=((500.0, -200.0), 1.0)),
+        GenerationRequest(TWO),  # its length model's, per clause
+        GenerationRequest(TWO, frames=30, split=False, lexicon=False),
+        GenerationRequest("a person waves while walking forward", frames=20, seed=3),
+        GenerationRequest(SHORT, frames=7, initial_pose=pose),
+    ]
+    batch = gen.run(requests, batch_size=4)
+    assert [g.frames for g in batch] == [40, 12, gen.planned_frames(TWO), 30, 20, 7]
+    assert [len(g.segments) for g in batch] == [2, 1, 2, 1, 1, 1]
+    assert [g.seed for g in batch] == [3, 0, 0, 0, 3, 0]
+    for r, g in zip(requests, batch, strict=True):
+        alone = gen.run([r])[0]
+        assert alone.sentence == g.sentence and alone.segments == g.segments
+        np.testing.assert_allclose(g.features, alone.features, rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(g.positions, alone.positions, atol=0.05)
+    assert np.abs(batch[1].positions[0, 0, [0, 2]] - [500.0, -200.0]).max() < 200  # starts where it was put
+    same = gen.generate_batch([SHORT, LONG], frames=12, initial_poses=np.stack([pose, pose]), batch_size=1)
+    via = gen.run([GenerationRequest(s, 12, pose) for s in (SHORT, LONG)], batch_size=1)
+    for a, b in zip(same, via, strict=True):
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.features, b.features)
+    with pytest.raises(ValueError, match="initial_pose must be"):
+        GenerationRequest(SHORT, initial_pose=np.zeros(3))
+    with pytest.raises(ValueError, match="frames must be in"):
+        gen.run([GenerationRequest(SHORT, frames=0)])

@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from kinetext.evaluation import pipeline, protocols
+from kinetext.models.base import MotionTextModel
 
 W = 4  # a small window, so that the cases fit on paper
 
@@ -80,10 +81,10 @@ def test_cee_see_per_window_divided_by_sequences():
     assert protocols.ghosh2021_code_protocol(gt, gen, window=W).cee == "n/a"
 
 
-class _Restarting(torch.nn.Module):
+class _Restarting(MotionTextModel):
     """A toy decoder with a hidden state: h starts at 1 on every call, pose += h, then h += 1."""
 
-    def generate(self, words, lengths, n_frames, initial_pose):
+    def generate_from_text(self, words, lengths, n_frames, initial_pose, frames=None):
         pose, h, out = initial_pose.clone(), 1.0, []
         for _ in range(n_frames):
             pose = pose + h
@@ -99,7 +100,8 @@ class _Restarting(torch.nn.Module):
 
 
 def _ckpt():
-    return SimpleNamespace(model=_Restarting(), mean=np.zeros(64), std=np.ones(64))
+    stats = {"mean": np.zeros(64, np.float32), "std": np.ones(64, np.float32)}
+    return SimpleNamespace(model=_Restarting(), **stats, fps=12.5, length_model=None, metadata={}, kind="toy")
 
 
 def _words(sentences):
@@ -108,7 +110,8 @@ def _words(sentences):
 
 def test_decoding_restarts_at_every_window():
     first = np.stack([np.zeros(64), np.full(64, 5.0), np.full(64, 10.0)])
-    out = pipeline.generate_windows(_ckpt(), _words, ["a b", "c", "d"], [2, 0, 1], first, window=W, batch=2)
+    gen = pipeline.evaluation_generator(_ckpt(), _words)
+    out = pipeline.generate_windows(gen, ["a b", "c", "d"], [2, 0, 1], first, window=W, batch=2)
     # item 0: window 1 from 0 with h = 1, 2, 3, 4 -> 1, 3, 6, 10; window 2 from 10 with a fresh h -> 11, 13, 16, 20
     # (one pass of 8 frames would continue 15, 21, 28, 36)
     np.testing.assert_allclose(out[0][:, 7], [1, 3, 6, 10, 11, 13, 16, 20])

@@ -23,7 +23,9 @@ from kinetext.evaluation import plausibility, protocols, report
 from kinetext.evaluation.evaluator import scores
 from kinetext.evaluation.evaluator.model import MIN_MOTION_FRAMES, TextMotionEvaluator
 from kinetext.evaluation.report import Estimate
-from kinetext.motion.representation import from_features, initial_state
+from kinetext.generation.generate import Generator
+from kinetext.generation.request import GenerationRequest, Start
+from kinetext.motion.representation import FEATURE_DIM, initial_state
 
 SENTENCE_CHOICES = ("one", "all", "held-out")
 INITIAL_POSES = ("gt", "default")
@@ -79,6 +81,13 @@ def select_items(
     return items
 
 
+def evaluation_generator(checkpoint, words: Callable[[list[str]], list[np.ndarray]]) -> Generator:
+    """The Generator every protocol generates with: the checkpoint with `words` (the evaluation's word features),
+    positions as the model predicts them (`fit=None`; the fitted rows through `Generator.fit_body`), every
+    sentence read as written (`lexicon=False`)."""
+    return Generator(checkpoint, words=words, fit=None, lexicon=False)
+
+
 def method_name(checkpoint) -> str:
     """ "Ours", "w/o JT", ..., "JL2P", "Lin et al." from a checkpoint's kind and ablation."""
     ablation = getattr(checkpoint.config, "ablation", None)
@@ -95,80 +104,35 @@ def _codes(codes) -> np.ndarray | None:
     return torch.cat([c.reshape(c.shape[0], -1) for c in codes], dim=-1).double().cpu().numpy()
 
 
-def _by_length(lengths: Sequence[int], batch: int, causal: bool) -> list[list[int]]:
-    """Batches of item indices: of equal length, or (for a causal model) consecutive in sorted length."""
-    if causal:
-        order = sorted(range(len(lengths)), key=lambda i: int(lengths[i]))
-        return [order[s : s + batch] for s in range(0, len(order), batch)]
-    groups: dict[int, list[int]] = {}
-    for i, n in enumerate(lengths):
-        groups.setdefault(int(n), []).append(i)
-    return [idx[s : s + batch] for _, idx in sorted(groups.items()) for s in range(0, len(idx), batch)]
-
-
-@torch.no_grad()
-def is_causal(checkpoint, words: np.ndarray, initial_pose: np.ndarray, frames: int = 24) -> bool:
-    """Whether a row's frames do not depend on how many frames its batch decodes, given the row's own length (so
-    that a batch can be generated at its longest length and cropped): tried, not assumed."""
-    from kinetext.data.batches import pad_batch
-
-    b = pad_batch([np.zeros((1, 1), np.float32)], [np.asarray(words, np.float32)])
-    init = torch.from_numpy(((initial_pose - checkpoint.mean) / checkpoint.std).astype(np.float32))[None]
-    torch.manual_seed(0)
-    long = checkpoint.model.generate(b.words, b.word_lengths, frames, init, torch.tensor([frames // 2]))
-    torch.manual_seed(0)
-    short = checkpoint.model.generate(b.words, b.word_lengths, frames // 2, init)
-    return bool(torch.allclose(long[:, : frames // 2], short, atol=1e-5, rtol=1e-4))
-
-
 def generate_items(
-    checkpoint,
-    words: Callable[[list[str]], list[np.ndarray]],
+    generator: Generator,
     sentences: Sequence[str],
     lengths: Sequence[int],
     initial_poses: np.ndarray | None,
-    starts: Sequence[tuple[tuple[float, float], float]],
+    starts: Sequence[Start],
     batch: int = 32,
     tick: Callable[[int], None] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features).
-    `initial_poses` None: each model's own start (`MotionTextModel.generate` with no initial pose).
-
-    A model whose output prefix does not depend on the requested length (`is_causal`) is generated in batches
-    of similar lengths at the batch's longest and cropped; any other model in batches of equal length."""
-    from kinetext.data.batches import pad_batch
-
-    model = checkpoint.model
-    mean, std = checkpoint.mean, checkpoint.std
-    feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
-    own = initial_poses is None
-    if own:
-        pose = model.default_initial_pose.detach().cpu().numpy() * std + mean
-        initial_poses = np.repeat(pose[None].astype(np.float32), len(sentences), axis=0)
-    causal = is_causal(checkpoint, feats[0], initial_poses[0]) if len(sentences) > 1 else False
-    out_pos: list[np.ndarray | None] = [None] * len(sentences)
-    out_feat: list[np.ndarray | None] = [None] * len(sentences)
-    for idx in _by_length(lengths, batch, causal):
-        dummy = [np.zeros((1, 1), np.float32)] * len(idx)
-        b = pad_batch(dummy, [feats[i] for i in idx])
-        init = None if own else torch.from_numpy(((initial_poses[idx] - mean) / std).astype(np.float32))
-        n = max(int(lengths[i]) for i in idx)
-        own_lengths = torch.tensor([int(lengths[i]) for i in idx])  # a decoder with a clock reads each row's own
-        y = model.generate(b.words, b.word_lengths, n, init, own_lengths).double().cpu().numpy()
-        for k, i in enumerate(idx):
-            raw = y[k, : int(lengths[i])] * std + mean
-            out_feat[i] = raw.astype(np.float32)
-            xz, heading = starts[i]
-            out_pos[i] = from_features(raw, xz, heading)
-        if tick is not None:
-            tick(len(idx))
-    return out_pos, out_feat  # type: ignore[return-value]
+    """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features), as
+    `generator` outputs them (an evaluation Generator: `fit=None`, `lexicon=False`), each sentence whole.
+    `initial_poses` None: each model's own start. Batching is the Generator's (`Generator.run`)."""
+    requests = [
+        GenerationRequest(
+            s,
+            frames=int(n),
+            initial_pose=None if initial_poses is None else initial_poses[i],
+            start=starts[i],
+            split=False,
+            lexicon=False,
+        )
+        for i, (s, n) in enumerate(zip(sentences, lengths, strict=True))
+    ]
+    gens = generator.run(requests, batch_size=batch, on_batch=tick)
+    return [g.positions for g in gens], [g.features for g in gens]
 
 
-@torch.no_grad()
 def generate_windows(
-    checkpoint,
-    words: Callable[[list[str]], list[np.ndarray]],
+    generator: Generator,
     sentences: Sequence[str],
     n_windows: Sequence[int],
     first_poses: np.ndarray,
@@ -176,32 +140,22 @@ def generate_windows(
     batch: int = 32,
 ) -> list[np.ndarray]:
     """The official evaluation's decoding (eval_APE.py's loop): per sequence, `n_windows[i]` windows of `window`
-    frames, each a fresh `model.generate` call (a fresh hidden state from the sentence) started from the ground
-    truth's first frame (window 0, `first_poses[i]`, raw) or the previous window's last generated frame.
+    frames, each a fresh decode (a fresh hidden state from the sentence): a request started from the ground
+    truth's first frame (window 0, `first_poses[i]`, raw) or the previous window's last generated frame (raw).
 
     -> raw features (n_windows[i] * window, 64) per sequence ((0, 64) for a sequence without a whole window)."""
-    from kinetext.data.batches import pad_batch
-
-    model, mean, std = checkpoint.model, checkpoint.mean, checkpoint.std
-    feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
-    start = torch.from_numpy(((np.asarray(first_poses) - mean) / std).astype(np.float32))  # normalised (N, 64)
-    pieces: list[list[torch.Tensor]] = [[] for _ in sentences]
+    start = [np.asarray(p, dtype=np.float32) for p in first_poses]  # raw (64,) each
+    pieces: list[list[np.ndarray]] = [[] for _ in sentences]
     for k in range(max((int(n) for n in n_windows), default=0)):
         active = [i for i, n in enumerate(n_windows) if int(n) > k]
-        for s in range(0, len(active), batch):
-            idx = active[s : s + batch]
-            b = pad_batch([np.zeros((1, 1), np.float32)] * len(idx), [feats[i] for i in idx])
-            y = model.generate(b.words, b.word_lengths, window, start[idx])
-            for j, i in enumerate(idx):
-                pieces[i].append(y[j])
-            start[idx] = y[:, -1].to(start.dtype)  # the next window starts from this window's last frame
-    out = []
-    for p in pieces:
-        if not p:
-            out.append(np.zeros((0, len(mean)), np.float32))
-            continue
-        out.append((torch.cat(p).double().cpu().numpy() * std + mean).astype(np.float32))
-    return out
+        requests = [
+            GenerationRequest(sentences[i], frames=window, initial_pose=start[i], split=False, lexicon=False)
+            for i in active
+        ]
+        for i, g in zip(active, generator.run(requests, batch_size=batch), strict=True):
+            pieces[i].append(g.features)
+            start[i] = g.features[-1]  # the next window starts from this window's last frame
+    return [np.concatenate(p) if p else np.zeros((0, FEATURE_DIM), np.float32) for p in pieces]
 
 
 @torch.no_grad()
@@ -364,15 +318,14 @@ def evaluate_split(
         for name, ckpt in checkpoints.items():
             torch.manual_seed(cfg.seed)
             words = model_words[name]
+            gen = evaluation_generator(ckpt, words)
             init = np.stack([it.features[0] for it in items]) if cfg.initial_pose == "gt" else None
             if init is None:
-                pos, feats = _generate_default(ckpt, words, sentences, lengths, starts, cfg.batch, tick)
+                pos, feats = _generate_default(gen, sentences, lengths, starts, cfg.batch, tick)
             else:
-                pos, feats = generate_items(ckpt, words, sentences, lengths, init, starts, cfg.batch, tick)
+                pos, feats = generate_items(gen, sentences, lengths, init, starts, cfg.batch, tick)
             result.plausibility[name] = plausibility.summarise(pos, store.fps)
-            result.plausibility[f"{name} {FITTED_SUFFIX}"] = plausibility.summarise(
-                _fitted(ckpt, pos, store.fps), store.fps
-            )
+            result.plausibility[f"{name} {FITTED_SUFFIX}"] = plausibility.summarise(_fitted(gen, pos), store.fps)
             zs, zp = encode_codes(ckpt, words, items, cfg.batch)
             if cfg.protocol == "paper":
                 result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp, [it.features for it in items], feats)
@@ -380,7 +333,7 @@ def evaluate_split(
                 w = cfg.code_window
                 n_win = [protocols.code_windows(len(it.features), w) for it in items]
                 first = np.stack([it.features[0] for it in items])
-                gen_w = generate_windows(ckpt, words, sentences, n_win, first, w, cfg.batch)
+                gen_w = generate_windows(gen, sentences, n_win, first, w, cfg.batch)
                 gt_n = [store.normalise(it.features[: n * w]) for it, n in zip(items, n_win, strict=True)]
                 gen_n = [store.normalise(f) for f in gen_w]
                 zs_w, zp_w = encode_window_codes(ckpt, words, items, w)
@@ -395,8 +348,7 @@ def evaluate_split(
                     first = np.asarray(store.clip_features(j)[0], dtype=np.float32)
                     init_mm = np.repeat(first[None], len(mm_idx), axis=0)
                     p_mm, _ = generate_items(
-                        ckpt,
-                        words,
+                        gen,
                         [sentences[i] for i in mm_idx],
                         [lengths[i] for i in mm_idx],
                         init_mm,
@@ -418,19 +370,15 @@ def evaluate_split(
     return result
 
 
-def _fitted(ckpt, positions: Sequence[np.ndarray], fps: float) -> list[np.ndarray]:
+def _fitted(generator: Generator, positions: Sequence[np.ndarray]) -> list[np.ndarray]:
     """The motions as generation outputs them: fitted to the checkpoint's rigid body, feet planted."""
-    from kinetext.motion.fit import fit_motion
-    from kinetext.training.body import checkpoint_bone_lengths
-
-    lengths = checkpoint_bone_lengths(ckpt)
-    return [fit_motion(p, lengths, fps) for p in positions]
+    return [generator.fit_body(p) for p in positions]
 
 
-def _generate_default(ckpt, words, sentences, lengths, starts, batch, tick):
+def _generate_default(generator: Generator, sentences, lengths, starts, batch, tick):
     """Generation from the model's own start: the pose predicted from the sentence by a model with a start-pose
-    head, else its default initial pose (raw pose = denormalised buffer)."""
-    return generate_items(ckpt, words, sentences, lengths, None, starts, batch, tick)
+    head, else its default initial pose."""
+    return generate_items(generator, sentences, lengths, None, starts, batch, tick)
 
 
 def machine_description() -> str:

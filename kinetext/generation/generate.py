@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
+from kinetext.generation.request import ORIGIN, GenerationRequest, Start
 from kinetext.models.length import LengthModel, pool_words
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
@@ -43,6 +44,7 @@ DEFAULT_FPS = 12.5
 DEFAULT_SECONDS = 4.0
 MAX_SECONDS = 120.0
 DEFAULT_FIT = FitConfig()  # rigid body, planted feet (kinetext.motion.fit)
+CAUSAL_PROBE_FRAMES = 24  # `Generator.causal` decodes this many frames and half of them
 WORD_CACHE_SENTENCES = 2048  # word features kept per Generator (~60 kB each with MiniLM)
 
 WordFn = Callable[[list[str]], list[np.ndarray]]
@@ -302,10 +304,11 @@ class Generator:
         return torch.where(fresh[:, None], self.model.start_pose(codes).to(initial.dtype), initial)
 
     @torch.no_grad()
-    def _run(self, jobs: list[_Job], initial: torch.Tensor, fresh: torch.Tensor) -> torch.Tensor:
-        """One batch: (B, 64) normalised initial poses -> (B, max frames, 64) normalised features. `fresh` (B,)
-        marks the rows that start a sentence from the default pose (not from a previous segment or a given pose)."""
-        n = max(j.frames for j in jobs)
+    def _run(self, jobs: list[_Job], initial: torch.Tensor, fresh: torch.Tensor, n: int | None = None) -> torch.Tensor:
+        """One batch: (B, 64) normalised initial poses -> (B, n, 64) normalised features, n the batch's longest
+        length unless given (the causality probe asks for more). `fresh` (B,) marks the rows that start a sentence
+        from the model's own start (not from a previous segment or a given pose)."""
+        n = max(j.frames for j in jobs) if n is None else n
         frames = torch.tensor([j.frames for j in jobs], device=self.device)  # each row's own length (a clock reads it)
         whole = all(j.upper == j.lower for j in jobs)
         if whole:
@@ -328,6 +331,39 @@ class Generator:
         arms = np.concatenate([self._parts["left_arm"], self._parts["right_arm"]])
         idx = torch.as_tensor(arms, device=out.device)
         out[:, :, idx] = up[:, :, idx]
+        return out
+
+    _causal: bool | None = None  # tried once per Generator (`causal`)
+
+    def causal(self, sentence: str, seed: int = 0, frames: int = CAUSAL_PROBE_FRAMES) -> bool:
+        """Whether a row's frames do not depend on how many frames its batch decodes, given the row's own length,
+        so that a batch of different lengths can be decoded at its longest and cut: tried on `sentence` (from the
+        default pose) once per Generator, not assumed. A model for which it fails is batched at equal lengths."""
+        if self._causal is None:
+            job = _Job((0, 0), sentence, sentence, frames // 2)
+            pose = self.model.default_initial_pose.detach().to(self.device, torch.float32)[None]
+            fresh = torch.zeros(1, dtype=torch.bool, device=self.device)
+            _seed(seed, self.device)
+            long = self._run([job], pose, fresh, n=frames)[:, : frames // 2]
+            _seed(seed, self.device)
+            short = self._run([job], pose, fresh)
+            self._causal = bool(torch.allclose(long, short, atol=1e-5, rtol=1e-4))
+        return self._causal
+
+    def _batches(self, jobs: list[_Job], seeds: list[int], batch_size: int) -> list[tuple[int, list[_Job]]]:
+        """One step's jobs -> (seed, batch) in decoding order: the jobs of one seed together, sorted by length,
+        `batch_size` at a time; for a model that is not `causal`, only jobs of equal length share a batch."""
+        out: list[tuple[int, list[_Job]]] = []
+        for seed in sorted({seeds[j.key[0]] for j in jobs}):
+            mine = sorted((j for j in jobs if seeds[j.key[0]] == seed), key=lambda j: j.frames)
+            if len({j.frames for j in mine}) > 1 and not self.causal(mine[0].upper, seed):
+                groups: dict[int, list[_Job]] = {}
+                for j in mine:
+                    groups.setdefault(j.frames, []).append(j)
+                runs = list(groups.values())
+            else:
+                runs = [mine]
+            out += [(seed, run[b : b + batch_size]) for run in runs for b in range(0, len(run), batch_size)]
         return out
 
     # ---- public --------------------------------------------------------------------------------------------
@@ -354,10 +390,10 @@ class Generator:
         batch_size: int = 32,
         progress: bool = False,
         initial_poses: np.ndarray | None = None,
-        starts: Sequence[tuple[tuple[float, float], float]] | None = None,
+        starts: Sequence[Start] | None = None,
         lexicon: bool = True,
     ) -> list[Generation]:
-        """Generate every sentence; segment k of all sentences is batched on the model.
+        """Generate every sentence with one length, seed and options: `run` on one `GenerationRequest` each.
 
         `lexicon` (with a Generator built with one): words outside the training vocabulary are read as their WordNet
         relatives (`kinetext.text.lexicon`; `Generation.rewrites` lists them); False: as written.
@@ -372,49 +408,87 @@ class Generator:
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         total = self._frames_total(seconds, frames)
-        plans, originals, rewrites = [], [], []
-        for s in sentences:
-            if not isinstance(s, str) or not s.strip():
-                raise ValueError(f"empty sentence: {s!r}")
-            whole = validate_sentence(s)
+        init = None
+        if initial_poses is not None:
+            init = np.asarray(initial_poses, dtype=np.float32)
+            if init.shape != (len(sentences), FEATURE_DIM):
+                raise ValueError(f"initial_poses must be ({len(sentences)}, {FEATURE_DIM}), got {init.shape}")
+        if starts is not None and len(starts) != len(sentences):
+            raise ValueError(f"starts must have one ((x, z), heading) per sentence, got {len(starts)}")
+        requests = [
+            GenerationRequest(
+                s,
+                frames=total,
+                initial_pose=None if init is None else init[i],
+                start=ORIGIN if starts is None else starts[i],
+                seed=seed,
+                split=split,
+                lexicon=lexicon,
+            )
+            for i, s in enumerate(sentences)
+        ]
+        return self.run(requests, batch_size=batch_size, progress=progress)
+
+    def run(
+        self,
+        requests: Sequence[GenerationRequest],
+        batch_size: int = 32,
+        progress: bool = False,
+        on_batch: Callable[[int], None] | None = None,
+    ) -> list[Generation]:
+        """Generate every request (`GenerationRequest`), in order: the one road from this checkpoint to positions.
+
+        Each request's sentence is split into clauses (`split`), its length shared between them (`frames`, else
+        the length model's); the k-th segments of all requests are decoded in batches (`_batches`: one seed per
+        batch, `batch_size` at a time, sorted by length and cut from the batch's longest when the model is
+        `causal`), each from the previous segment's last pose, the request's `initial_pose` or the model's own
+        start. The features are de-normalised and integrated from `start`; positions fitted per `self.fit`.
+        `on_batch(rows)` is called after every batch (an outer progress bar)."""
+        if isinstance(requests, (str, GenerationRequest)):
+            raise ValueError("run takes a list of GenerationRequests")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        if not requests:
+            return []
+        plans, originals, rewrites, lengths = [], [], [], []
+        for r in requests:
+            if not isinstance(r, GenerationRequest):
+                raise ValueError(f"run takes GenerationRequests, got {type(r).__name__}")
+            total = self._frames_total(None, r.frames)
+            whole = validate_sentence(r.sentence)
             originals.append(whole)
             changes: list[tuple[str, str]] = []
-            if lexicon and self.lexicon is not None:
+            if r.lexicon and self.lexicon is not None:
                 try:
                     whole, changes = self.lexicon.rewrite(whole)
                 except LexiconError as e:  # no usable WordNet: read as written, say so once
                     warnings.warn(f"{e}; unseen words are read as written", stacklevel=2)
                     self.lexicon = None
             rewrites.append(changes)
-            plans.append(split_clauses(whole) if split else ClausePlan(whole, (Segment(whole, whole),)))
-        lengths = [self._segment_lengths(p, total) for p in plans]
-        jobs_by_step: list[list[_Job]] = []
+            plan = split_clauses(whole) if r.split else ClausePlan(whole, (Segment(whole, whole),))
+            plans.append(plan)
+            lengths.append(self._segment_lengths(plan, total))
+        seeds = [int(r.seed) for r in requests]
+        steps: list[list[tuple[int, list[_Job]]]] = []
         for k in range(max(len(p.segments) for p in plans)):
-            jobs_by_step.append(
-                [
-                    _Job((i, k), p.segments[k].upper, p.segments[k].lower, lengths[i][k])
-                    for i, p in enumerate(plans)
-                    if k < len(p.segments)
-                ]
-            )
-        n_batches = sum(-(-len(j) // batch_size) for j in jobs_by_step)
+            jobs = [
+                _Job((i, k), p.segments[k].upper, p.segments[k].lower, lengths[i][k])
+                for i, p in enumerate(plans)
+                if k < len(p.segments)
+            ]
+            steps.append(self._batches(jobs, seeds, batch_size))
         default = self.model.default_initial_pose.detach().to(self.device, torch.float32)
+        given = [i for i, r in enumerate(requests) if r.initial_pose is not None]
         last: dict[int, torch.Tensor] = {}
-        if initial_poses is not None:
-            init = np.asarray(initial_poses, dtype=np.float32)
-            if init.shape != (len(plans), FEATURE_DIM):
-                raise ValueError(f"initial_poses must be ({len(plans)}, {FEATURE_DIM}), got {init.shape}")
+        if given:
+            init = np.stack([requests[i].initial_pose for i in given])
             normed = torch.from_numpy((init - self.mean) / self.std).to(self.device)
-            last = {i: normed[i] for i in range(len(plans))}
-        if starts is not None and len(starts) != len(plans):
-            raise ValueError(f"starts must have one ((x, z), heading) per sentence, got {len(starts)}")
+            last = {i: normed[k] for k, i in enumerate(given)}
         pieces: dict[tuple[int, int], np.ndarray] = {}
-        bar = _progress(n_batches, progress)
+        bar = _progress(sum(len(s) for s in steps), progress)
         try:
-            for step in jobs_by_step:
-                step = sorted(step, key=lambda j: j.frames)
-                for b in range(0, len(step), batch_size):
-                    batch = step[b : b + batch_size]
+            for step in steps:
+                for seed, batch in step:
                     init = torch.stack([last.get(j.key[0], default) for j in batch])
                     fresh = torch.tensor([j.key[0] not in last for j in batch], device=self.device)
                     _seed(seed, self.device)
@@ -424,26 +498,39 @@ class Generator:
                         last[j.key[0]] = seg[-1]
                         pieces[j.key] = seg.float().cpu().numpy()
                     bar.update(1)
+                    if on_batch is not None:
+                        on_batch(len(batch))
         finally:
             bar.close()
         results = []
-        for i, p in enumerate(plans):
+        for i, (r, p) in enumerate(zip(requests, plans, strict=True)):
             segs = [pieces[(i, k)] for k in range(len(p.segments))]
             norm = np.concatenate(segs, axis=0)
             feats = (norm * self.std + self.mean).astype(np.float32)
             if feats.shape[1] != FEATURE_DIM:
                 raise ValueError(f"model returned {feats.shape[1]} channels, expected {FEATURE_DIM}")
-            positions = from_features(feats) if starts is None else from_features(feats, *starts[i])
-            bones = self._fit_bones() if self.fit is not None else None
-            if bones is not None:  # one rigid body with planted feet: every output format shows this motion
-                positions = fit_motion(positions, bones, self.fps, self.fit)
+            positions = self._positions(feats, r.start)
             bounds = np.cumsum([0] + [len(s) for s in segs])
             meta = [
                 {"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}
                 for k, s in enumerate(p.segments)
             ]
-            results.append(Generation(originals[i], positions, self.fps, feats, meta, self.model_id, seed, rewrites[i]))
+            results.append(
+                Generation(originals[i], positions, self.fps, feats, meta, self.model_id, seeds[i], rewrites[i])
+            )
         return results
+
+    def _positions(self, features: np.ndarray, start: Start) -> np.ndarray:
+        positions = from_features(features, *start)
+        bones = self._fit_bones() if self.fit is not None else None
+        if bones is not None:  # one rigid body with planted feet: every output format shows this motion
+            positions = fit_motion(positions, bones, self.fps, self.fit)
+        return positions
+
+    def fit_body(self, positions: np.ndarray, config: FitConfig = DEFAULT_FIT) -> np.ndarray:
+        """(T, 21, 3) positions fitted as generation fits them (`fit`): to this checkpoint's rigid body
+        (`bone_lengths`), feet planted; for positions generated with `fit=None` (evaluation reports both)."""
+        return fit_motion(positions, self.bone_lengths(), self.fps, config)
 
 
 class _NoBar:

@@ -13,13 +13,14 @@ lexicon (the sentence vector reads any word), and a start pose given from outsid
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from kinetext.generation.generate import MAX_SECONDS, Generation, Generator
+from kinetext.generation.request import ORIGIN, GenerationRequest
 from kinetext.models.masked import MiniLMSentenceEncoder, load_masked, tokens_for_frames
 from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.fit import FitConfig, fit_motion
@@ -103,16 +104,39 @@ class MaskedGenerator:
             raise ValueError("the masked generator starts from its own pose: it takes no initial pose")
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
-        texts = [validate_sentence(s) for s in sentences]
-        seeds = [int(seed)] * len(texts) if seeds is None else [int(s) for s in seeds]
-        if len(seeds) != len(texts):
-            raise ValueError(f"{len(seeds)} seeds for {len(texts)} sentences")
+        seeds = [int(seed)] * len(sentences) if seeds is None else [int(s) for s in seeds]
+        if len(seeds) != len(sentences):
+            raise ValueError(f"{len(seeds)} seeds for {len(sentences)} sentences")
         if seconds is not None and frames is not None:
             raise ValueError("give seconds or frames, not both")
         if seconds is not None and not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
             raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
         total = frames if frames is not None else (max(1, round(seconds * self.fps)) if seconds is not None else None)
-        n_frames = [self._frames(s, total) for s in texts]
+        requests = [
+            GenerationRequest(s, frames=total, start=ORIGIN if starts is None else starts[i], seed=seeds[i])
+            for i, s in enumerate(sentences)
+        ]
+        return self.run(requests, batch_size=batch_size)
+
+    def run(
+        self,
+        requests: Sequence[GenerationRequest],
+        batch_size: int = 32,
+        progress: bool = False,
+        on_batch: Callable[[int], None] | None = None,
+    ) -> list[Generation]:
+        """`Generator.run` for this family: one take per request, `batch_size` at a time in order (a take depends on
+        its seed only). A request's `split` and `lexicon` do nothing here (module docstring); an `initial_pose` is
+        refused."""
+        if isinstance(requests, (str, GenerationRequest)):
+            raise ValueError("run takes a list of GenerationRequests")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        if any(r.initial_pose is not None for r in requests):
+            raise ValueError("the masked generator starts from its own pose: it takes no initial pose")
+        texts = [validate_sentence(r.sentence) for r in requests]
+        seeds = [int(r.seed) for r in requests]
+        n_frames = [self._frames(s, r.frames) for s, r in zip(texts, requests, strict=True)]
         out: list[Generation] = []
         bones = self.lengths.bone_lengths() if self.fit is not None else None
         for a in range(0, len(texts), batch_size):
@@ -122,13 +146,14 @@ class MaskedGenerator:
             codes = self.masked.model.sample(vectors, tokens, [seeds[i] for i in idx], **self.decoding)
             for i, c in zip(idx, codes, strict=True):
                 raw = self.tokenizer.detokenize(c.numpy(), n_frames[i])
-                xz, heading = starts[i] if starts is not None else ((0.0, 0.0), 0.0)
-                pos = from_features(raw, xz, heading)
+                pos = from_features(raw, *requests[i].start)
                 if bones is not None:
                     pos = fit_motion(pos, bones, self.fps, self.fit)
                 segs = [{"start": 0, "end": len(raw), "upper": texts[i], "lower": texts[i]}]
                 out.append(Generation(texts[i], np.asarray(pos, np.float32), self.fps, raw, segs, self.model_id,
                                       seeds[i]))  # fmt: skip
+            if on_batch is not None:
+                on_batch(len(idx))
         return out
 
     def generate(self, sentence: str, seconds: float | None = None, frames: int | None = None, seed: int = 0,
