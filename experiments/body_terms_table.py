@@ -25,7 +25,6 @@ from kinetext.evaluation.metrics import ape_table
 from kinetext.evaluation.pipeline import generate_items, select_items
 from kinetext.generation.generate import Generator
 from kinetext.models.checkpoint import load_checkpoint
-from kinetext.motion.fit import fit_motion
 from kinetext.motion.representation import initial_state
 
 KEYS = ("bone_var_max", "bone_var_median", "skate_ratio", "skate_contact_share", "slide_mm_frame_median",
@@ -60,8 +59,8 @@ def main() -> None:
         gen = Generator(ck, fit=None, lexicon=False)  # its word features and body, as generation reads them
         torch.manual_seed(0)
         sentences, lengths, starts = [it.sentence for it in items], [len(p) for p in gt], [initial_state(p) for p in gt]
-        raw, _ = generate_items(ck, gen.word_features, sentences, lengths, None, starts, 32)  # None: its own start
-        fitted = [fit_motion(p, gen.bone_lengths(), fps) for p in raw]  # rigid body, feet planted
+        raw, _ = generate_items(gen, sentences, lengths, None, starts, 32)  # None: its own start
+        fitted = [gen.fit_body(p) for p in raw]  # rigid body, feet planted, as generation fits
         for label, motions in ((f"{name}, unfitted", raw), (f"{name}, fitted", fitted)):
             s = pl.summarise(motions, fps)
             s["ape_mean"] = float(ape_table(gt, motions)["Mean"])

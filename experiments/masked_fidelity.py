@@ -4,10 +4,11 @@ a phrasings file, several seeds, each take judged by its action's rule (kinetext
     python experiments/masked_fidelity.py --masked FILE --tokenizer FILE --phrasings FILE.json
         [--seeds 0,1,2,3,4] [--guidance 3] [--temperature 1] [--iterations 10] [--out DIR]
 
-A take: the sentence's length from the bundled model's length model (`Generator.planned_frames`, capped at what the
+A take: one `GenerationRequest` per sentence and seed through `MaskedGenerator.run` (the road `generate` takes):
+the sentence's length from the bundled model's length model (`Generator.planned_frames`, capped at what the
 generator makes), its MiniLM sentence vector, codes from `TokenGenerator.sample`, features from the tokenizer,
-positions from the origin facing +z, fitted to the bundled model's rigid body with planted feet (as `generate`
-fits). Prints the pass rate per seed and per action; use the choice sets (fresh-a) here, never the blind ones.
+positions from the origin facing +z, fitted to the bundled model's rigid body with planted feet. Prints the pass
+rate per seed and per action; use the choice sets (fresh-a) here, never the blind ones.
 """
 
 from __future__ import annotations
@@ -20,21 +21,8 @@ import numpy as np
 import torch
 
 from kinetext.evaluation.judge import is_judged, judge
-from kinetext.generation.generate import Generator
-from kinetext.models.masked import MiniLMSentenceEncoder, load_masked, tokens_for_frames
-from kinetext.models.rvq import load_tokenizer
-from kinetext.motion.fit import fit_motion
-from kinetext.motion.representation import from_features
-
-
-def takes(masked, tokenizer, frames: list[int], vectors: np.ndarray, seed: int, args) -> list[np.ndarray]:
-    """One take per sentence for `seed` -> raw features (frames, 64) each."""
-    factor = int(masked.tokenizer["factor"])
-    max_tokens = masked.config.model.max_tokens
-    lengths = [tokens_for_frames(min(n, max_tokens * factor), factor, max_tokens) for n in frames]
-    codes = masked.model.sample(torch.from_numpy(vectors), lengths, [seed] * len(lengths), iterations=args.iterations,
-                                temperature=args.temperature, guidance=args.guidance)  # fmt: skip
-    return [tokenizer.detokenize(c.numpy(), min(n, len(c) * factor)) for c, n in zip(codes, frames, strict=True)]
+from kinetext.generation.masked import MaskedGenerator
+from kinetext.generation.request import GenerationRequest
 
 
 def main() -> None:
@@ -50,24 +38,15 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    masked = load_masked(args.masked)
-    masked.check_tokenizer(args.tokenizer)
-    tokenizer = load_tokenizer(args.tokenizer)
-    bundled = Generator.load()
-    bones, fps = bundled.bone_lengths(), tokenizer.fps
+    decoding = {"iterations": args.iterations, "temperature": args.temperature, "guidance": args.guidance}
+    gen = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, decoding=decoding)  # checks the tokenizer
     phrasings = json.loads(Path(args.phrasings).read_text())
     units = [(a, s) for a, pool in sorted(phrasings.items()) if is_judged(a) for s in pool]
-    sentences = [s for _, s in units]
-    frames = [bundled.planned_frames(s) for s in sentences]
-    vectors = MiniLMSentenceEncoder().encode(sentences).astype(np.float32)
     seeds = [int(x) for x in args.seeds.split(",")]
     passed: dict[int, list[bool]] = {}
     for seed in seeds:
-        feats = takes(masked, tokenizer, frames, vectors, seed, args)
-        verdicts = []
-        for (action, _), f in zip(units, feats, strict=True):
-            p = fit_motion(from_features(f, (0.0, 0.0), 0.0), bones, fps)
-            verdicts.append(judge(action, p, fps).passed)
+        takes = gen.run([GenerationRequest(s, seed=seed) for _, s in units], batch_size=len(units))
+        verdicts = [judge(action, g.positions, g.fps).passed for (action, _), g in zip(units, takes, strict=True)]
         passed[seed] = verdicts
         print(f"seed {seed}: {np.mean(verdicts):.1%} of {len(units)} units pass")
     actions = sorted({a for a, _ in units})

@@ -26,7 +26,6 @@ from kinetext.io.bvh_write import positions_to_bvh
 from kinetext.models.checkpoint import load_checkpoint
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import initial_state
-from kinetext.training.body import checkpoint_bone_lengths
 
 
 def bvh_error(p: np.ndarray, fps: float, tmp: str) -> float:
@@ -48,11 +47,11 @@ def main() -> None:
     ck = load_checkpoint(args.checkpoint)
     gt = [it.positions for it in items]
     torch.manual_seed(0)
-    words = Generator(ck, fit=None, lexicon=False).word_features  # the checkpoint's text encoder, as generation's
+    gen = Generator(ck, fit=None, lexicon=False)  # the checkpoint's text encoder and body, as generation's
     raw, _ = generate_items(
-        ck, words, [it.sentence for it in items], [len(p) for p in gt], None, [initial_state(p) for p in gt], 32
+        gen, [it.sentence for it in items], [len(p) for p in gt], None, [initial_state(p) for p in gt], 32
     )  # initial poses None: the model's own start
-    lengths = checkpoint_bone_lengths(ck)
+    lengths = gen.bone_lengths()
     fps = store.fps
     rows = {"Ground truth": gt, "bundled model, unfitted": raw}
     times = {}
