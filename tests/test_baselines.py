@@ -12,6 +12,7 @@ import torch
 from model_fixtures import real_store, synthetic_store
 
 from kinetext.config import ModelConfig, make_config, preset
+from kinetext.models.base import MotionFamily
 from kinetext.models.checkpoint import load_checkpoint
 from kinetext.models.jl2p import curriculum_length
 from kinetext.models.registry import available_models, build_model
@@ -208,3 +209,21 @@ def test_cli_trains_each_baseline(tmp_path, store):
         start = torch.from_numpy(norm[a["end"] - 1].astype(np.float32))[None]
         alone = ck.model.generate(w2, l2, b["end"] - b["start"], start)[0].numpy()
         np.testing.assert_allclose(alone, norm[b["start"] :], rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("kind", ["ours", "jl2p", "lin"])
+def test_every_model_kind_is_a_motion_family(kind):
+    """The paper model and both baselines implement the model-family interface `Generator` drives."""
+    cfg = make_config("cpu", None, kind)
+    cfg.model = ModelConfig(kind=kind, h=16, curriculum_steps=3, text_dim=6)
+    model = build_model(cfg).eval()
+    assert isinstance(model, MotionFamily)
+    words, lengths = torch.randn(2, 3, cfg.model.text_dim), torch.tensor([3, 2])
+    out = model.generate(words, lengths, 5)
+    assert out.shape == (2, 5, 64)
+    with torch.no_grad():
+        codes = model.encode_text(words, lengths)
+        if codes is not None:  # a model with a text code: decode(encode) is generate
+            start = model.start_pose(codes)
+            first = model.default_initial_pose.expand(2, -1) if start is None else start
+            np.testing.assert_allclose(model.decode(codes, first, 5).numpy(), out.numpy(), atol=1e-6)

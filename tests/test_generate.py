@@ -17,7 +17,9 @@ from kinetext import cli
 from kinetext.generation import generate as generate_mod
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator, resolve_checkpoint
 from kinetext.generation.request import GenerationRequest
+from kinetext.generation.road import MotionGenerator
 from kinetext.io.bvh import parse_bvh, read_bvh
+from kinetext.models.base import MotionFamily
 from kinetext.models.checkpoint import save_checkpoint
 from kinetext.models.length import fit_length_model, pool_words
 from kinetext.models.registry import build_model
@@ -320,6 +322,7 @@ def test_generation_ends_on_one_rigid_body_that_every_format_shows(tmp_path, che
 def test_a_batch_of_requests_equals_the_requests_one_at_a_time(gen):
     """`Generator.run` on a mixed list (lengths, clauses, given and own start poses, start states, seeds, split or
     not) gives each request what it gives that request alone, in order; `generate_batch` is `run`, bit for bit."""
+    assert isinstance(gen, MotionGenerator) and isinstance(gen.model, MotionFamily)
     pose = gen.generate(SHORT, frames=9).features[-1]
     requests = [
         GenerationRequest(LONG, frames=40, seed=3),

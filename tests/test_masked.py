@@ -377,3 +377,27 @@ def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp
     assert find_tokenizer(tmp_path / "gen.safetensors", recorded) == tmp_path / "best.safetensors"  # beside it
     with pytest.raises(ValueError, match="trained with sentence encoder"):
         Generator.load(tmp_path / "gen.safetensors")
+
+
+def test_the_token_family_is_on_the_one_road(masked_gen):
+    """A MaskedGenerator is a `MotionGenerator`: `run` takes requests (each its own length, seed and start), equals
+    `generate_batch`, and the evaluation pipeline generates with it as with the paper model's Generator."""
+    from kinetext.evaluation import pipeline
+    from kinetext.generation.request import GenerationRequest
+    from kinetext.generation.road import MotionGenerator
+
+    assert isinstance(masked_gen, MotionGenerator)
+    requests = [
+        GenerationRequest("a person walks", frames=40, seed=1),
+        GenerationRequest("a person jumps", frames=24, seed=2, start=((300.0, 100.0), 0.5)),
+    ]
+    takes = masked_gen.run(requests, batch_size=1)
+    assert [g.frames for g in takes] == [40, 24] and [g.seed for g in takes] == [1, 2]
+    same = masked_gen.generate_batch(["a person walks"], frames=40, seeds=[1])[0]
+    np.testing.assert_array_equal(takes[0].positions, same.positions)
+    pos, feats = pipeline.generate_items(masked_gen, ["a person jumps"], [24], None, [((300.0, 100.0), 0.5)])
+    masked_gen_seeded = masked_gen.run([GenerationRequest("a person jumps", 24, start=((300.0, 100.0), 0.5))])[0]
+    np.testing.assert_array_equal(pos[0], masked_gen_seeded.positions)
+    np.testing.assert_array_equal(feats[0], masked_gen_seeded.features)
+    with pytest.raises(ValueError, match="takes no initial pose"):
+        masked_gen.run([GenerationRequest("a person walks", 10, initial_pose=np.zeros(64, np.float32))])

@@ -5,6 +5,10 @@ starting from the ground truth's first pose (as the official code does; `initial
 model's documented default pose instead) and integrating its trajectory from the ground truth's start position
 and heading, so that APE compares like with like. Pose codes come from the ground-truth motion, sentence codes
 from the sentence (CEE/SEE); the evaluator embeds sentences, ground-truth and generated motions.
+
+Every motion is generated on the user's road, `Generator.run` (`kinetext.generation.road`), with requests: an
+evaluation Generator (`evaluation_generator`) reads every sentence whole and as written and keeps the positions
+as the model predicts them (`fit=None`); the fitted rows are its own body fit (`fit_body`).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from kinetext.evaluation.evaluator.model import MIN_MOTION_FRAMES, TextMotionEva
 from kinetext.evaluation.report import Estimate
 from kinetext.generation.generate import Generator
 from kinetext.generation.request import GenerationRequest, Start
+from kinetext.generation.road import MotionGenerator
 from kinetext.motion.representation import FEATURE_DIM, initial_state
 
 SENTENCE_CHOICES = ("one", "all", "held-out")
@@ -105,7 +110,7 @@ def _codes(codes) -> np.ndarray | None:
 
 
 def generate_items(
-    generator: Generator,
+    generator: MotionGenerator,
     sentences: Sequence[str],
     lengths: Sequence[int],
     initial_poses: np.ndarray | None,
@@ -132,7 +137,7 @@ def generate_items(
 
 
 def generate_windows(
-    generator: Generator,
+    generator: MotionGenerator,
     sentences: Sequence[str],
     n_windows: Sequence[int],
     first_poses: np.ndarray,
@@ -370,12 +375,12 @@ def evaluate_split(
     return result
 
 
-def _fitted(generator: Generator, positions: Sequence[np.ndarray]) -> list[np.ndarray]:
+def _fitted(generator: MotionGenerator, positions: Sequence[np.ndarray]) -> list[np.ndarray]:
     """The motions as generation outputs them: fitted to the checkpoint's rigid body, feet planted."""
     return [generator.fit_body(p) for p in positions]
 
 
-def _generate_default(generator: Generator, sentences, lengths, starts, batch, tick):
+def _generate_default(generator: MotionGenerator, sentences, lengths, starts, batch, tick):
     """Generation from the model's own start: the pose predicted from the sentence by a model with a start-pose
     head, else its default initial pose."""
     return generate_items(generator, sentences, lengths, None, starts, batch, tick)

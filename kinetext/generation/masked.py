@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from kinetext.generation.generate import MAX_SECONDS, Generation, Generator
+from kinetext.generation.generate import DEFAULT_FIT, MAX_SECONDS, Generation, Generator
 from kinetext.generation.request import ORIGIN, GenerationRequest
 from kinetext.models.masked import MiniLMSentenceEncoder, load_masked, tokens_for_frames
 from kinetext.models.rvq import load_tokenizer
@@ -155,6 +155,10 @@ class MaskedGenerator:
             if on_batch is not None:
                 on_batch(len(idx))
         return out
+
+    def fit_body(self, positions: np.ndarray, config: FitConfig = DEFAULT_FIT) -> np.ndarray:
+        """(T, 21, 3) positions fitted as `run` fits them: to the length Generator's rigid body, feet planted."""
+        return fit_motion(positions, self.lengths.bone_lengths(), self.fps, config)
 
     def generate(self, sentence: str, seconds: float | None = None, frames: int | None = None, seed: int = 0,
                  split: bool = True, lexicon: bool = True) -> Generation:  # fmt: skip

@@ -9,7 +9,7 @@ concatenate them for a single vector.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import torch
 from torch import Tensor, nn
@@ -19,6 +19,46 @@ if TYPE_CHECKING:
 
 Codes = tuple[Tensor, ...]
 STAGES = ("joint", "pose", "text")
+
+
+@runtime_checkable
+class MotionFamily(Protocol):
+    """The model-family interface: what `kinetext.generation.generate.Generator` (the one road from a checkpoint to
+    positions, docs/design.md) asks of a model. Features are z-normalised; codes as `Codes` above.
+
+    - encode text: `encode_text(words, lengths)` -> the sentence's codes, or None for a model without a code that
+      `decode` takes (Lin et al.: it is then driven through `generate`);
+    - decode: `decode(codes, initial_pose, n_frames, frames)` -> (B, n_frames, 64), from a (B, 64) first pose;
+      `generate(words, lengths, n_frames, initial_pose, frames)` is encode + decode in one call;
+    - start pose: `start_pose(codes)` -> the (B, 64) first pose predicted from the sentence (`has_start_head`),
+      else None and `default_initial_pose` (64,) is the start;
+    - `code_dims`: one width per stream of the codes; two (upper body, lower body) let "A while B" be composed.
+
+    Implementations: `MotionTextModel` and so the paper model (`kinetext.models.hierarchical`), its ablations,
+    JL2P (`kinetext.models.jl2p`) and Lin et al. (`kinetext.models.lin2018`). The token family
+    (`kinetext.models.masked`) samples codes of a motion tokenizer instead and plugs in one level up, as a
+    `kinetext.generation.road.MotionGenerator` (`kinetext.generation.masked.MaskedGenerator`)."""
+
+    code_dims: tuple[int, ...]
+    default_initial_pose: Tensor
+
+    @property
+    def has_start_head(self) -> bool: ...
+
+    def encode_text(self, words: Tensor, lengths: Tensor) -> Codes | None: ...
+
+    def decode(self, codes: Codes, initial_pose: Tensor, n_frames: int, frames: Tensor | None = None) -> Tensor: ...
+
+    def start_pose(self, codes: Codes) -> Tensor | None: ...
+
+    def generate(
+        self,
+        words: Tensor,
+        lengths: Tensor,
+        n_frames: int,
+        initial_pose: Tensor | None = None,
+        frames: Tensor | None = None,
+    ) -> Tensor: ...
 
 
 class MotionTextModel(nn.Module):
