@@ -9,8 +9,10 @@
   decoded together (paper 3.1: the decoder takes one code per stream). A model without two stream codes falls
   back to mixing features: arm channels from the upper clause, trunk (with the trajectory) and legs from the
   lower one. With a total length given, it is shared between segments in proportion to their predicted lengths.
-- Batching: every sentence's k-th segment is generated in one batch (sorted by length, `batch_size` at a time);
-  the recurrent decoder is causal, so generating the batch's longest length and cutting is exact.
+- Requests (`Generator.run`, the one road to positions; `generate_batch` is its shorthand): every request's k-th
+  segment is generated in one step (one seed per batch, sorted by length, `batch_size` at a time), decoded at the
+  batch's longest length and cut: exact for a causal decoder (`Generator.causal` tries it once); a model that is
+  not is batched at equal lengths only.
 - Seeds: the models here are deterministic, so `seed` has no effect on them (it is recorded in the metadata;
   `torch.manual_seed(seed)` is still called before every batch, for a future stochastic generator).
 - The body (`Generator.fit`, on by default): the positions are fitted to one rigid body, the checkpoint's fixed
