@@ -181,6 +181,39 @@ def test_a_batch_gives_each_request_the_codes_it_gets_alone():
     assert len({tuple(b[:5, 0].tolist()) for b in batched[:3]}) > 1
 
 
+def test_known_codes_stay_fixed_and_the_rest_is_sampled_around_them():
+    """Inpainting (`sample(known=...)`): known positions come back unchanged and are never masked, the free ones
+    differ from a sample without them, seeds stay reproducible, and a batch still gives each request its own codes."""
+    g = _model()
+    torch.manual_seed(6)
+    text = torch.randn(3, 8)
+    kw = {"iterations": 6, "temperature": 1.0, "top_k": 5, "guidance": 2.0, "residual_temperature": 0.7}
+    lengths, seeds = [12, 7, 16], [21, 22, 23]
+    plain = g.sample(text, lengths, seeds, **kw)
+    prefix = torch.full((12, 3), -1, dtype=torch.long)
+    prefix[:2] = torch.tensor([[7, 6, 5], [7, 6, 5]])  # a whole 2-token prefix (every layer)
+    base_only = torch.full((16,), -1, dtype=torch.long)
+    base_only[[0, 5, 15]] = torch.tensor([1, 2, 3])  # base codes anywhere; the residual layers are sampled
+    known = [prefix, None, base_only]
+    got = g.sample(text, lengths, seeds, known=known, **kw)
+    assert torch.equal(got[0][:2], prefix[:2]) and torch.equal(got[2][[0, 5, 15], 0], torch.tensor([1, 2, 3]))
+    assert torch.equal(got[1], plain[1])  # a request without known codes is the plain sample
+    assert not torch.equal(got[0][2:], plain[0][2:]) and not torch.equal(got[2][:, 0], plain[2][:, 0])
+    assert torch.equal(got[0], g.sample(text, lengths, seeds, known=known, **kw)[0])  # reproducible
+    for r in range(3):  # batched = alone
+        alone = g.sample(text[r : r + 1], [lengths[r]], [seeds[r]], known=[known[r]], **kw)[0]
+        assert torch.equal(alone, got[r]), r
+    everything = g.sample(text[:1], [12], [0], known=[plain[0]], **kw)[0]
+    assert torch.equal(everything, plain[0])  # all known: nothing to sample
+    bad = (([torch.zeros(5, dtype=torch.long)], "known\\[0\\] must be \\(12, 1..3\\)"),
+           ([torch.full((12,), 8)], "whole numbers in 0..7 or -1"),
+           ([torch.tensor([[-1, 3]] * 12)], "needs its base code known"),
+           ([None, None], "one entry"))  # fmt: skip
+    for value, message in bad:
+        with pytest.raises(ValueError, match=message):
+            g.sample(text[:1], [12], [0], known=value, **kw)
+
+
 def test_bad_sampling_arguments_are_refused_with_one_line():
     g = _model()
     text = torch.randn(1, 8)

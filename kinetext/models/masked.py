@@ -465,6 +465,31 @@ class TokenGenerator(nn.Module):
         cond, uncond = both[:b], both[b:]
         return cond + scale * (cond - uncond)
 
+    def _known(self, known: list[torch.Tensor | None] | None, lengths: list[int], t: int) -> torch.Tensor:
+        """`sample`'s `known` checked and padded: (B, t, Q) int64, -1 where a code is free."""
+        cfg = self.cfg
+        out = torch.full((len(lengths), t, cfg.num_quantizers), -1, dtype=torch.long)
+        if known is None:
+            return out
+        if len(known) != len(lengths):
+            raise ValueError(f"known must have one entry (None or codes) per request, got {len(known)}")
+        for r, k in enumerate(known):
+            if k is None:
+                continue
+            k = torch.as_tensor(k)
+            if k.ndim == 1:
+                k = k[:, None]
+            if k.ndim != 2 or k.shape[0] != lengths[r] or not 1 <= k.shape[1] <= cfg.num_quantizers:
+                raise ValueError(
+                    f"known[{r}] must be ({lengths[r]}, 1..{cfg.num_quantizers}) codes, got {tuple(k.shape)}"
+                )
+            if k.dtype.is_floating_point or bool(((k < -1) | (k >= cfg.codebook_size)).any()):
+                raise ValueError(f"known[{r}]: codes must be whole numbers in 0..{cfg.codebook_size - 1} or -1 (free)")
+            if bool(((k[:, 1:] >= 0) & (k[:, :1] < 0)).any()):
+                raise ValueError(f"known[{r}]: a position with a known residual code needs its base code known")
+            out[r, : lengths[r], : k.shape[1]] = k.long()
+        return out
+
     @torch.no_grad()
     def sample(
         self,
@@ -478,9 +503,16 @@ class TokenGenerator(nn.Module):
         residual_temperature: float = 0.0,
         residual_guidance: float = 0.0,
         layers: int | None = None,
+        known: list[torch.Tensor | None] | None = None,
     ) -> list[torch.Tensor]:
         """Sentence vectors (B, text_dim), base-token lengths and one seed per request -> one (T_b, layers or Q)
-        int64 code array per request."""
+        int64 code array per request.
+
+        `known` (inpainting): per request None or a (T_b, L) int64 array of codes for layers 0..L-1 (L >= 1), -1 where
+        free. A position with a known base code is never masked: the model reads that code from the first iteration
+        on and the schedule `masked_count` runs over the free positions only; a known residual code replaces the
+        sampled one (later layers read it). Known codes come back unchanged. The noise drawn is the same with or
+        without `known`, so a request still gives the same codes alone or in a batch."""
         cfg = self.cfg
         check_decoding(iterations, temperature, top_k, guidance, residual_temperature, residual_guidance)
         n_layers = cfg.num_quantizers if layers is None else layers
@@ -495,25 +527,30 @@ class TokenGenerator(nn.Module):
         for n in lengths:
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= cfg.max_tokens:
                 raise ValueError(f"lengths must be whole numbers in 1..{cfg.max_tokens} tokens, got {n!r}")
+        t = max(lengths)
+        fixed = self._known(known, lengths, t)  # (B, T, Q): known codes, -1 where free
         was = self.training
         self.eval()
         try:
             gens = [torch.Generator().manual_seed(int(s)) for s in seeds]
             text = text.float()
             lens = torch.tensor(lengths)
-            t = max(lengths)
             real = torch.arange(t) < lens[:, None]
             ids = torch.full((b, t), self.base.mask_id).masked_fill(~real, self.base.pad_id)
-            masked = real.clone()
+            given = fixed[..., 0] >= 0
+            ids = torch.where(given, fixed[..., 0], ids)
+            masked = real & ~given
+            free = [int(masked[r].sum()) for r in range(b)]
             for i in range(iterations):
                 logits = self.guided(self.base, (ids,), text, lens, guidance)
                 for r in range(b):
                     n = lengths[r]
                     codes, conf = _sample(logits[r, :n], temperature, top_k, gens[r])
                     still = masked[r, :n]
-                    conf = conf.masked_fill(~still, math.inf)  # decided codes stay
+                    conf = conf.masked_fill(~still, math.inf)  # decided (and known) codes stay
                     keep_masked = torch.zeros(n, dtype=torch.bool)
-                    keep_masked[torch.sort(conf, stable=True).indices[: masked_count(i + 1, iterations, n)]] = True
+                    keep = masked_count(i + 1, iterations, free[r])
+                    keep_masked[torch.sort(conf, stable=True).indices[:keep]] = True
                     row = ids[r, :n]
                     ids[r, :n] = torch.where(still & ~keep_masked, codes, row)
                     masked[r, :n] = keep_masked
@@ -523,6 +560,7 @@ class TokenGenerator(nn.Module):
                 step = torch.zeros(b, t, dtype=torch.long)
                 for r in range(b):
                     step[r, : lengths[r]] = _sample(logits[r, : lengths[r]], residual_temperature, top_k, gens[r])[0]
+                step = torch.where(fixed[..., q] >= 0, fixed[..., q], step)
                 out = torch.cat([out, step[..., None]], dim=-1)
             return [out[r, : lengths[r]].clone() for r in range(b)]
         finally:
