@@ -410,3 +410,79 @@ def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp
     assert find_tokenizer(tmp_path / "gen.safetensors", recorded) == tmp_path / "best.safetensors"  # beside it
     with pytest.raises(ValueError, match="trained with sentence encoder"):
         Generator.load(tmp_path / "gen.safetensors")
+
+
+def test_then_segments_are_decoded_in_turn_each_from_the_last_tokens_of_the_one_before(masked_gen, trained, tokenizer):
+    """`A, then B`: segment 1 is clause A's own take (the sentence's seed, its share of the frames); segment 2 is
+    inpainted from segment 1's last tokens, so it differs from B decoded on its own and from a join without overlap;
+    the segments are recorded as the paper Generator records them, and a take is the same alone or in a batch."""
+    from kinetext.generation.generate import Generator
+    from kinetext.generation.masked import MaskedGenerator
+
+    sentence = "a person walks, then a person jumps"
+    g = masked_gen.generate(sentence, frames=40, seed=3)
+    (a, b) = g.segments
+    assert (a["start"], b["end"]) == (0, 40) and a["end"] == b["start"] and 0 < a["end"] < 40
+    assert (a["upper"], a["lower"], b["upper"]) == ("a person walks", "a person walks", "a person jumps")
+    n1 = a["end"]
+    first = masked_gen.generate("a person walks", frames=n1, seed=3)
+    np.testing.assert_array_equal(g.features[:n1], first.features)
+    alone = masked_gen.generate("a person jumps", frames=40 - n1, seed=3)
+    assert not np.allclose(g.features[n1:], alone.features)
+    plain = MaskedGenerator.load(trained / BEST, tokenizer=tokenizer, lengths=Generator.load(), fit=None,
+                                 encoder=HashEncoder(), overlap=0)  # fmt: skip
+    joined = plain.generate(sentence, frames=40, seed=3)
+    np.testing.assert_array_equal(joined.features[:n1], first.features)
+    assert not np.allclose(joined.features[n1:], g.features[n1:])  # the overlap changes segment 2
+    batch = masked_gen.generate_batch(["a person jumps", sentence, sentence], frames=40, seeds=[1, 3, 4])
+    np.testing.assert_array_equal(batch[1].positions, g.positions)
+    assert not np.array_equal(batch[2].features, g.features)
+    whole = masked_gen.generate(sentence, frames=40, seed=3, split=False)
+    assert len(whole.segments) == 1 and whole.segments[0]["upper"] == sentence
+
+
+def test_a_while_pair_takes_the_arms_from_the_upper_clause_and_the_rest_from_the_lower(masked_gen):
+    from kinetext.generation.masked import clause_seed
+    from kinetext.motion.representation import part_channels
+
+    g = masked_gen.generate("a person walks while waving", frames=30, seed=5)
+    (seg,) = g.segments
+    assert (seg["upper"], seg["lower"]) == ("a person is waving", "a person walks")
+    parts = part_channels()
+    arms = np.concatenate([parts["left_arm"], parts["right_arm"]])
+    rest = np.setdiff1d(np.arange(64), arms)
+    lower = masked_gen.generate("a person walks", frames=30, seed=5, split=False)
+    upper = masked_gen.generate("a person is waving", frames=30, seed=clause_seed(5, 0, 1), split=False)
+    np.testing.assert_array_equal(g.features[:, rest], lower.features[:, rest])
+    np.testing.assert_array_equal(g.features[:, arms], upper.features[:, arms])
+    assert not np.allclose(upper.features[:, arms], lower.features[:, arms])
+    then = masked_gen.generate("a person walks while waving, then a person jumps", frames=50, seed=5)
+    assert [s["upper"] for s in then.segments] == ["a person is waving", "a person jumps"]
+    assert np.isfinite(then.positions).all() and then.frames == 50
+    assert len({clause_seed(5, k, c) for k in range(3) for c in range(2)}) == 6 and clause_seed(5, 0, 0) == 5
+
+
+def test_unseen_words_are_read_through_the_lexicon_with_the_training_vocabulary(masked_gen, store):
+    from kinetext.generation.masked import training_vocabulary
+
+    vocab, source = training_vocabulary(masked_gen.masked.metadata)  # the header's store, still there
+    assert source == f"the training split of {store.path}" and {"walks", "jumps", "person"} <= set(vocab)
+    assert training_vocabulary({"vocabulary": {"walks": 3}}) == ({"walks": 3}, "the generator file's header")
+    assert training_vocabulary({})[0] is None
+    g = masked_gen.generate("a person ambles", frames=20, seed=2)
+    assert g.rewrites == [("ambles", "walks")] and g.sentence == "a person ambles"
+    read = masked_gen.generate("a person walks", frames=20, seed=2)
+    np.testing.assert_array_equal(g.features, read.features)  # read as the word the model knows
+    literal = masked_gen.generate("a person ambles", frames=20, seed=2, lexicon=False)
+    assert literal.rewrites == [] and literal.segments[0]["upper"] == "a person ambles"
+    assert g.segments[0]["upper"] == "a person walks"  # what was decoded
+
+
+def test_takes_of_one_sentence_are_its_seeds(masked_gen):
+    takes = masked_gen.generate_takes("a person walks, then a person jumps", 3, seed=10, frames=30)
+    assert [t.seed for t in takes] == [10, 11, 12]
+    for t in takes:
+        np.testing.assert_array_equal(t.positions, masked_gen.generate(t.sentence, frames=30, seed=t.seed).positions)
+    assert not np.allclose(takes[0].features, takes[1].features)
+    with pytest.raises(ValueError, match="takes must be in 1..64"):
+        masked_gen.generate_takes("a person walks", 0)

@@ -2,31 +2,47 @@
 motion tokenizer (kinetext.models.rvq) turned into `Generation`s, as `Generator` turns the paper's model.
 
 `MaskedGenerator.generate_batch` takes the arguments `Generator.generate_batch` takes, so the benchmarks
-(`kinetext.evaluation.fidelity`, experiments/fresh_fidelity.py) score it unchanged. A take: the sentence's length
-(given, or the length model of a paper-model `Generator`, by default the bundled one), its sentence vector, codes
-sampled with the request's seed (several seeds: several takes; the same seed: the same take, alone or in a batch),
-features from the tokenizer, positions from the start state, fitted to that Generator's rigid body with planted
-feet. Not yet: the clause splitter's "then" segments decoded in turn (a sentence is decoded whole, one segment), the
-lexicon (the sentence vector reads any word), and a start pose given from outside (the paper path): refused.
+(`kinetext.evaluation.fidelity`, experiments/fresh_fidelity.py) score it unchanged. A take of a sentence:
+
+- Words: with a training vocabulary (`training_vocabulary`), words the generator never saw are read as their
+  WordNet relatives (`kinetext.text.lexicon`, as `Generator` does; `Generation.rewrites` lists them).
+- Clauses: the clause splitter's plan (`generation.clauses`), lengths per segment as the paper model's `Generator`
+  shares them (its length model; by default the bundled one). Segment k > 0 is decoded with its first `overlap`
+  tokens known (inpainted, `TokenGenerator.sample(known=...)`): the last `overlap` tokens of segment k-1, every
+  layer. Its decoded features are aligned on them and cut where segment k-1 ends, so segment k starts from where
+  k-1 stopped; the features of all segments are concatenated and the trajectory integrated once.
+- "A while B" (a superimposed pair): both clauses are decoded (same length, same known prefix), and the arm
+  channels come from the upper clause, the trunk (root height, trajectory) and the legs from the lower one
+  (`motion.representation.part_channels`), as `Generator` composes a model without two stream codes. The mixed
+  features are tokenized again, so a following segment continues from the mixed motion.
+- Seeds: the codes of a sentence's first segment are sampled with the sentence's seed; every other clause with a
+  seed drawn from (seed, segment, clause) (`clause_seed`). The same seed gives the same take, alone or in a batch.
+- Positions: features from the tokenizer, positions from the start state, fitted to the length model's `Generator`
+  rigid body with planted feet. A start pose from outside (`initial_poses`, the paper path) is refused.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.generation.generate import MAX_SECONDS, Generation, Generator
-from kinetext.models.masked import MiniLMSentenceEncoder, load_masked, tokens_for_frames
+from kinetext.models.masked import MiniLMSentenceEncoder, load_masked
 from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.fit import FitConfig, fit_motion
-from kinetext.motion.representation import from_features
+from kinetext.motion.representation import from_features, part_channels
+from kinetext.text.lexicon import Lexicon, LexiconError
 from kinetext.text.words import validate_sentence
 
 DEFAULT_DECODING = {"iterations": 10, "temperature": 1.0, "guidance": 3.0}
+DEFAULT_OVERLAP = 2  # tokens of segment k-1 that segment k is inpainted from (8 frames at x4 down-sampling)
 
 
 def find_tokenizer(masked_path: Path, recorded: dict) -> Path:
@@ -44,11 +60,71 @@ def find_tokenizer(masked_path: Path, recorded: dict) -> Path:
     )
 
 
+def training_vocabulary(metadata: dict) -> tuple[dict[str, int] | None, str]:
+    """The words a generator file was trained on, and where they came from: its header's `vocabulary` when it
+    records one; else the training split of the store its header names (`training.store.path`), when that store is
+    still there with the same index.json (its sha256), counted as the paper trainer counts
+    (`training.trainer.training_vocabulary`); else (None, why)."""
+    vocab = metadata.get("vocabulary")
+    if isinstance(vocab, dict) and vocab:
+        return {str(k): int(v) for k, v in vocab.items()}, "the generator file's header"
+    recorded = (metadata.get("training") or {}).get("store") or {}
+    path = recorded.get("path")
+    if not path:
+        return None, "the generator file records neither a vocabulary nor its training store"
+    from kinetext.data.store import DatasetStore, store_identity
+
+    try:
+        store = DatasetStore.open(path)
+    except (OSError, ValueError) as e:
+        return None, f"its training store {path} is not readable ({str(e).splitlines()[0][:80]})"
+    if recorded.get("index_sha256") and store_identity(store)["index_sha256"] != recorded["index_sha256"]:
+        return None, f"its training store {path} has changed since (index.json sha256 differs)"
+    from kinetext.training.trainer import training_vocabulary as store_vocabulary
+
+    return store_vocabulary(store), f"the training split of {path}"
+
+
+def clause_seed(seed: int, segment: int, clause: int) -> int:
+    """The seed of clause `clause` (0: the whole-body clause or a pair's lower clause, 1: a pair's upper clause) of
+    segment `segment`: the sentence's own seed for (0, 0), else one drawn from (seed, segment, clause)."""
+    if segment == 0 and clause == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), segment, clause]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+@dataclass
+class _Piece:
+    """A decoded segment: its codes (T, Q), its features (4T frames, uncropped), where its own frames start in them
+    (`start`: the frames before belong to the known prefix) and how many are its own (`frames`)."""
+
+    codes: np.ndarray
+    features: np.ndarray
+    start: int
+    frames: int
+
+    @property
+    def own(self) -> np.ndarray:
+        return self.features[self.start : self.start + self.frames]
+
+
+@dataclass(frozen=True)
+class _Request:
+    row: int  # sentence
+    segment: int
+    clause: int  # 0: whole / lower, 1: upper
+    text: str
+    tokens: int
+    seed: int
+    known: np.ndarray | None  # (tokens, Q) codes, -1 free
+
+
 class MaskedGenerator:
     """A loaded masked token generator, its tokenizer and sentence encoder; the lengths and the body from `lengths`."""
 
     def __init__(self, masked, tokenizer, encoder, lengths: Generator, fit: FitConfig | None, model_id: str,
-                 decoding: dict | None = None):  # fmt: skip
+                 decoding: dict | None = None, lexicon: Lexicon | None = None, overlap: int = DEFAULT_OVERLAP,
+                 vocabulary_source: str = ""):  # fmt: skip
         self.masked, self.tokenizer, self.encoder, self.lengths = masked, tokenizer, encoder, lengths
         self.ckpt = masked  # `.metadata` for the batch job's record, as `Generator.ckpt`
         self.fit, self.model_id = fit, model_id
@@ -57,14 +133,24 @@ class MaskedGenerator:
             raise ValueError(f"the tokenizer is at {self.fps:g} fps, the length model's generator at {lengths.fps:g}")
         self.decoding = {**DEFAULT_DECODING, **(decoding or {})}
         self.factor = int(masked.tokenizer["factor"])
-        self.max_frames = int(masked.config.model.max_tokens) * self.factor
+        self.max_tokens = int(masked.config.model.max_tokens)
+        self.max_frames = self.max_tokens * self.factor
+        if not 0 <= overlap < self.max_tokens:
+            raise ValueError(f"overlap must be in 0..{self.max_tokens - 1} tokens, got {overlap}")
+        self.overlap = int(overlap)
+        self.lexicon = lexicon
+        self.vocabulary_source = vocabulary_source
+        parts = part_channels()
+        self._arms = np.concatenate([parts["left_arm"], parts["right_arm"]])
 
     @classmethod
     def load(cls, path: str | os.PathLike, tokenizer: str | os.PathLike | None = None, lengths: Generator | None = None,
-             fit: FitConfig | None = None, encoder=None, decoding: dict | None = None) -> MaskedGenerator:  # fmt: skip
+             fit: FitConfig | None = None, encoder=None, decoding: dict | None = None, lexicon: bool = True,
+             overlap: int = DEFAULT_OVERLAP) -> MaskedGenerator:  # fmt: skip
         """`tokenizer`: its file (default: `find_tokenizer`; checked by its sha256).
         `lengths`: the paper-model Generator whose length model and body are used (default: the bundled one).
-        `fit`: the body fit (default: `lengths`' own)."""
+        `fit`: the body fit (default: `lengths`' own). `lexicon`: read unseen words through WordNet where the
+        training vocabulary is known (`training_vocabulary`); False reads every sentence as written."""
         p = Path(path)
         masked = load_masked(p)
         tok_path = Path(tokenizer) if tokenizer is not None else find_tokenizer(p, masked.tokenizer)
@@ -74,12 +160,58 @@ class MaskedGenerator:
             raise ValueError(f"{p}: trained with sentence encoder {masked.text_encoder['identity']!r}, not "
                              f"{enc.identity!r}")  # fmt: skip
         gen = lengths if lengths is not None else Generator.load()
+        lex, source = None, "off"
+        if lexicon:
+            vocab, source = training_vocabulary(masked.metadata)
+            lex = Lexicon(vocab) if vocab else None
         return cls(masked, load_tokenizer(tok_path), enc, gen, gen.fit if fit is None else fit,
-                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding)  # fmt: skip
+                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding, lex, overlap, source)  # fmt: skip
 
-    def _frames(self, sentence: str, total: int | None) -> int:
-        n = total if total is not None else self.lengths.planned_frames(sentence)
-        return int(max(1, min(n, self.max_frames)))
+    # ---- lengths ---------------------------------------------------------------------------------------------
+    def planned_frames(self, sentence: str) -> int:
+        """The default length (frames) `generate` would choose for `sentence` (its clause plan, the length model)."""
+        text = self._read(validate_sentence(sentence), True)[0]
+        return int(sum(self._lengths(split_clauses(text), None)))
+
+    def _lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
+        """Frames per segment, shared as the paper Generator shares them, each within what one decode can make."""
+        shares = self.lengths._segment_lengths(plan, total)  # noqa: SLF001  (Generator's sharing, one definition)
+        cap = [self.max_frames] + [self.max_frames - self.overlap * self.factor] * (len(shares) - 1)
+        return [int(max(1, min(n, c))) for n, c in zip(shares, cap, strict=True)]
+
+    def _read(self, text: str, lexicon: bool) -> tuple[str, list[tuple[str, str]]]:
+        if not (lexicon and self.lexicon is not None):
+            return text, []
+        try:
+            return self.lexicon.rewrite(text)
+        except LexiconError as e:  # no usable WordNet: read as written, say so once
+            warnings.warn(f"{e}; unseen words are read as written", stacklevel=3)
+            self.lexicon = None
+            return text, []
+
+    # ---- decoding --------------------------------------------------------------------------------------------
+    def _prefix(self, prev: _Piece | None) -> tuple[int, np.ndarray | None]:
+        """(frames of the known prefix before the segment's own first frame, the prefix codes) after `prev`."""
+        if prev is None or self.overlap == 0:
+            return 0, None
+        o = min(self.overlap, len(prev.codes))
+        first = len(prev.codes) - o  # prev's first overlapping token
+        return prev.start + prev.frames - first * self.factor, prev.codes[first:]
+
+    def _decode(self, requests: list[_Request], vectors: dict[str, np.ndarray], batch_size: int) -> list[np.ndarray]:
+        codes: list[np.ndarray] = [np.zeros(0)] * len(requests)
+        q = int(self.masked.config.model.num_quantizers)
+        for a in range(0, len(requests), batch_size):
+            chunk = requests[a : a + batch_size]
+            text = torch.from_numpy(np.stack([vectors[r.text] for r in chunk]).astype(np.float32))
+            known = [None if r.known is None else torch.from_numpy(r.known) for r in chunk]
+            if all(k is None for k in known):
+                known = None
+            out = self.masked.model.sample(text, [r.tokens for r in chunk], [r.seed for r in chunk], known=known,
+                                           **self.decoding)  # fmt: skip
+            for i, c in enumerate(out):
+                codes[a + i] = c.numpy()[:, :q]
+        return codes
 
     def generate_batch(
         self,
@@ -95,42 +227,88 @@ class MaskedGenerator:
         lexicon: bool = True,
         seeds: Sequence[int] | None = None,
     ) -> list[Generation]:
-        """One take per sentence (`seeds`: one seed per sentence; default `seed` for all). `split` and `lexicon`
-        are accepted for `Generator`'s callers and do nothing here (module docstring); `initial_poses` is refused."""
+        """One take per sentence (`seeds`: one seed per sentence; default `seed` for all); the k-th segments of all
+        sentences are decoded together, `batch_size` requests at a time. `initial_poses` is refused."""
         if isinstance(sentences, str):
             raise ValueError("generate_batch takes a list of sentences")
         if initial_poses is not None:
             raise ValueError("the masked generator starts from its own pose: it takes no initial pose")
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
-        texts = [validate_sentence(s) for s in sentences]
-        seeds = [int(seed)] * len(texts) if seeds is None else [int(s) for s in seeds]
-        if len(seeds) != len(texts):
-            raise ValueError(f"{len(seeds)} seeds for {len(texts)} sentences")
+        originals = [validate_sentence(s) for s in sentences]
+        seeds = [int(seed)] * len(originals) if seeds is None else [int(s) for s in seeds]
+        if len(seeds) != len(originals):
+            raise ValueError(f"{len(seeds)} seeds for {len(originals)} sentences")
+        if starts is not None and len(starts) != len(originals):
+            raise ValueError(f"starts must have one ((x, z), heading) per sentence, got {len(starts)}")
         if seconds is not None and frames is not None:
             raise ValueError("give seconds or frames, not both")
         if seconds is not None and not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
             raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
         total = frames if frames is not None else (max(1, round(seconds * self.fps)) if seconds is not None else None)
-        n_frames = [self._frames(s, total) for s in texts]
+        read = [self._read(s, lexicon) for s in originals]
+        plans = [split_clauses(t) if split else ClausePlan(t, (Segment(t, t),)) for t, _ in read]
+        lengths = [self._lengths(p, total) for p in plans]
+        texts = sorted({c for p in plans for s in p.segments for c in (s.upper, s.lower)})
+        vectors = dict(zip(texts, np.asarray(self.encoder.encode(texts), np.float32), strict=True))
+        pieces: dict[tuple[int, int], _Piece] = {}
+        for k in range(max(len(p.segments) for p in plans)):
+            requests = []
+            for i, p in enumerate(plans):
+                if k >= len(p.segments):
+                    continue
+                start, prefix = self._prefix(pieces.get((i, k - 1)))
+                tokens = -(-(start + lengths[i][k]) // self.factor)
+                known = None
+                if prefix is not None:
+                    known = np.full((tokens, prefix.shape[1]), -1, np.int64)
+                    known[: len(prefix)] = prefix
+                seg = p.segments[k]
+                clauses = [seg.lower] if not seg.superimposed else [seg.lower, seg.upper]
+                for c, text in enumerate(clauses):
+                    requests.append(_Request(i, k, c, text, tokens, clause_seed(seeds[i], k, c), known))
+            codes = self._decode(requests, vectors, batch_size)
+            by_row: dict[int, list[tuple[_Request, np.ndarray]]] = {}
+            for r, c in zip(requests, codes, strict=True):
+                by_row.setdefault(r.row, []).append((r, c))
+            for i, done in by_row.items():
+                start = self._prefix(pieces.get((i, k - 1)))[0]
+                feats = [self.tokenizer.detokenize(c) for _, c in done]
+                if len(done) == 1:
+                    piece = _Piece(done[0][1], feats[0], start, lengths[i][k])
+                else:  # a superimposed pair: arms from the upper clause, the rest from the lower
+                    mixed = feats[0].copy()
+                    mixed[:, self._arms] = feats[1][:, self._arms]
+                    again = self.tokenizer.tokenize(mixed)
+                    piece = _Piece(again if len(again) == len(done[0][1]) else done[0][1], mixed, start,
+                                   lengths[i][k])  # fmt: skip
+                pieces[(i, k)] = piece
         out: list[Generation] = []
         bones = self.lengths.bone_lengths() if self.fit is not None else None
-        for a in range(0, len(texts), batch_size):
-            idx = range(a, min(a + batch_size, len(texts)))
-            vectors = torch.from_numpy(np.asarray(self.encoder.encode([texts[i] for i in idx]), np.float32))
-            tokens = [tokens_for_frames(n_frames[i], self.factor, self.masked.config.model.max_tokens) for i in idx]
-            codes = self.masked.model.sample(vectors, tokens, [seeds[i] for i in idx], **self.decoding)
-            for i, c in zip(idx, codes, strict=True):
-                raw = self.tokenizer.detokenize(c.numpy(), n_frames[i])
-                xz, heading = starts[i] if starts is not None else ((0.0, 0.0), 0.0)
-                pos = from_features(raw, xz, heading)
-                if bones is not None:
-                    pos = fit_motion(pos, bones, self.fps, self.fit)
-                segs = [{"start": 0, "end": len(raw), "upper": texts[i], "lower": texts[i]}]
-                out.append(Generation(texts[i], np.asarray(pos, np.float32), self.fps, raw, segs, self.model_id,
-                                      seeds[i]))  # fmt: skip
+        for i, p in enumerate(plans):
+            own = [pieces[(i, k)].own for k in range(len(p.segments))]
+            raw = np.concatenate(own).astype(np.float32)
+            xz, heading = starts[i] if starts is not None else ((0.0, 0.0), 0.0)
+            pos = from_features(raw, xz, heading)
+            if bones is not None:
+                pos = fit_motion(pos, bones, self.fps, self.fit)
+            bounds = np.cumsum([0] + [len(x) for x in own])
+            segs = [{"start": int(bounds[k]), "end": int(bounds[k + 1]), "upper": s.upper, "lower": s.lower}
+                    for k, s in enumerate(p.segments)]  # fmt: skip
+            out.append(Generation(originals[i], np.asarray(pos, np.float32), self.fps, raw, segs, self.model_id,
+                                  seeds[i], read[i][1]))  # fmt: skip
         return out
 
     def generate(self, sentence: str, seconds: float | None = None, frames: int | None = None, seed: int = 0,
                  split: bool = True, lexicon: bool = True) -> Generation:  # fmt: skip
-        return self.generate_batch([sentence], seconds=seconds, frames=frames, seed=seed)[0]
+        return self.generate_batch([sentence], seconds=seconds, frames=frames, seed=seed, split=split,
+                                   lexicon=lexicon)[0]  # fmt: skip
+
+    def generate_takes(self, sentence: str, takes: int, seed: int = 0, seconds: float | None = None,
+                       frames: int | None = None, split: bool = True,
+                       lexicon: bool = True) -> list[Generation]:  # fmt: skip
+        """`takes` takes of one sentence, seeds `seed` .. `seed + takes - 1`, decoded as one batch."""
+        if not 1 <= takes <= 64:
+            raise ValueError(f"takes must be in 1..64, got {takes}")
+        return self.generate_batch([sentence] * takes, seconds=seconds, frames=frames, split=split, lexicon=lexicon,
+                                   seeds=[seed + k for k in range(takes)])  # fmt: skip
