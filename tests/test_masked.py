@@ -413,9 +413,10 @@ def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp
 
 
 def test_then_segments_are_decoded_in_turn_each_from_the_last_tokens_of_the_one_before(masked_gen, trained, tokenizer):
-    """`A, then B`: segment 1 is clause A's own take (the sentence's seed, its share of the frames); segment 2 is
-    inpainted from segment 1's last tokens, so it differs from B decoded on its own and from a join without overlap;
-    the segments are recorded as the paper Generator records them, and a take is the same alone or in a batch."""
+    """`A, then B`: segment 1 is clause A's own take (the sentence's seed, its share of the frames) up to the frames
+    both segments decode, which are cross-faded; segment 2 is inpainted from segment 1's last 2 tokens, so it
+    differs from B decoded on its own and from a join without overlap; the segments are recorded as the paper
+    Generator records them, and a take is the same alone or in a batch."""
     from kinetext.generation.generate import Generator
     from kinetext.generation.masked import MaskedGenerator
 
@@ -426,14 +427,18 @@ def test_then_segments_are_decoded_in_turn_each_from_the_last_tokens_of_the_one_
     assert (a["upper"], a["lower"], b["upper"]) == ("a person walks", "a person walks", "a person jumps")
     n1 = a["end"]
     first = masked_gen.generate("a person walks", frames=n1, seed=3)
-    np.testing.assert_array_equal(g.features[:n1], first.features)
+    m = 4 * 2 - (4 * -(-n1 // 4) - n1)  # the frames both decode: segment 1's last 2 tokens, within its n1 frames
+    np.testing.assert_array_equal(g.features[: n1 - m], first.features[: n1 - m])
+    assert not np.allclose(g.features[n1 - m : n1], first.features[n1 - m :])  # cross-faded into segment 2
     alone = masked_gen.generate("a person jumps", frames=40 - n1, seed=3)
     assert not np.allclose(g.features[n1:], alone.features)
-    plain = MaskedGenerator.load(trained / BEST, tokenizer=tokenizer, lengths=Generator.load(), fit=None,
-                                 encoder=HashEncoder(), overlap=0)  # fmt: skip
-    joined = plain.generate(sentence, frames=40, seed=3)
-    np.testing.assert_array_equal(joined.features[:n1], first.features)
-    assert not np.allclose(joined.features[n1:], g.features[n1:])  # the overlap changes segment 2
+    kw = {"tokenizer": tokenizer, "lengths": Generator.load(), "fit": None, "encoder": HashEncoder()}
+    plain = MaskedGenerator.load(trained / BEST, overlap=0, **kw).generate(sentence, frames=40, seed=3)
+    np.testing.assert_array_equal(plain.features[:n1], first.features)  # no overlap: nothing cross-faded
+    assert not np.allclose(plain.features[n1:], g.features[n1:])  # the overlap changes segment 2
+    unblended = MaskedGenerator.load(trained / BEST, blend=False, **kw).generate(sentence, frames=40, seed=3)
+    np.testing.assert_array_equal(unblended.features[:n1], first.features)
+    np.testing.assert_array_equal(unblended.features[n1:], g.features[n1:])  # the same segment 2, not faded in
     batch = masked_gen.generate_batch(["a person jumps", sentence, sentence], frames=40, seeds=[1, 3, 4])
     np.testing.assert_array_equal(batch[1].positions, g.positions)
     assert not np.array_equal(batch[2].features, g.features)

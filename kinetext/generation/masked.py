@@ -124,7 +124,7 @@ class MaskedGenerator:
 
     def __init__(self, masked, tokenizer, encoder, lengths: Generator, fit: FitConfig | None, model_id: str,
                  decoding: dict | None = None, lexicon: Lexicon | None = None, overlap: int = DEFAULT_OVERLAP,
-                 vocabulary_source: str = ""):  # fmt: skip
+                 vocabulary_source: str = "", blend: bool = True):  # fmt: skip
         self.masked, self.tokenizer, self.encoder, self.lengths = masked, tokenizer, encoder, lengths
         self.ckpt = masked  # `.metadata` for the batch job's record, as `Generator.ckpt`
         self.fit, self.model_id = fit, model_id
@@ -138,6 +138,7 @@ class MaskedGenerator:
         if not 0 <= overlap < self.max_tokens:
             raise ValueError(f"overlap must be in 0..{self.max_tokens - 1} tokens, got {overlap}")
         self.overlap = int(overlap)
+        self.blend = bool(blend)
         self.lexicon = lexicon
         self.vocabulary_source = vocabulary_source
         parts = part_channels()
@@ -146,7 +147,7 @@ class MaskedGenerator:
     @classmethod
     def load(cls, path: str | os.PathLike, tokenizer: str | os.PathLike | None = None, lengths: Generator | None = None,
              fit: FitConfig | None = None, encoder=None, decoding: dict | None = None, lexicon: bool = True,
-             overlap: int = DEFAULT_OVERLAP) -> MaskedGenerator:  # fmt: skip
+             overlap: int = DEFAULT_OVERLAP, blend: bool = True) -> MaskedGenerator:  # fmt: skip
         """`tokenizer`: its file (default: `find_tokenizer`; checked by its sha256).
         `lengths`: the paper-model Generator whose length model and body are used (default: the bundled one).
         `fit`: the body fit (default: `lengths`' own). `lexicon`: read unseen words through WordNet where the
@@ -165,7 +166,7 @@ class MaskedGenerator:
             vocab, source = training_vocabulary(masked.metadata)
             lex = Lexicon(vocab) if vocab else None
         return cls(masked, load_tokenizer(tok_path), enc, gen, gen.fit if fit is None else fit,
-                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding, lex, overlap, source)  # fmt: skip
+                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding, lex, overlap, source, blend)  # fmt: skip
 
     # ---- lengths ---------------------------------------------------------------------------------------------
     def planned_frames(self, sentence: str) -> int:
@@ -286,7 +287,14 @@ class MaskedGenerator:
         out: list[Generation] = []
         bones = self.lengths.bone_lengths() if self.fit is not None else None
         for i, p in enumerate(plans):
-            own = [pieces[(i, k)].own for k in range(len(p.segments))]
+            own = [pieces[(i, k)].own.copy() for k in range(len(p.segments))]
+            for k in range(1, len(own) if self.blend else 0):  # cross-fade over the frames both segments decode
+                piece = pieces[(i, k)]
+                m = min(piece.start, len(own[k - 1]))
+                if m == 0:
+                    continue
+                w = (np.arange(1, m + 1, dtype=np.float32) / (m + 1))[:, None]
+                own[k - 1][-m:] = (1 - w) * own[k - 1][-m:] + w * piece.features[piece.start - m : piece.start]
             raw = np.concatenate(own).astype(np.float32)
             xz, heading = starts[i] if starts is not None else ((0.0, 0.0), 0.0)
             pos = from_features(raw, xz, heading)
