@@ -191,3 +191,55 @@ def test_parallel_backend_calls_give_the_same_motion(backend):
     arrays = [np.load(r.files[1]) for r in runs]
     for other in arrays[1:]:  # no race between threads; the seed has no effect on this deterministic model
         np.testing.assert_array_equal(arrays[0], other)
+
+
+# ---- a generative (token-family) checkpoint: several takes side by side ------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def takes_backend(tmp_path_factory):
+    from masked_fixtures import tiny_masked_generator
+
+    gen = tiny_masked_generator(tmp_path_factory.mktemp("masked"))
+    cfg = DemoConfig(workdir=tmp_path_factory.mktemp("demo-takes"), max_seconds=6.0, takes=3)
+    return DemoBackend(cfg, generator=gen)
+
+
+def test_a_generative_checkpoint_shows_its_takes_side_by_side(takes_backend):
+    sentence = "a person walks, then a person jumps"
+    r = takes_backend.run(sentence, 2.0, 7)
+    assert r.seeds == [7, 8, 9] and "3 takes, seeds 7..9" in r.status and "2 segment(s)" in r.status
+    data = json.loads(re.search(r'id="kinetext-data">(.*?)</script>', r.view_html).group(1))
+    assert [t["label"] for t in data["takes"]] == ["seed 7", "seed 8", "seed 9"]
+    assert all(t["frames"] == 25 for t in data["takes"])
+    assert r.video.name == "kinetext-seed7.mp4" and r.video.read_bytes()[4:8] == b"ftyp"
+    names = sorted(p.name for p in r.files)
+    assert names == sorted(f"kinetext-seed{s}{e}" for s in (7, 8, 9) for e in (".bvh", ".json", ".npy"))
+    arrays = {}
+    for seed in (7, 8, 9):
+        npy = np.load(r.folder / f"kinetext-seed{seed}.npy")
+        arrays[seed] = npy
+        alone = takes_backend.generator.generate(sentence, seconds=2.0, seed=seed)
+        np.testing.assert_allclose(npy, alone.positions, atol=1e-3)  # the take its seed gives alone
+        meta = json.loads((r.folder / f"kinetext-seed{seed}.json").read_text())
+        assert meta["seed"] == seed and len(meta["segments"]) == 2
+    assert not np.allclose(arrays[7], arrays[8])  # the takes differ
+    again = takes_backend.run(sentence, 2.0, 7)
+    np.testing.assert_array_equal(np.load(again.folder / "kinetext-seed8.npy"), arrays[8])
+    with pytest.raises(DemoInputError, match="seed must be at most 2147483645"):
+        takes_backend.run(sentence, 2.0, 2**31 - 2)
+
+
+def test_the_page_says_how_many_takes_and_the_paper_model_gets_one(takes_backend, backend, checkpoint, monkeypatch):
+    assert takes_backend.takes == 3 and backend.takes == 1
+    demo = build_app(takes_backend)
+    assert any("shows 3 takes" in str(getattr(b, "value", "")) for b in demo.blocks.values())
+    fn = next(f.fn for f in demo.fns.values() if f.api_name == "generate")
+    video, view, files, status = fn("a person jumps", 1.0, 3)
+    assert Path(video).name == "kinetext-seed3.mp4" and len(files) == 9 and "seeds 3..5" in status
+    with pytest.raises(ValueError, match="takes must be in 1..12"):
+        DemoConfig(takes=13).validate()
+    seen = {}
+    monkeypatch.setattr("kinetext.demo.app.launch", lambda cfg, host, port, block: seen.update(cfg=cfg))
+    assert cli.main(["demo", "--checkpoint", str(checkpoint), "--takes", "5"]) == 0 and seen["cfg"].takes == 5
+    assert cli.main(["demo", "--checkpoint", str(checkpoint), "--takes", "0"]) == 1

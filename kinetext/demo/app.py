@@ -7,7 +7,11 @@ inputs, bounds the work, and keeps every request's files in its own folder under
 - Inputs: the sentence follows `kinetext.text.words.validate_sentence` (invisible control/format characters
   dropped, whitespace collapsed, at least one letter) with at most `max_chars` characters; the length is 0
   (predicted from the sentence, capped at `max_seconds`) or up to `max_seconds`; the seed is a whole number in
-  0..2**31-1 (recorded; no effect on the deterministic models shipped here).
+  0..2**31-1 (recorded; no effect on the deterministic paper models).
+- Takes: with a generative checkpoint (the token family, `generation.masked.MaskedGenerator`) a request makes
+  `takes` takes of the sentence, seeds seed .. seed + takes - 1, in one batch: the 3D view shows them side by side
+  on one clock (`render.html`), the video is the first take, and each take has its downloads
+  (`kinetext-seedN.{bvh,npy,json}`). The paper model is deterministic: one take, `kinetext.*`.
 - Errors in the input or in generation are shown in the page (`gr.Error`); unexpected ones are logged on the
   server and the page says only that generation failed, never a traceback.
 - Concurrency: Gradio's queue runs `concurrency` requests at a time and holds up to `max_queue` waiting; the
@@ -71,6 +75,7 @@ class DemoConfig:
     max_sessions: int = 16  # Gradio keeps each browser session's last outputs in memory
     trust_checkpoint: bool = False  # see kinetext.models.checkpoint.load_checkpoint
     max_body_bytes: int = 64 * 1024  # any HTTP request body (the page sends a few hundred bytes)
+    takes: int = 4  # takes per request of a generative checkpoint (seeds seed..seed+takes-1); the paper model: 1
     device: str = "cpu"
     # small and low-dpi: a 4 s clip (50 frames at 12.5 Hz) renders in about a second
     stick: StickConfig = field(default_factory=lambda: StickConfig(width_in=4.8, height_in=3.6, dpi=72))
@@ -86,6 +91,10 @@ class DemoConfig:
             raise ValueError("demo: concurrency, max_queue, keep_requests and max_sessions must be >= 1")
         if self.max_body_bytes < 1024:
             raise ValueError(f"demo: max_body_bytes must be >= 1024, got {self.max_body_bytes}")
+        from kinetext.render.html import MAX_TAKES
+
+        if not 1 <= self.takes <= MAX_TAKES:
+            raise ValueError(f"demo: takes must be in 1..{MAX_TAKES}, got {self.takes}")
         return self
 
 
@@ -93,9 +102,10 @@ class DemoConfig:
 class DemoResult:
     video: Path
     view_html: str  # the self-contained viewer page (render.html)
-    files: list[Path]  # the downloads: .bvh, .npy, .json
+    files: list[Path]  # the downloads: .bvh, .npy, .json (of each take)
     status: str
     folder: Path
+    seeds: list[int] = field(default_factory=list)  # the takes' seeds, in the view's order
 
 
 def clean_sentence(text: object, max_chars: int) -> str:
@@ -179,17 +189,29 @@ class DemoBackend:
                 shutil.rmtree(old, ignore_errors=True)
 
     # ---- one request ---------------------------------------------------------------------------------------
-    def _generate(self, sentence: str, seconds: float, seed: int):
+    @property
+    def takes(self) -> int:
+        """Takes per request: `config.takes` for a generative checkpoint (one with `generate_takes`), else 1."""
+        return self.config.takes if hasattr(self.generator, "generate_takes") else 1
+
+    def _generate(self, sentence: str, seconds: float, seed: int) -> list:
         gen = self.generator
+        k = self.takes
+
+        def make(**length):
+            if k == 1:
+                return [gen.generate(sentence, seed=seed, **length)]
+            return gen.generate_takes(sentence, k, seed=seed, **length)
+
         with self._model_lock:
             if seconds > 0:
-                return gen.generate(sentence, seconds=seconds, seed=seed)
+                return make(seconds=seconds)
             if self._predicted_frames(sentence) > self.config.max_seconds * gen.fps:  # cap first, not after
-                return gen.generate(sentence, seconds=self.config.max_seconds, seed=seed)
-            g = gen.generate(sentence, seed=seed)  # the checkpoint's length model
-            if g.frames > self.config.max_seconds * g.fps:  # the estimate read the words as written: rare
-                g = gen.generate(sentence, seconds=self.config.max_seconds, seed=seed)
-            return g
+                return make(seconds=self.config.max_seconds)
+            takes = make()  # the checkpoint's length model
+            if max(g.frames for g in takes) > self.config.max_seconds * gen.fps:  # the estimate read the words as
+                takes = make(seconds=self.config.max_seconds)  # written: rare
+            return takes
 
     def _predicted_frames(self, sentence: str) -> int:
         """The default length the generator would choose (its clause plan and length model), before generating:
@@ -207,28 +229,40 @@ class DemoBackend:
 
     def _run(self, sentence: object, seconds: object, seed: object) -> DemoResult:
         from kinetext.render.export import ExportOptions, write_outputs
+        from kinetext.render.html import Take, write_takes_html
 
         text = clean_sentence(sentence, self.config.max_chars)
         secs = clean_seconds(self.config.default_seconds if seconds is None else seconds, self.config.max_seconds)
         seed_ = clean_seed(seed)
+        if seed_ + self.takes - 1 > MAX_SEED:
+            raise DemoInputError(f"seed must be at most {MAX_SEED - self.takes + 1} ({self.takes} takes from it)")
         t0 = time.perf_counter()
-        g = self._generate(text, secs, seed_)
+        takes = self._generate(text, secs, seed_)
         t1 = time.perf_counter()
         folder = self.new_folder()
-        names = [self.file_in(folder, BASENAME + ext) for ext in (".mp4", ".html", *DOWNLOADS)]
-        opts = ExportOptions(
-            sentence=text, model_id=g.model_id, stick=self.config.stick,
-            extra={"seed": seed_, "segments": g.segments, **({"rewrites": g.rewrites} if g.rewrites else {})},
-        )  # fmt: skip
-        written = write_outputs(names, g.positions, g.fps, opts)
+        files: list[Path] = []
+        for k, g in enumerate(takes):
+            stem = BASENAME if len(takes) == 1 else f"{BASENAME}-seed{g.seed}"
+            exts = ((".mp4", ".html") if len(takes) == 1 else (".mp4",) if k == 0 else ()) + DOWNLOADS
+            opts = ExportOptions(
+                sentence=text, model_id=g.model_id, stick=self.config.stick,
+                extra={"seed": g.seed, "segments": g.segments, **({"rewrites": g.rewrites} if g.rewrites else {})},
+            )  # fmt: skip
+            files += write_outputs([self.file_in(folder, stem + ext) for ext in exts], g.positions, g.fps, opts)
+        if len(takes) > 1:  # one view, the takes side by side on one clock
+            view = [Take(g.positions, g.fps, f"seed {g.seed}") for g in takes]
+            files.insert(1, write_takes_html(self.file_in(folder, BASENAME + ".html"), view, text))
         t2 = time.perf_counter()
-        video, view = written[0], written[1]
+        video, page = files[0], files[1]
+        g = takes[0]
+        seeds = [t.seed for t in takes]
+        which = f"seed {seed_}" if len(takes) == 1 else f"{len(takes)} takes, seeds {seeds[0]}..{seeds[-1]}"
         status = (
-            f"{g.frames} frames ({g.frames / g.fps:.1f} s at {g.fps:g} fps), seed {seed_}, "
+            f"{g.frames} frames ({g.frames / g.fps:.1f} s at {g.fps:g} fps), {which}, "
             f"{len(g.segments)} segment(s); generated in {t1 - t0:.2f} s, rendered in {t2 - t1:.2f} s"
             + (f"; read {g.rewrites_text()} (words the model never saw)" if g.rewrites else "")
         )
-        return DemoResult(video, view.read_text(encoding="utf-8"), written[2:], status, folder)
+        return DemoResult(video, page.read_text(encoding="utf-8"), files[2:], status, folder, seeds)
 
 
 _release_lock = threading.Lock()
@@ -282,6 +316,12 @@ def build_app(backend: DemoBackend):
             "# kinetext: sentences to 3D human motion\n"
             "Type an English sentence describing an action (e.g. *walk*, *wave*, *raise a hand*, and a style); "
             "join actions with *then* or *while*. Length 0 lets the model choose it."
+            + (
+                f" This model is generative: each request shows {backend.takes} takes (seeds *seed* .. "
+                f"*seed* + {backend.takes - 1}) side by side in the 3D view; the video is the first."
+                if backend.takes > 1
+                else ""
+            )
         )
         with gr.Row():
             with gr.Column(scale=1):
@@ -302,8 +342,9 @@ def build_app(backend: DemoBackend):
                 button = gr.Button("Generate", variant="primary", elem_id="generate")
                 status = gr.Textbox(label="status", interactive=False, elem_id="status")
                 files = gr.File(
-                    label="downloads (BVH, npy, json)", file_count="multiple", interactive=False, elem_id="downloads"
-                )
+                    label="downloads (BVH, npy, json)" + (" of each take" if backend.takes > 1 else ""),
+                    file_count="multiple", interactive=False, elem_id="downloads",
+                )  # fmt: skip
             with gr.Column(scale=2):
                 video = gr.Video(
                     label="animation", autoplay=True, loop=True, interactive=False, height=400, elem_id="video"

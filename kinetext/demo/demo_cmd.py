@@ -19,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-chars", type=int, default=300, help="longest sentence a request may send")
     parser.add_argument("--concurrency", type=int, default=2, help="requests rendered at once (default 2)")
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    parser.add_argument(
+        "--takes", type=int, default=4, help="takes per request of a generative (token) checkpoint (default 4; 1..12)"
+    )
     add_trust_argument(parser)
 
 
@@ -46,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         concurrency=args.concurrency,
         device=args.device,
         trust_checkpoint=args.trust_checkpoint,
+        takes=args.takes,
     ).validate()
     if not _is_loopback(args.host):
         print(f"kinetext demo: warning: serving on {args.host}, reachable from other machines", file=sys.stderr)
