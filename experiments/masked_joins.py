@@ -8,7 +8,8 @@ cross-faded) and whole (the splitter off). For each it measures
   (median and 95th percentile over every frame that does not touch a seam); and the same in the root's frame
   (positions minus the root), which leaves the trajectory out;
 - the judge (kinetext.evaluation.judge): segment k's frames judged as its clause's action; the whole-sentence take
-  cut at the same frames.
+  cut at the same frames. Both have the length the length model plans for the split sentence, at most what one
+  decode makes (256 frames for the cpu preset), so that the whole sentence has the same frames.
 
 The paper model (`Generator`, the bundled checkpoint unless --paper) runs the same sentences as a reference.
 
@@ -98,8 +99,11 @@ def judged(g, actions: tuple[str, str], bounds: list[int]) -> list[bool]:
 def run(gen, items: list[tuple[str, str, str]], seeds: list[int]) -> dict:
     """Split and whole takes of every item and seed: seam figures, per-segment verdicts."""
     motions, seams, split_pass, whole_pass, per_action = [], [], [], [], {}
+    cap = getattr(gen, "max_frames", None)  # what one decode makes: the whole sentence gets the same total
+    totals = [gen.planned_frames(s) for s, _, _ in items]
+    totals = [min(n, cap) if cap else n for n in totals]
     for seed in seeds:
-        split = gen.generate_batch([s for s, _, _ in items], seed=seed)
+        split = [gen.generate(s, frames=n, seed=seed) for (s, _, _), n in zip(items, totals, strict=True)]
         for (sentence, a, b), g in zip(items, split, strict=True):
             bounds = [s["start"] for s in g.segments] + [g.frames]
             if len(g.segments) != 2:

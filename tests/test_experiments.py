@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -46,3 +47,58 @@ def test_paper_table_shows_its_usage_and_parses():
     assert subprocess.run(["bash", "-n", str(script)], capture_output=True, timeout=30).returncode == 0
     run = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=30)
     assert run.returncode == 1 and "usage: paper_table.sh STORE OUT [EPOCHS] [JOBS]" in run.stderr
+
+
+# ---- the token family's takes and joins (experiments/masked_takes.py, masked_joins.py) on a tiny model ------------
+
+
+@pytest.fixture(scope="module")
+def tiny_token_family(tmp_path_factory):
+    from masked_fixtures import HashEncoder, tiny_masked
+
+    from kinetext.generation.generate import Generator
+    from kinetext.generation.masked import MaskedGenerator
+
+    gen, tok, store = tiny_masked(tmp_path_factory.mktemp("masked"))
+    paper = Generator.load()
+    return MaskedGenerator.load(gen, tokenizer=tok, lengths=paper, fit=None, encoder=HashEncoder()), paper, store
+
+
+def test_masked_takes_measures_multimodality_and_diversity(tiny_token_family):
+    import torch
+    from masked_fixtures import ACTIONS
+    from masked_takes import captured_groups, measure, table
+
+    from kinetext.evaluation.evaluator import EvaluatorConfig, TextMotionEvaluator
+
+    masked, paper, store = tiny_token_family
+    torch.manual_seed(0)
+    evaluator = TextMotionEvaluator(EvaluatorConfig(hidden=16, embed_dim=8), 8, "test")  # untrained: a fixed map
+    groups = captured_groups(store, ["walk", "jump"])
+    assert {a: len(m) for a, m in groups.items()} == {"walk": 2, "jump": 2}  # the 4 validation clips
+    rows = measure(masked, paper, store, evaluator, ACTIONS, takes=2, replications=3)
+    token, paper_row = rows["token family (2 takes per sentence)"], rows["paper model (one take per sentence)"]
+    assert token["motions"] == 4 and token["groups"] == 4 and token["MultiModality"].mean > 0
+    assert paper_row["seeds 0 and 1 identical"] and paper_row["MultiModality"].mean == 0.0
+    captured = rows["captured (validation clips)"]
+    assert captured["groups"] == 2 and captured["MultiModality"].mean > 0 and captured["Diversity"].mean > 0
+    assert all(np.isfinite(r["Diversity"].mean) for r in rows.values())
+    assert table(rows).count("\n") == len(rows) + 1
+
+
+def test_masked_joins_measures_the_seams_and_judges_each_segment(tiny_token_family):
+    from masked_joins import compose, run, seam_table, steps
+
+    masked, _, _ = tiny_token_family
+    items = compose({"walk": ["a person walks.", "someone walks then jumps"], "jump": ["a person jumps", "x"]},
+                    [("walk", "jump")], 4)  # fmt: skip
+    assert items == [("a person walks, then a person jumps", "walk", "jump")]  # a 3-clause sentence is left out
+    p = np.zeros((5, 21, 3))
+    p[3:, :, 0] = 100.0  # a 100 mm jump at frame 3
+    step, acc = steps(p)
+    assert step[3] == 100.0 and np.isnan(step[0]) and acc[2] == acc[3] == 100.0
+    figures = seam_table([p], [[3]])
+    assert figures["global step seam"] == 100.0 and figures["global step within median"] == 0.0
+    r = run(masked, items, [0, 1])
+    assert set(r["per action"]) == {"walk", "jump"} and 0 <= r["split first"] <= 1
+    assert r["seams"]["pose step seam"] >= 0
