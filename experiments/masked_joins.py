@@ -11,7 +11,8 @@ cross-faded) and whole (the splitter off). For each it measures
   cut at the same frames. Both have the length the length model plans for the split sentence, at most what one
   decode makes (256 frames for the cpu preset), so that the whole sentence has the same frames.
 
-The paper model (`Generator`, the bundled checkpoint unless --paper) runs the same sentences as a reference.
+The paper model (`Generator`, the bundled checkpoint unless --paper) runs the same sentences as a reference. Then six
+"A while B" pairs (`WHILE`): composed (arms from the upper clause) vs decoded whole, legs and arms judged.
 
     python experiments/masked_joins.py --masked FILE [--tokenizer FILE] [--phrasings experiments/phrasings/fresh-a.json]
         [--pairs walk:jump,walk:turn,...] [--per-pair 4] [--seeds 0,1] [--joins 0,1,2,1b,2b] [--paper CKPT]
@@ -126,6 +127,31 @@ def run(gen, items: list[tuple[str, str, str]], seeds: list[int]) -> dict:
     }  # fmt: skip
 
 
+WHILE = (  # "A while B" pairs written here (not from a phrasings file): (sentence, legs' action, arms' action)
+    ("a person walks forward while waving the right hand", "walk", "wave-right-hand"),
+    ("a person waves with the left hand while walking forward", "walk", "wave-left-hand"),
+    ("a person walks while raising the left hand", "walk", "raise-up-left-hand"),
+    ("a person walks forward and raises the right hand at the same time", "walk", "raise-up-right-hand"),
+    ("a person runs while waving both hands", "run", "wave-both-hands"),
+    ("someone walks backwards while raising both hands", "walk-back", "raise-up-both-hands"),
+)
+
+
+def run_while(gen, items=WHILE, seeds=(0,)) -> dict:
+    """Each pair composed (the splitter on) and decoded whole: the legs' action judged on the motion, the arms'
+    action judged as the upper stream (`judge(..., upper=True)`: the on-the-spot condition waived)."""
+    out = {"composed": [], "whole": []}
+    for seed in seeds:
+        for sentence, lower, upper in items:
+            for mode, split in (("composed", True), ("whole", False)):
+                g = gen.generate(sentence, seed=seed, split=split)
+                legs = judge(lower, g.positions, g.fps).passed
+                arms = judge(upper, g.positions, g.fps, upper=True).passed
+                out[mode].append((bool(legs), bool(arms)))
+    return {m: {"legs": float(np.mean([a for a, _ in v])), "arms": float(np.mean([b for _, b in v])), "n": len(v)}
+            for m, v in out.items()}  # fmt: skip
+
+
 def report(name: str, r: dict) -> None:
     s = r["seams"]
     print(f"\n### {name}")
@@ -178,6 +204,11 @@ def main(argv: list[str] | None = None) -> dict:
         report(f"token generator, {name} ({len(items)} sentences x {len(seeds)} seeds)", results[name])
     results["paper"] = run(paper, items, [0])
     report(f"paper model ({len(items)} sentences, deterministic)", results["paper"])
+    default = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper)
+    results["while"] = {"token family": run_while(default, seeds=seeds), "paper": run_while(paper)}
+    print(f"\n### 'while' pairs ({len(WHILE)} sentences; legs / arms passed)")
+    for who, r in results["while"].items():
+        print(f"{who}: " + "; ".join(f"{m} {v['legs']:.0%} / {v['arms']:.0%} (n {v['n']})" for m, v in r.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
     return results

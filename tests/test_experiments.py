@@ -102,3 +102,11 @@ def test_masked_joins_measures_the_seams_and_judges_each_segment(tiny_token_fami
     r = run(masked, items, [0, 1])
     assert set(r["per action"]) == {"walk", "jump"} and 0 <= r["split first"] <= 1
     assert r["seams"]["pose step seam"] >= 0
+
+
+def test_masked_joins_judges_while_pairs_composed_and_whole(tiny_token_family):
+    from masked_joins import run_while
+
+    masked, _, _ = tiny_token_family
+    r = run_while(masked, [("a person walks while waving the right hand", "walk", "wave-right-hand")], seeds=(0, 1))
+    assert set(r) == {"composed", "whole"} and r["composed"]["n"] == 2 and 0 <= r["whole"]["arms"] <= 1
