@@ -491,3 +491,4 @@ def test_takes_of_one_sentence_are_its_seeds(masked_gen):
     assert not np.allclose(takes[0].features, takes[1].features)
     with pytest.raises(ValueError, match="takes must be in 1..64"):
         masked_gen.generate_takes("a person walks", 0)
+    assert masked_gen.generate_batch([]) == []

@@ -237,6 +237,8 @@ class MaskedGenerator:
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         originals = [validate_sentence(s) for s in sentences]
+        if not originals:
+            return []
         seeds = [int(seed)] * len(originals) if seeds is None else [int(s) for s in seeds]
         if len(seeds) != len(originals):
             raise ValueError(f"{len(seeds)} seeds for {len(originals)} sentences")
