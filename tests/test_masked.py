@@ -181,6 +181,39 @@ def test_a_batch_gives_each_request_the_codes_it_gets_alone():
     assert len({tuple(b[:5, 0].tolist()) for b in batched[:3]}) > 1
 
 
+def test_known_codes_stay_fixed_and_the_rest_is_sampled_around_them():
+    """Inpainting (`sample(known=...)`): known positions come back unchanged and are never masked, the free ones
+    differ from a sample without them, seeds stay reproducible, and a batch still gives each request its own codes."""
+    g = _model()
+    torch.manual_seed(6)
+    text = torch.randn(3, 8)
+    kw = {"iterations": 6, "temperature": 1.0, "top_k": 5, "guidance": 2.0, "residual_temperature": 0.7}
+    lengths, seeds = [12, 7, 16], [21, 22, 23]
+    plain = g.sample(text, lengths, seeds, **kw)
+    prefix = torch.full((12, 3), -1, dtype=torch.long)
+    prefix[:2] = torch.tensor([[7, 6, 5], [7, 6, 5]])  # a whole 2-token prefix (every layer)
+    base_only = torch.full((16,), -1, dtype=torch.long)
+    base_only[[0, 5, 15]] = torch.tensor([1, 2, 3])  # base codes anywhere; the residual layers are sampled
+    known = [prefix, None, base_only]
+    got = g.sample(text, lengths, seeds, known=known, **kw)
+    assert torch.equal(got[0][:2], prefix[:2]) and torch.equal(got[2][[0, 5, 15], 0], torch.tensor([1, 2, 3]))
+    assert torch.equal(got[1], plain[1])  # a request without known codes is the plain sample
+    assert not torch.equal(got[0][2:], plain[0][2:]) and not torch.equal(got[2][:, 0], plain[2][:, 0])
+    assert torch.equal(got[0], g.sample(text, lengths, seeds, known=known, **kw)[0])  # reproducible
+    for r in range(3):  # batched = alone
+        alone = g.sample(text[r : r + 1], [lengths[r]], [seeds[r]], known=[known[r]], **kw)[0]
+        assert torch.equal(alone, got[r]), r
+    everything = g.sample(text[:1], [12], [0], known=[plain[0]], **kw)[0]
+    assert torch.equal(everything, plain[0])  # all known: nothing to sample
+    bad = (([torch.zeros(5, dtype=torch.long)], "known\\[0\\] must be \\(12, 1..3\\)"),
+           ([torch.full((12,), 8)], "whole numbers in 0..7 or -1"),
+           ([torch.tensor([[-1, 3]] * 12)], "needs its base code known"),
+           ([None, None], "one entry"))  # fmt: skip
+    for value, message in bad:
+        with pytest.raises(ValueError, match=message):
+            g.sample(text[:1], [12], [0], known=value, **kw)
+
+
 def test_bad_sampling_arguments_are_refused_with_one_line():
     g = _model()
     text = torch.randn(1, 8)
@@ -401,3 +434,85 @@ def test_the_token_family_is_on_the_one_road(masked_gen):
     np.testing.assert_array_equal(feats[0], masked_gen_seeded.features)
     with pytest.raises(ValueError, match="takes no initial pose"):
         masked_gen.run([GenerationRequest("a person walks", 10, initial_pose=np.zeros(64, np.float32))])
+
+
+def test_then_segments_are_decoded_in_turn_each_from_the_last_tokens_of_the_one_before(masked_gen, trained, tokenizer):
+    """`A, then B`: segment 1 is clause A's own take (the sentence's seed, its share of the frames) up to the frames
+    both segments decode, which are cross-faded; segment 2 is inpainted from segment 1's last 2 tokens, so it
+    differs from B decoded on its own and from a join without overlap; the segments are recorded as the paper
+    Generator records them, and a take is the same alone or in a batch."""
+    from kinetext.generation.generate import Generator
+    from kinetext.generation.masked import MaskedGenerator
+
+    sentence = "a person walks, then a person jumps"
+    g = masked_gen.generate(sentence, frames=40, seed=3)
+    (a, b) = g.segments
+    assert (a["start"], b["end"]) == (0, 40) and a["end"] == b["start"] and 0 < a["end"] < 40
+    assert (a["upper"], a["lower"], b["upper"]) == ("a person walks", "a person walks", "a person jumps")
+    n1 = a["end"]
+    first = masked_gen.generate("a person walks", frames=n1, seed=3)
+    m = 4 * 2 - (4 * -(-n1 // 4) - n1)  # the frames both decode: segment 1's last 2 tokens, within its n1 frames
+    np.testing.assert_array_equal(g.features[: n1 - m], first.features[: n1 - m])
+    assert not np.allclose(g.features[n1 - m : n1], first.features[n1 - m :])  # cross-faded into segment 2
+    alone = masked_gen.generate("a person jumps", frames=40 - n1, seed=3)
+    assert not np.allclose(g.features[n1:], alone.features)
+    kw = {"tokenizer": tokenizer, "lengths": Generator.load(), "fit": None, "encoder": HashEncoder()}
+    plain = MaskedGenerator.load(trained / BEST, overlap=0, **kw).generate(sentence, frames=40, seed=3)
+    np.testing.assert_array_equal(plain.features[:n1], first.features)  # no overlap: nothing cross-faded
+    assert not np.allclose(plain.features[n1:], g.features[n1:])  # the overlap changes segment 2
+    unblended = MaskedGenerator.load(trained / BEST, blend=False, **kw).generate(sentence, frames=40, seed=3)
+    np.testing.assert_array_equal(unblended.features[:n1], first.features)
+    np.testing.assert_array_equal(unblended.features[n1:], g.features[n1:])  # the same segment 2, not faded in
+    batch = masked_gen.generate_batch(["a person jumps", sentence, sentence], frames=40, seeds=[1, 3, 4])
+    np.testing.assert_array_equal(batch[1].positions, g.positions)
+    assert not np.array_equal(batch[2].features, g.features)
+    whole = masked_gen.generate(sentence, frames=40, seed=3, split=False)
+    assert len(whole.segments) == 1 and whole.segments[0]["upper"] == sentence
+
+
+def test_a_while_pair_takes_the_arms_from_the_upper_clause_and_the_rest_from_the_lower(masked_gen):
+    from kinetext.generation.masked import clause_seed
+    from kinetext.motion.representation import part_channels
+
+    g = masked_gen.generate("a person walks while waving", frames=30, seed=5)
+    (seg,) = g.segments
+    assert (seg["upper"], seg["lower"]) == ("a person is waving", "a person walks")
+    parts = part_channels()
+    arms = np.concatenate([parts["left_arm"], parts["right_arm"]])
+    rest = np.setdiff1d(np.arange(64), arms)
+    lower = masked_gen.generate("a person walks", frames=30, seed=5, split=False)
+    upper = masked_gen.generate("a person is waving", frames=30, seed=clause_seed(5, 0, 1), split=False)
+    np.testing.assert_array_equal(g.features[:, rest], lower.features[:, rest])
+    np.testing.assert_array_equal(g.features[:, arms], upper.features[:, arms])
+    assert not np.allclose(upper.features[:, arms], lower.features[:, arms])
+    then = masked_gen.generate("a person walks while waving, then a person jumps", frames=50, seed=5)
+    assert [s["upper"] for s in then.segments] == ["a person is waving", "a person jumps"]
+    assert np.isfinite(then.positions).all() and then.frames == 50
+    assert len({clause_seed(5, k, c) for k in range(3) for c in range(2)}) == 6 and clause_seed(5, 0, 0) == 5
+
+
+def test_unseen_words_are_read_through_the_lexicon_with_the_training_vocabulary(masked_gen, store):
+    from kinetext.generation.masked import training_vocabulary
+
+    vocab, source = training_vocabulary(masked_gen.masked.metadata)  # the header's store, still there
+    assert source == f"the training split of {store.path}" and {"walks", "jumps", "person"} <= set(vocab)
+    assert training_vocabulary({"vocabulary": {"walks": 3}}) == ({"walks": 3}, "the generator file's header")
+    assert training_vocabulary({})[0] is None
+    g = masked_gen.generate("a person ambles", frames=20, seed=2)
+    assert g.rewrites == [("ambles", "walks")] and g.sentence == "a person ambles"
+    read = masked_gen.generate("a person walks", frames=20, seed=2)
+    np.testing.assert_array_equal(g.features, read.features)  # read as the word the model knows
+    literal = masked_gen.generate("a person ambles", frames=20, seed=2, lexicon=False)
+    assert literal.rewrites == [] and literal.segments[0]["upper"] == "a person ambles"
+    assert g.segments[0]["upper"] == "a person walks"  # what was decoded
+
+
+def test_takes_of_one_sentence_are_its_seeds(masked_gen):
+    takes = masked_gen.generate_takes("a person walks, then a person jumps", 3, seed=10, frames=30)
+    assert [t.seed for t in takes] == [10, 11, 12]
+    for t in takes:
+        np.testing.assert_array_equal(t.positions, masked_gen.generate(t.sentence, frames=30, seed=t.seed).positions)
+    assert not np.allclose(takes[0].features, takes[1].features)
+    with pytest.raises(ValueError, match="takes must be in 1..64"):
+        masked_gen.generate_takes("a person walks", 0)
+    assert masked_gen.generate_batch([]) == []
