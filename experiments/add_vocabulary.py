@@ -12,7 +12,7 @@ import shutil
 from pathlib import Path
 
 from kinetext.data.store import DatasetStore
-from kinetext.models.checkpoint import read_header, update_header
+from kinetext.models.bundle import read_header, update_header
 from kinetext.training.trainer import training_vocabulary
 
 

@@ -24,7 +24,7 @@ from kinetext.evaluation import plausibility as pl
 from kinetext.evaluation.metrics import ape_table
 from kinetext.evaluation.pipeline import generate_items, select_items
 from kinetext.generation.generate import Generator
-from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.bundle import load_bundle
 from kinetext.motion.fit import fit_motion
 from kinetext.motion.representation import initial_state
 
@@ -56,7 +56,7 @@ def main() -> None:
     gt_acc = accelerations(gt, fps)
     rows["Ground truth"] |= {"ape_mean": 0.0, "accel_w1": 0.0}
     for name, path in zip(names, args.checkpoints, strict=True):
-        ck = load_checkpoint(path)
+        ck = load_bundle(path)
         gen = Generator(ck, fit=None, lexicon=False)  # its word features and body, as generation reads them
         torch.manual_seed(0)
         sentences, lengths, starts = [it.sentence for it in items], [len(p) for p in gt], [initial_state(p) for p in gt]

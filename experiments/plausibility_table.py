@@ -23,10 +23,9 @@ from kinetext.evaluation.pipeline import generate_items, select_items
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator
 from kinetext.io.bvh import read_bvh
 from kinetext.io.bvh_write import positions_to_bvh
-from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.bundle import load_bundle
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import initial_state
-from kinetext.training.body import checkpoint_bone_lengths
 
 
 def bvh_error(p: np.ndarray, fps: float, tmp: str) -> float:
@@ -45,14 +44,14 @@ def main() -> None:
     torch.set_num_threads(1)
     store = DatasetStore.open(args.data)
     items = select_items(store, "test", "one", 0, args.max_items)
-    ck = load_checkpoint(args.checkpoint)
+    ck = load_bundle(args.checkpoint)
     gt = [it.positions for it in items]
     torch.manual_seed(0)
     words = Generator(ck, fit=None, lexicon=False).word_features  # the checkpoint's text encoder, as generation's
     raw, _ = generate_items(
         ck, words, [it.sentence for it in items], [len(p) for p in gt], None, [initial_state(p) for p in gt], 32
     )  # initial poses None: the model's own start
-    lengths = checkpoint_bone_lengths(ck)
+    lengths = ck.body.lengths()
     fps = store.fps
     rows = {"Ground truth": gt, "bundled model, unfitted": raw}
     times = {}

@@ -12,7 +12,7 @@ import shutil
 
 from kinetext.data.batches import PairDataset
 from kinetext.data.store import DatasetStore
-from kinetext.models.checkpoint import load_checkpoint, update_header
+from kinetext.models.bundle import load_bundle, update_header
 from kinetext.text.cache import text_features
 from kinetext.training.trainer import fit_length, length_cap
 
@@ -23,7 +23,7 @@ def main() -> None:
     ap.add_argument("--data", required=True)
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
-    cfg = load_checkpoint(a.checkpoint).config
+    cfg = load_bundle(a.checkpoint).config
     store = DatasetStore.open(a.data)
     words, _ = text_features(cfg.data.text_encoder, None)
     train = PairDataset(store, "train", words, cfg.data, cfg.seed)

@@ -281,14 +281,14 @@ def gaps_table(paper_split: Mapping, code_split: Mapping) -> str:
 # ---------------------------------------------------------------- checkpoints
 def run_facts(out: Path, names: Sequence[str]) -> dict[str, dict]:
     """Parameter counts and training summary of each run's best.safetensors (missing runs are left out)."""
-    from kinetext.models.checkpoint import load_checkpoint
+    from kinetext.models.bundle import load_bundle
 
     facts = {}
     for n in names:
         path = out / RUNS.get(n, n) / "best.safetensors"
         if not path.is_file():
             continue
-        ck = load_checkpoint(path)
+        ck = load_bundle(path)
         model = ck.model
         se = getattr(model, "sentence_encoder", None)
         disc = list(model.discriminator_parameters()) if hasattr(model, "discriminator_parameters") else []
@@ -296,9 +296,9 @@ def run_facts(out: Path, names: Sequence[str]) -> dict[str, dict]:
             "params": sum(p.numel() for p in model.parameters()),
             "discriminator": sum(p.numel() for p in disc),
             "sentence_encoder": None if se is None else sum(p.numel() for p in se.parameters()),
-            "K": ck.text_encoder.get("dim"),
-            "words": (ck.text_encoder.get("identity") or "").split("@")[0],
-            "training": ck.training or {},
+            "K": ck.text_encoder.dim,
+            "words": (ck.text_encoder.identity or "").split("@")[0],
+            "training": {} if ck.training is None else dict(ck.training.values),
         }
     return facts
 

@@ -127,7 +127,7 @@ def load(
     `threads`: torch CPU threads for the process (1, the command's default, is fastest for generation; None
     leaves torch's setting). `fit=False`: the positions as the model predicts them (no rigid body, no feet);
     `feet=False`: the rigid body without planted feet. `literal`: read every word as written (no WordNet
-    relatives). `trust_checkpoint`: see `kinetext.models.checkpoint.load_checkpoint`."""
+    relatives). `trust_checkpoint`: see `kinetext.models.bundle.load_bundle`."""
     from kinetext.generation.generate import Generator
     from kinetext.motion.fit import FitConfig
 

@@ -96,7 +96,7 @@ def toy_glove_checkpoint(path: Path) -> Path:
     generation and demo plumbing tests."""
     import torch
 
-    from kinetext.models.checkpoint import save_checkpoint
+    from kinetext.models.bundle import save_bundle
     from kinetext.models.registry import build_model
     from kinetext.text.encoders import make_encoder
 
@@ -106,6 +106,37 @@ def toy_glove_checkpoint(path: Path) -> Path:
     cfg.model.text_dim = enc.dim
     torch.manual_seed(0)
     info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    return save_checkpoint(
-        path, build_model(cfg), cfg, np.zeros(64), np.ones(64) * 50, info, "medoid_first_frame", None, 12.5
+    return save_bundle(
+        path, bundle_of(build_model(cfg), cfg, np.zeros(64), np.ones(64) * 50, info, "medoid_first_frame")
+    )
+
+
+def bundle_of(
+    model,
+    config,
+    mean,
+    std,
+    text_encoder: dict,
+    initial_pose_method: str,
+    length_model: dict | None = None,
+    fps: float = 12.5,
+    body: dict | None = None,
+    vocabulary: dict[str, int] | None = None,
+    training: dict | None = None,
+):
+    """A model bundle from its header values as the trainer computes them (`Trainer.bundle`), for the tests that
+    write checkpoints of hand-made models."""
+    from kinetext.models import bundle as b
+
+    return b.ModelBundle(
+        model=model,
+        config=config,
+        normalisation=b.Normalisation(mean, std),
+        text_encoder=b.TextEncoderSpec.of(text_encoder),
+        initial_pose=b.InitialPose.of_model(initial_pose_method, model),
+        fps=fps,
+        length=b.LengthPart.decode(length_model, fps),
+        body=b.Body.decode(body),
+        vocabulary=None if vocabulary is None else b.Vocabulary(vocabulary),
+        training=None if training is None else b.TrainingSummary(training),
     )

@@ -12,7 +12,7 @@ import torch
 from model_fixtures import real_store, synthetic_store
 
 from kinetext.config import ModelConfig, make_config, preset
-from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.bundle import load_bundle
 from kinetext.models.jl2p import curriculum_length
 from kinetext.models.registry import available_models, build_model
 from kinetext.text.cache import text_features
@@ -59,7 +59,7 @@ def _eval(model, batch, stage: str) -> dict[str, float]:
 
 
 def _check_checkpoint(path, model, kind: str, k: int) -> None:
-    ck = load_checkpoint(path, expected_kind=kind)
+    ck = load_bundle(path, expected_kind=kind)
     assert ck.kind == kind and type(ck.model) is type(model) and not ck.model.training
     for (n1, t1), (n2, t2) in zip(model.state_dict().items(), ck.model.state_dict().items(), strict=True):
         assert n1 == n2 and torch.equal(t1, t2)
@@ -187,8 +187,8 @@ def test_cli_trains_each_baseline(tmp_path, store):
                 "--max-steps", "2", "--batch-size", "2", "--max-frames", "16", "--text-cache", str(tmp_path / "tc"),
                 "--no-progress"]  # fmt: skip
         assert main(argv) == 0
-        ck = load_checkpoint(out / "best.safetensors", expected_kind=kind)
-        assert ck.text_encoder["spec"] == "glove" and ck.config.model.h == preset("cpu").model.h
+        ck = load_bundle(out / "best.safetensors", expected_kind=kind)
+        assert ck.text_encoder.spec == "glove" and ck.config.model.h == preset("cpu").model.h
         # sentences -> global positions through the same Generator as our model: one clause is the model's own
         # generation from its default pose, integrated from the origin
         from kinetext.generation.generate import Generator
@@ -197,7 +197,7 @@ def test_cli_trains_each_baseline(tmp_path, store):
         gen = Generator.load(out / "best.safetensors", fit=None)  # the positions as predicted (no body fit)
         one = gen.generate("a person walks forward", frames=12)
         words, lengths = gen._pad(["a person walks forward"])
-        raw = ck.model.generate(words, lengths, 12)[0].double().numpy() * ck.std + ck.mean
+        raw = ck.model.generate(words, lengths, 12)[0].double().numpy() * ck.normalisation.std + ck.normalisation.mean
         np.testing.assert_allclose(one.features, raw, rtol=1e-5, atol=1e-3)
         np.testing.assert_allclose(one.positions, from_features(raw), rtol=0, atol=0.5)
         # two clauses: the second is the model's generation of its clause from the first clause's last pose

@@ -14,7 +14,7 @@ from synthetic_motion import t_pose, walking_turning
 
 from kinetext.config import PRESETS, LossConfig, TrainConfig, preset, set_option
 from kinetext.generation.generate import BUNDLED_CHECKPOINT
-from kinetext.models.checkpoint import load_checkpoint, read_header
+from kinetext.models.bundle import load_bundle, read_header
 from kinetext.models.losses import (
     bone_loss,
     contact_loss,
@@ -196,7 +196,7 @@ def test_the_terms_enter_the_total_and_the_checkpoint_header(body_run):
     (losses["bone"] + losses["accel"]).backward()
     assert any(p.grad is not None and float(p.grad.abs().sum()) > 0 for p in t.model.decoder.parameters())
     # header round trip
-    ck = load_checkpoint(out / "best.safetensors")
+    ck = load_bundle(out / "best.safetensors")
     assert (ck.config.loss.lambda_bone, ck.config.loss.lambda_contact, ck.config.loss.lambda_accel) == (
         0.004,
         0.006,
@@ -248,7 +248,7 @@ def test_presets_are_unchanged_and_keep_the_terms_off():
 
 def test_the_bundled_checkpoint_loads_with_its_recipe():
     header = read_header(BUNDLED_CHECKPOINT)["config"]
-    ck = load_checkpoint(BUNDLED_CHECKPOINT)
+    ck = load_bundle(BUNDLED_CHECKPOINT)
     assert all(getattr(ck.config.loss, k) == 0.0 for k in LAMBDAS)  # trained without the body terms
     assert ck.config.loss.lambda_extremes == 0.1  # kinetext's extremes term (docs/model.md "Brief events")
     assert ck.config.to_dict() == TrainConfig.from_dict(header).to_dict()

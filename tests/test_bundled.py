@@ -13,7 +13,7 @@ from blender_run import bvh_in_blender, need_blender, y_up_mm
 
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator
 from kinetext.io.bvh import parse_bvh
-from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.bundle import load_bundle
 from kinetext.skeleton import NUM_JOINTS
 
 README_SENTENCE = "a person walks forward, then waves with the right hand"
@@ -22,13 +22,15 @@ README_SENTENCE = "a person walks forward, then waves with the right hand"
 def test_bundled_checkpoint_is_shipped_small_and_self_contained():
     assert BUNDLED_CHECKPOINT.exists(), f"{BUNDLED_CHECKPOINT} is missing from the package"
     assert BUNDLED_CHECKPOINT.stat().st_size <= 25 * 2**20
-    ck = load_checkpoint(BUNDLED_CHECKPOINT)
+    ck = load_bundle(BUNDLED_CHECKPOINT)
     assert ck.kind == "ours" and ck.config.preset == "cpu-follow" and ck.model.has_start_head
-    assert ck.text_encoder["spec"].startswith("minilm")  # the offline default: nothing to download
-    assert ck.length_model is not None and len(ck.mean) == len(ck.std) == 64
-    assert ck.vocabulary and ck.vocabulary["walks"] > 100  # the training words (kinetext.text.lexicon)
+    assert ck.text_encoder.spec.startswith("minilm")  # the offline default: nothing to download
+    assert ck.length.model is not None and len(ck.normalisation.mean) == len(ck.normalisation.std) == 64
+    assert (
+        ck.vocabulary is not None and ck.vocabulary.counts["walks"] > 100
+    )  # the training words (kinetext.text.lexicon)
     # the default start pose stands still (root ground speed below 60 mm/s)
-    raw = np.asarray(ck.initial_pose["values"]) * ck.std + ck.mean
+    raw = np.asarray(ck.initial_pose.values) * ck.normalisation.std + ck.normalisation.mean
     assert np.hypot(raw[61], raw[62]) * ck.fps < 60
 
 

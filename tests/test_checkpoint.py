@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 import torch
-from model_fixtures import ENCODER_INFO, tiny_config
+from model_fixtures import ENCODER_INFO, bundle_of, tiny_config
 from safetensors import safe_open
 from safetensors.torch import save_file
 
 from kinetext import __version__
-from kinetext.models.checkpoint import CheckpointError, load_checkpoint, read_header, save_checkpoint
+from kinetext.models.bundle import CheckpointError, TextEncoderSpec, load_bundle, read_header, save_bundle
 from kinetext.models.registry import build_model
 
 K = 24
@@ -27,8 +27,8 @@ def _model_and_file(tmp_path, ablation=None):
         model.default_initial_pose.copy_(torch.linspace(-1, 1, 64))
     mean, std = np.arange(64, dtype=np.float32), np.full(64, 2.0, np.float32)
     length = {"version": 1, "kind": "ridge-log-frames", "bias": 3.0}
-    path = save_checkpoint(
-        tmp_path / "m.safetensors", model, cfg, mean, std, ENCODER_INFO, cfg.initial_pose, length, 12.5
+    path = save_bundle(
+        tmp_path / "m.safetensors", bundle_of(model, cfg, mean, std, ENCODER_INFO, cfg.initial_pose, length, 12.5)
     )
     return model, cfg, path
 
@@ -36,7 +36,7 @@ def _model_and_file(tmp_path, ablation=None):
 @pytest.mark.parametrize("ablation", [None, "wo-2st", "wo-lo"])
 def test_save_load_bit_identical(tmp_path, ablation):
     model, cfg, path = _model_and_file(tmp_path, ablation)
-    ck = load_checkpoint(path)
+    ck = load_bundle(path)
     words = torch.randn(2, 4, K)
     lengths = torch.tensor([4, 2])
     assert torch.equal(model.generate(words, lengths, 12), ck.model.generate(words, lengths, 12))
@@ -44,11 +44,13 @@ def test_save_load_bit_identical(tmp_path, ablation):
         assert n1 == n2 and torch.equal(t1, t2)
     assert ck.config.to_dict() == cfg.to_dict()  # the full config round-trips (tuples included)
     assert ck.kind == "ours" and ck.kinetext_version == __version__ and ck.fps == 12.5
-    assert np.array_equal(ck.mean, np.arange(64)) and np.array_equal(ck.std, np.full(64, 2.0))
-    assert ck.text_encoder == ENCODER_INFO
-    assert ck.length_model["bias"] == 3.0
-    assert ck.initial_pose["method"] == cfg.initial_pose == "standing_medoid_first_frame"
-    assert np.allclose(ck.initial_pose["values"], np.linspace(-1, 1, 64))
+    assert np.array_equal(ck.normalisation.mean, np.arange(64)) and np.array_equal(
+        ck.normalisation.std, np.full(64, 2.0)
+    )
+    assert ck.text_encoder == TextEncoderSpec.of(ENCODER_INFO)
+    assert ck.length.stored["bias"] == 3.0
+    assert ck.initial_pose.method == cfg.initial_pose == "standing_medoid_first_frame"
+    assert np.allclose(ck.initial_pose.values, np.linspace(-1, 1, 64))
     assert not ck.model.training
 
 
@@ -65,7 +67,7 @@ def test_checkpoint_is_plain_safetensors_without_optimizer_state(tmp_path):
 def test_refuses_other_kind(tmp_path):
     _, _, path = _model_and_file(tmp_path)
     with pytest.raises(CheckpointError, match="holds a 'ours' model, expected 'jl2p'"):
-        load_checkpoint(path, expected_kind="jl2p")
+        load_bundle(path, expected_kind="jl2p")
 
 
 def _rewrite(path, out, **changes):
@@ -81,7 +83,7 @@ def test_refuses_other_format_version(tmp_path):
     _, _, path = _model_and_file(tmp_path)
     bad = _rewrite(path, tmp_path / "v99.safetensors", format_version=99, kinetext_version="9.0.0")
     with pytest.raises(CheckpointError, match="format version 99 .*kinetext 9.0.0"):
-        load_checkpoint(bad)
+        load_bundle(bad)
 
 
 def test_refuses_unknown_kind_and_mismatched_weights(tmp_path):
@@ -90,12 +92,12 @@ def test_refuses_unknown_kind_and_mismatched_weights(tmp_path):
     d["model"]["kind"] = "nonexistent"
     bad = _rewrite(path, tmp_path / "k.safetensors", kind="nonexistent", config=d)
     with pytest.raises(CheckpointError, match="unknown model kind 'nonexistent'"):
-        load_checkpoint(bad)
+        load_bundle(bad)
     d = cfg.to_dict()
     d["model"]["h"] = 17
     bad = _rewrite(path, tmp_path / "h.safetensors", config=d)
     with pytest.raises(CheckpointError, match="weights do not fit"):
-        load_checkpoint(bad)
+        load_bundle(bad)
 
 
 def test_refuses_truncated_and_foreign_files(tmp_path):
@@ -104,14 +106,14 @@ def test_refuses_truncated_and_foreign_files(tmp_path):
     cut = tmp_path / "cut.safetensors"
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(CheckpointError, match="cut.safetensors: not a readable safetensors checkpoint"):
-        load_checkpoint(cut)
+        load_bundle(cut)
     foreign = tmp_path / "foreign.safetensors"
     save_file({"w": torch.zeros(2)}, str(foreign))
     with pytest.raises(CheckpointError, match="not a kinetext checkpoint"):
         read_header(foreign)
     with pytest.raises(CheckpointError, match="no such checkpoint"):
-        load_checkpoint(tmp_path / "missing.safetensors")
+        load_bundle(tmp_path / "missing.safetensors")
     garbage = tmp_path / "garbage.safetensors"
     garbage.write_bytes(b"\x00" * 100)
     with pytest.raises(CheckpointError, match="truncated or corrupt"):
-        load_checkpoint(garbage)
+        load_bundle(garbage)

@@ -1,7 +1,7 @@
-"""Untrusted checkpoints: `load_checkpoint` refuses truncated and tampered files and files from another model
+"""Untrusted checkpoints: `load_bundle` refuses truncated and tampered files and files from another model
 kind, format version, preset or text encoder with one clear CheckpointError naming the file, and never unpickles.
 
-The checkpoint is the `cpu` preset's model (2.8 M parameters, 11 MB), saved with `save_checkpoint`.
+The checkpoint is the `cpu` preset's model (2.8 M parameters, 11 MB), saved with `save_bundle`.
 The gaps once marked xfail here (config types, encoder dim, stats length, weight checksum) are closed.
 """
 
@@ -16,12 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from model_fixtures import bundle_of
 from safetensors import safe_open
 from safetensors.torch import save_file
 
 from kinetext.config import make_config
-from kinetext.models import checkpoint as ckpt_mod
-from kinetext.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from kinetext.models import bundle as bundle_mod
+from kinetext.models import fileformat
+from kinetext.models.bundle import CheckpointError, TextEncoderSpec, load_bundle, save_bundle
 from kinetext.models.registry import build_model
 
 ENCODER = {"spec": "minilm", "identity": "minilm-test-identity", "dim": 1536}
@@ -33,7 +35,7 @@ def _save(path: Path, text_dim: int = 1536, encoder: dict = ENCODER, model: str 
     torch.manual_seed(0)
     model = build_model(cfg)
     mean, std = np.zeros(64, np.float32), np.ones(64, np.float32)
-    return save_checkpoint(path, model, cfg, mean, std, encoder, cfg.initial_pose, None, 12.5)
+    return save_bundle(path, bundle_of(model, cfg, mean, std, encoder, cfg.initial_pose, None, 12.5))
 
 
 @pytest.fixture(scope="module")
@@ -63,15 +65,15 @@ def _with_meta(good: Path, out: Path, **changes) -> Path:
 
 def refused(path: Path, match: str, **kw) -> str:
     with pytest.raises(CheckpointError, match=match) as e:
-        load_checkpoint(path, **kw)
+        load_bundle(path, **kw)
     msg = str(e.value)
     assert str(path) in msg and "\n" not in msg, msg
     return msg
 
 
 def test_good_file_loads(good):
-    ck = load_checkpoint(good)
-    assert ck.kind == "ours" and ck.config.model.h == 128 and ck.text_encoder == ENCODER
+    ck = load_bundle(good)
+    assert ck.kind == "ours" and ck.config.model.h == 128 and ck.text_encoder == TextEncoderSpec.of(ENCODER)
 
 
 def test_truncated_anywhere(good, tmp_path):
@@ -123,7 +125,7 @@ def test_other_kind_version_preset(good, tmp_path):
     refused(_with_meta(good, tmp_path / "p.safetensors", config=paper.to_dict()), "weights do not fit a 'ours' model")
     # the weights of ours under the header of a JL2P checkpoint
     jl2p = _save(tmp_path / "jl2p.safetensors", model="jl2p")
-    assert load_checkpoint(jl2p).kind == "jl2p"
+    assert load_bundle(jl2p).kind == "jl2p"
     cfg = json.loads(_parts(jl2p)[0]["__metadata__"]["config"])
     refused(_with_meta(good, tmp_path / "j.safetensors", kind="jl2p", config=cfg), "weights do not fit a 'jl2p' model")
     bad = dict(meta, model=dict(meta["model"], h=17))
@@ -224,8 +226,10 @@ def test_pickle_bytes_inside_a_safetensors_file_stay_data(good, tmp_path, marker
     save_file(dict(tensors, **{"model.payload": payload}), str(p), metadata=meta)
     refused(p, "Unexpected key")
     save_file(tensors, str(p), metadata=meta)
-    ck = load_checkpoint(p)
-    assert isinstance(ck.length_model, str)  # data, never unpickled (and unusable as a length model: see below)
+    ck = load_bundle(p)
+    assert (
+        isinstance(ck.length.stored, str) and ck.length.model is None
+    )  # data, never unpickled (and unusable as a length model: see below)
     assert not marker.exists()
 
 
@@ -235,10 +239,11 @@ def test_loading_uses_no_pickle(good, monkeypatch):
 
     for mod, name in [(pickle, "load"), (pickle, "loads"), (pickle, "Unpickler"), (torch, "load")]:
         monkeypatch.setattr(mod, name, forbidden)
-    ck = load_checkpoint(good)
+    ck = load_bundle(good)
     assert ck.kind == "ours"
-    source = Path(ckpt_mod.__file__).read_text()
-    assert "torch.load" not in source and "import pickle" not in source
+    for mod in (bundle_mod, fileformat):
+        source = Path(mod.__file__).read_text()
+        assert "torch.load" not in source and "import pickle" not in source
 
 
 # ---- issue 33: tampered but checksum-valid header values --------------------------------------------------------

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 from eval_fixtures import ACTIONS, motion
-from model_fixtures import tiny_config
+from model_fixtures import bundle_of, tiny_config
 
 from kinetext import cli
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.evaluation import pipeline
-from kinetext.models.checkpoint import load_checkpoint, save_checkpoint
+from kinetext.models.bundle import Normalisation, load_bundle, save_bundle
 from kinetext.models.registry import build_model
 from kinetext.text.cache import text_features
 
@@ -67,8 +67,8 @@ def setup(tmp_path_factory):
     with torch.no_grad():
         model.default_initial_pose.copy_(torch.zeros(64))
     info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    ckpt = save_checkpoint(
-        root / "toy.safetensors", model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame"
+    ckpt = save_bundle(
+        root / "toy.safetensors", bundle_of(model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame")
     )
     cache = root / "cache"
     rc = cli.main(
@@ -151,7 +151,7 @@ def test_batched_generation_matches_one_at_a_time(setup):
     store, ckpt_path, cache, _ = setup
 
     words, _ = text_features("glove", cache)
-    ckpt = load_checkpoint(ckpt_path)
+    ckpt = load_bundle(ckpt_path)
     items = pipeline.select_items(store, "test", "one")
     lengths = [len(it.positions) for it in items]
     assert len(set(lengths)) > 1
@@ -163,7 +163,8 @@ def test_batched_generation_matches_one_at_a_time(setup):
     for k in (0, len(items) - 1):
         one, _ = pipeline.generate_items(ckpt, words, sentences[k : k + 1], lengths[k : k + 1], init[k : k + 1], starts)
         np.testing.assert_allclose(pos[k], one[0], atol=1e-2)
-    fake = SimpleNamespace(model=_LengthDependent(), mean=np.zeros(64, np.float32), std=np.ones(64, np.float32))
+    stats = Normalisation(np.zeros(64, np.float32), np.ones(64, np.float32))
+    fake = SimpleNamespace(model=_LengthDependent(), normalisation=stats)
     assert not pipeline.is_causal(fake, words(sentences[:1])[0], init[0])
     _, feats = pipeline.generate_items(fake, words, sentences, lengths, init, starts)
     for f, n in zip(feats, lengths, strict=True):

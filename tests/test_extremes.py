@@ -8,7 +8,7 @@ import torch
 from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
 
 from kinetext.config import preset, set_option
-from kinetext.models.checkpoint import read_header, update_header
+from kinetext.models.bundle import read_header, update_header
 from kinetext.models.length import LengthModel
 from kinetext.models.losses import extremes_loss, masked_smooth_l1, windowed_extremes_loss
 from kinetext.training.trainer import Trainer, fit_length, length_cap

@@ -12,7 +12,7 @@ from kinetext.config import preset, set_option
 from kinetext.data.batches import BatchSampler, PairDataset, canonical_sign
 from kinetext.data.store import ClipRecord, DatasetStore
 from kinetext.generation.generate import Generator
-from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.bundle import load_bundle
 from kinetext.models.losses import masked_smooth_l1, trajectory_loss
 from kinetext.motion.mirror import mirror_features
 from kinetext.motion.representation import TRAJECTORY
@@ -225,13 +225,13 @@ def test_start_head_trains_and_its_loss_is_reported(start_run):
     assert "start" in header and "traj" in header
     train = [x for ci in t.store.split("train") for x in t.store.clips[ci].sentences]
     for name in ("best.safetensors", "latest.safetensors"):  # the words generation reads as known
-        vocab = load_checkpoint(out / name).vocabulary
+        vocab = load_bundle(out / name).vocabulary.counts
         assert vocab == word_counts(train) and vocab and all(c >= 2 for c in vocab.values())
 
 
 def test_generation_starts_from_the_predicted_pose_only_for_first_segments(start_run):
     _, out = start_run
-    ck = load_checkpoint(out / "best.safetensors")
+    ck = load_bundle(out / "best.safetensors")
     assert ck.model.has_start_head
     gen = Generator(ck, words=word_features())
     words = torch.from_numpy(word_features()(["a person waves"])[0])[None]
@@ -282,7 +282,7 @@ def test_bundled_preset_is_the_bundled_checkpoints_recipe():
 
     from kinetext.config import preset
     from kinetext.generation.generate import BUNDLED_CHECKPOINT
-    from kinetext.models.checkpoint import read_header
+    from kinetext.models.bundle import read_header
 
     saved = read_header(BUNDLED_CHECKPOINT)["config"]
     ours = asdict(preset("bundled"))

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import copy
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
-from model_fixtures import tiny_config
+from model_fixtures import bundle_of, tiny_config
 from PIL import Image
 from synthetic_motion import walking_turning
 
@@ -17,7 +18,7 @@ from kinetext import cli
 from kinetext.generation import generate as generate_mod
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator, resolve_checkpoint
 from kinetext.io.bvh import parse_bvh, read_bvh
-from kinetext.models.checkpoint import save_checkpoint
+from kinetext.models.bundle import Body, LengthPart, save_bundle
 from kinetext.models.length import fit_length_model, pool_words
 from kinetext.models.registry import build_model
 from kinetext.motion.representation import part_channels, to_features
@@ -49,7 +50,7 @@ def checkpoint(tmp_path_factory):
     length = fit_length_model(pool_words(enc.encode(sentences)), np.array([table[s] for s in sentences]), fps=FPS)
     info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
     path = tmp_path_factory.mktemp("ckpt") / "toy.safetensors"
-    return save_checkpoint(path, model, cfg, mean, std, info, "medoid_first_frame", length.to_dict(), FPS)
+    return save_bundle(path, bundle_of(model, cfg, mean, std, info, "medoid_first_frame", length.to_dict(), FPS))
 
 
 @pytest.fixture(scope="module")
@@ -245,20 +246,17 @@ def test_split_against_whole_on_composed_clips(tmp_path, gen):
 
 
 def test_while_on_a_single_stream_model_mixes_body_parts(tmp_path, checkpoint):
-    from kinetext.models.checkpoint import load_checkpoint
+    from kinetext.models.bundle import load_bundle
     from kinetext.motion.representation import part_channels
 
-    base = load_checkpoint(checkpoint)
+    base = load_bundle(checkpoint)
     cfg = tiny_config("wo-2st")
     cfg.model.text_dim = base.config.model.text_dim
     torch.manual_seed(1)
     model = build_model(cfg)
     with torch.no_grad():
         model.default_initial_pose.copy_(base.model.default_initial_pose)
-    path = save_checkpoint(
-        tmp_path / "one.safetensors", model, cfg, base.mean, base.std, base.text_encoder, "medoid_first_frame",
-        base.length_model, FPS,
-    )  # fmt: skip
+    path = save_bundle(tmp_path / "one.safetensors", replace(base, model=model, config=cfg))
     g = Generator.load(path)
     mixed = g.generate("a person walks forward while waving both hands", frames=15).features
     upper = g.generate("a person is waving both hands", frames=15).features
@@ -271,11 +269,12 @@ def test_while_on_a_single_stream_model_mixes_body_parts(tmp_path, checkpoint):
 
 
 def test_a_broken_length_model_only_matters_without_a_length(tmp_path, checkpoint):
-    from kinetext.models.checkpoint import load_checkpoint
+    from kinetext.models.bundle import load_bundle
 
-    ck = load_checkpoint(checkpoint)
-    ck.length_model = {"version": 1, "kind": "ridge-log-frames", "bias": 3.0}  # fields missing
-    g = Generator(ck)
+    ck = load_bundle(checkpoint)
+    broken = {"version": 1, "kind": "ridge-log-frames", "bias": 3.0}  # fields missing
+    assert ck.length.model is not None and "'mean' missing" in LengthPart.decode(broken, ck.fps).error
+    g = Generator(replace(ck, length=LengthPart.decode(broken, ck.fps)))
     assert g.generate(SHORT, frames=9).frames == 9
     with pytest.raises(ValueError, match="length model is unusable.*'mean' missing"):
         g.generate(SHORT)
@@ -287,12 +286,12 @@ def test_generation_ends_on_one_rigid_body_that_every_format_shows(tmp_path, che
     from kinetext.io.bvh_write import write_bvh
     from kinetext.motion.representation import from_features
     from kinetext.skeleton import JOINT_NAMES
-    from kinetext.training.body import checkpoint_bone_lengths
 
     r = gen.generate(LONG, frames=60)
     lengths = np.linalg.norm(r.positions[:, 1:] - r.positions[:, list(PARENTS[1:])], axis=-1)
     # this checkpoint has no `body` header field: the bones of its default initial pose (a real frame)
-    assert np.allclose(lengths, checkpoint_bone_lengths(gen.ckpt), atol=1e-3)
+    assert not gen.ckpt.body.stored and gen.ckpt.body.source == "default initial pose"
+    assert np.allclose(lengths, gen.ckpt.body.lengths(), atol=1e-3)
     fk = _bvh_forward_kinematics(write_bvh(tmp_path / "g.bvh", r.positions, FPS))
     assert np.linalg.norm(np.stack([fk[n] for n in JOINT_NAMES], 1) - r.positions, axis=-1).max() <= 1.0
     raw = Generator.load(checkpoint, fit=None).generate(LONG, frames=60)
@@ -300,11 +299,8 @@ def test_generation_ends_on_one_rigid_body_that_every_format_shows(tmp_path, che
     assert not np.allclose(raw.positions, r.positions, atol=1.0)
     # a checkpoint that carries the body (training writes it) generates on that body
     ck = gen.ckpt
-    body = {"bone_lengths_mm": [float(v) for v in 1.1 * checkpoint_bone_lengths(ck)], "source": "test"}
-    path = save_checkpoint(
-        tmp_path / "body.safetensors", ck.model, ck.config, ck.mean, ck.std, ck.text_encoder,
-        "medoid_first_frame", ck.length_model, FPS, body=body,
-    )  # fmt: skip
+    body = {"bone_lengths_mm": [float(v) for v in 1.1 * ck.body.lengths()], "source": "test"}
+    path = save_bundle(tmp_path / "body.safetensors", replace(ck, body=Body.decode(body)))
     p = Generator.load(path).generate(SHORT, frames=20).positions
     got = np.linalg.norm(p[:, 1:] - p[:, list(PARENTS[1:])], axis=-1)
     assert np.allclose(got, np.asarray(body["bone_lengths_mm"]), atol=1e-3)

@@ -9,11 +9,11 @@ import json
 import numpy as np
 import pytest
 import torch
-from model_fixtures import ENCODER_INFO, tiny_config, word_features
+from model_fixtures import ENCODER_INFO, bundle_of, tiny_config, word_features
 from safetensors import safe_open
 
 from kinetext.generation.generate import Generator
-from kinetext.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, update_header
+from kinetext.models.bundle import CheckpointError, load_bundle, save_bundle, update_header
 from kinetext.models.registry import build_model
 from kinetext.text.lexicon import Lexicon, LexiconError, WordNetVerbs, inflections, wordnet_dir
 from kinetext.text.words import word_counts
@@ -154,14 +154,14 @@ def _checkpoint(path, vocabulary):
     torch.manual_seed(0)
     model = build_model(cfg)
     mean, std = np.zeros(64, np.float32), np.ones(64, np.float32)
-    return save_checkpoint(path, model, cfg, mean, std, ENCODER_INFO, "mean_first_frame", fps=12.5,
-                           vocabulary=vocabulary)  # fmt: skip
+    return save_bundle(path, bundle_of(model, cfg, mean, std, ENCODER_INFO, "mean_first_frame", fps=12.5,
+                           vocabulary=vocabulary))  # fmt: skip
 
 
 def test_generation_reads_the_rewritten_sentence(tmp_path, wordnet, monkeypatch):
     monkeypatch.setattr("kinetext.text.lexicon._wordnet", lambda: wordnet)
-    ck = load_checkpoint(_checkpoint(tmp_path / "v.safetensors", VOCAB))
-    assert ck.vocabulary == VOCAB
+    ck = load_bundle(_checkpoint(tmp_path / "v.safetensors", VOCAB))
+    assert ck.vocabulary.counts == VOCAB
     gen = Generator(ck, words=word_features(), fit=None)
     g = gen.generate("a person ambles forward", frames=8)
     assert g.sentence == "a person ambles forward" and g.rewrites == [("ambles", "walks")]
@@ -179,7 +179,7 @@ def test_generation_reads_the_rewritten_sentence(tmp_path, wordnet, monkeypatch)
         w = missing.generate("a person ambles forward", frames=8)
     np.testing.assert_array_equal(w.features, literal.features)
     assert w.rewrites == [] and missing.lexicon is None
-    old = load_checkpoint(_checkpoint(tmp_path / "old.safetensors", None))  # no vocabulary: read as written
+    old = load_bundle(_checkpoint(tmp_path / "old.safetensors", None))  # no vocabulary: read as written
     assert old.vocabulary is None and Generator(old, words=word_features()).lexicon is None
 
 
@@ -187,9 +187,9 @@ def test_a_bad_vocabulary_is_refused_by_name(tmp_path):
     path = _checkpoint(tmp_path / "v.safetensors", {"walks": 3})
     update_header(path, {"vocabulary": {"walks": 0}})
     with pytest.raises(CheckpointError, match="'vocabulary'"):
-        load_checkpoint(path)
+        load_bundle(path)
     update_header(path, {"vocabulary": {"walks": 4}})
-    assert load_checkpoint(path).vocabulary == {"walks": 4}
+    assert load_bundle(path).vocabulary.counts == {"walks": 4}
     with safe_open(str(path), framework="pt") as f:
         assert json.loads(f.metadata()["vocabulary"]) == {"walks": 4}
 
@@ -203,9 +203,9 @@ def test_the_command_line_says_what_it_read_and_literal_keeps_the_words(tmp_path
     cfg.model.text_dim = enc.dim
     torch.manual_seed(0)
     info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    path = save_checkpoint(tmp_path / "g.safetensors", build_model(cfg), cfg, np.zeros(64, np.float32),
+    path = save_bundle(tmp_path / "g.safetensors", bundle_of(build_model(cfg), cfg, np.zeros(64, np.float32),
                            np.ones(64, np.float32), info, "mean_first_frame", fps=12.5,
-                           vocabulary={"a": 9, "person": 9, "walks": 9})  # fmt: skip
+                           vocabulary={"a": 9, "person": 9, "walks": 9}))  # fmt: skip
     base = ["generate", "--checkpoint", str(path), "--frames", "6", "--no-fit"]
     assert cli.main([*base, "a person ambles", "-o", str(tmp_path / "lex.json")]) == 0
     assert "read 'ambles' as 'walks'" in capsys.readouterr().out

@@ -17,7 +17,7 @@ from synthetic_motion import walking_turning, yaw
 
 from kinetext.cli import main
 from kinetext.data.store import ClipRecord, DatasetStore
-from kinetext.models.checkpoint import CheckpointError
+from kinetext.models.fileformat import CheckpointError
 from kinetext.models.masked import (
     TokenGenerator,
     load_masked,

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import pytest
 import torch
-from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config, word_features
+from model_fixtures import ENCODER_INFO, bundle_of, synthetic_store, tiny_config, word_features
 from synthetic_data import write_kitml_folder
 
 from kinetext import cli
 from kinetext.atomic import atomic_path, claim, remove_stale_temps
 from kinetext.data.store import DatasetStore
-from kinetext.models.checkpoint import save_checkpoint
+from kinetext.models.bundle import save_bundle
 from kinetext.models.registry import build_model
 from kinetext.training.trainer import Trainer
 
@@ -34,7 +34,7 @@ def _model_file(path):
     cfg = tiny_config()
     cfg.model.text_dim = 24
     model = build_model(cfg)
-    save_checkpoint(path, model, cfg, [0.0] * 64, [1.0] * 64, ENCODER_INFO, "medoid_first_frame")
+    save_bundle(path, bundle_of(model, cfg, [0.0] * 64, [1.0] * 64, ENCODER_INFO, "medoid_first_frame"))
     return path
 
 
@@ -187,12 +187,12 @@ def test_disk_full_names_the_users_path_not_the_temp(tmp_path):
 def test_checkpoint_write_failure_is_an_oserror_naming_the_file(tmp_path, monkeypatch):
     import safetensors.torch
 
-    from kinetext.models import checkpoint
+    from kinetext.models import fileformat
 
     def full(tensors, filename, metadata=None):
         raise safetensors.SafetensorError(f"Error while serializing: IoError(No space left on device) {filename}")
 
-    monkeypatch.setattr(checkpoint, "save_file", full)
+    monkeypatch.setattr(fileformat, "save_file", full)
     with pytest.raises(OSError) as e:
         _model_file(tmp_path / "m.safetensors")
     assert "cannot write" in str(e.value) and str(tmp_path / "m.safetensors") in str(e.value)

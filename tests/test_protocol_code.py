@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from kinetext.evaluation import pipeline, protocols
+from kinetext.models.bundle import Normalisation
 
 W = 4  # a small window, so that the cases fit on paper
 
@@ -99,7 +100,7 @@ class _Restarting(torch.nn.Module):
 
 
 def _ckpt():
-    return SimpleNamespace(model=_Restarting(), mean=np.zeros(64), std=np.ones(64))
+    return SimpleNamespace(model=_Restarting(), normalisation=Normalisation(np.zeros(64), np.ones(64)))
 
 
 def _words(sentences):

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from kinetext.data.store import DatasetStore
 from kinetext.io import cmu
 from kinetext.io.positions import read_json_motion, read_npy_positions
-from kinetext.models.checkpoint import read_header
+from kinetext.models.bundle import read_header
 from kinetext.skeleton import JOINT_NAMES
 
 N = int(os.environ.get("KINETEXT_FUZZ_EXAMPLES", "60"))

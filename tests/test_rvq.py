@@ -14,7 +14,7 @@ from safetensors import safe_open
 from synthetic_motion import walking_turning, yaw
 
 from kinetext.data.store import ClipRecord, DatasetStore
-from kinetext.models.checkpoint import CheckpointError
+from kinetext.models.fileformat import CheckpointError
 from kinetext.models.rvq import (
     RVQVAE,
     Codebook,

@@ -12,10 +12,10 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from model_fixtures import ENCODER_INFO, tiny_config, word_features
+from model_fixtures import ENCODER_INFO, bundle_of, tiny_config, word_features
 
 from kinetext.generation.generate import Generator
-from kinetext.models.checkpoint import save_checkpoint
+from kinetext.models.bundle import save_bundle
 from kinetext.models.registry import build_model
 from kinetext.text.words import (
     MAX_SENTENCE_CHARS,
@@ -112,7 +112,7 @@ def gen(tmp_path_factory):
     torch.manual_seed(0)
     model = build_model(cfg)
     path = tmp_path_factory.mktemp("ck") / "m.safetensors"
-    save_checkpoint(path, model, cfg, np.zeros(64), np.ones(64), ENCODER_INFO, "medoid_first_frame", None, 12.5)
+    save_bundle(path, bundle_of(model, cfg, np.zeros(64), np.ones(64), ENCODER_INFO, "medoid_first_frame", None, 12.5))
     return Generator.load(path, words=word_features(24))
 
 

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 import torch
-from model_fixtures import ENCODER_INFO, real_store, synthetic_store, tiny_config, word_features
+from model_fixtures import ENCODER_INFO, bundle_of, real_store, synthetic_store, tiny_config, word_features
 
 from kinetext.config import ABLATIONS, ModelConfig
-from kinetext.models.checkpoint import load_checkpoint, read_header
+from kinetext.models.bundle import load_bundle, read_header
 from kinetext.training.trainer import Trainer
 
 
@@ -42,7 +42,7 @@ def test_each_configuration_trains_one_step(store, tmp_path, ablation):
     else:
         assert {"pose_encoder", "sentence_encoder", "decoder"} <= trained
     assert ("discriminator" in trained) == (ablation != "wo-lo")  # w/o Lo has no adversarial pair
-    ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
+    ck = load_bundle(tmp_path / "run" / "best.safetensors")
     assert ck.config.ablation == ablation
     assert (tmp_path / "run" / "config.json").exists() and (tmp_path / "run" / "metrics.csv").exists()
 
@@ -92,8 +92,8 @@ def test_resume_reproduces_an_uninterrupted_run(store, tmp_path):
     for k, v in full.model.state_dict().items():
         assert torch.equal(v, resumed.model.state_dict()[k]), k
     for name in ("latest.safetensors", "best.safetensors"):
-        a = load_checkpoint(tmp_path / "full" / name).model.state_dict()
-        b = load_checkpoint(tmp_path / "part" / name).model.state_dict()
+        a = load_bundle(tmp_path / "full" / name).model.state_dict()
+        b = load_bundle(tmp_path / "part" / name).model.state_dict()
         assert all(torch.equal(a[k], b[k]) for k in a), name
 
 
@@ -103,7 +103,7 @@ def test_checkpoints_carry_the_runs_summary(store, tmp_path):
 
     cfg = tiny_config(epochs=3)
     result = _trainer(store, tmp_path / "run", cfg).fit()
-    best = load_checkpoint(tmp_path / "run" / "best.safetensors").training
+    best = load_bundle(tmp_path / "run" / "best.safetensors").training.values
     with open(tmp_path / "run" / "metrics.csv") as fh:
         val = {int(r["epoch"]): r for r in csv.DictReader(fh) if r["phase"] == "val"}
     # the finished run, stamped on best.safetensors after the last epoch
@@ -116,7 +116,7 @@ def test_checkpoints_carry_the_runs_summary(store, tmp_path):
     index = (store.path / "index.json").read_bytes()
     assert best["store"]["index_sha256"] == hashlib.sha256(index).hexdigest()
     assert best["store"]["clips"] == len(store.clips)
-    latest = load_checkpoint(tmp_path / "run" / "latest.safetensors").training
+    latest = load_bundle(tmp_path / "run" / "latest.safetensors").training.values
     assert latest["epochs"] == 3 and latest["best_epoch"] == best["best_epoch"]
     # the summary survives a resume: wall time adds up, epochs continue
     cfg5 = tiny_config(epochs=3)
@@ -124,26 +124,26 @@ def test_checkpoints_carry_the_runs_summary(store, tmp_path):
     part.fit(max_steps=4)
     first = read_header(tmp_path / "part" / "latest.safetensors")["training_state"]["wall_seconds"]
     _trainer(store, tmp_path / "part", cfg5).fit(resume=True)
-    resumed = load_checkpoint(tmp_path / "part" / "best.safetensors").training
+    resumed = load_bundle(tmp_path / "part" / "best.safetensors").training.values
     assert resumed["epochs"] == 3 and resumed["steps"] == 9 and resumed["wall_seconds"] >= first
 
 
 def test_checkpoints_without_a_summary_still_load(tmp_path):
     from model_fixtures import tiny_config as tc
 
-    from kinetext.models.checkpoint import save_checkpoint, update_training_summary
+    from kinetext.models.bundle import save_bundle, update_training_summary
     from kinetext.models.registry import build_model
 
     cfg = tc()
     cfg.model.text_dim = 8
     model = build_model(cfg)
     info = {"spec": "glove", "identity": "x", "dim": 8}
-    path = save_checkpoint(tmp_path / "old.safetensors", model, cfg, np.zeros(64), np.ones(64), info, "zeros")
-    ck = load_checkpoint(path)
+    path = save_bundle(tmp_path / "old.safetensors", bundle_of(model, cfg, np.zeros(64), np.ones(64), info, "zeros"))
+    ck = load_bundle(path)
     assert ck.training is None and "training" not in ck.metadata
     update_training_summary(path, {"epochs": 82, "best_epoch": 78, "best_val": {"rec": 0.334}})
-    again = load_checkpoint(path)
-    assert again.training["best_val"]["rec"] == 0.334
+    again = load_bundle(path)
+    assert again.training.best_val["rec"] == 0.334 and again.training.best_epoch == 78
     assert all(torch.equal(v, again.model.state_dict()[k]) for k, v in ck.model.state_dict().items())
 
 
@@ -169,9 +169,9 @@ def test_default_initial_pose_is_a_training_first_frame(store, tmp_path):
 def test_length_model_is_stored(store, tmp_path):
     pytest.importorskip("kinetext.models.length")
     _trainer(store, tmp_path / "run", tiny_config()).fit(max_steps=1)
-    ck = load_checkpoint(tmp_path / "run" / "best.safetensors")
-    assert ck.length_model is not None and ck.length_model["kind"] == "ridge-log-frames"
-    assert ck.length_model["fps"] == 12.5
+    ck = load_bundle(tmp_path / "run" / "best.safetensors")
+    assert ck.length.model is not None and ck.length.stored["kind"] == "ridge-log-frames"
+    assert ck.length.stored["fps"] == 12.5 == ck.length.model.fps
 
 
 def test_short_run_on_real_clips_drives_reconstruction_down(bandai_dir, tmp_path):

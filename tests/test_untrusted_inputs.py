@@ -12,7 +12,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from model_fixtures import ENCODER_INFO, synthetic_store, tiny_config
+from model_fixtures import ENCODER_INFO, bundle_of, synthetic_store, tiny_config
 from synthetic_data import write_kitml_folder
 
 from kinetext import cli
@@ -21,7 +21,7 @@ from kinetext.data.store import DatasetStore, StoreFormatError
 from kinetext.io.bvh import parse_bvh
 from kinetext.io.humanml3d import read_joints
 from kinetext.io.textfile import read_bytes_limited, read_utf8
-from kinetext.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from kinetext.models.bundle import CheckpointError, load_bundle, save_bundle
 from kinetext.models.registry import build_model
 from kinetext.motion.types import MotionFormatError
 from kinetext.render.export import read_motion_file
@@ -189,7 +189,7 @@ def _checkpoint(path, **header):
     cfg.model.text_dim = 24
     torch.manual_seed(0)
     model = build_model(cfg)
-    save_checkpoint(path, model, cfg, np.zeros(64), np.ones(64), ENCODER_INFO, "medoid_first_frame", None, 12.5)
+    save_bundle(path, bundle_of(model, cfg, np.zeros(64), np.ones(64), ENCODER_INFO, "medoid_first_frame", None, 12.5))
     if header:
         with safe_open(str(path), framework="pt") as f:
             meta, tensors = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
@@ -225,7 +225,7 @@ def _config_with(**model):
 def test_checkpoint_header_garbage_is_refused(tmp_path, header, message):
     path = _checkpoint(tmp_path / "c.safetensors", **header)
     with pytest.raises(CheckpointError) as e:
-        load_checkpoint(path)
+        load_bundle(path)
     assert message in str(e.value) and str(path) in str(e.value) and "\n" not in str(e.value)
 
 
@@ -233,12 +233,12 @@ def test_checkpoint_config_nested_deep(tmp_path):
     deep = '{"model": ' * 50_000 + "{}" + "}" * 50_000
     path = _checkpoint(tmp_path / "c.safetensors", config=deep)
     with pytest.raises(CheckpointError, match="nested too deeply"):
-        load_checkpoint(path)
+        load_bundle(path)
 
 
 def test_a_checkpoint_without_checksum_loads_only_when_trusted(tmp_path):
     path = _checkpoint(tmp_path / "c.safetensors", weights_sha256=None)
-    assert load_checkpoint(path, trust=True).trusted
+    assert load_bundle(path, trust=True).trusted
 
 
 def test_checkpoint_text_encoder_policy(tmp_path):
@@ -261,7 +261,9 @@ def test_checkpoint_identity_mismatch_is_an_error_unless_trusted(tmp_path, capsy
     cfg.model.text_dim = glove.dim
     path = tmp_path / "g.safetensors"
     info = {"spec": "glove", "identity": glove.identity + "-other", "dim": glove.dim}
-    save_checkpoint(path, build_model(cfg), cfg, np.zeros(64), np.ones(64), info, "medoid_first_frame", None, 12.5)
+    save_bundle(
+        path, bundle_of(build_model(cfg), cfg, np.zeros(64), np.ones(64), info, "medoid_first_frame", None, 12.5)
+    )
     argv = ["generate", "a person walks", "--checkpoint", str(path), "--frames", "10", "-o", str(tmp_path / "x.npy")]
     assert cli.main(argv) == 1
     err = capsys.readouterr().err

@@ -69,7 +69,7 @@ class DemoConfig:
     max_queue: int = 64
     keep_requests: int = 64
     max_sessions: int = 16  # Gradio keeps each browser session's last outputs in memory
-    trust_checkpoint: bool = False  # see kinetext.models.checkpoint.load_checkpoint
+    trust_checkpoint: bool = False  # see kinetext.models.bundle.load_bundle
     max_body_bytes: int = 64 * 1024  # any HTTP request body (the page sends a few hundred bytes)
     device: str = "cpu"
     # small and low-dpi: a 4 s clip (50 frames at 12.5 Hz) renders in about a second

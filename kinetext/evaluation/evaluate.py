@@ -63,7 +63,7 @@ def refuse_existing_evaluator(out: Path, overwrite: bool) -> None:
         return
     what = describe_existing(out)
     try:
-        from kinetext.models.checkpoint import read_header
+        from kinetext.models.bundle import read_header
 
         what += f", a kinetext {read_header(out)['kind']!r} model checkpoint"
     except ValueError:
@@ -100,7 +100,7 @@ def load_methods(
     """Checkpoints by method name (repeated names get " (2)", " (3)" ...) and each one's word features;
     `trust`: --trust-checkpoint (docs/reliability.md)."""
     from kinetext.evaluation import pipeline
-    from kinetext.models.checkpoint import load_checkpoint
+    from kinetext.models.bundle import load_bundle
     from kinetext.text.cache import text_features
     from kinetext.text.encoders import checkpoint_encoder_spec
 
@@ -108,17 +108,17 @@ def load_methods(
         raise ValueError(f"--names has {len(names)} names for {len(paths)} checkpoints")
     checkpoints, words = {}, {}
     for k, path in enumerate(paths):
-        ckpt = load_checkpoint(path, trust=trust)
+        ckpt = load_bundle(path, trust=trust)
         name = names[k] if names else pipeline.method_name(ckpt)
         base, n = name, 2
         while name in checkpoints:
             name, n = f"{base} ({n})", n + 1
-        spec = ckpt.text_encoder.get("spec") or ckpt.config.data.text_encoder
+        spec = ckpt.text_encoder.spec
         checkpoint_encoder_spec(spec, trust, str(path))  # bert:DIR only with --trust-checkpoint
         w, enc = text_features(spec, text_cache)
-        if enc["identity"] != ckpt.text_encoder.get("identity"):
+        if enc["identity"] != ckpt.text_encoder.identity:
             raise ValueError(
-                f"{path}: trained on word features {ckpt.text_encoder.get('identity')!r}, "
+                f"{path}: trained on word features {ckpt.text_encoder.identity!r}, "
                 f"this installation gives {enc['identity']!r}"
             )
         checkpoints[name], words[name] = ckpt, w

@@ -113,7 +113,9 @@ def is_causal(checkpoint, words: np.ndarray, initial_pose: np.ndarray, frames: i
     from kinetext.data.batches import pad_batch
 
     b = pad_batch([np.zeros((1, 1), np.float32)], [np.asarray(words, np.float32)])
-    init = torch.from_numpy(((initial_pose - checkpoint.mean) / checkpoint.std).astype(np.float32))[None]
+    init = torch.from_numpy(
+        ((initial_pose - checkpoint.normalisation.mean) / checkpoint.normalisation.std).astype(np.float32)
+    )[None]
     torch.manual_seed(0)
     long = checkpoint.model.generate(b.words, b.word_lengths, frames, init, torch.tensor([frames // 2]))
     torch.manual_seed(0)
@@ -139,7 +141,7 @@ def generate_items(
     from kinetext.data.batches import pad_batch
 
     model = checkpoint.model
-    mean, std = checkpoint.mean, checkpoint.std
+    mean, std = checkpoint.normalisation.mean, checkpoint.normalisation.std
     feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
     own = initial_poses is None
     if own:
@@ -182,7 +184,7 @@ def generate_windows(
     -> raw features (n_windows[i] * window, 64) per sequence ((0, 64) for a sequence without a whole window)."""
     from kinetext.data.batches import pad_batch
 
-    model, mean, std = checkpoint.model, checkpoint.mean, checkpoint.std
+    model, mean, std = checkpoint.model, checkpoint.normalisation.mean, checkpoint.normalisation.std
     feats = [np.asarray(w, dtype=np.float32) for w in words(list(sentences))]
     start = torch.from_numpy(((np.asarray(first_poses) - mean) / std).astype(np.float32))  # normalised (N, 64)
     pieces: list[list[torch.Tensor]] = [[] for _ in sentences]
@@ -216,7 +218,9 @@ def encode_window_codes(checkpoint, words, items: Sequence[EvalItem], window: in
         n = protocols.code_windows(len(it.features), window)
         if n == 0:
             continue
-        x = ((it.features[: n * window] - checkpoint.mean) / checkpoint.std).astype(np.float32)
+        x = ((it.features[: n * window] - checkpoint.normalisation.mean) / checkpoint.normalisation.std).astype(
+            np.float32
+        )
         w = np.asarray(words([it.sentence])[0], np.float32)
         b = pad_batch(list(x.reshape(n, window, -1)), [w] * n)
         cs = _codes(model.encode_text(b.words, b.word_lengths))
@@ -239,7 +243,10 @@ def encode_codes(checkpoint, words, items: Sequence[EvalItem], batch: int = 32):
     zs, zp = [], []
     for s in range(0, len(items), batch):
         part = items[s : s + batch]
-        motions = [((it.features - checkpoint.mean) / checkpoint.std).astype(np.float32) for it in part]
+        motions = [
+            ((it.features - checkpoint.normalisation.mean) / checkpoint.normalisation.std).astype(np.float32)
+            for it in part
+        ]
         b = pad_batch(motions, [np.asarray(w, np.float32) for w in words([it.sentence for it in part])])
         cs = _codes(model.encode_text(b.words, b.word_lengths))
         cp = _codes(model.encode_pose(b.features, b.mask))
@@ -421,9 +428,8 @@ def evaluate_split(
 def _fitted(ckpt, positions: Sequence[np.ndarray], fps: float) -> list[np.ndarray]:
     """The motions as generation outputs them: fitted to the checkpoint's rigid body, feet planted."""
     from kinetext.motion.fit import fit_motion
-    from kinetext.training.body import checkpoint_bone_lengths
 
-    lengths = checkpoint_bone_lengths(ckpt)
+    lengths = ckpt.body.lengths()
     return [fit_motion(p, lengths, fps) for p in positions]
 
 

@@ -14,9 +14,9 @@
 - Seeds: the models here are deterministic, so `seed` has no effect on them (it is recorded in the metadata;
   `torch.manual_seed(seed)` is still called before every batch, for a future stochastic generator).
 - The body (`Generator.fit`, on by default): the positions are fitted to one rigid body, the checkpoint's fixed
-  bone lengths (`kinetext.training.body`), with planted feet (`kinetext.motion.fit`), so every file written from a
-  Generation shows the same motion. `fit=None` keeps the positions as the model predicts them (research);
-  `Generation.features` are always the model's own (unfitted) features.
+  bone lengths (the bundle's `body`, `kinetext.models.bundle`), with planted feet (`kinetext.motion.fit`), so
+  every file written from a Generation shows the same motion. `fit=None` keeps the positions as the model predicts
+  them (research); `Generation.features` are always the model's own (unfitted) features.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
+from kinetext.models.bundle import ModelBundle, TextEncoderSpec
 from kinetext.models.length import LengthModel, pool_words
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import FEATURE_DIM, from_features, part_channels
@@ -39,7 +40,6 @@ from kinetext.text.words import validate_sentence
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 BUNDLED_CHECKPOINT = ASSETS / "kinetext-bandai-cmu-cpu.safetensors"
-DEFAULT_FPS = 12.5
 DEFAULT_SECONDS = 4.0
 MAX_SECONDS = 120.0
 DEFAULT_FIT = FitConfig()  # rigid body, planted feet (kinetext.motion.fit)
@@ -105,14 +105,14 @@ def _seed(seed: int, device: torch.device) -> None:
 _ENCODERS: dict[str, object] = {}  # spec -> encoder: every Generator of a process shares one loaded text model
 
 
-def _encoder_fn(text_encoder: dict, trusted: bool = False) -> WordFn:
+def _encoder_fn(text_encoder: TextEncoderSpec, trusted: bool = False) -> WordFn:
     from kinetext.text.encoders import checkpoint_encoder_spec, make_encoder
 
-    spec = checkpoint_encoder_spec(text_encoder.get("spec"), trusted)  # bert:DIR only with --trust-checkpoint
+    spec = checkpoint_encoder_spec(text_encoder.spec, trusted)  # bert:DIR only with --trust-checkpoint
     enc = _ENCODERS.get(spec)
     if enc is None:
         enc = _ENCODERS.setdefault(spec, make_encoder(spec))
-    want = text_encoder.get("identity")
+    want = text_encoder.identity
     if want and enc.identity != want and not trusted:
         raise ValueError(
             f"checkpoint was trained with text encoder {want!r}, but {spec!r} here is {enc.identity!r}: its word "
@@ -128,11 +128,12 @@ def _encoder_fn(text_encoder: dict, trusted: bool = False) -> WordFn:
 
 
 class Generator:
-    """A loaded checkpoint and its text encoder; `generate` / `generate_batch` turn sentences into motions."""
+    """A model bundle (`kinetext.models.bundle`) and its text encoder; `generate` / `generate_batch` turn sentences
+    into motions."""
 
     def __init__(
         self,
-        checkpoint,
+        bundle: ModelBundle,
         words: WordFn | None = None,
         device: str | torch.device = "cpu",
         model_id: str | None = None,
@@ -140,31 +141,22 @@ class Generator:
         lexicon: bool = True,
     ):
         """`lexicon`: read words the model never saw through WordNet (`kinetext.text.lexicon`), where the
-        checkpoint holds its training vocabulary; False reads every sentence as written."""
-        self.ckpt = checkpoint
-        vocab = getattr(checkpoint, "vocabulary", None)
-        self.lexicon = Lexicon(vocab) if lexicon and vocab else None
+        bundle holds its training vocabulary; False reads every sentence as written."""
+        self.ckpt = bundle  # the model bundle (`.metadata`: the header, for the batch job's record)
+        vocab = bundle.vocabulary
+        self.lexicon = Lexicon(vocab.counts) if lexicon and vocab is not None and vocab.counts else None
         self.fit = fit  # None: the model's positions as predicted (research); else fitted (kinetext.motion.fit)
         self._bones: np.ndarray | None = None
-        self.model = checkpoint.model.to(device).eval()
+        self.model = bundle.model.to(device).eval()
         self.device = torch.device(device)
-        self._words_fn = (
-            words if words is not None else _encoder_fn(checkpoint.text_encoder, getattr(checkpoint, "trusted", False))
-        )
+        self._words_fn = words if words is not None else _encoder_fn(bundle.text_encoder, bundle.trusted)
         self._word_cache: dict[str, np.ndarray] = {}
-        self.fps = float(checkpoint.fps or DEFAULT_FPS)
-        self.mean = np.asarray(checkpoint.mean, dtype=np.float32)
-        self.std = np.asarray(checkpoint.std, dtype=np.float32)
-        self.length_model: LengthModel | None = None
-        self._length_error = ""  # a broken length model only matters when no length is given
-        if checkpoint.length_model:
-            try:
-                self.length_model = LengthModel.from_dict(checkpoint.length_model)
-                if self.length_model.fps not in (None, self.fps):
-                    raise ValueError(f"its fps {self.length_model.fps} != the motion fps {self.fps}")
-            except ValueError as e:
-                self.length_model, self._length_error = None, str(e)
-        self.model_id = model_id or checkpoint.metadata.get("model_id") or f"{checkpoint.kind}"
+        self.fps = float(bundle.fps)
+        self.mean = np.asarray(bundle.normalisation.mean, dtype=np.float32)
+        self.std = np.asarray(bundle.normalisation.std, dtype=np.float32)
+        self.length_model: LengthModel | None = bundle.length.model
+        self._length_error = bundle.length.error  # a broken length model only matters when no length is given
+        self.model_id = model_id or f"{bundle.kind}"
         self._parts = part_channels()
 
     @classmethod
@@ -182,7 +174,7 @@ class Generator:
         `threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
         its matrix products are tiny, and a second thread only waits, the more so on a busy machine;
         `benchmarks/bench_generate.py --threads N`, docs/benchmarks.md "Generation")."""
-        from kinetext.models.checkpoint import load_checkpoint
+        from kinetext.models.bundle import load_bundle
 
         if threads is not None:
             if threads < 1:
@@ -196,17 +188,14 @@ class Generator:
             from kinetext.generation.masked import MaskedGenerator
 
             return MaskedGenerator.load(p, fit=fit)
-        ck = load_checkpoint(p, device=device, trust=trust)
-        version = ck.kinetext_version
-        model_id = f"{p.name} ({ck.kind}, kinetext {version})"
-        return cls(ck, words=words, device=device, model_id=model_id, fit=fit, lexicon=lexicon)
+        bundle = load_bundle(p, device=device, trust=trust)
+        model_id = f"{p.name} ({bundle.kind}, kinetext {bundle.kinetext_version})"
+        return cls(bundle, words=words, device=device, model_id=model_id, fit=fit, lexicon=lexicon)
 
     def bone_lengths(self) -> np.ndarray:
-        """The body's fixed bone lengths (20,) mm that generation fits to (kinetext.training.body)."""
+        """The body's fixed bone lengths (20,) mm that generation fits to (the bundle's `body`)."""
         if self._bones is None:
-            from kinetext.training.body import checkpoint_bone_lengths
-
-            self._bones = checkpoint_bone_lengths(self.ckpt)
+            self._bones = self.ckpt.body.lengths()
         return self._bones
 
     def _fit_bones(self) -> np.ndarray | None:

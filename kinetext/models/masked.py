@@ -46,17 +46,30 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors import safe_open
-from safetensors.torch import save_file
 from torch import nn
 
-from kinetext import __version__
-from kinetext.atomic import atomic_path
-from kinetext.models.checkpoint import MODEL_PREFIX, OPTIM_PREFIX, RNG_PREFIX, CheckpointError, weights_digest
+from kinetext.models.fileformat import (
+    MODEL_PREFIX,
+    RNG_PREFIX,
+    CheckpointError,
+    FileFormat,
+    check_digest,
+    check_tensor_shapes,
+    model_digest,
+    model_tensors,
+    one_line,
+    optimizer_moments,
+    pack_training_state,
+    read_tensors,
+)
 from kinetext.models.rvq import config_from_dict
 
 MASKED_FORMAT = "kinetext-masked"
 MASKED_FORMAT_VERSION = 1
+MASKED_FILE = FileFormat(
+    MASKED_FORMAT, MASKED_FORMAT_VERSION, noun="token generator", version_noun="generator",
+    regular="generator checkpoint", required=("kind", "config", "tokenizer", "text_encoder", "weights_sha256"),
+)  # fmt: skip
 MASKED_PRESETS = ("tiny", "cpu")
 
 
@@ -573,98 +586,38 @@ def save_masked(
     optimizer: torch.optim.Optimizer | None = None,
 ) -> Path:
     """Write a generator file atomically; with `training_state` (and `optimizer`) it can also resume training."""
-    path = Path(path)
-    tensors = {MODEL_PREFIX + k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
+    tensors = model_tensors(model)
     meta: dict[str, Any] = {
-        "format": MASKED_FORMAT,
-        "format_version": MASKED_FORMAT_VERSION,
-        "kinetext_version": __version__,
+        **MASKED_FILE.head(),
         "kind": TokenGenerator.kind,
         "config": config.to_dict(),
         "tokenizer": tokenizer,
         "text_encoder": text_encoder,
-        "weights_sha256": weights_digest({k[len(MODEL_PREFIX) :]: v for k, v in tensors.items()}),
+        "weights_sha256": model_digest(tensors),
     }
     if training_summary is not None:
         meta["training"] = training_summary
     if training_state is not None:
-        state = dict(training_state)
-        if optimizer is not None:
-            sd = optimizer.state_dict()
-            state["optimizer_groups"] = sd["param_groups"]
-            for pid, param_state in sd["state"].items():
-                for key, value in param_state.items():
-                    t = value if torch.is_tensor(value) else torch.tensor(value)
-                    tensors[f"{OPTIM_PREFIX}{pid}.{key}"] = t.detach().to("cpu").contiguous().clone()
-        tensors[RNG_PREFIX + "torch"] = torch.get_rng_state()
-        meta["training_state"] = state
-    with atomic_path(path, suffix=".tmp", mode=None) as tmp:
-        try:
-            save_file(tensors, tmp, metadata={k: json.dumps(v) for k, v in meta.items()})
-        except Exception as e:  # safetensors' own error type (disk full, no permission) is not an OSError
-            if isinstance(e, OSError):
-                raise
-            raise OSError(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else '?'}") from None
-    return path
-
-
-def _one_line(e: BaseException) -> str:
-    text = str(e).strip()
-    return text.splitlines()[0][:160] if text else type(e).__name__
+        meta["training_state"] = pack_training_state(tensors, training_state, optimizer)
+    return MASKED_FILE.save(path, tensors, meta)
 
 
 def is_masked_file(path: str | os.PathLike) -> bool:
     """Whether `path` is a regular safetensors file whose header says it is a token generator (reads the header
     only; False for anything else, which its own loader then judges)."""
-    p = Path(path)
-    if not p.is_file():
-        return False
-    try:
-        with safe_open(str(p), framework="pt") as f:
-            return (f.metadata() or {}).get("format") == json.dumps(MASKED_FORMAT)
-    except Exception:  # not safetensors: the paper model's loader says why
-        return False
+    return MASKED_FILE.holds(path)
 
 
 def read_masked_header(path: str | os.PathLike) -> dict:
     """The decoded, checked JSON header of a generator file; CheckpointError (one line, naming the file) if not."""
     path = Path(path)
-    from kinetext.io.textfile import require_regular
-
-    try:
-        require_regular(path, "generator checkpoint")
-    except ValueError as e:
-        raise CheckpointError(_one_line(e)) from None
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            raw = f.metadata() or {}
-    except Exception as e:
-        raise CheckpointError(
-            f"{path}: not a readable safetensors file (truncated or corrupt?): {_one_line(e)}"
-        ) from None
-    if raw.get("format") != json.dumps(MASKED_FORMAT):
-        raise CheckpointError(
-            f"{path}: not a kinetext token generator (header field 'format' is {raw.get('format')!r:.60})"
-        )
-    try:
-        meta = {k: json.loads(v) for k, v in raw.items()}
-    except (ValueError, RecursionError) as e:
-        raise CheckpointError(f"{path}: header is not valid JSON ({_one_line(e)[:80]})") from None
-    version = meta.get("format_version")
-    if isinstance(version, bool) or version != MASKED_FORMAT_VERSION:
-        raise CheckpointError(
-            f"{path}: generator format version {str(version)[:20]}, this kinetext {__version__} reads version "
-            f"{MASKED_FORMAT_VERSION} only"
-        )
-    for key in ("kind", "config", "tokenizer", "text_encoder", "weights_sha256"):
-        if key not in meta:
-            raise CheckpointError(f"{path}: header lacks field {key!r}")
+    meta = MASKED_FILE.read_header(path)
     if meta["kind"] != TokenGenerator.kind:
         raise CheckpointError(f"{path}: header kind {str(meta['kind'])[:40]!r}, expected {TokenGenerator.kind!r}")
     try:
         config = MaskedConfig.from_dict(meta["config"])
     except (ValueError, TypeError, RecursionError) as e:
-        raise CheckpointError(f"{path}: config in the header is not understood: {_one_line(e)}") from None
+        raise CheckpointError(f"{path}: config in the header is not understood: {one_line(e)}") from None
     tok, enc, m = meta["tokenizer"], meta["text_encoder"], config.model
     if not isinstance(tok, dict) or not re.fullmatch(r"[0-9a-f]{64}", str(tok.get("sha256", ""))):
         raise CheckpointError(f"{path}: header field 'tokenizer' must hold the tokenizer file's sha256 (64 hex digits)")
@@ -685,14 +638,6 @@ def read_masked_header(path: str | os.PathLike) -> dict:
     return meta
 
 
-def _read_tensors(path: Path, prefix: str) -> dict[str, torch.Tensor]:
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            return {k[len(prefix) :]: f.get_tensor(k) for k in f.keys() if k.startswith(prefix)}  # noqa: SIM118
-    except Exception as e:
-        raise CheckpointError(f"{path}: cannot read tensors (truncated or corrupt?): {_one_line(e)}") from None
-
-
 def load_masked(path: str | os.PathLike) -> MaskedCheckpoint:
     """Rebuild the generator (eval mode) from one file; refuses, with one line naming the file, a header that is not
     a generator's, a config that does not fit the tensors, and weights that do not match the checksum."""
@@ -701,23 +646,9 @@ def load_masked(path: str | os.PathLike) -> MaskedCheckpoint:
     config = MaskedConfig.from_dict(meta["config"])
     with torch.device("meta"):
         expected = {k: tuple(v.shape) for k, v in TokenGenerator(config.model).state_dict().items()}
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            stored = {k[len(MODEL_PREFIX) :]: tuple(f.get_slice(k).get_shape()) for k in f.keys()  # noqa: SIM118
-                      if k.startswith(MODEL_PREFIX)}  # fmt: skip
-    except Exception as e:
-        raise CheckpointError(f"{path}: cannot read tensors (truncated or corrupt?): {_one_line(e)}") from None
-    if set(stored) != set(expected):
-        names = sorted(set(expected) - set(stored))[:3] or sorted(set(stored) - set(expected))[:3]
-        raise CheckpointError(f"{path}: tensors do not match the header's config (e.g. {names})")
-    for name, shape in expected.items():
-        if stored[name] != shape:
-            raise CheckpointError(
-                f"{path}: tensor {name!r} has shape {list(stored[name])}, the header's config needs {list(shape)}"
-            )
-    weights = _read_tensors(path, MODEL_PREFIX)
-    if weights_digest(weights) != meta["weights_sha256"]:
-        raise CheckpointError(f"{path}: weights do not match the header's checksum (corrupted or tampered)")
+    check_tensor_shapes(path, expected)
+    weights = read_tensors(path, MODEL_PREFIX)
+    check_digest(path, weights, meta["weights_sha256"])
     model = TokenGenerator(config.model)
     model.load_state_dict(weights, strict=True)
     model.eval()
@@ -732,15 +663,11 @@ def load_masked_state(path: str | os.PathLike, model: TokenGenerator, optimizer:
         raise CheckpointError(f"{path}: has no training state (only `latest.safetensors` can be resumed)")
     state = ckpt.metadata["training_state"]
     model.load_state_dict(ckpt.model.state_dict(), strict=True)
-    per_param: dict[int, dict[str, torch.Tensor]] = {}
-    for key, t in _read_tensors(path, OPTIM_PREFIX).items():
-        pid, name = key.split(".", 1)
-        per_param.setdefault(int(pid), {})[name] = t
     try:
-        optimizer.load_state_dict({"state": per_param, "param_groups": state["optimizer_groups"]})
+        optimizer.load_state_dict({"state": optimizer_moments(path), "param_groups": state["optimizer_groups"]})
     except (KeyError, ValueError, TypeError) as e:
-        raise CheckpointError(f"{path}: optimizer state does not fit this model: {_one_line(e)}") from None
-    rng = _read_tensors(path, RNG_PREFIX)
+        raise CheckpointError(f"{path}: optimizer state does not fit this model: {one_line(e)}") from None
+    rng = read_tensors(path, RNG_PREFIX)
     if "torch" not in rng:
         raise CheckpointError(f"{path}: training state lacks the torch RNG state")
     torch.set_rng_state(rng["torch"])

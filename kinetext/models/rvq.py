@@ -29,7 +29,6 @@ a header whose config does not match the tensors is refused before anything is a
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
@@ -39,16 +38,28 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors import safe_open
-from safetensors.torch import save_file
 from torch import nn
 
-from kinetext import __version__
-from kinetext.atomic import atomic_path
-from kinetext.models.checkpoint import MODEL_PREFIX, OPTIM_PREFIX, RNG_PREFIX, CheckpointError, weights_digest
+from kinetext.models.fileformat import (
+    MODEL_PREFIX,
+    RNG_PREFIX,
+    CheckpointError,
+    FileFormat,
+    check_digest,
+    check_tensor_shapes,
+    model_digest,
+    model_tensors,
+    optimizer_moments,
+    pack_training_state,
+    read_tensors,
+)
 
 TOKENIZER_FORMAT = "kinetext-tokenizer"
 TOKENIZER_FORMAT_VERSION = 1
+TOKENIZER_FILE = FileFormat(
+    TOKENIZER_FORMAT, TOKENIZER_FORMAT_VERSION, noun="tokenizer", version_noun="tokenizer",
+    regular="tokenizer checkpoint", required=("kind", "config", "stats", "fps", "weights_sha256"),
+)  # fmt: skip
 TOKENIZER_PRESETS = ("tiny", "cpu")
 
 
@@ -475,73 +486,28 @@ def save_tokenizer(
     optimizer: torch.optim.Optimizer | None = None,
 ) -> Path:
     """Write a tokenizer file atomically; with `training_state` (and `optimizer`) it can also resume training."""
-    path = Path(path)
-    tensors = {MODEL_PREFIX + k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
+    tensors = model_tensors(model)
     meta: dict[str, Any] = {
-        "format": TOKENIZER_FORMAT,
-        "format_version": TOKENIZER_FORMAT_VERSION,
-        "kinetext_version": __version__,
+        **TOKENIZER_FILE.head(),
         "kind": RVQVAE.kind,
         "config": config.to_dict(),
         "stats": {"mean": [float(v) for v in mean], "std": [float(v) for v in std]},
         "fps": float(fps),
-        "weights_sha256": weights_digest({k[len(MODEL_PREFIX) :]: v for k, v in tensors.items()}),
+        "weights_sha256": model_digest(tensors),
     }
     if store is not None:
         meta["store"] = store
     if training_summary is not None:
         meta["training"] = training_summary
     if training_state is not None:
-        state = dict(training_state)
-        if optimizer is not None:
-            sd = optimizer.state_dict()
-            state["optimizer_groups"] = sd["param_groups"]
-            for pid, param_state in sd["state"].items():
-                for key, value in param_state.items():
-                    t = value if torch.is_tensor(value) else torch.tensor(value)
-                    tensors[f"{OPTIM_PREFIX}{pid}.{key}"] = t.detach().to("cpu").contiguous().clone()
-        tensors[RNG_PREFIX + "torch"] = torch.get_rng_state()
-        meta["training_state"] = state
-    with atomic_path(path, suffix=".tmp", mode=None) as tmp:
-        try:
-            save_file(tensors, tmp, metadata={k: json.dumps(v) for k, v in meta.items()})
-        except Exception as e:  # safetensors' own error type (disk full, no permission) is not an OSError
-            if isinstance(e, OSError):
-                raise
-            raise OSError(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else '?'}") from None
-    return path
+        meta["training_state"] = pack_training_state(tensors, training_state, optimizer)
+    return TOKENIZER_FILE.save(path, tensors, meta)
 
 
 def read_tokenizer_header(path: str | os.PathLike) -> dict:
     """The decoded, checked JSON header of a tokenizer file; CheckpointError (one line, naming the file) if unusable."""
     path = Path(path)
-    from kinetext.io.textfile import require_regular
-
-    try:
-        require_regular(path, "tokenizer checkpoint")
-    except ValueError as e:
-        raise CheckpointError(str(e)) from None
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            raw = f.metadata() or {}
-    except Exception as e:
-        first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise CheckpointError(f"{path}: not a readable safetensors file (truncated or corrupt?): {first}") from None
-    if raw.get("format") != json.dumps(TOKENIZER_FORMAT):
-        raise CheckpointError(f"{path}: not a kinetext tokenizer (header field 'format' is {raw.get('format')!r:.60})")
-    try:
-        meta = {k: json.loads(v) for k, v in raw.items()}
-    except (ValueError, RecursionError) as e:
-        raise CheckpointError(f"{path}: header is not valid JSON ({str(e).splitlines()[0][:80]})") from None
-    version = meta.get("format_version")
-    if isinstance(version, bool) or version != TOKENIZER_FORMAT_VERSION:
-        raise CheckpointError(
-            f"{path}: tokenizer format version {str(meta.get('format_version'))[:20]}, this kinetext {__version__}"
-            f" reads version {TOKENIZER_FORMAT_VERSION} only"
-        )
-    for key in ("kind", "config", "stats", "fps", "weights_sha256"):
-        if key not in meta:
-            raise CheckpointError(f"{path}: header lacks field {key!r}")
+    meta = TOKENIZER_FILE.read_header(path)
     if meta["kind"] != RVQVAE.kind:
         raise CheckpointError(f"{path}: header kind {str(meta['kind'])[:40]!r}, expected {RVQVAE.kind!r}")
     try:
@@ -565,15 +531,6 @@ def read_tokenizer_header(path: str | os.PathLike) -> dict:
     return meta
 
 
-def _read_tensors(path: Path, prefix: str) -> dict[str, torch.Tensor]:
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            return {k[len(prefix) :]: f.get_tensor(k) for k in f.keys() if k.startswith(prefix)}  # noqa: SIM118
-    except Exception as e:
-        first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise CheckpointError(f"{path}: cannot read tensors (truncated or corrupt?): {first}") from None
-
-
 def load_tokenizer(path: str | os.PathLike) -> TokenizerCheckpoint:
     """Rebuild the tokenizer (eval mode) from one file; refuses, with one line naming the file, a header that is
     not a tokenizer's, a config that does not fit the tensors, and weights that do not match the checksum."""
@@ -582,23 +539,9 @@ def load_tokenizer(path: str | os.PathLike) -> TokenizerCheckpoint:
     config = TokenizerConfig.from_dict(meta["config"])  # checked by read_tokenizer_header
     with torch.device("meta"):
         expected = {k: tuple(v.shape) for k, v in RVQVAE(config.model).state_dict().items()}
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            stored = {k[len(MODEL_PREFIX) :]: tuple(f.get_slice(k).get_shape()) for k in f.keys()  # noqa: SIM118
-                      if k.startswith(MODEL_PREFIX)}  # fmt: skip
-    except Exception as e:
-        raise CheckpointError(f"{path}: cannot read tensors (truncated or corrupt?): {type(e).__name__}") from None
-    if set(stored) != set(expected):
-        missing = sorted(set(expected) - set(stored))[:3] or sorted(set(stored) - set(expected))[:3]
-        raise CheckpointError(f"{path}: tensors do not match the header's config (e.g. {missing})")
-    for name, shape in expected.items():
-        if stored[name] != shape:
-            raise CheckpointError(
-                f"{path}: tensor {name!r} has shape {list(stored[name])}, the header's config needs {list(shape)}"
-            )
-    weights = _read_tensors(path, MODEL_PREFIX)
-    if weights_digest(weights) != meta["weights_sha256"]:
-        raise CheckpointError(f"{path}: weights do not match the header's checksum (corrupted or tampered)")
+    check_tensor_shapes(path, expected)
+    weights = read_tensors(path, MODEL_PREFIX)
+    check_digest(path, weights, meta["weights_sha256"])
     model = RVQVAE(config.model)
     model.load_state_dict(weights, strict=True)
     model.eval()
@@ -620,15 +563,11 @@ def load_tokenizer_state(path: str | os.PathLike, model: RVQVAE, optimizer: torc
         raise CheckpointError(f"{path}: has no training state (only `latest.safetensors` can be resumed)")
     state = ckpt.metadata["training_state"]
     model.load_state_dict(ckpt.model.state_dict(), strict=True)
-    per_param: dict[int, dict[str, torch.Tensor]] = {}
-    for key, t in _read_tensors(path, OPTIM_PREFIX).items():
-        pid, name = key.split(".", 1)
-        per_param.setdefault(int(pid), {})[name] = t
     try:
-        optimizer.load_state_dict({"state": per_param, "param_groups": state["optimizer_groups"]})
+        optimizer.load_state_dict({"state": optimizer_moments(path), "param_groups": state["optimizer_groups"]})
     except (KeyError, ValueError, TypeError) as e:
         raise CheckpointError(f"{path}: optimizer state does not fit this model: {str(e).splitlines()[0]}") from None
-    rng = _read_tensors(path, RNG_PREFIX)
+    rng = read_tensors(path, RNG_PREFIX)
     if "torch" not in rng:
         raise CheckpointError(f"{path}: training state lacks the torch RNG state")
     torch.set_rng_state(rng["torch"])

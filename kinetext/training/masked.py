@@ -42,7 +42,7 @@ from safetensors.torch import save_file
 
 from kinetext.atomic import atomic_path, atomic_write_text, remove_stale_temps
 from kinetext.data.store import DatasetStore, store_identity
-from kinetext.models.checkpoint import CheckpointError
+from kinetext.models.fileformat import CheckpointError
 from kinetext.models.masked import (
     MaskedConfig,
     MiniLMSentenceEncoder,

@@ -29,7 +29,21 @@ from kinetext.config import OptimConfig, TrainConfig
 from kinetext.data.batches import BatchSampler, PairDataset
 from kinetext.data.store import store_identity
 from kinetext.models.base import MotionTextModel
-from kinetext.models.checkpoint import load_training_state, read_header, save_checkpoint, update_training_summary
+from kinetext.models.bundle import (
+    DEFAULT_FPS,
+    Body,
+    InitialPose,
+    LengthPart,
+    ModelBundle,
+    Normalisation,
+    TextEncoderSpec,
+    TrainingSummary,
+    Vocabulary,
+    load_training_state,
+    read_header,
+    save_bundle,
+    update_training_summary,
+)
 from kinetext.models.registry import build_model
 from kinetext.text.cache import WordFeatures, text_features
 from kinetext.text.words import word_counts
@@ -336,21 +350,29 @@ class Trainer:
                 "scheduler": self.scheduler.state_dict(),
                 "store": self._store_digests(),
             }
-        save_checkpoint(
+        save_bundle(
             self.out / name,
-            self.model,
-            self.config,
-            self.store.stats.mean,
-            self.store.stats.std,
-            self.text_encoder,
-            self.config.initial_pose,
-            self.length_model,
-            self.fps,
-            body=self.body,
+            self.bundle(),
             training_state=training_state,
             optimizer=self.optimizer if state is not None else None,
-            training_summary=getattr(self, "summary", None),
-            vocabulary=self.vocabulary,
+        )
+
+    def bundle(self) -> ModelBundle:
+        """The model and its parts as the checkpoints hold them (kinetext.models.bundle); the run's summary once
+        it is finished."""
+        fps = self.fps if self.fps is not None else DEFAULT_FPS
+        summary = getattr(self, "summary", None)
+        return ModelBundle(
+            model=self.model,
+            config=self.config,
+            normalisation=Normalisation(self.store.stats.mean, self.store.stats.std),
+            text_encoder=TextEncoderSpec.of(self.text_encoder),
+            initial_pose=InitialPose.of_model(self.config.initial_pose, self.model),
+            fps=fps,
+            length=LengthPart.decode(self.length_model, fps),
+            body=Body.decode(self.body),
+            vocabulary=None if self.vocabulary is None else Vocabulary(self.vocabulary),
+            training=None if summary is None else TrainingSummary(summary),
         )
 
     # ---- validation --------------------------------------------------------------------------------------
