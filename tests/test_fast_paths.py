@@ -167,9 +167,10 @@ def test_generate_cli_module_imports_no_plotting_or_web_libraries():
 
 def test_generators_share_one_text_encoder_per_spec():
     from kinetext.generation.generate import _encoder_fn
+    from kinetext.models.bundle import TextEncoderSpec
 
-    a = _encoder_fn({"spec": "glove"})
-    b = _encoder_fn({"spec": "glove"})
+    a = _encoder_fn(TextEncoderSpec("glove", None, 300))
+    b = _encoder_fn(TextEncoderSpec("glove", None, 300))
     assert a.__self__ is b.__self__
 
 
