@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -150,6 +151,43 @@ def check_tensor_shapes(path: str | os.PathLike, expected: dict[str, tuple[int, 
 def check_digest(path: str | os.PathLike, weights: dict[str, torch.Tensor], digest: object) -> None:
     if weights_digest(weights) != digest:
         raise CheckpointError(f"{path}: weights do not match the header's checksum (corrupted or tampered)")
+
+
+def load_weights(path: str | os.PathLike, build: Callable[[], torch.nn.Module], digest: object) -> torch.nn.Module:
+    """The model `build()` makes, with the file's weights (eval mode): its tensor names and shapes checked on the
+    meta device first (nothing allocated), the weights against the header's `digest`."""
+    with torch.device("meta"):
+        expected = {k: tuple(v.shape) for k, v in build().state_dict().items()}
+    check_tensor_shapes(path, expected)
+    weights = read_tensors(path, MODEL_PREFIX)
+    check_digest(path, weights, digest)
+    model = build()
+    model.load_state_dict(weights, strict=True)
+    return model.eval()
+
+
+def restore_training_state(
+    path: str | os.PathLike,
+    meta: dict,
+    loaded: torch.nn.Module,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+) -> dict:
+    """Resume from a `latest` file whose header `meta` and model `loaded` were read and checked: `model` gets the
+    weights, `optimizer` its moments and groups, torch its RNG state; returns the header's training state."""
+    state = meta.get("training_state")
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: has no training state (only `latest.safetensors` can be resumed)")
+    model.load_state_dict(loaded.state_dict(), strict=True)
+    try:
+        optimizer.load_state_dict({"state": optimizer_moments(path), "param_groups": state["optimizer_groups"]})
+    except (KeyError, ValueError, TypeError) as e:
+        raise CheckpointError(f"{path}: optimizer state does not fit this model: {one_line(e)}") from None
+    rng = read_tensors(path, RNG_PREFIX)
+    if "torch" not in rng:
+        raise CheckpointError(f"{path}: training state lacks the torch RNG state")
+    torch.set_rng_state(rng["torch"])
+    return state
 
 
 @dataclass(frozen=True)

@@ -49,18 +49,14 @@ import torch.nn.functional as F
 from torch import nn
 
 from kinetext.models.fileformat import (
-    MODEL_PREFIX,
-    RNG_PREFIX,
     CheckpointError,
     FileFormat,
-    check_digest,
-    check_tensor_shapes,
+    load_weights,
     model_digest,
     model_tensors,
     one_line,
-    optimizer_moments,
     pack_training_state,
-    read_tensors,
+    restore_training_state,
 )
 from kinetext.models.rvq import config_from_dict
 
@@ -644,14 +640,7 @@ def load_masked(path: str | os.PathLike) -> MaskedCheckpoint:
     path = Path(path)
     meta = read_masked_header(path)
     config = MaskedConfig.from_dict(meta["config"])
-    with torch.device("meta"):
-        expected = {k: tuple(v.shape) for k, v in TokenGenerator(config.model).state_dict().items()}
-    check_tensor_shapes(path, expected)
-    weights = read_tensors(path, MODEL_PREFIX)
-    check_digest(path, weights, meta["weights_sha256"])
-    model = TokenGenerator(config.model)
-    model.load_state_dict(weights, strict=True)
-    model.eval()
+    model = load_weights(path, lambda: TokenGenerator(config.model), meta["weights_sha256"])
     return MaskedCheckpoint(model, config, meta["tokenizer"], meta["text_encoder"], meta)
 
 
@@ -659,16 +648,4 @@ def load_masked_state(path: str | os.PathLike, model: TokenGenerator, optimizer:
     """Restore weights, optimizer moments and the torch RNG from a `latest` file; return its training state."""
     path = Path(path)
     ckpt = load_masked(path)
-    if "training_state" not in ckpt.metadata or not isinstance(ckpt.metadata["training_state"], dict):
-        raise CheckpointError(f"{path}: has no training state (only `latest.safetensors` can be resumed)")
-    state = ckpt.metadata["training_state"]
-    model.load_state_dict(ckpt.model.state_dict(), strict=True)
-    try:
-        optimizer.load_state_dict({"state": optimizer_moments(path), "param_groups": state["optimizer_groups"]})
-    except (KeyError, ValueError, TypeError) as e:
-        raise CheckpointError(f"{path}: optimizer state does not fit this model: {one_line(e)}") from None
-    rng = read_tensors(path, RNG_PREFIX)
-    if "torch" not in rng:
-        raise CheckpointError(f"{path}: training state lacks the torch RNG state")
-    torch.set_rng_state(rng["torch"])
-    return state
+    return restore_training_state(path, ckpt.metadata, ckpt.model, model, optimizer)

@@ -41,17 +41,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from kinetext.models.fileformat import (
-    MODEL_PREFIX,
-    RNG_PREFIX,
     CheckpointError,
     FileFormat,
-    check_digest,
-    check_tensor_shapes,
+    load_weights,
     model_digest,
     model_tensors,
-    optimizer_moments,
     pack_training_state,
-    read_tensors,
+    restore_training_state,
 )
 
 TOKENIZER_FORMAT = "kinetext-tokenizer"
@@ -537,14 +533,7 @@ def load_tokenizer(path: str | os.PathLike) -> TokenizerCheckpoint:
     path = Path(path)
     meta = read_tokenizer_header(path)
     config = TokenizerConfig.from_dict(meta["config"])  # checked by read_tokenizer_header
-    with torch.device("meta"):
-        expected = {k: tuple(v.shape) for k, v in RVQVAE(config.model).state_dict().items()}
-    check_tensor_shapes(path, expected)
-    weights = read_tensors(path, MODEL_PREFIX)
-    check_digest(path, weights, meta["weights_sha256"])
-    model = RVQVAE(config.model)
-    model.load_state_dict(weights, strict=True)
-    model.eval()
+    model = load_weights(path, lambda: RVQVAE(config.model), meta["weights_sha256"])
     return TokenizerCheckpoint(
         model=model,
         config=config,
@@ -559,16 +548,4 @@ def load_tokenizer_state(path: str | os.PathLike, model: RVQVAE, optimizer: torc
     """Restore weights, codebooks, optimizer moments and the torch RNG from a `latest` file; return its state."""
     path = Path(path)
     ckpt = load_tokenizer(path)  # every check of a normal load
-    if "training_state" not in ckpt.metadata:
-        raise CheckpointError(f"{path}: has no training state (only `latest.safetensors` can be resumed)")
-    state = ckpt.metadata["training_state"]
-    model.load_state_dict(ckpt.model.state_dict(), strict=True)
-    try:
-        optimizer.load_state_dict({"state": optimizer_moments(path), "param_groups": state["optimizer_groups"]})
-    except (KeyError, ValueError, TypeError) as e:
-        raise CheckpointError(f"{path}: optimizer state does not fit this model: {str(e).splitlines()[0]}") from None
-    rng = read_tensors(path, RNG_PREFIX)
-    if "torch" not in rng:
-        raise CheckpointError(f"{path}: training state lacks the torch RNG state")
-    torch.set_rng_state(rng["torch"])
-    return state
+    return restore_training_state(path, ckpt.metadata, ckpt.model, model, optimizer)
