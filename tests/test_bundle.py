@@ -192,3 +192,20 @@ def test_new_part_checks_are_one_line_errors_naming_the_file(tmp_path):
     with pytest.raises(CheckpointError, match=r"s\.safetensors: text encoder in the header: spec and identity"):
         load_bundle(bad)
     assert TrainingSummary({"best_val": {"rec": 1.0}}).best_val == {"rec": 1.0}
+
+
+def test_generation_and_evaluation_read_the_bundle_not_the_trainer():
+    """The checkpoint's parts are decoded in models/bundle.py only: generation and evaluation import no training
+    module (the body's bones once came from kinetext.training.body)."""
+    import ast
+
+    package = Path(__file__).resolve().parents[1] / "kinetext"
+    found = []
+    for room in ("generation", "evaluation"):
+        for path in sorted((package / room).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+                found += [f"{path.name}: {n}" for n in names if n.startswith("kinetext.training")]
+    assert found == []

@@ -27,6 +27,7 @@ and RNG states as tensors).
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
@@ -554,8 +555,6 @@ def update_training_summary(path: str | os.PathLike, summary: dict) -> Path:
 def update_header(path: str | os.PathLike, fields: dict) -> Path:
     """Set derived header fields (`DERIVED_FIELDS`) of an existing checkpoint, tensors and every other field kept
     (the weights and their checksum are untouched), the file rewritten atomically."""
-    import json
-
     path = Path(path)
     unknown = set(fields) - DERIVED_FIELDS
     if unknown:
