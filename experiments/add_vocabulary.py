@@ -11,9 +11,8 @@ import argparse
 import shutil
 from pathlib import Path
 
-from kinetext.data.store import DatasetStore
-from kinetext.models.checkpoint import read_header, update_header
-from kinetext.training.trainer import training_vocabulary
+from kinetext.data.store import DatasetStore, training_vocabulary
+from kinetext.models.bundle import read_header, update_header
 
 
 def main() -> None:

@@ -23,7 +23,7 @@ from kinetext.evaluation.pipeline import generate_items, select_items
 from kinetext.generation.generate import BUNDLED_CHECKPOINT, Generator
 from kinetext.io.bvh import read_bvh
 from kinetext.io.bvh_write import positions_to_bvh
-from kinetext.models.checkpoint import load_checkpoint
+from kinetext.models.bundle import load_bundle
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import initial_state
 
@@ -44,7 +44,7 @@ def main() -> None:
     torch.set_num_threads(1)
     store = DatasetStore.open(args.data)
     items = select_items(store, "test", "one", 0, args.max_items)
-    ck = load_checkpoint(args.checkpoint)
+    ck = load_bundle(args.checkpoint)
     gt = [it.positions for it in items]
     torch.manual_seed(0)
     gen = Generator(ck, fit=None, lexicon=False)  # the checkpoint's text encoder and body, as generation's

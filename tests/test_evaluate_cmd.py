@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 from eval_fixtures import ACTIONS, motion
-from model_fixtures import tiny_config
+from model_fixtures import bundle_of, tiny_config
 
 from kinetext import cli
 from kinetext.data.store import ClipRecord, DatasetStore
@@ -18,7 +18,7 @@ from kinetext.evaluation import pipeline
 from kinetext.generation.generate import Generator
 from kinetext.generation.request import GenerationRequest
 from kinetext.models.base import MotionTextModel
-from kinetext.models.checkpoint import load_checkpoint, save_checkpoint
+from kinetext.models.bundle import load_bundle, save_bundle
 from kinetext.models.registry import build_model
 from kinetext.motion.representation import initial_state
 from kinetext.text.cache import text_features
@@ -71,8 +71,8 @@ def setup(tmp_path_factory):
     with torch.no_grad():
         model.default_initial_pose.copy_(torch.zeros(64))
     info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    ckpt = save_checkpoint(
-        root / "toy.safetensors", model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame"
+    ckpt = save_bundle(
+        root / "toy.safetensors", bundle_of(model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame")
     )
     cache = root / "cache"
     rc = cli.main(
@@ -155,7 +155,7 @@ def test_batched_generation_matches_one_at_a_time(setup):
     store, ckpt_path, cache, _ = setup
 
     words, _ = text_features("glove", cache)
-    ckpt = load_checkpoint(ckpt_path)
+    ckpt = load_bundle(ckpt_path)
     gen = pipeline.evaluation_generator(ckpt, words)
     items = pipeline.select_items(store, "test", "one")
     lengths = [len(it.positions) for it in items]
@@ -172,7 +172,8 @@ def test_batched_generation_matches_one_at_a_time(setup):
     assert not fake.causal(sentences[0])
     _, feats = pipeline.generate_items(fake, sentences, lengths, init, starts)
     for f, n in zip(feats, lengths, strict=True):  # generated at its own length, not cropped
-        np.testing.assert_allclose(f, np.broadcast_to(n / 100.0 * ckpt.std + ckpt.mean, (n, 64)), rtol=1e-6)
+        stats = ckpt.normalisation
+        np.testing.assert_allclose(f, np.broadcast_to(n / 100.0 * stats.std + stats.mean, (n, 64)), rtol=1e-6)
 
 
 def test_pipeline_generates_what_the_generator_generates(setup):
@@ -180,7 +181,7 @@ def test_pipeline_generates_what_the_generator_generates(setup):
     bit; the fitted rows are the Generator's own fit; the windows are requests chained on their last frames."""
     store, ckpt_path, cache, _ = setup
     words, _ = text_features("glove", cache)
-    ckpt = load_checkpoint(ckpt_path)
+    ckpt = load_bundle(ckpt_path)
     gen = pipeline.evaluation_generator(ckpt, words)
     items = pipeline.select_items(store, "test", "one")[:7]
     sentences = [it.sentence for it in items]

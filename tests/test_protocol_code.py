@@ -20,6 +20,7 @@ import torch
 
 from kinetext.evaluation import pipeline, protocols
 from kinetext.models.base import MotionTextModel
+from kinetext.models.bundle import LengthPart, Normalisation
 
 W = 4  # a small window, so that the cases fit on paper
 
@@ -100,8 +101,17 @@ class _Restarting(MotionTextModel):
 
 
 def _ckpt():
-    stats = {"mean": np.zeros(64, np.float32), "std": np.ones(64, np.float32)}
-    return SimpleNamespace(model=_Restarting(), **stats, fps=12.5, length_model=None, metadata={}, kind="toy")
+    stats = Normalisation(np.zeros(64, np.float32), np.ones(64, np.float32))
+    return SimpleNamespace(
+        model=_Restarting(),
+        normalisation=stats,
+        fps=12.5,
+        length=LengthPart(None, "", None),
+        vocabulary=None,
+        metadata={},
+        kind="toy",
+        trusted=False,
+    )
 
 
 def _words(sentences):

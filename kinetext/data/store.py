@@ -379,6 +379,14 @@ def store_identity(store: DatasetStore) -> dict:
 STORE_FILES = ("features.npy", "positions.npy", "contacts.npy", "index.json", "stats.npz", "skipped.json")
 
 
+def training_vocabulary(store: DatasetStore) -> dict[str, int]:
+    """{word: training sentences holding it} over the training split's sentences (`text.words.word_counts`): the
+    words generation reads as known (`text.lexicon`)."""
+    from kinetext.text.words import word_counts
+
+    return word_counts(s for ci in store.split("train") for s in store.clips[ci].sentences)
+
+
 def check_replaceable(out: Path) -> None:
     """Refuse (FileExistsError) to replace `out` unless it is absent, an empty folder, or a dataset store holding
     nothing but a store's own files: replacing a folder deletes everything in it."""

@@ -73,7 +73,7 @@ class DemoConfig:
     max_queue: int = 64
     keep_requests: int = 64
     max_sessions: int = 16  # Gradio keeps each browser session's last outputs in memory
-    trust_checkpoint: bool = False  # see kinetext.models.checkpoint.load_checkpoint
+    trust_checkpoint: bool = False  # see kinetext.models.bundle.load_bundle
     max_body_bytes: int = 64 * 1024  # any HTTP request body (the page sends a few hundred bytes)
     takes: int = 4  # takes per request of a generative checkpoint (seeds seed..seed+takes-1); the paper model: 1
     device: str = "cpu"

@@ -175,7 +175,9 @@ def encode_window_codes(checkpoint, words, items: Sequence[EvalItem], window: in
         n = protocols.code_windows(len(it.features), window)
         if n == 0:
             continue
-        x = ((it.features[: n * window] - checkpoint.mean) / checkpoint.std).astype(np.float32)
+        x = ((it.features[: n * window] - checkpoint.normalisation.mean) / checkpoint.normalisation.std).astype(
+            np.float32
+        )
         w = np.asarray(words([it.sentence])[0], np.float32)
         b = pad_batch(list(x.reshape(n, window, -1)), [w] * n)
         cs = _codes(model.encode_text(b.words, b.word_lengths))
@@ -198,7 +200,10 @@ def encode_codes(checkpoint, words, items: Sequence[EvalItem], batch: int = 32):
     zs, zp = [], []
     for s in range(0, len(items), batch):
         part = items[s : s + batch]
-        motions = [((it.features - checkpoint.mean) / checkpoint.std).astype(np.float32) for it in part]
+        motions = [
+            ((it.features - checkpoint.normalisation.mean) / checkpoint.normalisation.std).astype(np.float32)
+            for it in part
+        ]
         b = pad_batch(motions, [np.asarray(w, np.float32) for w in words([it.sentence for it in part])])
         cs = _codes(model.encode_text(b.words, b.word_lengths))
         cp = _codes(model.encode_pose(b.features, b.mask))

@@ -65,7 +65,7 @@ def training_vocabulary(metadata: dict) -> tuple[dict[str, int] | None, str]:
     """The words a generator file was trained on, and where they came from: its header's `vocabulary` when it
     records one; else the training split of the store its header names (`training.store.path`), when that store is
     still there with the same index.json (its sha256), counted as the paper trainer counts
-    (`training.trainer.training_vocabulary`); else (None, why)."""
+    (`data.store.training_vocabulary`); else (None, why)."""
     vocab = metadata.get("vocabulary")
     if isinstance(vocab, dict) and vocab:
         return {str(k): int(v) for k, v in vocab.items()}, "the generator file's header"
@@ -74,6 +74,7 @@ def training_vocabulary(metadata: dict) -> tuple[dict[str, int] | None, str]:
     if not path:
         return None, "the generator file records neither a vocabulary nor its training store"
     from kinetext.data.store import DatasetStore, store_identity
+    from kinetext.data.store import training_vocabulary as store_vocabulary
 
     try:
         store = DatasetStore.open(path)
@@ -81,8 +82,6 @@ def training_vocabulary(metadata: dict) -> tuple[dict[str, int] | None, str]:
         return None, f"its training store {path} is not readable ({str(e).splitlines()[0][:80]})"
     if recorded.get("index_sha256") and store_identity(store)["index_sha256"] != recorded["index_sha256"]:
         return None, f"its training store {path} has changed since (index.json sha256 differs)"
-    from kinetext.training.trainer import training_vocabulary as store_vocabulary
-
     return store_vocabulary(store), f"the training split of {path}"
 
 
