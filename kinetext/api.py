@@ -6,7 +6,7 @@
     print(motion.positions.shape, motion.fps)  # (50, 21, 3) mm y-up, 12.5
     motion.save("walk.bvh"); motion.save("walk.html")  # the format by extension
 
-The same road as `kinetext generate` (kinetext/generation/generate_cmd.py): `Generator.load` with the command's
+The same road as `kinetext generate` (kinetext/commands/generate_cmd.py): `Generator.load` with the command's
 defaults (body fit with planted feet, clause splitting, unseen verbs read through WordNet, one torch thread), then
 `Generator.generate`; files are written by `render.export.write_motion` with the command's metadata (sentence,
 model id, seed, segments, rewrites), so a motion saved here is the file the command writes, byte for byte
@@ -62,7 +62,7 @@ class GeneratedMotion:
 
 
 def _export_options(motion: GeneratedMotion, options: dict):
-    from kinetext.generation.generate_cmd import output_metadata  # the command's, so the files are the same
+    from kinetext.generation.generate import output_metadata
     from kinetext.render.export import ExportOptions
 
     known = [f.name for f in dataclasses.fields(ExportOptions)]

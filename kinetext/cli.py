@@ -1,4 +1,4 @@
-"""The `kinetext` command: thin argument parsing; each subcommand lives beside the code it drives.
+"""The `kinetext` command: thin argument parsing; each subcommand is a module of kinetext/commands/.
 
 A subcommand is a module exposing `add_arguments(parser)` and `run(args) -> int`. Modules are imported only
 when their subcommand runs, so `kinetext generate` never pays for the trainer's imports.
@@ -13,19 +13,19 @@ import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "prepare": (
-        "kinetext.data.prepare_cmd",
+        "kinetext.commands.prepare_cmd",
         "motion files -> dataset store (bandai, kitml, kitml-h3d, cmu; several: bandai,cmu)",
     ),
-    "features": ("kinetext.text.features_cmd", "precompute the word-feature cache for a store"),
-    "train": ("kinetext.training.train_cmd", "train a model (ours, an ablation, or a baseline)"),
-    "train-tokenizer": ("kinetext.training.tokenizer_cmd", "train the motion tokenizer (residual VQ-VAE) on a store"),
-    "train-masked": ("kinetext.training.masked_cmd", "train the text-conditioned masked token generator"),
-    "evaluate": ("kinetext.evaluation.evaluate_cmd", "the paper's metrics and tables for checkpoints"),
-    "judge": ("kinetext.evaluation.judge_cmd", "does a motion file do what an action label says?"),
-    "generate": ("kinetext.generation.generate_cmd", "sentence(s) -> animation files"),
-    "render": ("kinetext.render.render_cmd", "render a dataset item beside its generation"),
-    "demo": ("kinetext.demo.demo_cmd", "start the web demo"),
-    "blender-addon": ("kinetext.render.blender_addon_cmd", "write the Blender add-on's installable zip"),
+    "features": ("kinetext.commands.features_cmd", "precompute the word-feature cache for a store"),
+    "train": ("kinetext.commands.train_cmd", "train a model (ours, an ablation, or a baseline)"),
+    "train-tokenizer": ("kinetext.commands.tokenizer_cmd", "train the motion tokenizer (residual VQ-VAE) on a store"),
+    "train-masked": ("kinetext.commands.masked_cmd", "train the text-conditioned masked token generator"),
+    "evaluate": ("kinetext.commands.evaluate_cmd", "the paper's metrics and tables for checkpoints"),
+    "judge": ("kinetext.commands.judge_cmd", "does a motion file do what an action label says?"),
+    "generate": ("kinetext.commands.generate_cmd", "sentence(s) -> animation files"),
+    "render": ("kinetext.commands.render_cmd", "render a dataset item beside its generation"),
+    "demo": ("kinetext.commands.demo_cmd", "start the web demo"),
+    "blender-addon": ("kinetext.commands.blender_addon_cmd", "write the Blender add-on's installable zip"),
 }
 
 

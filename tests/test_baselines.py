@@ -84,7 +84,7 @@ def test_registry_and_budget_equal_to_cpu_preset():
     assert make_config("cpu", None, "lin").pose_stage_epochs == ours.optim.epochs // 2
     assert make_config("cpu", None, "jl2p").pose_stage_epochs == 0
     # the CLI's options keep the split of the epochs between Lin et al.'s two stages
-    from kinetext.training.train_cmd import add_arguments, build_config
+    from kinetext.commands.train_cmd import add_arguments, build_config
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)

@@ -217,7 +217,7 @@ def _max_error_mm(heads: dict, motion: np.ndarray, names: dict[str, str], shift=
 
 
 def test_the_command_gets_the_panel_settings_and_the_scene_rate(blender_run):
-    from kinetext.generation.generate_cmd import add_arguments
+    from kinetext.commands.generate_cmd import add_arguments
 
     results, calls, _ = blender_run
     assert results["new"]["ret"] == ["FINISHED"], results["new"]

@@ -17,7 +17,7 @@ import pytest
 from demo_fixtures import served_demo, tiny_checkpoint
 
 from kinetext import cli
-from kinetext.demo import demo_cmd
+from kinetext.commands import demo_cmd
 from kinetext.demo.app import DemoBackend, DemoConfig, DemoInputError, build_app, clean_sentence, view_iframe
 from kinetext.io.bvh import parse_bvh
 from kinetext.render.export import read_motion_file

@@ -158,7 +158,7 @@ def test_generate_in_training_mode_restores_it():
 
 def test_generate_cli_module_imports_no_plotting_or_web_libraries():
     code = (
-        "import sys, kinetext.cli, kinetext.generation.generate_cmd, kinetext.generation.generate;"
+        "import sys, kinetext.cli, kinetext.commands.generate_cmd, kinetext.generation.generate;"
         "print(sorted({m.split('.')[0] for m in sys.modules} & {'matplotlib', 'plotly', 'gradio', 'transformers'}))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)

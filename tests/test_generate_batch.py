@@ -12,7 +12,8 @@ import torch
 from model_fixtures import toy_glove_checkpoint
 
 from kinetext import cli
-from kinetext.generation import batch, generate_cmd
+from kinetext.commands import generate_cmd
+from kinetext.generation import batch
 from kinetext.generation.generate import Generator
 
 SENTENCES = [f"a person {verb} {how}" for verb in ("walks", "waves", "jumps") for how in ("slowly", "quickly")]

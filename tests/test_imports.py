@@ -3,9 +3,11 @@ count): no cycle between subpackages, no command leaning on another command, and
 private names.
 
 - Nodes of the graph are the package's subpackages and top-level modules (`kinetext.generation`, `kinetext.atomic`,
-  ...); a command (`*_cmd`, wherever it lives, `kinetext.cli`, `kinetext.api`) is one node, `commands`, the top
-  layer of tests/test_layers.py. The one edge left out is the lazy facade `kinetext -> kinetext.api` (FACADE there).
-- A `*_cmd` module imports no other command module: what two commands share lives below them (kinetext.console).
+  ...); the commands (kinetext/commands/, `kinetext.cli`, `kinetext.api`) are one node, `kinetext.commands`, the
+  top layer of tests/test_layers.py, so a cycle between folders is a cycle here. The one edge left out is the lazy
+  facade `kinetext -> kinetext.api` (FACADE there).
+- Every command module (`*_cmd.py`) lives in kinetext/commands/ and imports no other command module: what two
+  commands share lives below them (kinetext.console).
 - In kinetext/, experiments/ and benchmarks/, no `from m import _x`, `m._x` or `getattr(m, "_x")` where m is a
   module (or anything) the file imported: a name with one leading underscore belongs to its module. tests/ may use
   the private names of what they test. experiments/phrasings/ holds no code and is not read.
@@ -31,9 +33,9 @@ KNOWN_PRIVATE: tuple[str, ...] = ()
 
 
 def node(module: str) -> str:
-    """The graph node of a module: `commands` for a command, else kinetext.<first part>."""
-    if module.rsplit(".", 1)[-1].endswith("_cmd") or module in ("kinetext.cli", "kinetext.api"):
-        return "commands"
+    """The graph node of a module: kinetext.<first part> (kinetext.cli and kinetext.api: kinetext.commands)."""
+    if module in ("kinetext.cli", "kinetext.api"):
+        return "kinetext.commands"
     return ".".join(module.split(".")[:2])
 
 
@@ -82,14 +84,14 @@ def test_no_import_cycle_between_subpackages():
 
 def test_the_cycle_check_sees_a_cycle_through_a_function_import(tmp_path, monkeypatch):
     fake = tmp_path / "kinetext"
-    for sub in ("generation", "render"):
+    for sub in ("generation", "render", "commands"):
         (fake / sub).mkdir(parents=True)
         (fake / sub / "__init__.py").write_text("")
     (fake / "__init__.py").write_text("")
     (fake / "render" / "export.py").write_text("X = 1\n")
     (fake / "render" / "stick.py").write_text("def f():\n    from kinetext.generation.generate import g\n")
     (fake / "generation" / "generate.py").write_text("from kinetext.render import export\n\ndef g():\n    pass\n")
-    (fake / "generation" / "other_cmd.py").write_text("from kinetext.render.stick import f\n")  # a command: no node
+    (fake / "commands" / "other_cmd.py").write_text("from kinetext.render.stick import f\n")  # the top: no cycle
     monkeypatch.setattr(layers, "PACKAGE", fake)
     assert cycles(subpackage_edges()) == [
         "kinetext.generation <-> kinetext.render: kinetext/generation/generate.py:1 kinetext.generation.generate -> "
@@ -109,6 +111,11 @@ def command_imports() -> list[str]:
 
 def test_no_command_imports_another_command():
     assert command_imports() == []
+
+
+def test_every_command_lives_in_the_commands_folder():
+    stray = [p for p in layers.PACKAGE.rglob("*_cmd.py") if p.parent != layers.PACKAGE / "commands"]
+    assert stray == [], f"commands outside kinetext/commands/: {stray}"
 
 
 def _private(name: str) -> bool:

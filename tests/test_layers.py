@@ -25,7 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("kinetext.evaluation",),  # measures what generation makes
     ("kinetext.render",),
     ("kinetext.demo",),
-    ("kinetext.cli", "*_cmd", "kinetext.api"),  # the commands and the Python API: on top of everything
+    ("kinetext.cli", "kinetext.commands", "kinetext.api"),  # the commands and the Python API: on top of everything
 )
 # The one import that points up on purpose: kinetext/__init__.py hands out the Python API (`kinetext.load`, ...)
 # from the top layer's kinetext.api in its module `__getattr__`, on first use only, so importing `kinetext` (which
@@ -34,9 +34,7 @@ FACADE = ("kinetext", "kinetext.api")
 
 
 def layer_of(module: str) -> int:
-    """The layer of a module: a `*_cmd` module is a command wherever it lives; else its longest listed prefix."""
-    if module.rsplit(".", 1)[-1].endswith("_cmd"):
-        return len(LAYERS) - 1
+    """The layer of a module: its longest listed prefix."""
     best, best_len = None, -1
     for i, names in enumerate(LAYERS):
         for name in names:

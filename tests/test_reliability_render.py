@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from kinetext import cli
+from kinetext.commands.render_cmd import MAX_RENDER_FRAMES
 from kinetext.io.positions import MAX_FRAMES, check_motion_fps, npy_header, read_npy_positions
 from kinetext.motion.types import MotionFormatError
-from kinetext.render.render_cmd import MAX_RENDER_FRAMES
 
 
 def _sparse_npy(path, frames, dtype="<f4"):

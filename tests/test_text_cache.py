@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from kinetext.cli import main
+from kinetext.commands.features_cmd import store_sentences
 from kinetext.text.cache import FeatureCache, cache_key
 from kinetext.text.encoders import GloveEncoder, make_encoder
-from kinetext.text.features_cmd import store_sentences
 
 
 class CountingEncoder:
@@ -162,7 +162,7 @@ def test_store_sentences_name_the_clip_of_a_bad_sentence(tmp_path):
     """A store whose index holds a sentence the encoders refuse: one line naming the index, the clip and the field."""
     import json
 
-    from kinetext.text.features_cmd import store_sentences
+    from kinetext.commands.features_cmd import store_sentences
 
     clips = [{"id": "ok", "sentences": ["a person walks"]}, {"id": "bad_01", "sentences": ["fine", "42 7"]}]
     (tmp_path / "index.json").write_text(json.dumps({"clips": clips}))

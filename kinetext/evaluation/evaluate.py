@@ -19,7 +19,7 @@ import numpy as np
 DEFAULT_EVALUATOR_NAME = "evaluator.safetensors"
 
 
-def train_evaluator(
+def train_and_save_evaluator(
     data: str | os.PathLike,
     out: str | os.PathLike | None,
     seed: int,

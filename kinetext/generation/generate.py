@@ -69,9 +69,22 @@ class Generation:
     def frames(self) -> int:
         return int(self.positions.shape[0])
 
+    def file_metadata(self) -> dict:
+        """What its files record beyond the sentence and the model: `output_metadata`."""
+        return output_metadata(self)
+
     def rewrites_text(self) -> str:
         """The rewrites as a user reads them: "'veers' as 'turns', ..." ("" when none)."""
         return ", ".join(f"{a!r} as {b!r}" for a, b in self.rewrites)
+
+
+def output_metadata(result: Generation | object) -> dict:
+    """What a generated motion's files record beyond the sentence and the model (`ExportOptions.extra`): seed,
+    segments, rewrites (of a `Generation`, or `kinetext.api`'s motion), so the command's files and the API's agree."""
+    extra: dict = {"seed": result.seed, "segments": result.segments}
+    if result.rewrites:
+        extra["rewrites"] = [list(r) for r in result.rewrites]
+    return extra
 
 
 @dataclass(frozen=True)

@@ -154,11 +154,11 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.train_evaluator:
-        from kinetext.evaluation.evaluate import train_evaluator
+        from kinetext.evaluation.evaluate import train_and_save_evaluator
 
         if args.checkpoints:
             raise ValueError("--train-evaluator takes no CHECKPOINT arguments")
-        train_evaluator(
+        train_and_save_evaluator(
             args.data,
             args.out or args.evaluator,
             args.seed,

@@ -123,7 +123,7 @@ def _run(args: argparse.Namespace) -> int:
             )
             if result.rewrites and k == 0:
                 print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
-            extra = output_metadata(result)
+            extra = result.file_metadata()
             opts = ExportOptions(
                 sentence=args.text, model_id=gen.model_id, stick=stick, extra=extra, **export_settings(args)
             )
@@ -171,19 +171,10 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
 
     def write(result, targets: list[Path]) -> tuple[list[Path], int]:
         opts = ExportOptions(
-            sentence=result.sentence, model_id=gen.model_id, stick=stick, extra=output_metadata(result),
+            sentence=result.sentence, model_id=gen.model_id, stick=stick, extra=result.file_metadata(),
             **export_settings(args),
         )  # fmt: skip
         paths = write_outputs(targets, result.positions, result.fps, opts)
         return paths, prepared_frames(result.positions, result.fps, opts)  # as written (--fps, --trim, --loop)
 
     return batch.run_batch(gen, spec, out_dir, write, overwrite=args.overwrite, progress=not args.quiet)
-
-
-def output_metadata(result) -> dict:
-    """What a generated motion's files record beyond the sentence and the model (`ExportOptions.extra`): seed,
-    segments, rewrites. `kinetext.api` writes the same, so its files are the command's."""
-    extra = {"seed": result.seed, "segments": result.segments}
-    if result.rewrites:
-        extra["rewrites"] = [list(r) for r in result.rewrites]
-    return extra
