@@ -88,6 +88,13 @@ def test_batch_streams_chunks_and_a_killed_run_continues(checkpoint, sentences, 
     # the same batch again: nothing to do; another batch there: refused, then replaced with --overwrite
     assert _batch(checkpoint, sentences, out) == 0
     assert "already complete" in capsys.readouterr().err
+    gone = out / reference["items"][4]["files"][0]
+    kept = gone.read_bytes()
+    gone.unlink()  # the user deleted one output: the rerun says so instead of calling the batch complete
+    assert _batch(checkpoint, sentences, out) == 1
+    err = _error(capsys)
+    assert "1 of its files are gone" in err and gone.name in err and "--overwrite" in err
+    gone.write_bytes(kept)
     assert _batch(checkpoint, sentences, out, "--seed", "3") == 1
     err = _error(capsys)
     assert "manifest.json: exists" in err and "--overwrite" in err

@@ -176,6 +176,13 @@ def _run_locked(
         except (OSError, ValueError, RecursionError):
             old = None
         if isinstance(old, dict) and old.get("job") == job:
+            listed = [f for item in old.get("items") or [] if isinstance(item, dict) for f in item.get("files") or []]
+            missing = [f for f in listed if isinstance(f, str) and not (out_dir / f).is_file()]
+            if missing:
+                raise FileNotFoundError(
+                    f"{out_dir}: this batch is complete by its manifest, but {len(missing)} of its files are gone "
+                    f"(first: {missing[0]}); pass --overwrite to make the batch again"
+                )
             print(f"{out_dir}: already complete ({len(sentences)} sentences; {manifest})", file=sys.stderr)
             return 0
         raise FileExistsError(
