@@ -1,7 +1,8 @@
 """Evaluate checkpoints on a dataset store, or train the text–motion evaluator: the work behind `kinetext evaluate`.
 
 `evaluate_checkpoints` loads each checkpoint with its word features (refusing one whose text encoder differs from
-this installation's), loads the evaluator when there is one, runs `pipeline.evaluate_split` on each split and
+this installation's) or, for a token-generator file, its `MaskedGenerator` (docs/evaluation.md, "The token
+family"), loads the evaluator when there is one, runs `pipeline.evaluate_split` on each split and
 writes the report (tables in Markdown/CSV/LaTeX, Figure 5 per split, results.json) into `out`.
 """
 
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_EVALUATOR_NAME = "evaluator.safetensors"
+TOKEN_METHOD = "kinetext tokens"  # the token family's name in the tables (without --names)
 
 
 def train_and_save_evaluator(
@@ -94,13 +96,28 @@ def evaluator_words(evaluator, cache_root: str | os.PathLike | None):
     return lambda s: [np.array(x) for x in cache.get(s)]
 
 
+def load_token_method(path: str | os.PathLike, sentence_encoder=None):
+    """A token-generator file (kinetext.models.masked) as an evaluation method: its `MaskedGenerator` (tokenizer
+    beside it or where it was trained, lengths and body from the bundled paper model) with every sentence read as
+    written (`lexicon=False`) and positions as the model predicts them (`fit=None`; the fitted rows through
+    `fit_body`). `sentence_encoder`: instead of all-MiniLM-L6-v2 (tests)."""
+    from kinetext.generation.masked import MaskedGenerator
+
+    gen = MaskedGenerator.load(path, lexicon=False, encoder=sentence_encoder)
+    gen.fit = None  # `load` takes fit=None as "the length model's fit"; evaluation fits separately (fit_body)
+    return gen
+
+
 def load_methods(
-    paths: Sequence[str], names: Sequence[str] | None, text_cache, trust: bool = False
+    paths: Sequence[str], names: Sequence[str] | None, text_cache, trust: bool = False, sentence_encoder=None
 ) -> tuple[dict, dict]:
-    """Checkpoints by method name (repeated names get " (2)", " (3)" ...) and each one's word features;
-    `trust`: --trust-checkpoint (docs/reliability.md)."""
+    """Methods by name (repeated names get " (2)", " (3)" ...) and each one's word features: a paper-family
+    checkpoint as its `ModelBundle` with its word features, a token-generator file as its `MaskedGenerator`
+    (`load_token_method`; named TOKEN_METHOD, word features None); `trust`: --trust-checkpoint
+    (docs/reliability.md)."""
     from kinetext.evaluation import pipeline
     from kinetext.models.bundle import load_bundle
+    from kinetext.models.masked import is_masked_file
     from kinetext.text.cache import text_features
     from kinetext.text.encoders import checkpoint_encoder_spec
 
@@ -108,6 +125,13 @@ def load_methods(
         raise ValueError(f"--names has {len(names)} names for {len(paths)} checkpoints")
     checkpoints, words = {}, {}
     for k, path in enumerate(paths):
+        if is_masked_file(path):  # the token family: a loaded MotionGenerator, its own sentence encoder
+            name = names[k] if names else TOKEN_METHOD
+            base, n = name, 2
+            while name in checkpoints:
+                name, n = f"{base} ({n})", n + 1
+            checkpoints[name], words[name] = load_token_method(path, sentence_encoder), None
+            continue
         ckpt = load_bundle(path, trust=trust)
         name = names[k] if names else pipeline.method_name(ckpt)
         base, n = name, 2
@@ -157,9 +181,12 @@ def evaluate_checkpoints(
     log: Callable[[str], None] = print,
     trust: bool = False,
     overwrite: bool = False,
+    sentence_encoder=None,
 ) -> list:
     """Evaluate checkpoints (`paths`) on `split` (and `novel_split` when it has clips) of the store `data` with
-    `cfg` (a `pipeline.EvaluationConfig`), write the report into `out`, and return the `SplitResult`s. Without
+    `cfg` (a `pipeline.EvaluationConfig`), write the report into `out`, and return the `SplitResult`s. `paths` may
+    mix the paper family's checkpoints and token-generator files (`load_methods`; `sentence_encoder` replaces the
+    latter's all-MiniLM-L6-v2, for tests). Without
     `evaluator`, STORE/evaluator.safetensors is used when present; else the modern metrics are skipped.
     Report files that exist are refused (checked before the evaluation and again at each file's rename) unless
     `overwrite`."""
@@ -179,7 +206,11 @@ def evaluate_checkpoints(
             print(f"note: split {novel_split!r} is empty in {store.path}; not evaluated", file=sys.stderr)
     if not store.split(split):
         raise ValueError(f"{store.path}: split {split!r} has no clips")
-    checkpoints, words = load_methods(paths, names, text_cache, trust)
+    checkpoints, words = load_methods(paths, names, text_cache, trust, sentence_encoder)
+    for name, m in checkpoints.items():
+        fps = getattr(m, "fps", None) if hasattr(m, "run") else None  # a loaded generator (the token family)
+        if fps is not None and abs(float(fps) - float(store.fps)) > 1e-6:
+            raise ValueError(f"{name}: generates at {fps:g} fps, the store {store.path} is at {store.fps:g} fps")
 
     model = ev_words = None
     evaluator_path = Path(evaluator) if evaluator else store.path / DEFAULT_EVALUATOR_NAME
@@ -207,6 +238,13 @@ def evaluate_checkpoints(
             f"{meta.get('split', '?')!r}, {meta.get('steps', '?')} steps)."
         )
     extra = ["- checkpoints: " + ", ".join(f"{n} = {p}" for n, p in zip(checkpoints, paths, strict=True))]
+    for name, m in checkpoints.items():
+        if hasattr(m, "decoding"):  # the token family: what its takes depend on
+            mm = f"{cfg.seed + 1}..{cfg.seed + cfg.mm_samples}" if cfg.mm_samples > 1 else "none"
+            extra.append(
+                f"- {name}: {m.model_id}; from its own start pose; take seed {cfg.seed} per item, MultiModality "
+                f"seeds {mm}; decoding {json.dumps(m.decoding, sort_keys=True)}"
+            )
     extra.append(f"- evaluation time: {elapsed:.0f} s")
     header = pipeline.header_lines(command, str(store.path), cfg.protocol, cfg, extra)
     tables = pipeline.report_tables(results, cfg.protocol, ev_note)

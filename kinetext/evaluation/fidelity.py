@@ -232,7 +232,8 @@ def _scaled_bounds(bounds: Sequence[tuple[int, int]], n_gt: int, n: int) -> list
 
 
 def generate_path(generator, items: Sequence[FidelityItem], path: str, batch_size: int = 32):
-    """Generate every item along `path` -> a list of (positions, segment bounds) per item."""
+    """Generate every item along `path` -> a list of (positions, segment bounds) per item. The paper path: the
+    ground truth's length and first pose (a family that starts from its own pose: its own start, seed 0)."""
     if path not in PATHS:
         raise ValueError(f"fidelity path must be one of {PATHS}, got {path!r}")
     sentences = [it.sentence for it in items]
@@ -249,13 +250,16 @@ def generate_path(generator, items: Sequence[FidelityItem], path: str, batch_siz
     by_len: dict[int, list[int]] = {}
     for i, it in enumerate(items):
         by_len.setdefault(len(it.features), []).append(i)
+    from kinetext.evaluation.pipeline import takes_initial_pose
+
+    told = takes_initial_pose(generator)  # False: a family that starts from its own pose (the token family)
     for n, idx in by_len.items():
         gens = generator.generate_batch(
             [sentences[i] for i in idx],
             frames=n,
             split=False,
             batch_size=batch_size,
-            initial_poses=np.stack([items[i].features[0] for i in idx]),
+            initial_poses=np.stack([items[i].features[0] for i in idx]) if told else None,
             lexicon=False,  # the paper reads the sentence as written
         )
         for i, g in zip(idx, gens, strict=True):
@@ -489,7 +493,7 @@ def markdown(results: Sequence[PathResult], meta: dict) -> str:
         "Pass = the judge's rule for the action passes (kinetext.evaluation.judge; `kinetext judge --list`). "
         "Rates: share of units passing (model's 95 % Wilson interval in brackets); medians of the action's key "
         f"quantity. Training takes = single training clips of that action. Body fit: {meta.get('fit', 'n/a')}. "
-        f"Unseen words: {meta.get('lexicon', 'n/a')}.",
+        f"Unseen words: {meta.get('lexicon', 'n/a')}." + (f" {meta['own_start']}." if meta.get("own_start") else ""),
     ]
     names = list(dict.fromkeys(r.name for r in results))
     for path in dict.fromkeys(r.path for r in results):
@@ -621,8 +625,19 @@ def run_fidelity(
         base, n = name, 2
         while name in gens:
             name, n = f"{base} ({n})", n + 1
-        gens[name] = Generator.load(path, fit=DEFAULT_FIT if fit else None, trust=trust, lexicon=lexicon)
+        gen = Generator.load(path, fit=DEFAULT_FIT if fit else None, trust=trust, lexicon=lexicon)
+        if not fit:
+            gen.fit = None  # the token family's `load` reads fit=None as "the length model's fit"
+        gens[name] = gen
+    from kinetext.evaluation.pipeline import takes_initial_pose
+
     results, meta = evaluate_fidelity(gens, store, split, paths, max_items, seed, phrasing, source)
+    own = [n for n, g in gens.items() if not takes_initial_pose(g)]
+    if own:
+        meta["own_start"] = (
+            f"{', '.join(own)}: the token family, take seed 0 of every sentence; on the paper path from its own "
+            "start pose (it takes no initial pose), the ground truth's length"
+        )
     meta["checkpoints"] = dict(zip(gens, [str(c) for c in checkpoints], strict=True))
     meta["store"] = str(store_path)
     meta["fit"] = "rigid body, planted feet" if fit else "none (positions as predicted)"

@@ -9,6 +9,15 @@ from the sentence (CEE/SEE); the evaluator embeds sentences, ground-truth and ge
 Every motion is generated on the user's road, `Generator.run` (`kinetext.generation.road`), with requests: an
 evaluation Generator (`evaluation_generator`) reads every sentence whole and as written and keeps the positions
 as the model predicts them (`fit=None`); the fitted rows are its own body fit (`fit_body`).
+
+A method is a checkpoint of the paper's family (a `ModelBundle`: generated through `evaluation_generator`) or a
+loaded `MotionGenerator` of a family that starts from its own pose (the token family, `MaskedGenerator`, loaded
+with `fit=None`, `lexicon=False`; `takes_initial_pose` is False for it). Such a family is evaluated from its own
+start whatever `initial_pose` says (as the field evaluates its masked models), on every protocol (each window of
+ghosh2021-code a fresh take), its trajectory from the ground truth's start position and heading; it has no codes
+(CEE/SEE "n/a"); its take of every item is seed `cfg.seed`, MultiModality's S takes seeds `cfg.seed + 1` ..
+`cfg.seed + S`. A family with a longest decode (`max_frames`) crops every item, for every method, to that many
+frames (`SplitResult.notes` says so).
 """
 
 from __future__ import annotations
@@ -31,6 +40,12 @@ from kinetext.generation.generate import Generator
 from kinetext.generation.request import GenerationRequest, Start
 from kinetext.generation.road import MotionGenerator
 from kinetext.motion.representation import FEATURE_DIM, initial_state
+
+OWN_START_NOTE = (
+    "{names}: from {their} own start pose (the family takes no initial pose; `--initial-pose` applies to the paper "
+    "family only), {their} trajectory from the ground truth's start position and heading; no continuous codes "
+    "(CEE/SEE n/a); take seed {seed} per item, MultiModality takes seeds {mm}."
+)
 
 SENTENCE_CHOICES = ("one", "all", "held-out")
 INITIAL_POSES = ("gt", "default")
@@ -93,6 +108,29 @@ def evaluation_generator(checkpoint, words: Callable[[list[str]], list[np.ndarra
     return Generator(checkpoint, words=words, fit=None, lexicon=False)
 
 
+def takes_initial_pose(generator: MotionGenerator) -> bool:
+    """Whether a generator starts where it is told (the paper's family, `Generator`); any other family (the token
+    family, `MaskedGenerator`) starts from its own pose and refuses an initial pose."""
+    return isinstance(generator, Generator)
+
+
+def method_generator(method, words: Callable[[list[str]], list[np.ndarray]] | None) -> MotionGenerator:
+    """The generator a method is evaluated with: a loaded `MotionGenerator` as it is (the caller loaded it with
+    `fit=None`, `lexicon=False`), a paper-family checkpoint through `evaluation_generator`."""
+    if isinstance(method, MotionGenerator):
+        return method
+    return evaluation_generator(method, words)
+
+
+def crop_item(item: EvalItem, frames: int) -> EvalItem:
+    """`item` with its first `frames` frames only (its segments cut at the end)."""
+    if len(item.positions) <= frames:
+        return item
+    segs = [{**g, "end": min(int(g["end"]), frames)} for g in item.segments if int(g["start"]) < frames]
+    return EvalItem(item.clip, item.clip_id, item.sentence, item.positions[:frames], item.features[:frames],
+                    item.kind, segs)  # fmt: skip
+
+
 def method_name(checkpoint) -> str:
     """ "Ours", "w/o JT", ..., "JL2P", "Lin et al." from a checkpoint's kind and ablation."""
     ablation = getattr(checkpoint.config, "ablation", None)
@@ -117,10 +155,12 @@ def generate_items(
     starts: Sequence[Start],
     batch: int = 32,
     tick: Callable[[int], None] | None = None,
+    seeds: Sequence[int] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Generate one motion per (sentence, length, raw initial pose, start state) -> (positions, raw features), as
     `generator` outputs them (an evaluation Generator: `fit=None`, `lexicon=False`), each sentence whole.
-    `initial_poses` None: each model's own start. Batching is the Generator's (`Generator.run`)."""
+    `initial_poses` None: each model's own start. `seeds`: each request's seed (default: the request's default, 0).
+    Batching is the Generator's (`Generator.run`)."""
     requests = [
         GenerationRequest(
             s,
@@ -129,6 +169,7 @@ def generate_items(
             start=starts[i],
             split=False,
             lexicon=False,
+            **({} if seeds is None else {"seed": int(seeds[i])}),
         )
         for i, (s, n) in enumerate(zip(sentences, lengths, strict=True))
     ]
@@ -140,26 +181,38 @@ def generate_windows(
     generator: MotionGenerator,
     sentences: Sequence[str],
     n_windows: Sequence[int],
-    first_poses: np.ndarray,
+    first_poses: np.ndarray | None,
     window: int = protocols.CODE_WINDOW,
     batch: int = 32,
+    seed: int = 0,
 ) -> list[np.ndarray]:
     """The official evaluation's decoding (eval_APE.py's loop): per sequence, `n_windows[i]` windows of `window`
     frames, each a fresh decode (a fresh hidden state from the sentence): a request started from the ground
     truth's first frame (window 0, `first_poses[i]`, raw) or the previous window's last generated frame (raw).
+    `first_poses` None (a family that starts from its own pose): window k of every sequence is a fresh take from
+    its own start, seed `seed + k`.
 
     -> raw features (n_windows[i] * window, 64) per sequence ((0, 64) for a sequence without a whole window)."""
-    start = [np.asarray(p, dtype=np.float32) for p in first_poses]  # raw (64,) each
+    own = first_poses is None
+    start = [None] * len(sentences) if own else [np.asarray(p, dtype=np.float32) for p in first_poses]  # raw (64,)
     pieces: list[list[np.ndarray]] = [[] for _ in sentences]
     for k in range(max((int(n) for n in n_windows), default=0)):
         active = [i for i, n in enumerate(n_windows) if int(n) > k]
         requests = [
-            GenerationRequest(sentences[i], frames=window, initial_pose=start[i], split=False, lexicon=False)
+            GenerationRequest(
+                sentences[i],
+                frames=window,
+                initial_pose=start[i],
+                split=False,
+                lexicon=False,
+                **({"seed": seed + k} if own else {}),
+            )  # fmt: skip
             for i in active
         ]
         for i, g in zip(active, generator.run(requests, batch_size=batch), strict=True):
             pieces[i].append(g.features)
-            start[i] = g.features[-1]  # the next window starts from this window's last frame
+            if not own:
+                start[i] = g.features[-1]  # the next window starts from this window's last frame
     return [np.concatenate(p) if p else np.zeros((0, FEATURE_DIM), np.float32) for p in pieces]
 
 
@@ -225,8 +278,10 @@ class SplitResult:
     compositional: dict[str, dict[str, Estimate]] = field(default_factory=dict)
     segments: int = 0
     plausibility: dict[str, dict[str, float]] = field(default_factory=dict)  # evaluation.plausibility.summarise
+    notes: list[str] = field(default_factory=list)  # how some methods were evaluated (every table of the split)
 
     def to_dict(self) -> dict:
+        extra = {"notes": self.notes} if self.notes else {}
         return {
             "split": self.split,
             "items": self.items,
@@ -235,6 +290,7 @@ class SplitResult:
             "modern": {m: {k: e.to_dict() for k, e in v.items()} for m, v in self.modern.items()},
             "compositional": {m: {k: e.to_dict() for k, e in v.items()} for m, v in self.compositional.items()},
             "plausibility": self.plausibility,
+            **extra,
         }
 
 
@@ -283,6 +339,34 @@ def evaluate_split(
     items = select_items(store, split, cfg.sentences, cfg.seed, cfg.max_items)
     if len(items) < 2:
         raise ValueError(f"{store.path}: split {split!r} has {len(items)} items; need at least 2 to evaluate")
+    notes = []
+    own = [n for n, m in checkpoints.items() if isinstance(m, MotionGenerator) and not takes_initial_pose(m)]
+    longest = {n: int(m.max_frames) for n, m in checkpoints.items() if getattr(m, "max_frames", None)}
+    if own:
+        mm = f"{cfg.seed + 1}..{cfg.seed + cfg.mm_samples}" if cfg.mm_samples > 1 else "(none)"
+        their = "its" if len(own) == 1 else "their"
+        notes.append(OWN_START_NOTE.format(names=", ".join(own), their=their, seed=cfg.seed, mm=mm))
+        if cfg.protocol == "ghosh2021-code":
+            notes.append(
+                f"{', '.join(own)}: each window a fresh take from {their} own start, window k seed {cfg.seed} + k "
+                "(nothing passes from one window to the next)."
+            )
+    if longest:
+        who = min(longest, key=longest.get)
+        limit = longest[who]
+        if cfg.protocol == "ghosh2021-code" and cfg.code_window > limit:
+            raise ValueError(
+                f"--code-window {cfg.code_window}: longer than {limit} frames, the longest motion {who} decodes at "
+                f"once; choose --code-window <= {limit}"
+            )
+        cropped = sum(len(it.positions) > limit for it in items)
+        if cropped:
+            items = [crop_item(it, limit) for it in items]
+            notes.append(
+                f"{cropped} of {len(items)} items longer than {limit} frames ({limit / store.fps:.1f} s, the longest "
+                f"motion {who} decodes at once) are cut to their first {limit} frames, for every method and the "
+                "ground truth."
+            )
     gt_pos = [it.positions for it in items]
     starts = [initial_state(p) for p in gt_pos]
     lengths = [len(p) for p in gt_pos]
@@ -299,7 +383,7 @@ def evaluate_split(
         [int(i) for i in mrng.choice(train, cfg.mm_samples, replace=len(train) < cfg.mm_samples)] if len(mm_idx) else []
     )
 
-    result = SplitResult(split, len(items), {}, segments=len(segs))
+    result = SplitResult(split, len(items), {}, segments=len(segs), notes=notes)
     result.plausibility[GROUND_TRUTH] = plausibility.summarise(gt_pos, store.fps)
     emb = seg_text = None
     groups = np.array([s.group for s in segs])
@@ -327,26 +411,28 @@ def evaluate_split(
     try:
         for name, ckpt in checkpoints.items():
             torch.manual_seed(cfg.seed)
-            words = model_words[name]
-            gen = evaluation_generator(ckpt, words)
-            init = np.stack([it.features[0] for it in items]) if cfg.initial_pose == "gt" else None
+            words = model_words.get(name)
+            gen = method_generator(ckpt, words)
+            told = takes_initial_pose(gen)  # False: the family starts from its own pose, with a seed per take
+            seeds = None if told else [cfg.seed] * len(items)
+            init = np.stack([it.features[0] for it in items]) if cfg.initial_pose == "gt" and told else None
             if init is None:
-                pos, feats = _generate_default(gen, sentences, lengths, starts, cfg.batch, tick)
+                pos, feats = _generate_default(gen, sentences, lengths, starts, cfg.batch, tick, seeds)
             else:
                 pos, feats = generate_items(gen, sentences, lengths, init, starts, cfg.batch, tick)
             result.plausibility[name] = plausibility.summarise(pos, store.fps)
             result.plausibility[f"{name} {FITTED_SUFFIX}"] = plausibility.summarise(_fitted(gen, pos), store.fps)
-            zs, zp = encode_codes(ckpt, words, items, cfg.batch)
+            zs, zp = encode_codes(ckpt, words, items, cfg.batch) if told else (None, None)
             if cfg.protocol == "paper":
                 result.paper[name] = protocols.paper_protocol(gt_pos, pos, zs, zp, [it.features for it in items], feats)
             else:  # the official code's loop: whole windows, decoding restarted per window, codes per window
                 w = cfg.code_window
                 n_win = [protocols.code_windows(len(it.features), w) for it in items]
-                first = np.stack([it.features[0] for it in items])
-                gen_w = generate_windows(gen, sentences, n_win, first, w, cfg.batch)
+                first = np.stack([it.features[0] for it in items]) if told else None
+                gen_w = generate_windows(gen, sentences, n_win, first, w, cfg.batch, cfg.seed)
                 gt_n = [store.normalise(it.features[: n * w]) for it, n in zip(items, n_win, strict=True)]
                 gen_n = [store.normalise(f) for f in gen_w]
-                zs_w, zp_w = encode_window_codes(ckpt, words, items, w)
+                zs_w, zp_w = encode_window_codes(ckpt, words, items, w) if told else (None, None)
                 result.paper[name] = protocols.ghosh2021_code_protocol(gt_n, gen_n, zs_w, zp_w, w)
             if emb is None:
                 continue
@@ -354,9 +440,9 @@ def evaluate_split(
             mm_groups = None
             if len(mm_idx):
                 mm_emb = []
-                for j in mm_starts:
+                for take, j in enumerate(mm_starts):  # the paper family: S start poses; any other: S seeds
                     first = np.asarray(store.clip_features(j)[0], dtype=np.float32)
-                    init_mm = np.repeat(first[None], len(mm_idx), axis=0)
+                    init_mm = np.repeat(first[None], len(mm_idx), axis=0) if told else None
                     p_mm, _ = generate_items(
                         gen,
                         [sentences[i] for i in mm_idx],
@@ -365,6 +451,7 @@ def evaluate_split(
                         [starts[i] for i in mm_idx],
                         cfg.batch,
                         tick,
+                        None if told else [cfg.seed + 1 + take] * len(mm_idx),
                     )
                     mm_emb.append(evaluator.embed_positions(p_mm))
                 mm_groups = np.stack(mm_emb, axis=1)  # (M, S, D)
@@ -385,10 +472,10 @@ def _fitted(generator: MotionGenerator, positions: Sequence[np.ndarray]) -> list
     return [generator.fit_body(p) for p in positions]
 
 
-def _generate_default(generator: MotionGenerator, sentences, lengths, starts, batch, tick):
+def _generate_default(generator: MotionGenerator, sentences, lengths, starts, batch, tick, seeds=None):
     """Generation from the model's own start: the pose predicted from the sentence by a model with a start-pose
-    head, else its default initial pose."""
-    return generate_items(generator, sentences, lengths, None, starts, batch, tick)
+    head, else its default initial pose (a family that starts from its own pose: its own, seed per take)."""
+    return generate_items(generator, sentences, lengths, None, starts, batch, tick, seeds)
 
 
 def machine_description() -> str:
@@ -415,6 +502,7 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
         for t in report.paper_tables(r.paper):
             t.name = f"{r.split}_{t.name}"
             t.title += f"{suffix} ({r.items} items)"
+            t.notes = [*t.notes, *r.notes]
             tables.append(t)
         if r.modern:
             cols = [*scores.MODERN_COLUMNS, "MultiModality"]
@@ -424,7 +512,7 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
                     f"Text–motion metrics (mean ± 95 % CI){suffix} ({r.items} items)",
                     r.modern,
                     cols,
-                    notes=[scores.NOT_COMPARABLE, *([evaluator_note] if evaluator_note else [])],
+                    notes=[scores.NOT_COMPARABLE, *([evaluator_note] if evaluator_note else []), *r.notes],
                 )
             )
         if r.plausibility:
@@ -433,7 +521,7 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
                     f"{r.split}_plausibility",
                     f"Physical plausibility{suffix} ({r.items} items)",
                     r.plausibility,
-                    notes=[plausibility.TABLE_NOTE],
+                    notes=[plausibility.TABLE_NOTE, *r.notes],
                 )
             )
         if r.compositional:
