@@ -240,10 +240,14 @@ def evaluate_checkpoints(
     extra = ["- checkpoints: " + ", ".join(f"{n} = {p}" for n, p in zip(checkpoints, paths, strict=True))]
     for name, m in checkpoints.items():
         if hasattr(m, "decoding"):  # the token family: what its takes depend on
-            mm = f"{cfg.seed + 1}..{cfg.seed + cfg.mm_samples}" if cfg.mm_samples > 1 else "none"
+            mm = (
+                ""
+                if model is None or cfg.mm_samples < 2
+                else f" (MultiModality: {cfg.seed + 1}..{cfg.seed + cfg.mm_samples})"
+            )
             extra.append(
-                f"- {name}: {m.model_id}; from its own start pose; take seed {cfg.seed} per item, MultiModality "
-                f"seeds {mm}; decoding {json.dumps(m.decoding, sort_keys=True)}"
+                f"- {name}: {m.model_id}; from its own start pose; seed {cfg.seed} for every item{mm}; decoding "
+                f"{json.dumps(m.decoding, sort_keys=True)}"
             )
     extra.append(f"- evaluation time: {elapsed:.0f} s")
     header = pipeline.header_lines(command, str(store.path), cfg.protocol, cfg, extra)

@@ -44,7 +44,7 @@ from kinetext.motion.representation import FEATURE_DIM, initial_state
 OWN_START_NOTE = (
     "{names}: from {their} own start pose (the family takes no initial pose; `--initial-pose` applies to the paper "
     "family only), {their} trajectory from the ground truth's start position and heading; no continuous codes "
-    "(CEE/SEE n/a); take seed {seed} per item, MultiModality takes seeds {mm}."
+    "(CEE/SEE n/a); take seed {seed} of every item{mm}."
 )
 
 SENTENCE_CHOICES = ("one", "all", "held-out")
@@ -343,7 +343,8 @@ def evaluate_split(
     own = [n for n, m in checkpoints.items() if isinstance(m, MotionGenerator) and not takes_initial_pose(m)]
     longest = {n: int(m.max_frames) for n, m in checkpoints.items() if getattr(m, "max_frames", None)}
     if own:
-        mm = f"{cfg.seed + 1}..{cfg.seed + cfg.mm_samples}" if cfg.mm_samples > 1 else "(none)"
+        with_mm = evaluator is not None and evaluator_words is not None and cfg.mm_samples > 1
+        mm = f"; MultiModality's takes seeds {cfg.seed + 1}..{cfg.seed + cfg.mm_samples}" if with_mm else ""
         their = "its" if len(own) == 1 else "their"
         notes.append(OWN_START_NOTE.format(names=", ".join(own), their=their, seed=cfg.seed, mm=mm))
         if cfg.protocol == "ghosh2021-code":
@@ -401,7 +402,7 @@ def evaluate_split(
                 seg_text, seg_gt, groups, cfg.replications, cfg.seed
             )
 
-    total = len(checkpoints) * (len(items) + len(mm_idx) * len(mm_starts))
+    total = len(checkpoints) * (len(items) + (len(mm_idx) * len(mm_starts) if emb is not None else 0))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -499,10 +500,11 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
     tables: list[report.Table] = []
     for r in results:
         suffix = "" if r.split == "test" else f" — split {r.split}"
-        for t in report.paper_tables(r.paper):
+        for k, t in enumerate(report.paper_tables(r.paper)):
             t.name = f"{r.split}_{t.name}"
             t.title += f"{suffix} ({r.items} items)"
-            t.notes = [*t.notes, *r.notes]
+            if k == 0:  # how some methods were evaluated: once per split, under its first table
+                t.notes = [*t.notes, *r.notes]
             tables.append(t)
         if r.modern:
             cols = [*scores.MODERN_COLUMNS, "MultiModality"]
@@ -521,7 +523,7 @@ def report_tables(results: Sequence[SplitResult], protocol: str, evaluator_note:
                     f"{r.split}_plausibility",
                     f"Physical plausibility{suffix} ({r.items} items)",
                     r.plausibility,
-                    notes=[plausibility.TABLE_NOTE, *r.notes],
+                    notes=[plausibility.TABLE_NOTE],
                 )
             )
         if r.compositional:
