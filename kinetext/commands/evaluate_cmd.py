@@ -1,6 +1,6 @@
 """`kinetext evaluate`: the paper's tables and the text–motion metrics for checkpoints, or train the evaluator.
 
-kinetext evaluate CHECKPOINT... --data STORE [--split test] [--protocol paper|ghosh2021-code]
+kinetext evaluate CHECKPOINT... --data STORE [--split test] [--protocol paper|ghosh2021-code]   (paper or token files)
                   [--evaluator PATH] [--out DIR] [--seed N]
 kinetext evaluate --train-evaluator --data STORE --out PATH [--steps N] [--seed N]
 kinetext evaluate CHECKPOINT... --fidelity --data STORE [--split test] [--paths user,user-whole,paper] [--out DIR]
@@ -17,7 +17,13 @@ from kinetext.evaluation.evaluate import DEFAULT_EVALUATOR_NAME
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("checkpoints", nargs="*", metavar="CHECKPOINT", help="model checkpoints (.safetensors)")
+    p.add_argument(
+        "checkpoints",
+        nargs="*",
+        metavar="CHECKPOINT",
+        help="model checkpoints (.safetensors): the paper family's and token-generator files, side by side "
+        "(a token generator starts from its own pose; docs/evaluation.md)",
+    )
     p.add_argument("--data", required=True, help="the dataset store")
     p.add_argument("--split", default="test", help="the split to evaluate (default: test)")
     p.add_argument(
