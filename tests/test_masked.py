@@ -181,6 +181,59 @@ def test_a_batch_gives_each_request_the_codes_it_gets_alone():
     assert len({tuple(b[:5, 0].tolist()) for b in batched[:3]}) > 1
 
 
+def _reference_sample(g, text, n, seed, iterations, temperature, top_k, guidance, residual_temperature):
+    """The decoding rule written out for one request alone, step by step (what `sample` must give bit for bit):
+    per iteration the guided logits, n x K uniform draws from the request's generator, Gumbel-max among the top-k,
+    the confidence of each chosen code, and the `masked_count` least confident positions left masked."""
+    gen = torch.Generator().manual_seed(seed)
+    lens = torch.tensor([n])
+
+    def pick(logits, temp):
+        if 0 < top_k < logits.shape[-1]:
+            logits = logits.masked_fill(logits < logits.topk(top_k, dim=-1).values[:, -1:], -float("inf"))
+        if temp > 0:
+            u = torch.rand(logits.shape, generator=gen)
+            return (logits / temp - torch.log(-torch.log(u.clamp(1e-20, 1.0 - 1e-7)))).argmax(-1), logits
+        return logits.argmax(-1), logits
+
+    with torch.no_grad():
+        ids = torch.full((1, n), g.base.mask_id)
+        masked = torch.ones(n, dtype=torch.bool)
+        for i in range(iterations):
+            codes, logits = pick(g.guided(g.base, (ids,), text, lens, guidance)[0], temperature)
+            conf = logits.softmax(-1).gather(-1, codes[:, None])[:, 0].masked_fill(~masked, float("inf"))
+            stay = torch.zeros(n, dtype=torch.bool)
+            stay[torch.sort(conf, stable=True).indices[: masked_count(i + 1, iterations, n)]] = True
+            ids[0] = torch.where(masked & ~stay, codes, ids[0])
+            masked = stay
+        out = ids[..., None]
+        for q in range(1, g.cfg.num_quantizers):
+            step = pick(g.guided(g.residual, (out, q), text, lens, 0.0)[0], residual_temperature)[0]
+            out = torch.cat([out, step[None, :, None]], dim=-1)
+    return out[0]
+
+
+def test_the_batched_sampler_is_the_decoding_rule_request_by_request_bit_for_bit():
+    """`sample` runs a whole batch as tensors (noise drawn up front, sampling on the masked positions only); each
+    request's codes are those of the rule applied to it alone, for several models, settings and lengths."""
+    for model_seed in (0, 1, 2):
+        g = _model(model_seed)
+        torch.manual_seed(10 + model_seed)
+        text = torch.randn(5, 8)
+        lengths, seeds = [5, 16, 9, 1, 12], [31, 32, 33, 34, 35 + model_seed]
+        settings = [(6, 1.0, 5, 2.0, 0.7), (10, 1.0, 0, 3.0, 0.0), (3, 0.0, 0, 0.0, 0.0)]
+        for values in settings:
+            kw = dict(
+                zip(("iterations", "temperature", "top_k", "guidance", "residual_temperature"), values, strict=True)
+            )
+            batched = g.sample(text, lengths, seeds, **kw)
+            for r in range(5):
+                want = _reference_sample(g, text[r : r + 1], lengths[r], seeds[r], **kw)
+                assert torch.equal(batched[r], want), (model_seed, kw, r)
+    codes = g.sample(text, lengths, seeds)[0]
+    codes[0, 0] = 1  # ordinary tensors come back (made outside inference mode): they can be written to
+
+
 def test_known_codes_stay_fixed_and_the_rest_is_sampled_around_them():
     """Inpainting (`sample(known=...)`): known positions come back unchanged and are never masked, the free ones
     differ from a sample without them, seeds stay reproducible, and a batch still gives each request its own codes."""

@@ -434,20 +434,32 @@ class ResidualTransformer(nn.Module):
         return torch.einsum("btw,bkw->btk", h, self.heads[q - 1]) + self.head_bias[q - 1][:, None]
 
 
-def _sample(logits: torch.Tensor, temperature: float, top_k: int, generator: torch.Generator | None):
-    """(n, K) logits -> (codes (n,), confidence (n,): the probability of each chosen code). With temperature > 0
-    Gumbel noise from `generator` (always n x K draws, whatever is chosen) picks among the top-k codes."""
+def _sample(
+    logits: torch.Tensor, temperature: float, top_k: int, uniform: torch.Tensor | None, confidence: bool = True
+):
+    """(n, K) logits -> (codes (n,), confidence (n,): the probability of each chosen code, or None). With
+    temperature > 0 Gumbel noise made from `uniform` ((n, K) draws in [0, 1)) picks among the top-k codes. Every
+    operation is row by row, so the rows of a request give the same codes whatever other rows are passed along."""
     if 0 < top_k < logits.shape[-1]:
         threshold = logits.topk(top_k, dim=-1).values[:, -1:]
         logits = logits.masked_fill(logits < threshold, -math.inf)
     if temperature > 0:
-        u = torch.rand(logits.shape, generator=generator, dtype=logits.dtype)
-        gumbel = -torch.log(-torch.log(u.clamp(1e-20, 1.0 - 1e-7)))
+        gumbel = -torch.log(-torch.log(uniform.clamp(1e-20, 1.0 - 1e-7)))
         codes = (logits / temperature + gumbel).argmax(-1)
     else:
         codes = logits.argmax(-1)
-    confidence = logits.softmax(-1).gather(-1, codes[:, None])[:, 0]
-    return codes, confidence
+    if not confidence:
+        return codes, None
+    return codes, logits.softmax(-1).gather(-1, codes[:, None])[:, 0]
+
+
+def _draws(gens: list[torch.Generator], lengths: list[int], steps: int, t: int, k: int) -> torch.Tensor:
+    """(steps, B, t, k) uniform draws: request r's `steps` x (lengths[r], k) draws from its own generator, in the
+    order the decoding loop uses them (step by step), zeros over the padding."""
+    out = torch.zeros(steps, len(lengths), t, k)
+    for r, (g, n) in enumerate(zip(gens, lengths, strict=True)):
+        out[:, r, :n] = torch.rand((steps, n, k), generator=g)
+    return out
 
 
 class TokenGenerator(nn.Module):
@@ -462,16 +474,21 @@ class TokenGenerator(nn.Module):
         self.residual = ResidualTransformer(cfg)
 
     @staticmethod
-    def guided(model: nn.Module, inputs: tuple, text: torch.Tensor, lengths: torch.Tensor, scale: float):
+    def guided(model: nn.Module, inputs: tuple, text: torch.Tensor, lengths: torch.Tensor, scale: float,
+               rows: torch.Tensor | None = None):  # fmt: skip
         """Logits with classifier-free guidance: cond + scale * (cond - uncond); scale 0 is the conditional pass
-        alone (no second pass), bit for bit. Both passes run as one batch of 2B."""
+        alone (no second pass), bit for bit. Both passes run as one batch of 2B. `rows` (B, T) bool: the logits of
+        those positions only, (n, K) (the blend runs on them alone)."""
         if scale == 0:
-            return model(*inputs, text, lengths, None)
+            out = model(*inputs, text, lengths, None)
+            return out if rows is None else out[rows]
         b = text.shape[0]
         doubled = tuple(torch.cat([x, x]) if torch.is_tensor(x) and x.ndim > 0 else x for x in inputs)
         drop = torch.cat([torch.zeros(b, dtype=torch.bool), torch.ones(b, dtype=torch.bool)])
         both = model(*doubled, torch.cat([text, text]), torch.cat([lengths, lengths]), drop)
         cond, uncond = both[:b], both[b:]
+        if rows is not None:
+            cond, uncond = cond[rows], uncond[rows]
         return cond + scale * (cond - uncond)
 
     def _known(self, known: list[torch.Tensor | None] | None, lengths: list[int], t: int) -> torch.Tensor:
@@ -499,7 +516,6 @@ class TokenGenerator(nn.Module):
             out[r, : lengths[r], : k.shape[1]] = k.long()
         return out
 
-    @torch.no_grad()
     def sample(
         self,
         text: torch.Tensor,
@@ -536,44 +552,60 @@ class TokenGenerator(nn.Module):
         for n in lengths:
             if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= cfg.max_tokens:
                 raise ValueError(f"lengths must be whole numbers in 1..{cfg.max_tokens} tokens, got {n!r}")
-        t = max(lengths)
-        fixed = self._known(known, lengths, t)  # (B, T, Q): known codes, -1 where free
+        fixed = self._known(known, lengths, max(lengths))  # (B, T, Q): known codes, -1 where free
         was = self.training
         self.eval()
         try:
-            gens = [torch.Generator().manual_seed(int(s)) for s in seeds]
-            text = text.float()
-            lens = torch.tensor(lengths)
-            real = torch.arange(t) < lens[:, None]
-            ids = torch.full((b, t), self.base.mask_id).masked_fill(~real, self.base.pad_id)
-            given = fixed[..., 0] >= 0
-            ids = torch.where(given, fixed[..., 0], ids)
-            masked = real & ~given
-            free = [int(masked[r].sum()) for r in range(b)]
-            for i in range(iterations):
-                logits = self.guided(self.base, (ids,), text, lens, guidance)
-                for r in range(b):
-                    n = lengths[r]
-                    codes, conf = _sample(logits[r, :n], temperature, top_k, gens[r])
-                    still = masked[r, :n]
-                    conf = conf.masked_fill(~still, math.inf)  # decided (and known) codes stay
-                    keep_masked = torch.zeros(n, dtype=torch.bool)
-                    keep = masked_count(i + 1, iterations, free[r])
-                    keep_masked[torch.sort(conf, stable=True).indices[:keep]] = True
-                    row = ids[r, :n]
-                    ids[r, :n] = torch.where(still & ~keep_masked, codes, row)
-                    masked[r, :n] = keep_masked
-            out = ids.masked_fill(~real, 0)[..., None]
-            for q in range(1, n_layers):
-                logits = self.guided(self.residual, (out, q), text, lens, residual_guidance)
-                step = torch.zeros(b, t, dtype=torch.long)
-                for r in range(b):
-                    step[r, : lengths[r]] = _sample(logits[r, : lengths[r]], residual_temperature, top_k, gens[r])[0]
-                step = torch.where(fixed[..., q] >= 0, fixed[..., q], step)
-                out = torch.cat([out, step[..., None]], dim=-1)
-            return [out[r, : lengths[r]].clone() for r in range(b)]
+            with torch.inference_mode():
+                out = self._decode(text.float(), lengths, seeds, iterations, temperature, top_k, guidance,
+                                   residual_temperature, residual_guidance, n_layers, fixed)  # fmt: skip
         finally:
             self.train(was)
+        return [out[r, : lengths[r]].clone() for r in range(b)]  # outside inference mode: ordinary tensors
+
+    def _decode(self, text, lengths, seeds, iterations, temperature, top_k, guidance, residual_temperature,
+                residual_guidance, n_layers, fixed) -> torch.Tensor:  # fmt: skip
+        """`sample` on checked arguments: (B, T, n_layers) codes, 0 over the padding.
+
+        The whole batch runs each step as tensors: a request's noise is drawn up front from its own generator,
+        in the order the steps use it; sampling and the confidence run on the still-masked positions only (the
+        others keep their codes, whatever their logits say); each request's own `masked_count` sets how many of
+        its positions stay masked, chosen by one stable sort of the confidences per row."""
+        b, t = len(lengths), fixed.shape[1]
+        k = self.cfg.codebook_size
+        gens = [torch.Generator().manual_seed(int(s)) for s in seeds]
+        base_noise = _draws(gens, lengths, iterations, t, k) if temperature > 0 else None
+        res_noise = _draws(gens, lengths, n_layers - 1, t, k) if residual_temperature > 0 and n_layers > 1 else None
+        lens = torch.tensor(lengths)
+        real = torch.arange(t) < lens[:, None]
+        ids = torch.full((b, t), self.base.mask_id).masked_fill(~real, self.base.pad_id)
+        given = fixed[..., 0] >= 0
+        ids = torch.where(given, fixed[..., 0], ids)
+        masked = real & ~given
+        free = masked.sum(1).tolist()
+        schedule = {n: [masked_count(i + 1, iterations, n) for i in range(iterations)] for n in set(free)}
+        keeps = torch.tensor([schedule[n] for n in free]).T  # (iterations, B): positions left masked after each
+        order = torch.arange(t)
+        for i in range(iterations):
+            if not bool(masked.any()):
+                break  # nothing left to decide: later iterations would change nothing
+            logits = self.guided(self.base, (ids,), text, lens, guidance, rows=masked)  # (n masked, K)
+            codes, conf = _sample(logits, temperature, top_k, None if base_noise is None else base_noise[i][masked])
+            sampled = ids.masked_scatter(masked, codes)
+            confidence = torch.full((b, t), math.inf, dtype=conf.dtype).masked_scatter(masked, conf)
+            ranks = torch.sort(confidence, dim=1, stable=True).indices  # decided, known and padding last (inf)
+            keep_masked = torch.zeros_like(masked).scatter(1, ranks, order < keeps[i][:, None])
+            ids = torch.where(masked & ~keep_masked, sampled, ids)
+            masked = keep_masked
+        out = ids.masked_fill(~real, 0)[..., None]
+        for q in range(1, n_layers):
+            logits = self.guided(self.residual, (out, q), text, lens, residual_guidance, rows=real)
+            codes = _sample(logits, residual_temperature, top_k, None if res_noise is None else res_noise[q - 1][real],
+                            confidence=False)[0]  # fmt: skip
+            step = torch.zeros(b, t, dtype=torch.long).masked_scatter(real, codes)
+            step = torch.where(fixed[..., q] >= 0, fixed[..., q], step)
+            out = torch.cat([out, step[..., None]], dim=-1)
+        return out
 
 
 # ---- the file ------------------------------------------------------------------------------------------------
