@@ -17,18 +17,22 @@ from collections.abc import Callable
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
+THREAD_ENV = ("OMP_NUM_THREADS", "OMP_WAIT_POLICY", "KMP_BLOCKTIME", "MKL_NUM_THREADS", "KINETEXT_KERNELS")
 
 
 def timeit(fn: Callable[[], object], repeats: int, warmup: int = 2) -> dict:
-    """Run `fn` warmup + repeats times; seconds of the timed runs as median / p95 / min / mean."""
+    """Run `fn` warmup + repeats times; seconds of the timed runs as median / p95 / min / mean, and the median CPU
+    seconds of this process per run (`cpu_median_s`: on a shared machine, the work whatever the wall clock says)."""
     for _ in range(warmup):
         fn()
-    times = []
+    times, cpus = [], []
     for _ in range(repeats):
+        c = time.process_time()
         t = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t)
-    return summarise(times)
+        cpus.append(time.process_time() - c)
+    return summarise(times) | {"cpu_median_s": statistics.median(cpus)}
 
 
 def summarise(times: list[float]) -> dict:
@@ -79,6 +83,7 @@ def machine() -> dict:
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "load_average_1m_5m": [round(x, 2) for x in os.getloadavg()[:2]],
+        "env": {k: os.environ[k] for k in THREAD_ENV if k in os.environ},  # how the OpenMP threads wait, etc.
     }
 
 

@@ -5,7 +5,12 @@ Cases (each: median / p95 after warm-up):
 - `b1_new`: a different sentence every run (the text encoder runs too: what a user typing sentences sees),
 - `b32_cached` / `b32_new`: 32 sentences in one `generate_batch` call -> motions/s.
 `--reference` swaps in the straightforward decoder/LSTM (module by module, oneDNN LSTM) to measure the fast
-paths' gain in the same process. Targets (issue 10): b1 <= 50 ms median, b32 >= 100 motions/s, peak RSS <= 1.5 GB.
+paths' gain in the same process. `--profile`: where the time of the b32 case goes (cProfile: seconds per batch of
+the kinetext functions and the torch kernels). `--decoding JSON`: decoding settings of a token generator (e.g.
+'{"iterations": 5}'), to time options against the defaults. The family comes from the file (`Generator.load`);
+targets per family: the paper model (issue 10) b1 <= 50 ms median, b32 >= 100 motions/s, peak RSS <= 1.5 GB; the
+token generator (issue 31) b1 <= 100 ms, b32 >= 100 motions/s on 2 threads, peak RSS <= 1 GB. Results:
+benchmarks/results/generate.json (paper model), generate_masked.json (token generator).
 
     python benchmarks/bench_generate.py --checkpoint /tmp/ck.safetensors --threads 1
 """
@@ -13,7 +18,9 @@ paths' gain in the same process. Targets (issue 10): b1 <= 50 ms median, b32 >= 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import itertools
+import json
 import os
 import sys
 import time
@@ -34,6 +41,40 @@ def sentences():
         yield f"{s} {v} {a}"
 
 
+TARGETS = {  # per family (the class `Generator.load` returns): the issue that set them
+    "Generator": {"issue": 10, "b1_median_s": 0.050, "b32_motions_per_s": 100, "peak_rss_mib": 1.5 * 1024},
+    "MaskedGenerator": {"issue": 31, "b1_median_s": 0.100, "b32_motions_per_s": 100, "peak_rss_mib": 1024},
+}
+FAMILY_NAMES = {"Generator": "generate", "MaskedGenerator": "generate_masked"}
+
+
+def profile(fn, repeats: int, top: int = 25) -> dict:
+    """`fn` run `repeats` times under cProfile: seconds per run of the kinetext functions (cumulative: with what
+    they call) and of the torch / numpy built-ins (their own time), the largest first."""
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    for _ in range(repeats):
+        fn()
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # {(file, line, name): (calls, primitive, tottime, cumtime, callers)}
+    ours, builtins = {}, {}
+    for (file, line, name), (calls, _, tottime, cumtime, _) in stats.items():
+        if "/kinetext/" in file:
+            key = f"{file.split('/kinetext/', 1)[1]}:{line}({name})"
+            ours[key] = {"s_per_run": cumtime / repeats, "calls_per_run": calls / repeats}
+        elif file == "~":
+            builtins[name] = {"s_per_run": tottime / repeats, "calls_per_run": calls / repeats}
+    total = sum(v["s_per_run"] for v in builtins.values())
+
+    def largest(d):
+        return dict(sorted(d.items(), key=lambda kv: -kv[1]["s_per_run"])[:top])
+
+    return {"repeats": repeats, "kinetext_cumulative": largest(ours), "builtins_own": largest(builtins),
+            "builtins_total_s_per_run": total}  # fmt: skip
+
+
 def use_reference() -> None:
     """Run the straightforward paths (per-module decoder loop, oneDNN LSTM): the kernels' switch at `reference`."""
     os.environ["KINETEXT_KERNELS"] = "reference"
@@ -48,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--batch-repeats", type=int, default=5)
     p.add_argument("--reference", action="store_true", help="time the straightforward (unoptimised) paths")
+    p.add_argument("--profile", action="store_true", help="also profile the b32 case (cProfile)")
+    p.add_argument("--decoding", default=None, help="a token generator's decoding settings, JSON (e.g. iterations)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     set_threads(args.threads)
@@ -56,12 +99,20 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     gen = Generator.load(args.checkpoint)
     load_s = time.perf_counter() - t
+    family = type(gen).__name__
     if args.reference:
         use_reference()
+    if args.decoding is not None:
+        if not hasattr(gen, "decoding"):
+            raise SystemExit(f"--decoding: a {family} has no decoding settings (a token generator has)")
+        gen.decoding = {**gen.decoding, **json.loads(args.decoding)}
     supply = sentences()
     fixed = next(supply)
     n = args.frames
-    res: dict = {"benchmark": "generate", "frames": n, "fps": gen.fps, "reference_paths": args.reference}
+    res: dict = {"benchmark": "generate", "family": family, "frames": n, "fps": gen.fps,
+                 "reference_paths": args.reference}  # fmt: skip
+    if hasattr(gen, "decoding"):
+        res["decoding"] = gen.decoding
     res["load_s"] = load_s
     t = time.perf_counter()
     gen.generate(fixed, frames=n)
@@ -83,14 +134,12 @@ def main(argv: list[str] | None = None) -> int:
     for k in ("b32_cached", "b32_new"):
         cases[k]["motions_per_s"] = args.batch / cases[k]["median_s"]
     res["cases"] = cases
+    if args.profile:
+        res["profile_b32_cached"] = profile(lambda: gen.generate_batch(batch, frames=n), args.batch_repeats)
     res["peak_rss_mib"] = peak_rss_mib()
-    res["targets"] = {
-        "b1_median_s": 0.050,
-        "b32_motions_per_s": 100,
-        "peak_rss_mib": 1.5 * 1024,
-    }
+    res["targets"] = TARGETS.get(family, TARGETS["Generator"])
     res["machine"] = machine()
-    name = "generate_reference" if args.reference else "generate"
+    name = FAMILY_NAMES.get(family, "generate") + ("_reference" if args.reference else "")
     write_result(name, res, args.out)
     return 0
 

@@ -14,7 +14,7 @@ from safetensors import safe_open
 from synthetic_motion import walking_turning, yaw
 
 from kinetext.data.store import ClipRecord, DatasetStore
-from kinetext.models.fileformat import CheckpointError
+from kinetext.models.fileformat import CheckpointError, model_shapes
 from kinetext.models.rvq import (
     RVQVAE,
     Codebook,
@@ -294,3 +294,16 @@ def test_root_path_integrates_like_the_representation(store):
     assert np.abs(path[:, :2] - xz).max() < 1e-6 and np.ptp(xz[:, 1]) > 500  # the clip walks
     ahead = np.stack([xz[:, 0] + 1000 * np.sin(heading), xz[:, 1] + 1000 * np.cos(heading)], -1)
     assert np.abs(path[:, 2:] - ahead).max() < 1e-6
+
+
+def test_model_shapes_are_the_built_models_without_allocating_or_drawing_random_values():
+    """The loaders' shape check (`fileformat.model_shapes`) builds on the meta device with the random factories and
+    initialisers skipped: the same names and shapes as a real build, and the global RNG untouched."""
+    from kinetext.models.masked import TokenGenerator, masked_preset
+
+    for build in (lambda: RVQVAE(tokenizer_preset("cpu").model), lambda: TokenGenerator(masked_preset("cpu").model)):
+        state = torch.random.get_rng_state()
+        shapes = model_shapes(build)
+        assert torch.equal(torch.random.get_rng_state(), state)
+        assert shapes == {k: tuple(v.shape) for k, v in build().state_dict().items()}
+        assert len(shapes) > 20

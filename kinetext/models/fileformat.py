@@ -153,11 +153,43 @@ def check_digest(path: str | os.PathLike, weights: dict[str, torch.Tensor], dige
         raise CheckpointError(f"{path}: weights do not match the header's checksum (corrupted or tampered)")
 
 
+class _NoRandomValues(torch.overrides.TorchFunctionMode):
+    """Inside `model_shapes` (the meta device): random factories (`randn`, `rand`) give empty tensors, a tensor
+    times a number is a tensor of its shape, and the in-place initialisers (`normal_`, `uniform_`, ...) do nothing.
+    Meta tensors hold no values, and torch's meta versions of these import torch._dynamo (2.4 s of a cold start)."""
+
+    FACTORIES = frozenset({"randn", "rand"})
+    INITIALISERS = frozenset(
+        {"normal_", "uniform_", "trunc_normal_", "kaiming_uniform_", "kaiming_normal_", "xavier_uniform_",
+         "xavier_normal_", "orthogonal_", "zero_", "fill_", "ones_", "zeros_"}
+    )  # fmt: skip
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        name = getattr(func, "__name__", "")
+        if name in self.FACTORIES and func in (torch.randn, torch.rand):
+            return torch.empty(*args, dtype=kwargs.get("dtype"), device="meta")
+        scaled = name in ("mul", "div") and len(args) == 2 and isinstance(args[1], int | float) and not kwargs
+        if scaled and isinstance(args[0], torch.Tensor) and args[0].is_meta:
+            return torch.empty_like(args[0])
+        if name in self.INITIALISERS:
+            target = args[0] if args else kwargs.get("tensor", kwargs.get("self"))  # torch.nn.init passes tensor=
+            if isinstance(target, torch.Tensor) and target.is_meta:
+                return target
+        return func(*args, **kwargs)
+
+
+def model_shapes(build: Callable[[], torch.nn.Module]) -> dict[str, tuple[int, ...]]:
+    """{tensor name: shape} of the model `build()` makes, built on the meta device (nothing allocated, nothing
+    initialised)."""
+    with torch.device("meta"), _NoRandomValues():
+        return {k: tuple(v.shape) for k, v in build().state_dict().items()}
+
+
 def load_weights(path: str | os.PathLike, build: Callable[[], torch.nn.Module], digest: object) -> torch.nn.Module:
     """The model `build()` makes, with the file's weights (eval mode): its tensor names and shapes checked on the
     meta device first (nothing allocated), the weights against the header's `digest`."""
-    with torch.device("meta"):
-        expected = {k: tuple(v.shape) for k, v in build().state_dict().items()}
+    expected = model_shapes(build)
     check_tensor_shapes(path, expected)
     weights = read_tensors(path, MODEL_PREFIX)
     check_digest(path, weights, digest)
