@@ -171,7 +171,7 @@ class _NoRandomValues(torch.overrides.TorchFunctionMode):
             return torch.empty(*args, dtype=kwargs.get("dtype"), device="meta")
         scaled = name in ("mul", "div") and len(args) == 2 and isinstance(args[1], int | float) and not kwargs
         if scaled and isinstance(args[0], torch.Tensor) and args[0].is_meta:
-            return torch.empty_like(args[0])
+            return torch.empty(args[0].shape, dtype=args[0].dtype, device="meta")
         if name in self.INITIALISERS:
             target = args[0] if args else kwargs.get("tensor", kwargs.get("self"))  # torch.nn.init passes tensor=
             if isinstance(target, torch.Tensor) and target.is_meta:
