@@ -43,8 +43,11 @@ def is_token_generator(path: str | None) -> bool:
 
 
 def wall(cmd: list[str]) -> float:
+    """Seconds of `cmd`, run from a fresh folder (`python -m` puts the working folder first on sys.path: run from a
+    checkout, it would time that checkout's kinetext rather than the one installed or on PYTHONPATH)."""
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    with tempfile.TemporaryDirectory() as cwd:
+        subprocess.run(cmd, check=True, capture_output=True, timeout=300, cwd=cwd)
     return time.perf_counter() - t
 
 
@@ -63,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             cmd = [*base, "generate", SENTENCES[i % len(SENTENCES)] + f" {'again ' * (i // len(SENTENCES))}".rstrip()]
             cmd += ["-o", str(Path(tmp) / f"x{i}.npy"), "--quiet"]
             if args.checkpoint:
-                cmd += ["--checkpoint", args.checkpoint]
+                cmd += ["--checkpoint", str(Path(args.checkpoint).resolve())]
             loads.append(load_now())
             before = cpu_seconds(children=True)
             times.append(wall(cmd))
