@@ -377,3 +377,63 @@ def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp
     assert find_tokenizer(tmp_path / "gen.safetensors", recorded) == tmp_path / "best.safetensors"  # beside it
     with pytest.raises(ValueError, match="trained with sentence encoder"):
         Generator.load(tmp_path / "gen.safetensors")
+
+
+# ---- augmentation and presets --------------------------------------------------------------------------------
+
+
+def test_mirroring_pairs_the_mirrored_clip_codes_with_the_swapped_sentence(tmp_path):
+    from kinetext.motion.mirror import mirror_features
+    from kinetext.text.words import mirror_sentence
+
+    records, positions = [], []
+    for i in range(6):  # walks that turn left; their sentence names the side
+        p = walking_turning(40 + 4 * i).astype(np.float32)
+        sentences = [f"a person walks and turns left {i}", f"someone strolls to the left {i}"]
+        records.append(ClipRecord(f"m{i}", f"m{i}.bvh", sentences, "train" if i < 4 else "val"))
+        positions.append(p)
+    store = DatasetStore.write(tmp_path / "s", records, positions, 12.5, "synthetic")
+    cfg = tokenizer_preset("tiny")
+    cfg.train.steps = 5
+    train_tokenizer(cfg.validate(), store, tmp_path / "t", threads=1)
+    tok = load_tokenizer(tmp_path / "t" / TOKENIZER_BEST)
+    enc = HashEncoder()
+    plain = MaskedData(store, tok, "z" * 64, enc, tiny().fit(8, 3, 4, 8), tmp_path / "plain")
+    assert plain.train_mirrored == [] and len(plain.vectors) == 8 + 2  # own sentences + the val clips' first ones
+    always = MaskedData(store, tok, "z" * 64, enc, tiny(mirror=1.0).fit(8, 3, 4, 8), tmp_path / "mirror")
+    assert len(always.train_mirrored) == len(always.train) == 4
+    for k in range(4):
+        codes, rows = always.train_mirrored[k]
+        want = torch.from_numpy(tok.tokenize(mirror_features(store.clip_features(k)))).long()
+        assert torch.equal(codes, want)
+        swapped = [mirror_sentence(s) for s in store.clips[k].sentences]
+        assert swapped[0].endswith(f"turns right {k}") and swapped[1] == f"someone strolls to the right {k}"
+        np.testing.assert_allclose(always.vectors[rows].numpy(), enc.encode(swapped), atol=1e-6)
+    # with p = 1 every drawn clip is a mirror image; with p = 0 the batches are the cpu preset's, draw for draw
+    batch, base = always.batch(5), plain.batch(5)
+
+    def texts(data, pairs):
+        return {tuple(np.round(data.vectors[r].numpy(), 5)) for _, rows in pairs for r in rows}
+
+    assert all(tuple(np.round(v, 5)) in texts(always, always.train_mirrored) for v in batch["text"].numpy())
+    assert all(tuple(np.round(v, 5)) in texts(plain, plain.train) for v in base["text"].numpy())
+    assert torch.equal(plain.batch(5)["codes"], base["codes"])
+    again = MaskedData(store, tok, "z" * 64, enc, tiny(mirror=1.0).fit(8, 3, 4, 8), tmp_path / "mirror")  # cached
+    assert torch.equal(again.batch(5)["codes"], batch["codes"])
+    with pytest.raises(ValueError, match="mirror must be in"):
+        tiny(mirror=1.5)
+
+
+def test_presets_round_trip_and_cpu_v2_differs_from_cpu_only_in_its_regularisers():
+    from kinetext.models.masked import MASKED_PRESETS, MaskedConfig
+
+    for name in MASKED_PRESETS:
+        cfg = masked_preset(name)
+        assert MaskedConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg and cfg.preset == name
+    cpu, v2 = masked_preset("cpu").to_dict(), masked_preset("cpu-v2").to_dict()
+    assert cpu["train"]["mirror"] == 0.0 and cpu["model"]["dropout"] == 0.1  # the cpu run stays reproducible
+    changed = {(s, k) for s in ("model", "train", "decode") for k in cpu[s] if cpu[s][k] != v2[s][k]}
+    assert changed == {("model", "dropout"), ("train", "mirror")}, changed
+    old = masked_preset("cpu").to_dict()
+    del old["train"]["mirror"]  # a file written before the field existed reads as no mirroring
+    assert MaskedConfig.from_dict(old).train.mirror == 0.0

@@ -57,7 +57,7 @@ from kinetext.models.rvq import config_from_dict
 
 MASKED_FORMAT = "kinetext-masked"
 MASKED_FORMAT_VERSION = 1
-MASKED_PRESETS = ("tiny", "cpu")
+MASKED_PRESETS = ("tiny", "cpu", "cpu-v2")
 
 
 # ---- configuration -------------------------------------------------------------------------------------------
@@ -117,6 +117,7 @@ class MaskedTrainConfig:
     val_every: int = 250  # steps between validations (and `latest` checkpoints)
     val_clips: int = 256  # at most this many validation clips (evenly spaced), one sentence each
     synthesised: bool = True  # also train on the store's composed items (sequential and superimposed)
+    mirror: float = 0.0  # probability per drawn clip of its left/right mirror image ("left" <-> "right" in the text)
 
     def validate(self) -> MaskedTrainConfig:
         for name in ("steps", "batch_size", "min_tokens", "log_every", "val_every", "val_clips"):
@@ -126,7 +127,7 @@ class MaskedTrainConfig:
             raise ValueError(f"config MaskedTrainConfig.warmup_steps must be >= 0, got {self.warmup_steps}")
         if not self.lr > 0:
             raise ValueError(f"config MaskedTrainConfig.lr must be positive, got {self.lr}")
-        for name in ("min_lr_ratio", "random_replace", "keep_original"):
+        for name in ("min_lr_ratio", "random_replace", "keep_original", "mirror"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"config MaskedTrainConfig.{name} must be in [0, 1], got {getattr(self, name)}")
         if self.random_replace + self.keep_original > 1.0:
@@ -207,6 +208,9 @@ def masked_preset(name: str) -> MaskedConfig:
         return MaskedConfig(model, train, DecodeConfig(iterations=4, guidance=1.0), "tiny").validate()
     if name == "cpu":
         return MaskedConfig(MaskedModelConfig(), MaskedTrainConfig(), DecodeConfig(), "cpu").validate()
+    if name == "cpu-v2":  # docs/masked.md "cpu-v2": the cpu size, regularised against the cpu run's overfitting
+        model = MaskedModelConfig(dropout=0.2)
+        return MaskedConfig(model, MaskedTrainConfig(mirror=0.5), DecodeConfig(), "cpu-v2").validate()
     raise ValueError(f"unknown masked-generator preset {name!r} (known: {', '.join(MASKED_PRESETS)})")
 
 

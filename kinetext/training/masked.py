@@ -6,7 +6,10 @@
   both are cached in the folder (`codes.safetensors`, `text.safetensors`), keyed by the tokenizer file's sha256,
   the store's identity and the encoder's identity, and rebuilt when any of those changes;
 - each step draws `batch_size` training clips uniformly, one of each clip's sentences and, for a clip longer than
-  `max_tokens`, a random window of its codes, from a numpy generator seeded by (seed, step); the masks, the
+  `max_tokens`, a random window of its codes, from a numpy generator seeded by (seed, step); with `train.mirror` =
+  p > 0 each drawn clip is, with probability p (the same generator), its left/right mirror image
+  (`motion.mirror.mirror_features`, tokenised once and cached beside the clip's own codes) paired with its sentence
+  with "left" and "right" exchanged (`text.words.mirror_sentence`, encoded once and cached); the masks, the
   condition drops and the residual layers asked for come from a torch generator seeded by (seed, step) too, so
   where the data stream stands is the step alone;
 - base loss: a masking ratio per clip from the cosine schedule at a uniform time, that share of the real tokens
@@ -55,6 +58,8 @@ from kinetext.models.masked import (
     save_masked,
 )
 from kinetext.models.rvq import TokenizerCheckpoint, load_tokenizer
+from kinetext.motion.mirror import mirror_features
+from kinetext.text.words import mirror_sentence
 
 LATEST = "latest.safetensors"
 BEST = "best.safetensors"
@@ -142,22 +147,32 @@ class MaskedData:
             raise ValueError(f"{store.path}: no validation (or test) clips")
         pick = np.unique(np.linspace(0, len(val) - 1, min(tc.val_clips, len(val))).round().astype(int))
         val = [val[i] for i in pick]
+        self.mirror = tc.mirror
         clips = train + val
+        # the mirrored training clips follow the clips in the cache (only when mirroring is on: the cache of a run
+        # without it is unchanged)
+        mirrored = train if self.mirror > 0 else []
         ident = store_identity(store)
-        key = _digest({"tokenizer": tokenizer_sha, "store": ident, "clips": [store.clips[i].id for i in clips]})
+        key_doc = {"tokenizer": tokenizer_sha, "store": ident, "clips": [store.clips[i].id for i in clips]}
+        if mirrored:
+            key_doc["mirrored"] = [store.clips[i].id for i in mirrored]
+        key = _digest(key_doc)
         cache = _cached(cache_dir / CODES_CACHE, key)
         if cache is None:
             started = time.monotonic()
-            parts = [torch.from_numpy(tokenizer.tokenize(store.clip_features(i))).to(torch.int16) for i in clips]
+            feats = [store.clip_features(i) for i in clips]
+            feats += [mirror_features(store.clip_features(i)) for i in mirrored]
+            parts = [torch.from_numpy(tokenizer.tokenize(f)).to(torch.int16) for f in feats]
             cache = {"codes": torch.cat(parts), "lengths": torch.tensor([len(p) for p in parts])}
             _write_cache(cache_dir / CODES_CACHE, cache, key)
-            log(f"tokenised {len(clips)} clips ({int(cache['lengths'].sum())} tokens) in "
-                f"{time.monotonic() - started:.0f} s; cached in {CODES_CACHE}")  # fmt: skip
+            log(f"tokenised {len(parts)} clips ({len(mirrored)} of them mirrored; {int(cache['lengths'].sum())} "
+                f"tokens) in {time.monotonic() - started:.0f} s; cached in {CODES_CACHE}")  # fmt: skip
         lengths = cache["lengths"].tolist()
         offsets = np.concatenate([[0], np.cumsum(lengths)])
-        codes = [cache["codes"][offsets[k] : offsets[k + 1]].long() for k in range(len(clips))]
-        sentences = sorted({s for i in train for s in store.clips[i].sentences} | {store.clips[i].sentences[0]
-                           for i in val if store.clips[i].sentences})  # fmt: skip
+        codes = [cache["codes"][offsets[k] : offsets[k + 1]].long() for k in range(len(clips) + len(mirrored))]
+        own = {s for i in train for s in store.clips[i].sentences}
+        sentences = sorted(own | {store.clips[i].sentences[0] for i in val if store.clips[i].sentences}
+                           | ({mirror_sentence(s) for s in own} if mirrored else set()))  # fmt: skip
         tkey = _digest({"encoder": encoder.identity, "sentences": sentences})
         text = _cached(cache_dir / TEXT_CACHE, tkey)
         if text is None:
@@ -171,10 +186,14 @@ class MaskedData:
                              f"({len(sentences)}, {encoder.dim})")  # fmt: skip
         row = {s: k for k, s in enumerate(sentences)}
         self.train: list[tuple[torch.Tensor, list[int]]] = []
+        self.train_mirrored: list[tuple[torch.Tensor, list[int]]] = []  # the same clips mirrored, in the same order
         for k, i in enumerate(train):
             rows = [row[s] for s in store.clips[i].sentences]
             if rows and len(codes[k]) >= tc.min_tokens:
                 self.train.append((codes[k], rows))
+                if mirrored:
+                    m = codes[len(clips) + k]
+                    self.train_mirrored.append((m, [row[mirror_sentence(s)] for s in store.clips[i].sentences]))
         self.skipped = len(train) - len(self.train)
         if not self.train:
             raise ValueError(f"{store.path}: no training clip has a sentence and {tc.min_tokens} tokens")
@@ -194,6 +213,8 @@ class MaskedData:
         items = []
         for c in rng.integers(len(self.train), size=self.batch_size):
             codes, rows = self.train[c]
+            if self.mirror > 0 and rng.random() < self.mirror:  # no draw without mirroring: the stream is unchanged
+                codes, rows = self.train_mirrored[c]
             if len(codes) > self.max_tokens:
                 s = int(rng.integers(len(codes) - self.max_tokens + 1))
                 codes = codes[s : s + self.max_tokens]
