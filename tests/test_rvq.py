@@ -294,3 +294,62 @@ def test_root_path_integrates_like_the_representation(store):
     assert np.abs(path[:, :2] - xz).max() < 1e-6 and np.ptp(xz[:, 1]) > 500  # the clip walks
     ahead = np.stack([xz[:, 0] + 1000 * np.sin(heading), xz[:, 1] + 1000 * np.cos(heading)], -1)
     assert np.abs(path[:, 2:] - ahead).max() < 1e-6
+
+
+def test_arm_weights_scale_only_the_elbows_and_wrists_and_keep_the_loss_size(store):
+    from kinetext.training.tokenizer import TokenizerData, _masked, channel_weights
+
+    w = channel_weights(4.0)
+    arm = {16, 17, 18, 19, 20, 21, 25, 26, 27, 28, 29, 30}  # LE, LW, RE, RW local xyz (joints 6, 7, 9, 10)
+    assert set((w > 1).nonzero().flatten().tolist()) == arm and torch.isclose(w.mean(), torch.tensor(1.0))
+    assert torch.allclose(w[sorted(arm)], 4 * w[0]) and torch.equal(channel_weights(1.0), torch.ones(64))
+    x, mask = TokenizerData(store, tiny()).batch(0)
+    m = mask.float()
+    with torch.no_grad():
+        pred = RVQVAE(tiny().model).eval()(x).features
+    y = x.clone()
+    y[..., 28:31] += 0.5  # an error on the right wrist alone: it weighs w[28] = 4 / 1.5625 times as much
+    plain = float(_masked(pred, y, m, 1.0) - _masked(pred, x, m, 1.0))
+    weighted = float(_masked(pred, y, m, 1.0, w) - _masked(pred, x, m, 1.0, w))
+    assert plain > 0 and weighted == pytest.approx(float(w[28]) * plain, rel=1e-4)
+    stats = (torch.tensor(store.stats.mean), torch.tensor(store.stats.std))
+    torch.manual_seed(0)
+    model = RVQVAE(tiny().model).eval()
+    one = losses(model, x, mask, tiny(), stats)[1]
+    four = losses(model, x, mask, tiny(arm_weight=4.0), stats)[1]
+    assert one["rec"] != four["rec"] and 0.3 < four["rec"] / one["rec"] < 3  # weighted, the same size
+
+
+def test_mirrored_crops_come_from_the_mirror_images_and_p0_keeps_the_stream(store):
+    from kinetext.motion.mirror import mirror_features
+    from kinetext.training.tokenizer import TokenizerData
+
+    plain, always = TokenizerData(store, tiny()), TokenizerData(store, tiny(mirror=1.0))
+    assert plain.train_mirrored == [] and len(always.train_mirrored) == len(always.train)
+    for a, b in zip(always.train, always.train_mirrored, strict=True):
+        raw = a * always.std + always.mean
+        np.testing.assert_allclose(b, (mirror_features(raw) - always.mean) / always.std, atol=1e-4)
+    x, _ = always.batch(3)
+    crops = {tuple(np.round(f[0], 4)) for f in always.train_mirrored} | {
+        tuple(np.round(f[s], 4)) for f in always.train_mirrored for s in range(len(f))
+    }
+    assert all(tuple(np.round(row, 4)) in crops for row in x[:, 0].numpy())
+    assert torch.equal(plain.batch(3)[0], TokenizerData(store, tiny(mirror=0.0)).batch(3)[0])
+    with pytest.raises(ValueError, match="mirror must be in"):
+        tiny(mirror=2.0)
+    with pytest.raises(ValueError, match="arm_weight must be in"):
+        tiny(arm_weight=0.0)
+
+
+def test_tokenizer_presets_round_trip_and_cpu_v2_changes_only_arm_weight_and_mirror():
+    from kinetext.models.rvq import TOKENIZER_PRESETS
+
+    for name in TOKENIZER_PRESETS:
+        cfg = tokenizer_preset(name)
+        assert TokenizerConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg and cfg.preset == name
+    cpu, v2 = tokenizer_preset("cpu").to_dict(), tokenizer_preset("cpu-v2").to_dict()
+    changed = {(s, k) for s in ("model", "train") for k in cpu[s] if cpu[s][k] != v2[s][k]}
+    assert changed == {("train", "arm_weight"), ("train", "mirror")}, changed
+    old = tokenizer_preset("cpu").to_dict()
+    del old["train"]["arm_weight"], old["train"]["mirror"]  # a file from before the fields: as the cpu run trained
+    assert TokenizerConfig.from_dict(old) == tokenizer_preset("cpu")

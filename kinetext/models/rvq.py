@@ -49,7 +49,7 @@ from kinetext.models.checkpoint import MODEL_PREFIX, OPTIM_PREFIX, RNG_PREFIX, C
 
 TOKENIZER_FORMAT = "kinetext-tokenizer"
 TOKENIZER_FORMAT_VERSION = 1
-TOKENIZER_PRESETS = ("tiny", "cpu")
+TOKENIZER_PRESETS = ("tiny", "cpu", "cpu-v2")
 
 
 # ---- configuration -------------------------------------------------------------------------------------------
@@ -118,6 +118,10 @@ class RVQTrainConfig:
     val_every: int = 250  # steps between validations (and `latest` checkpoints)
     val_clips: int = 256  # at most this many validation clips (evenly spaced over the split), each decoded whole
     synthesised: bool = True  # also train on the store's composed items (sequential and superimposed)
+    # weight of the elbows' and wrists' 12 channels against the others' 1 in the reconstruction and difference
+    # terms (the weights are scaled to mean 1, so the terms keep their size beside the path and commitment terms)
+    arm_weight: float = 1.0
+    mirror: float = 0.0  # probability per training crop of the clip's left/right mirror image
 
     def validate(self) -> RVQTrainConfig:
         for name in ("steps", "batch_size", "window", "min_frames", "log_every", "val_every", "val_clips"):
@@ -132,6 +136,10 @@ class RVQTrainConfig:
         for name in ("weight_decay", "grad_clip", "commitment", "lambda_vel", "lambda_traj"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"config RVQTrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.arm_weight <= 100:
+            raise ValueError(f"config RVQTrainConfig.arm_weight must be in (0, 100], got {self.arm_weight}")
+        if not 0.0 <= self.mirror <= 1.0:
+            raise ValueError(f"config RVQTrainConfig.mirror must be in [0, 1], got {self.mirror}")
         if not self.traj_scale_mm > 0:
             raise ValueError(f"config RVQTrainConfig.traj_scale_mm must be positive, got {self.traj_scale_mm}")
         if not self.smooth_l1_beta > 0:
@@ -203,6 +211,11 @@ def tokenizer_preset(name: str) -> TokenizerConfig:
         model = RVQConfig(width=192, depth=2, downsamples=2, code_dim=64, codebook_size=512, num_quantizers=6)
         train = RVQTrainConfig(steps=5000, batch_size=32, window=48, lr=4e-4, warmup_steps=200, val_every=250)
         return TokenizerConfig(model, train, "cpu").validate()
+    if name == "cpu-v2":  # docs/tokenizer.md "cpu-v2": the cpu run, with the arms weighted and mirrored crops
+        model = RVQConfig(width=192, depth=2, downsamples=2, code_dim=64, codebook_size=512, num_quantizers=6)
+        train = RVQTrainConfig(steps=5000, batch_size=32, window=48, lr=4e-4, warmup_steps=200, val_every=250,
+                               arm_weight=4.0, mirror=0.5)  # fmt: skip
+        return TokenizerConfig(model, train, "cpu-v2").validate()
     raise ValueError(f"unknown tokenizer preset {name!r} (known: {', '.join(TOKENIZER_PRESETS)})")
 
 

@@ -4,7 +4,10 @@
 - each step draws `batch_size` training clips uniformly and a random `window`-frame crop of each (a clip shorter
   than the window whole, padded with copies of its last frame that the loss leaves out; clips under `min_frames`
   are left out), from a numpy generator seeded by (seed, step), so where the data stream stands is the step alone;
+  with `mirror` = p > 0 each drawn clip is, with probability p (the same generator), its left/right mirror image
+  (`motion.mirror.mirror_features`);
 - loss = smooth-l1(reconstruction) + lambda_vel * smooth-l1(frame-to-frame differences) + commitment * |z - q|^2,
+  the first two averaged over the channels with weight `arm_weight` on the elbows' and wrists' (`channel_weights`),
   on features normalised with the store's statistics, + lambda_traj * smooth-l1 of the root's path integrated
   over the crop from the trajectory channels (root x/z and a point 1 m ahead of it, in units of traj_scale_mm):
   without it the small errors of the velocity channels add up over a clip; AdamW, linear warm-up then a cosine
@@ -47,7 +50,9 @@ from kinetext.models.rvq import (
     load_tokenizer_state,
     save_tokenizer,
 )
-from kinetext.motion.representation import from_features, initial_state
+from kinetext.motion.mirror import mirror_features
+from kinetext.motion.representation import FEATURE_DIM, LOCAL_JOINTS, from_features, initial_state
+from kinetext.skeleton import JOINT_INDEX
 
 LATEST = "latest.safetensors"
 BEST = "best.safetensors"
@@ -89,7 +94,12 @@ class TokenizerData:
         train = [i for i in store.split("train") if tc.synthesised or not store.clips[i].synthesised]
         if not train:
             raise ValueError(f"{store.path}: no training clips")
-        self.train = [store.normalise(store.clip_features(i)) for i in train if store.clips[i].frames >= tc.min_frames]
+        long_enough = [i for i in train if store.clips[i].frames >= tc.min_frames]
+        self.train = [store.normalise(store.clip_features(i)) for i in long_enough]
+        self.mirror = tc.mirror
+        self.train_mirrored = (
+            [store.normalise(mirror_features(store.clip_features(i))) for i in long_enough] if tc.mirror else []
+        )
         self.skipped_short = len(train) - len(self.train)
         if not self.train:
             longest = max(store.clips[i].frames for i in train)
@@ -112,8 +122,9 @@ class TokenizerData:
         clips = rng.integers(len(self.train), size=self.batch_size)
         out = np.empty((self.batch_size, self.window, self.train[0].shape[1]), np.float32)
         mask = np.ones((self.batch_size, self.window), bool)
+        flips = rng.random(self.batch_size) < self.mirror if self.mirror > 0 else np.zeros(self.batch_size, bool)
         for k, c in enumerate(clips):
-            f = self.train[c]
+            f = self.train_mirrored[c] if flips[k] else self.train[c]
             if len(f) >= self.window:
                 s = int(rng.integers(len(f) - self.window + 1))
                 out[k] = f[s : s + self.window]
@@ -134,8 +145,23 @@ def learning_rate(config: TokenizerConfig, step: int) -> float:
     return tc.lr * (tc.min_lr_ratio + (1 - tc.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t)))
 
 
-def _masked(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, beta: float) -> torch.Tensor:
-    err = F.smooth_l1_loss(pred, target, beta=beta, reduction="none").mean(-1)
+ARM_JOINTS = tuple(JOINT_INDEX[n] for n in ("LE", "LW", "RE", "RW"))
+
+
+def channel_weights(arm_weight: float) -> torch.Tensor:
+    """(64,) loss weights: `arm_weight` on the elbows' and wrists' local xyz, 1 elsewhere, scaled to mean 1."""
+    w = torch.ones(FEATURE_DIM)
+    for j in ARM_JOINTS:  # joint j's xyz are channels LOCAL_JOINTS.start + 3 (j - 1) ...
+        a = LOCAL_JOINTS.start + 3 * (j - 1)
+        w[a : a + 3] = arm_weight
+    return w / w.mean()
+
+
+def _masked(
+    pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, beta: float, weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    err = F.smooth_l1_loss(pred, target, beta=beta, reduction="none")
+    err = err.mean(-1) if weights is None else (err * weights).mean(-1)
     return (err * mask).sum() / mask.sum().clamp_min(1)
 
 
@@ -166,8 +192,9 @@ def losses(
     tc = config.train
     out = model(batch)
     m = mask.to(batch.dtype)
-    rec = _masked(out.features, batch, m, tc.smooth_l1_beta)
-    vel = _masked(out.features.diff(dim=1), batch.diff(dim=1), m[:, 1:] * m[:, :-1], tc.smooth_l1_beta)
+    w = None if tc.arm_weight == 1.0 else channel_weights(tc.arm_weight).to(batch.dtype)
+    rec = _masked(out.features, batch, m, tc.smooth_l1_beta, w)
+    vel = _masked(out.features.diff(dim=1), batch.diff(dim=1), m[:, 1:] * m[:, :-1], tc.smooth_l1_beta, w)
     traj = batch.new_zeros(())
     if tc.lambda_traj > 0:
         if stats is None:
