@@ -433,7 +433,49 @@ def test_presets_round_trip_and_cpu_v2_differs_from_cpu_only_in_its_regularisers
     cpu, v2 = masked_preset("cpu").to_dict(), masked_preset("cpu-v2").to_dict()
     assert cpu["train"]["mirror"] == 0.0 and cpu["model"]["dropout"] == 0.1  # the cpu run stays reproducible
     changed = {(s, k) for s in ("model", "train", "decode") for k in cpu[s] if cpu[s][k] != v2[s][k]}
-    assert changed == {("model", "dropout"), ("train", "mirror")}, changed
+    assert changed == {("model", "dropout"), ("train", "mirror")}, changed  # cpu-v3: + model.text (below)
     old = masked_preset("cpu").to_dict()
     del old["train"]["mirror"]  # a file written before the field existed reads as no mirroring
     assert MaskedConfig.from_dict(old).train.mirror == 0.0
+
+
+def test_the_sided_sentence_vector_keeps_the_side_and_flips_under_mirroring():
+    from kinetext.models.masked import MaskedConfig, SidedSentenceEncoder, sentence_encoder
+    from kinetext.text.words import mirror_sentence
+
+    base = HashEncoder()
+    enc = SidedSentenceEncoder(base)
+    assert enc.dim == 16 and enc.identity == "test-hash:8:sided=mirror-diff*4"
+    sentences = ["a person turns left", "a person turns right", "a person jumps", "Wave your Right hand."]
+    v = enc.encode(sentences)
+    assert v.shape == (4, 16) and v.dtype == np.float32
+    np.testing.assert_allclose(v[:, :8], base.encode(sentences), atol=1e-6)  # the first half is the base vector
+    np.testing.assert_array_equal(v[2, 8:], 0)  # no side named: no side half
+    np.testing.assert_allclose(v[0, 8:], -v[1, 8:], atol=1e-6)  # the mirror sentence's side half is the negation
+    mirrored = enc.encode([mirror_sentence(s) for s in sentences])
+    np.testing.assert_allclose(mirrored[:, 8:], -v[:, 8:], atol=1e-6)
+    assert np.linalg.norm(v[3, 8:]) > 0.1
+    assert isinstance(sentence_encoder("minilm-sided"), SidedSentenceEncoder)
+    with pytest.raises(ValueError, match="unknown sentence encoder"):
+        sentence_encoder("glove")
+    v3 = masked_preset("cpu-v3").to_dict()
+    with pytest.raises(ValueError, match="model.text|MaskedModelConfig.text"):
+        MaskedConfig.from_dict({**v3, "model": {**v3["model"], "text": "bert"}})
+    v2 = masked_preset("cpu-v2").to_dict()
+    changed = {(s, k) for s in ("model", "train", "decode") for k in v2[s] if v2[s][k] != v3[s][k]}
+    assert changed == {("model", "text")}, changed
+
+
+def test_a_sided_run_trains_and_resumes_with_its_own_encoder(store, tokenizer, tmp_path):
+    from kinetext.models.masked import SidedSentenceEncoder
+
+    cfg = tiny(steps=6, val_every=3)
+    cfg.model.text = "minilm-sided"
+    enc = SidedSentenceEncoder(HashEncoder())
+    train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=enc, threads=1, max_steps=3)
+    result = train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=enc, threads=1, resume=True)
+    ckpt = load_masked(tmp_path / "r" / LATEST)
+    assert result.finished and ckpt.config.model.text_dim == 16 and ckpt.config.model.text == "minilm-sided"
+    assert ckpt.text_encoder == {"identity": enc.identity, "dim": 16}
+    with pytest.raises(CheckpointError, match="text encoder"):
+        train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=HashEncoder(), threads=1, resume=True)

@@ -57,7 +57,8 @@ from kinetext.models.rvq import config_from_dict
 
 MASKED_FORMAT = "kinetext-masked"
 MASKED_FORMAT_VERSION = 1
-MASKED_PRESETS = ("tiny", "cpu", "cpu-v2")
+MASKED_PRESETS = ("tiny", "cpu", "cpu-v2", "cpu-v3")
+SENTENCE_ENCODERS = ("minilm", "minilm-sided")
 
 
 # ---- configuration -------------------------------------------------------------------------------------------
@@ -80,6 +81,7 @@ class MaskedModelConfig:
     dropout: float = 0.1
     max_tokens: int = 64  # learned positions: the longest motion is max_tokens * factor frames
     cond_drop: float = 0.1  # probability per training item of the null condition (classifier-free guidance)
+    text: str = "minilm"  # the sentence encoder (`sentence_encoder`): "minilm" or "minilm-sided"
 
     def validate(self) -> MaskedModelConfig:
         for name in ("codebook_size", "factor", "text_dim", "width", "heads", "ff", "base_layers",
@@ -96,6 +98,8 @@ class MaskedModelConfig:
         for name in ("dropout", "cond_drop"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"config MaskedModelConfig.{name} must be in [0, 1), got {getattr(self, name)}")
+        if self.text not in SENTENCE_ENCODERS:
+            raise ValueError(f"config MaskedModelConfig.text must be one of {SENTENCE_ENCODERS}, got {self.text!r}")
         return self
 
 
@@ -211,6 +215,9 @@ def masked_preset(name: str) -> MaskedConfig:
     if name == "cpu-v2":  # docs/masked.md "cpu-v2": the cpu size, regularised against the cpu run's overfitting
         model = MaskedModelConfig(dropout=0.2)
         return MaskedConfig(model, MaskedTrainConfig(mirror=0.5), DecodeConfig(), "cpu-v2").validate()
+    if name == "cpu-v3":  # cpu-v2 reading the sentence's side (SidedSentenceEncoder, docs/masked.md)
+        model = MaskedModelConfig(dropout=0.2, text="minilm-sided")
+        return MaskedConfig(model, MaskedTrainConfig(mirror=0.5), DecodeConfig(), "cpu-v3").validate()
     raise ValueError(f"unknown masked-generator preset {name!r} (known: {', '.join(MASKED_PRESETS)})")
 
 
@@ -749,3 +756,44 @@ def load_masked_state(path: str | os.PathLike, model: TokenGenerator, optimizer:
         raise CheckpointError(f"{path}: training state lacks the torch RNG state")
     torch.set_rng_state(rng["torch"])
     return state
+
+
+SIDE_SCALE = 4.0  # the side half's scale: |v(s) - v(mirror(s))| is about 0.15 for a sentence naming a side
+
+
+class SidedSentenceEncoder:
+    """A sentence vector that keeps its side: [v(s), SIDE_SCALE * (v(s) - v(mirror(s)))], v the `base` encoder's
+    vector and mirror(s) the sentence with "left" and "right" exchanged (`kinetext.text.words.mirror_sentence`).
+    all-MiniLM-L6-v2 puts "turns left" and "turns right" at a cosine of about 0.99 (median over fresh set A's
+    sided sentences), where two wordings of a left turn are at about 0.3: the side is 1 % of the vector. The second
+    half is that difference alone; it is 0 for a sentence that names no side and changes sign under mirroring."""
+
+    def __init__(self, base: SentenceEncoder | None = None) -> None:
+        self.base = MiniLMSentenceEncoder() if base is None else base
+
+    @property
+    def identity(self) -> str:
+        return f"{self.base.identity}:sided=mirror-diff*{SIDE_SCALE:g}"
+
+    @property
+    def dim(self) -> int:
+        return 2 * self.base.dim
+
+    def encode(self, sentences: list[str]) -> np.ndarray:
+        from kinetext.text.words import mirror_sentence
+
+        mirrored = [mirror_sentence(s) for s in sentences]
+        unique = sorted(set(sentences) | set(mirrored))  # each distinct sentence encoded once
+        row = {s: k for k, s in enumerate(unique)}
+        v = np.asarray(self.base.encode(unique), np.float32)
+        own, other = v[[row[s] for s in sentences]], v[[row[m] for m in mirrored]]
+        return np.concatenate([own, SIDE_SCALE * (own - other)], axis=1).astype(np.float32)
+
+
+def sentence_encoder(name: str) -> SentenceEncoder:
+    """The sentence encoder a config's `model.text` names."""
+    if name == "minilm":
+        return MiniLMSentenceEncoder()
+    if name == "minilm-sided":
+        return SidedSentenceEncoder()
+    raise ValueError(f"unknown sentence encoder {name!r} (known: {', '.join(SENTENCE_ENCODERS)})")

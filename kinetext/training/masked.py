@@ -48,7 +48,6 @@ from kinetext.data.store import DatasetStore, store_identity
 from kinetext.models.checkpoint import CheckpointError
 from kinetext.models.masked import (
     MaskedConfig,
-    MiniLMSentenceEncoder,
     SentenceEncoder,
     TokenGenerator,
     file_sha256,
@@ -56,6 +55,7 @@ from kinetext.models.masked import (
     mask_ratio,
     read_masked_header,
     save_masked,
+    sentence_encoder,
 )
 from kinetext.models.rvq import TokenizerCheckpoint, load_tokenizer
 from kinetext.motion.mirror import mirror_features
@@ -361,7 +361,7 @@ def train_masked(
     echo: Callable[[str], None] | None = None,
 ) -> MaskedResult:
     """Train (or, with `resume`, continue) a token generator in `out_dir` on `store`'s clips as `tokenizer` (a
-    tokenizer file) codes them, conditioned on `encoder` (all-MiniLM-L6-v2's sentence vector by default).
+    tokenizer file) codes them, conditioned on `encoder` (default: the one `config.model.text` names).
     `max_steps` stops this session at that step (the schedule still ends at train.steps)."""
     if threads is not None:
         if not 1 <= threads <= 1024:
@@ -378,10 +378,11 @@ def train_masked(
     if abs(float(st.fps) - tok.fps) > 1e-6:
         raise ValueError(f"{st.path}: store is at {st.fps:g} fps, the tokenizer {tok_path} was trained at {tok.fps:g}")
     tok_ident = tokenizer_identity(tok_path, tok)
-    encoder = MiniLMSentenceEncoder() if encoder is None else encoder
     if resume:
         header = read_masked_header(out / LATEST)
         config = MaskedConfig.from_dict(header["config"])
+    encoder = sentence_encoder(config.model.text) if encoder is None else encoder
+    if resume:
         if header["tokenizer"]["sha256"] != tok_ident["sha256"]:
             raise CheckpointError(
                 f"{out / LATEST}: was trained with another tokenizer than {tok_path} (sha256 differs)"
