@@ -27,6 +27,7 @@ from kinetext.data.store import DatasetStore
 from kinetext.evaluation import fidelity as F
 from kinetext.generation.generate import Generator
 from kinetext.generation.masked import MaskedGenerator
+from kinetext.models.masked import load_masked, sentence_encoder
 from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.representation import from_features, initial_state
 
@@ -65,7 +66,8 @@ def main() -> None:
     if not items:
         raise SystemExit(f"{args.data}: split {args.split!r} has no judged single clip")
     paper = Generator.load()
-    masked = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper)
+    encoder = sentence_encoder(load_masked(args.masked).config.model.text)
+    masked = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper, encoder=encoder)
     tok = masked.tokenizer if args.tokenizer is None else load_tokenizer(args.tokenizer)
     sentences = [it.sentence for it in items]
     gt_frames = [min(len(it.features), masked.max_frames) for it in items]

@@ -6,9 +6,9 @@ a phrasings file, several seeds, each take judged by its action's rule (kinetext
     python experiments/masked_fidelity.py --paper --phrasings FILE.json [--seeds ...] [--out DIR] [--name NAME]
 
 A take: the sentence's length from the bundled model's length model (`Generator.planned_frames`, capped at what the
-generator makes), its MiniLM sentence vector, codes from `TokenGenerator.sample`, features from the tokenizer,
-positions from the origin facing +z, fitted to the bundled model's rigid body with planted feet (as `generate`
-fits). `--paper`: the bundled paper model's takes on its user path instead (`Generator.generate_batch`, the same
+generator makes), its sentence vector (the encoder the file's `model.text` names), codes from
+`TokenGenerator.sample`, features from the tokenizer, positions from the origin facing +z, fitted to the bundled
+model's rigid body with planted feet (as `generate` fits). `--paper`: the bundled paper model's takes on its user path instead (`Generator.generate_batch`, the same
 seeds). Prints the pass rate per seed and per action; use the choice sets (fresh-a) here, never the blind ones.
 `--out DIR` writes DIR/masked_fidelity.json and DIR/fidelity.json, the latter in `kinetext evaluate`'s layout (one
 judgement per sentence and seed: clip `fresh:ACTION:K`, segment = the seed), so experiments/paired_fidelity.py
@@ -26,7 +26,7 @@ import torch
 
 from kinetext.evaluation.judge import is_judged, judge
 from kinetext.generation.generate import Generator
-from kinetext.models.masked import MiniLMSentenceEncoder, load_masked, tokens_for_frames
+from kinetext.models.masked import load_masked, sentence_encoder, tokens_for_frames
 from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.fit import fit_motion
 from kinetext.motion.representation import from_features
@@ -69,7 +69,7 @@ def main() -> None:
     units = [(a, s) for a, pool in sorted(phrasings.items()) if is_judged(a) for s in pool]
     sentences = [s for _, s in units]
     frames = [bundled.planned_frames(s) for s in sentences]
-    vectors = None if args.paper else MiniLMSentenceEncoder().encode(sentences).astype(np.float32)
+    vectors = None if args.paper else sentence_encoder(masked.config.model.text).encode(sentences).astype(np.float32)
     seeds = [int(x) for x in args.seeds.split(",")]
     passed: dict[int, list[bool]] = {}
     for seed in seeds:
