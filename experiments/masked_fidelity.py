@@ -8,11 +8,12 @@ a phrasings file, several seeds, each take judged by its action's rule (kinetext
 A take: the sentence's length from the bundled model's length model (`Generator.planned_frames`, capped at what the
 generator makes), its sentence vector (the encoder the file's `model.text` names), codes from
 `TokenGenerator.sample`, features from the tokenizer, positions from the origin facing +z, fitted to the bundled
-model's rigid body with planted feet (as `generate` fits). `--paper`: the bundled paper model's takes on its user path instead (`Generator.generate_batch`, the same
-seeds). Prints the pass rate per seed and per action; use the choice sets (fresh-a) here, never the blind ones.
-`--out DIR` writes DIR/masked_fidelity.json and DIR/fidelity.json, the latter in `kinetext evaluate`'s layout (one
-judgement per sentence and seed: clip `fresh:ACTION:K`, segment = the seed), so experiments/paired_fidelity.py
-compares two such folders (`DIR:NAME:user`), resampling sentences with all their seeds together.
+model's rigid body with planted feet (as `generate` fits). `--paper`: the bundled paper model's takes on its user
+path instead (`Generator.generate_batch`, the same seeds). Prints the pass rate per seed and per action; use the
+choice sets (fresh-a) here, never the blind ones. `--out DIR` writes DIR/masked_fidelity.json and
+DIR/fidelity.json, the latter in `kinetext evaluate`'s layout (one judgement per sentence and seed: clip
+`fresh:ACTION:K`, segment = the seed), so experiments/paired_fidelity.py compares two such folders
+(`DIR:NAME:user`), resampling sentences with all their seeds together.
 """
 
 from __future__ import annotations
