@@ -5,7 +5,11 @@ model's length. The gap between the corpus's own wording (here) and fresh wordin
 is the text's generalisation; the gap between the captured and the tokenizer's rate is the tokenizer's.
 
     python experiments/masked_diagnose.py --masked FILE --data STORE [--tokenizer FILE] [--split val]
-        [--phrasing training] [--seed 0] [--limit N] [--out FILE.json]
+        [--phrasing training] [--seed 0] [--limit N] [--rows ROW,...] [--out FILE.json]
+    python experiments/masked_diagnose.py --data STORE --tokenizer FILE --rows captured,tokenizer
+
+`--tokenizer`: the generator's tokenizer (default: the one beside it or where it was trained), and the one the
+`tokenizer` row decodes with; without a masked row no generator is needed (a new tokenizer's ceiling).
 
 Rows: `captured`; `tokenizer` (all layers, decoded from the clip's own start, unfitted, as the store's positions
 are); `masked@gt` / `paper@gt` (the clip's frame count, the origin's start, fitted to the bundled body as
@@ -47,7 +51,7 @@ def by_length(gen, sentences: list[str], frames: list[int], seed: int) -> list[n
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--masked", required=True)
+    ap.add_argument("--masked", default=None)
     ap.add_argument("--tokenizer", default=None)
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="val")
@@ -65,14 +69,21 @@ def main() -> None:
              if it.kind == "single" and len(it.units) == 1][: args.limit]  # fmt: skip
     if not items:
         raise SystemExit(f"{args.data}: split {args.split!r} has no judged single clip")
-    paper = Generator.load()
-    encoder = sentence_encoder(load_masked(args.masked).config.model.text)
-    masked = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper, encoder=encoder)
-    tok = masked.tokenizer if args.tokenizer is None else load_tokenizer(args.tokenizer)
-    sentences = [it.sentence for it in items]
-    gt_frames = [min(len(it.features), masked.max_frames) for it in items]
-    plan = [min(paper.planned_frames(s), masked.max_frames) for s in sentences]
     rows = args.rows.split(",")
+    paper = Generator.load()
+    masked = None
+    if any(r.startswith("masked") for r in rows):
+        if args.masked is None:
+            raise SystemExit("a masked row needs --masked FILE")
+        encoder = sentence_encoder(load_masked(args.masked).config.model.text)
+        masked = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper, encoder=encoder)
+    if args.tokenizer is None and masked is None:
+        raise SystemExit("give --tokenizer FILE (or --masked FILE)")
+    tok = masked.tokenizer if args.tokenizer is None else load_tokenizer(args.tokenizer)
+    max_frames = masked.max_frames if masked is not None else 64 * int(tok.config.model.factor)
+    sentences = [it.sentence for it in items]
+    gt_frames = [min(len(it.features), max_frames) for it in items]
+    plan = [min(paper.planned_frames(s), max_frames) for s in sentences]
     motions: dict[str, list[np.ndarray]] = {}
     for row in rows:
         if row == "captured":
