@@ -569,3 +569,105 @@ def test_takes_of_one_sentence_are_its_seeds(masked_gen):
     with pytest.raises(ValueError, match="takes must be in 1..64"):
         masked_gen.generate_takes("a person walks", 0)
     assert masked_gen.generate_batch([]) == []
+
+
+# ---- augmentation and presets --------------------------------------------------------------------------------
+
+
+def test_mirroring_pairs_the_mirrored_clip_codes_with_the_swapped_sentence(tmp_path):
+    from kinetext.motion.mirror import mirror_features
+    from kinetext.text.words import mirror_sentence
+
+    records, positions = [], []
+    for i in range(6):  # walks that turn left; their sentence names the side
+        p = walking_turning(40 + 4 * i).astype(np.float32)
+        sentences = [f"a person walks and turns left {i}", f"someone strolls to the left {i}"]
+        records.append(ClipRecord(f"m{i}", f"m{i}.bvh", sentences, "train" if i < 4 else "val"))
+        positions.append(p)
+    store = DatasetStore.write(tmp_path / "s", records, positions, 12.5, "synthetic")
+    cfg = tokenizer_preset("tiny")
+    cfg.train.steps = 5
+    train_tokenizer(cfg.validate(), store, tmp_path / "t", threads=1)
+    tok = load_tokenizer(tmp_path / "t" / TOKENIZER_BEST)
+    enc = HashEncoder()
+    plain = MaskedData(store, tok, "z" * 64, enc, tiny().fit(8, 3, 4, 8), tmp_path / "plain")
+    assert plain.train_mirrored == [] and len(plain.vectors) == 8 + 2  # own sentences + the val clips' first ones
+    always = MaskedData(store, tok, "z" * 64, enc, tiny(mirror=1.0).fit(8, 3, 4, 8), tmp_path / "mirror")
+    assert len(always.train_mirrored) == len(always.train) == 4
+    for k in range(4):
+        codes, rows = always.train_mirrored[k]
+        want = torch.from_numpy(tok.tokenize(mirror_features(store.clip_features(k)))).long()
+        assert torch.equal(codes, want)
+        swapped = [mirror_sentence(s) for s in store.clips[k].sentences]
+        assert swapped[0].endswith(f"turns right {k}") and swapped[1] == f"someone strolls to the right {k}"
+        np.testing.assert_allclose(always.vectors[rows].numpy(), enc.encode(swapped), atol=1e-6)
+    # with p = 1 every drawn clip is a mirror image; with p = 0 the batches are the cpu preset's, draw for draw
+    batch, base = always.batch(5), plain.batch(5)
+
+    def texts(data, pairs):
+        return {tuple(np.round(data.vectors[r].numpy(), 5)) for _, rows in pairs for r in rows}
+
+    assert all(tuple(np.round(v, 5)) in texts(always, always.train_mirrored) for v in batch["text"].numpy())
+    assert all(tuple(np.round(v, 5)) in texts(plain, plain.train) for v in base["text"].numpy())
+    assert torch.equal(plain.batch(5)["codes"], base["codes"])
+    again = MaskedData(store, tok, "z" * 64, enc, tiny(mirror=1.0).fit(8, 3, 4, 8), tmp_path / "mirror")  # cached
+    assert torch.equal(again.batch(5)["codes"], batch["codes"])
+    with pytest.raises(ValueError, match="mirror must be in"):
+        tiny(mirror=1.5)
+
+
+def test_presets_round_trip_and_cpu_v2_differs_from_cpu_only_in_its_regularisers():
+    from kinetext.models.masked import MASKED_PRESETS, MaskedConfig
+
+    for name in MASKED_PRESETS:
+        cfg = masked_preset(name)
+        assert MaskedConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg and cfg.preset == name
+    cpu, v2 = masked_preset("cpu").to_dict(), masked_preset("cpu-v2").to_dict()
+    assert cpu["train"]["mirror"] == 0.0 and cpu["model"]["dropout"] == 0.1  # the cpu run stays reproducible
+    changed = {(s, k) for s in ("model", "train", "decode") for k in cpu[s] if cpu[s][k] != v2[s][k]}
+    assert changed == {("model", "dropout"), ("train", "mirror")}, changed  # cpu-v3: + model.text (below)
+    old = masked_preset("cpu").to_dict()
+    del old["train"]["mirror"]  # a file written before the field existed reads as no mirroring
+    assert MaskedConfig.from_dict(old).train.mirror == 0.0
+
+
+def test_the_sided_sentence_vector_keeps_the_side_and_flips_under_mirroring():
+    from kinetext.models.masked import MaskedConfig, SidedSentenceEncoder, sentence_encoder
+    from kinetext.text.words import mirror_sentence
+
+    base = HashEncoder()
+    enc = SidedSentenceEncoder(base)
+    assert enc.dim == 16 and enc.identity == "test-hash:8:sided=mirror-diff*4"
+    sentences = ["a person turns left", "a person turns right", "a person jumps", "Wave your Right hand."]
+    v = enc.encode(sentences)
+    assert v.shape == (4, 16) and v.dtype == np.float32
+    np.testing.assert_allclose(v[:, :8], base.encode(sentences), atol=1e-6)  # the first half is the base vector
+    np.testing.assert_array_equal(v[2, 8:], 0)  # no side named: no side half
+    np.testing.assert_allclose(v[0, 8:], -v[1, 8:], atol=1e-6)  # the mirror sentence's side half is the negation
+    mirrored = enc.encode([mirror_sentence(s) for s in sentences])
+    np.testing.assert_allclose(mirrored[:, 8:], -v[:, 8:], atol=1e-6)
+    assert np.linalg.norm(v[3, 8:]) > 0.1
+    assert isinstance(sentence_encoder("minilm-sided"), SidedSentenceEncoder)
+    with pytest.raises(ValueError, match="unknown sentence encoder"):
+        sentence_encoder("glove")
+    v3 = masked_preset("cpu-v3").to_dict()
+    with pytest.raises(ValueError, match="model.text|MaskedModelConfig.text"):
+        MaskedConfig.from_dict({**v3, "model": {**v3["model"], "text": "bert"}})
+    v2 = masked_preset("cpu-v2").to_dict()
+    changed = {(s, k) for s in ("model", "train", "decode") for k in v2[s] if v2[s][k] != v3[s][k]}
+    assert changed == {("model", "text")}, changed
+
+
+def test_a_sided_run_trains_and_resumes_with_its_own_encoder(store, tokenizer, tmp_path):
+    from kinetext.models.masked import SidedSentenceEncoder
+
+    cfg = tiny(steps=6, val_every=3)
+    cfg.model.text = "minilm-sided"
+    enc = SidedSentenceEncoder(HashEncoder())
+    train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=enc, threads=1, max_steps=3)
+    result = train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=enc, threads=1, resume=True)
+    ckpt = load_masked(tmp_path / "r" / LATEST)
+    assert result.finished and ckpt.config.model.text_dim == 16 and ckpt.config.model.text == "minilm-sided"
+    assert ckpt.text_encoder == {"identity": enc.identity, "dim": 16}
+    with pytest.raises(CheckpointError, match="text encoder"):
+        train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=HashEncoder(), threads=1, resume=True)

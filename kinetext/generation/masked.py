@@ -35,7 +35,7 @@ import torch
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.generation.generate import DEFAULT_FIT, MAX_SECONDS, Generation, Generator
 from kinetext.generation.request import ORIGIN, GenerationRequest
-from kinetext.models.masked import MiniLMSentenceEncoder, load_masked
+from kinetext.models.masked import load_masked, sentence_encoder
 from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.fit import FitConfig, fit_motion
 from kinetext.motion.representation import from_features, part_channels
@@ -156,7 +156,7 @@ class MaskedGenerator:
         masked = load_masked(p)
         tok_path = Path(tokenizer) if tokenizer is not None else find_tokenizer(p, masked.tokenizer)
         masked.check_tokenizer(tok_path)
-        enc = encoder if encoder is not None else MiniLMSentenceEncoder()
+        enc = encoder if encoder is not None else sentence_encoder(masked.config.model.text)
         if enc.identity != masked.text_encoder["identity"]:
             raise ValueError(f"{p}: trained with sentence encoder {masked.text_encoder['identity']!r}, not "
                              f"{enc.identity!r}")  # fmt: skip

@@ -6,7 +6,10 @@
   both are cached in the folder (`codes.safetensors`, `text.safetensors`), keyed by the tokenizer file's sha256,
   the store's identity and the encoder's identity, and rebuilt when any of those changes;
 - each step draws `batch_size` training clips uniformly, one of each clip's sentences and, for a clip longer than
-  `max_tokens`, a random window of its codes, from a numpy generator seeded by (seed, step); the masks, the
+  `max_tokens`, a random window of its codes, from a numpy generator seeded by (seed, step); with `train.mirror` =
+  p > 0 each drawn clip is, with probability p (the same generator), its left/right mirror image
+  (`motion.mirror.mirror_features`, tokenised once and cached beside the clip's own codes) paired with its sentence
+  with "left" and "right" exchanged (`text.words.mirror_sentence`, encoded once and cached); the masks, the
   condition drops and the residual layers asked for come from a torch generator seeded by (seed, step) too, so
   where the data stream stands is the step alone;
 - base loss: a masking ratio per clip from the cosine schedule at a uniform time, that share of the real tokens
@@ -45,7 +48,6 @@ from kinetext.data.store import DatasetStore, store_identity
 from kinetext.models.fileformat import CheckpointError
 from kinetext.models.masked import (
     MaskedConfig,
-    MiniLMSentenceEncoder,
     SentenceEncoder,
     TokenGenerator,
     file_sha256,
@@ -53,8 +55,11 @@ from kinetext.models.masked import (
     mask_ratio,
     read_masked_header,
     save_masked,
+    sentence_encoder,
 )
 from kinetext.models.rvq import TokenizerCheckpoint, load_tokenizer
+from kinetext.motion.mirror import mirror_features
+from kinetext.text.words import mirror_sentence
 
 LATEST = "latest.safetensors"
 BEST = "best.safetensors"
@@ -142,22 +147,32 @@ class MaskedData:
             raise ValueError(f"{store.path}: no validation (or test) clips")
         pick = np.unique(np.linspace(0, len(val) - 1, min(tc.val_clips, len(val))).round().astype(int))
         val = [val[i] for i in pick]
+        self.mirror = tc.mirror
         clips = train + val
+        # the mirrored training clips follow the clips in the cache (only when mirroring is on: the cache of a run
+        # without it is unchanged)
+        mirrored = train if self.mirror > 0 else []
         ident = store_identity(store)
-        key = _digest({"tokenizer": tokenizer_sha, "store": ident, "clips": [store.clips[i].id for i in clips]})
+        key_doc = {"tokenizer": tokenizer_sha, "store": ident, "clips": [store.clips[i].id for i in clips]}
+        if mirrored:
+            key_doc["mirrored"] = [store.clips[i].id for i in mirrored]
+        key = _digest(key_doc)
         cache = _cached(cache_dir / CODES_CACHE, key)
         if cache is None:
             started = time.monotonic()
-            parts = [torch.from_numpy(tokenizer.tokenize(store.clip_features(i))).to(torch.int16) for i in clips]
+            feats = [store.clip_features(i) for i in clips]
+            feats += [mirror_features(store.clip_features(i)) for i in mirrored]
+            parts = [torch.from_numpy(tokenizer.tokenize(f)).to(torch.int16) for f in feats]
             cache = {"codes": torch.cat(parts), "lengths": torch.tensor([len(p) for p in parts])}
             _write_cache(cache_dir / CODES_CACHE, cache, key)
-            log(f"tokenised {len(clips)} clips ({int(cache['lengths'].sum())} tokens) in "
-                f"{time.monotonic() - started:.0f} s; cached in {CODES_CACHE}")  # fmt: skip
+            log(f"tokenised {len(parts)} clips ({len(mirrored)} of them mirrored; {int(cache['lengths'].sum())} "
+                f"tokens) in {time.monotonic() - started:.0f} s; cached in {CODES_CACHE}")  # fmt: skip
         lengths = cache["lengths"].tolist()
         offsets = np.concatenate([[0], np.cumsum(lengths)])
-        codes = [cache["codes"][offsets[k] : offsets[k + 1]].long() for k in range(len(clips))]
-        sentences = sorted({s for i in train for s in store.clips[i].sentences} | {store.clips[i].sentences[0]
-                           for i in val if store.clips[i].sentences})  # fmt: skip
+        codes = [cache["codes"][offsets[k] : offsets[k + 1]].long() for k in range(len(clips) + len(mirrored))]
+        own = {s for i in train for s in store.clips[i].sentences}
+        sentences = sorted(own | {store.clips[i].sentences[0] for i in val if store.clips[i].sentences}
+                           | ({mirror_sentence(s) for s in own} if mirrored else set()))  # fmt: skip
         tkey = _digest({"encoder": encoder.identity, "sentences": sentences})
         text = _cached(cache_dir / TEXT_CACHE, tkey)
         if text is None:
@@ -171,10 +186,14 @@ class MaskedData:
                              f"({len(sentences)}, {encoder.dim})")  # fmt: skip
         row = {s: k for k, s in enumerate(sentences)}
         self.train: list[tuple[torch.Tensor, list[int]]] = []
+        self.train_mirrored: list[tuple[torch.Tensor, list[int]]] = []  # the same clips mirrored, in the same order
         for k, i in enumerate(train):
             rows = [row[s] for s in store.clips[i].sentences]
             if rows and len(codes[k]) >= tc.min_tokens:
                 self.train.append((codes[k], rows))
+                if mirrored:
+                    m = codes[len(clips) + k]
+                    self.train_mirrored.append((m, [row[mirror_sentence(s)] for s in store.clips[i].sentences]))
         self.skipped = len(train) - len(self.train)
         if not self.train:
             raise ValueError(f"{store.path}: no training clip has a sentence and {tc.min_tokens} tokens")
@@ -194,6 +213,8 @@ class MaskedData:
         items = []
         for c in rng.integers(len(self.train), size=self.batch_size):
             codes, rows = self.train[c]
+            if self.mirror > 0 and rng.random() < self.mirror:  # no draw without mirroring: the stream is unchanged
+                codes, rows = self.train_mirrored[c]
             if len(codes) > self.max_tokens:
                 s = int(rng.integers(len(codes) - self.max_tokens + 1))
                 codes = codes[s : s + self.max_tokens]
@@ -340,7 +361,7 @@ def train_masked(
     echo: Callable[[str], None] | None = None,
 ) -> MaskedResult:
     """Train (or, with `resume`, continue) a token generator in `out_dir` on `store`'s clips as `tokenizer` (a
-    tokenizer file) codes them, conditioned on `encoder` (all-MiniLM-L6-v2's sentence vector by default).
+    tokenizer file) codes them, conditioned on `encoder` (default: the one `config.model.text` names).
     `max_steps` stops this session at that step (the schedule still ends at train.steps)."""
     if threads is not None:
         if not 1 <= threads <= 1024:
@@ -357,10 +378,11 @@ def train_masked(
     if abs(float(st.fps) - tok.fps) > 1e-6:
         raise ValueError(f"{st.path}: store is at {st.fps:g} fps, the tokenizer {tok_path} was trained at {tok.fps:g}")
     tok_ident = tokenizer_identity(tok_path, tok)
-    encoder = MiniLMSentenceEncoder() if encoder is None else encoder
     if resume:
         header = read_masked_header(out / LATEST)
         config = MaskedConfig.from_dict(header["config"])
+    encoder = sentence_encoder(config.model.text) if encoder is None else encoder
+    if resume:
         if header["tokenizer"]["sha256"] != tok_ident["sha256"]:
             raise CheckpointError(
                 f"{out / LATEST}: was trained with another tokenizer than {tok_path} (sha256 differs)"
