@@ -52,7 +52,7 @@ def setup(tmp_path_factory):
 @pytest.fixture
 def hash_encoder(monkeypatch):
     """The token family's sentence encoder as the tiny generator was trained with (no MiniLM to load)."""
-    monkeypatch.setattr("kinetext.generation.masked.MiniLMSentenceEncoder", HashEncoder)
+    monkeypatch.setattr("kinetext.generation.masked.sentence_encoder", lambda name: HashEncoder())
 
 
 def _args(store, cache, out, *files):
@@ -143,7 +143,7 @@ def test_token_file_without_its_sentence_encoder_is_one_line(setup, capsys, monk
     class Other(HashEncoder):
         identity = "test-hash:other"
 
-    monkeypatch.setattr("kinetext.generation.masked.MiniLMSentenceEncoder", Other)
+    monkeypatch.setattr("kinetext.generation.masked.sentence_encoder", lambda name: Other())
     assert cli.main(_args(store, cache, root / "refused", tokens)) == 1
     err = capsys.readouterr().err.strip()
     assert str(tokens) in err and "test-hash:other" in err and len(err.splitlines()) == 1
