@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from masked_fixtures import HashEncoder
 from safetensors import safe_open
 from safetensors.torch import save_file
 from synthetic_motion import walking_turning, yaw
@@ -30,21 +31,6 @@ from kinetext.models.rvq import load_tokenizer, tokenizer_preset
 from kinetext.training.masked import BEST, LATEST, METRICS, MaskedData, losses, train_masked, validate
 from kinetext.training.tokenizer import BEST as TOKENIZER_BEST
 from kinetext.training.tokenizer import train_tokenizer
-
-
-class HashEncoder:
-    """A stand-in sentence encoder: a unit vector per sentence from its SHA-256 (no model to load)."""
-
-    identity = "test-hash:8"
-    dim = 8
-
-    def encode(self, sentences: list[str]) -> np.ndarray:
-        out = []
-        for s in sentences:
-            rng = np.random.default_rng(int.from_bytes(hashlib.sha256(s.encode()).digest()[:8], "little"))
-            v = rng.standard_normal(self.dim)
-            out.append(v / np.linalg.norm(v))
-        return np.asarray(out, np.float32)
 
 
 def _store(path: Path) -> DatasetStore:
