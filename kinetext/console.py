@@ -69,3 +69,42 @@ def refuse_existing(paths: Iterable[Path], what: str = "") -> None:
             f"{there[0]}: exists ({describe_existing(there[0])}){more}{what}; pass --overwrite to replace, "
             "or choose another output"
         )
+
+
+def add_run_arguments(parser) -> None:
+    """The options every resumable training command shares (train-tokenizer, train-masked)."""
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--minutes", type=float, default=None, help="stop this session after M minutes of wall time")
+    parser.add_argument("--steps", type=int, default=None, help="length of the schedule in steps (default: preset's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--resume", action="store_true", help="continue DIR/latest.safetensors")
+    parser.add_argument("--overwrite", action="store_true", help="start afresh in a directory holding another run")
+
+
+def check_schedule(minutes: float | None, steps: int | None, resume: bool) -> None:
+    """One-line errors for a resumable run's --minutes, --steps and --resume."""
+    import math
+
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise ValueError(f"--minutes must be a positive number, got {minutes}")
+    if steps is not None and steps < 1:
+        raise ValueError(f"--steps must be at least 1, got {steps}")
+    if resume and steps is not None:
+        raise ValueError("--steps cannot change a run on --resume (its schedule is in latest.safetensors)")
+
+
+def check_run_dir(out: Path, resume: bool, overwrite: bool, latest: str, run_files: Iterable[str]) -> None:
+    """A run directory may be used: `--resume` needs its `latest`; a fresh run refuses another run's files there
+    unless `overwrite`."""
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: exists ({describe_existing(out)}); --out names a run directory")
+    if resume:
+        if not (out / latest).is_file():
+            raise FileNotFoundError(f"{out}: no {latest} to --resume; leave out --resume to start")
+        return
+    present = [n for n in run_files if (out / n).exists()]
+    if present and not overwrite:
+        raise FileExistsError(
+            f"{out}: holds another run ({', '.join(present)}); pass --resume to continue it, --overwrite to start "
+            "afresh there (its checkpoints and logs are replaced), or choose another --out"
+        )

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
+from kinetext.console import add_run_arguments, check_run_dir, check_schedule
 from kinetext.models.rvq import TOKENIZER_PRESETS
 
 
@@ -21,32 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="dataset store directory (from `kinetext prepare`)")
     parser.add_argument("--out", required=True, help="run directory: checkpoints, train.log, metrics.jsonl")
     parser.add_argument("--preset", choices=TOKENIZER_PRESETS, default="cpu", help="model size and schedule")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
-    parser.add_argument("--minutes", type=float, default=None, help="stop this session after M minutes of wall time")
-    parser.add_argument("--steps", type=int, default=None, help="length of the schedule in steps (default: preset's)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--resume", action="store_true", help="continue DIR/latest.safetensors")
-    parser.add_argument("--overwrite", action="store_true", help="start afresh in a directory holding another run")
+    add_run_arguments(parser)
     parser.add_argument("--split", default="test", help="split the finished run is measured on (default test)")
     parser.add_argument("--report-only", action="store_true", help="only measure DIR/best.safetensors on --split")
-
-
-def check_run_dir(out: Path, resume: bool, overwrite: bool) -> None:
-    from kinetext.atomic import describe_existing
-    from kinetext.training.tokenizer import LATEST, RUN_FILES
-
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out}: exists ({describe_existing(out)}); --out names a run directory")
-    present = [n for n in RUN_FILES if (out / n).exists()]
-    if resume:
-        if not (out / LATEST).is_file():
-            raise FileNotFoundError(f"{out}: no {LATEST} to --resume; leave out --resume to start")
-        return
-    if present and not overwrite:
-        raise FileExistsError(
-            f"{out}: holds another run ({', '.join(present)}); pass --resume to continue it, --overwrite to start "
-            "afresh there (its checkpoints and logs are replaced), or choose another --out"
-        )
 
 
 def _report(out: Path, data: str, split: str) -> dict:
@@ -78,13 +55,10 @@ def run(args: argparse.Namespace) -> int:
             torch.set_num_threads(args.threads)
         _report(out, args.data, args.split)
         return 0
-    if args.minutes is not None and not (math.isfinite(args.minutes) and args.minutes > 0):
-        raise ValueError(f"--minutes must be a positive number, got {args.minutes}")
-    if args.steps is not None and args.steps < 1:
-        raise ValueError(f"--steps must be at least 1, got {args.steps}")
-    if args.resume and args.steps is not None:
-        raise ValueError("--steps cannot change a run on --resume (its schedule is in latest.safetensors)")
-    check_run_dir(out, args.resume, args.overwrite)
+    check_schedule(args.minutes, args.steps, args.resume)
+    from kinetext.training.tokenizer import LATEST, RUN_FILES
+
+    check_run_dir(out, args.resume, args.overwrite, LATEST, RUN_FILES)
     from kinetext.models.rvq import tokenizer_preset
     from kinetext.training.tokenizer import train_tokenizer
 
