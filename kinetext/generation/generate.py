@@ -78,6 +78,22 @@ class Generation:
         return ", ".join(f"{a!r} as {b!r}" for a, b in self.rewrites)
 
 
+def total_frames(seconds: float | None, frames: int | None, fps: float) -> int | None:
+    """The total length a user asked for, in frames at `fps` (`seconds` rounded half up), checked against
+    MAX_SECONDS; None when neither is given (the length model decides)."""
+    if seconds is not None and frames is not None:
+        raise ValueError("give seconds or frames, not both")
+    if seconds is not None:
+        if not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
+            raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
+        return max(1, int(np.floor(seconds * fps + 0.5)))
+    if frames is not None:
+        if not 1 <= int(frames) <= MAX_SECONDS * fps:
+            raise ValueError(f"frames must be in 1..{int(MAX_SECONDS * fps)}, got {frames}")
+        return int(frames)
+    return None
+
+
 def output_metadata(result: Generation | object) -> dict:
     """What a generated motion's files record beyond the sentence and the model (`ExportOptions.extra`): seed,
     segments, rewrites (of a `Generation`, or `kinetext.api`'s motion), so the command's files and the API's agree."""
@@ -248,26 +264,13 @@ class Generator:
             return np.full(len(sentences), max(1, int(np.floor(DEFAULT_SECONDS * self.fps + 0.5))), dtype=np.int64)
         return self.length_model.predict(pool_words(self.word_features(sentences)))
 
-    def _frames_total(self, seconds: float | None, frames: int | None) -> int | None:
-        if seconds is not None and frames is not None:
-            raise ValueError("give seconds or frames, not both")
-        if seconds is not None:
-            if not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
-                raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
-            return max(1, int(np.floor(seconds * self.fps + 0.5)))
-        if frames is not None:
-            if not 1 <= int(frames) <= MAX_SECONDS * self.fps:
-                raise ValueError(f"frames must be in 1..{int(MAX_SECONDS * self.fps)}, got {frames}")
-            return int(frames)
-        return None
-
     def planned_frames(self, sentence: str) -> int:
         """The default length (frames) `generate` would choose for `sentence`: its clause plan and length model."""
         from kinetext.generation.clauses import split_clauses
 
-        return int(sum(self._segment_lengths(split_clauses(sentence), None)))
+        return int(sum(self.segment_lengths(split_clauses(sentence), None)))
 
-    def _segment_lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
+    def segment_lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
         k = len(plan.segments)
         if total is not None and (k == 1 or self._length_error):
             pred = np.ones(k)  # nothing to share, or no usable predictor: equal shares
@@ -411,7 +414,7 @@ class Generator:
             return []
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
-        total = self._frames_total(seconds, frames)
+        total = total_frames(seconds, frames, self.fps)
         init = None
         if initial_poses is not None:
             init = np.asarray(initial_poses, dtype=np.float32)
@@ -458,7 +461,7 @@ class Generator:
         for r in requests:
             if not isinstance(r, GenerationRequest):
                 raise ValueError(f"run takes GenerationRequests, got {type(r).__name__}")
-            total = self._frames_total(None, r.frames)
+            total = total_frames(None, r.frames, self.fps)
             whole = validate_sentence(r.sentence)
             originals.append(whole)
             changes: list[tuple[str, str]] = []
@@ -471,7 +474,7 @@ class Generator:
             rewrites.append(changes)
             plan = split_clauses(whole) if r.split else ClausePlan(whole, (Segment(whole, whole),))
             plans.append(plan)
-            lengths.append(self._segment_lengths(plan, total))
+            lengths.append(self.segment_lengths(plan, total))
         seeds = [int(r.seed) for r in requests]
         steps: list[list[tuple[int, list[_Job]]]] = []
         for k in range(max(len(p.segments) for p in plans)):

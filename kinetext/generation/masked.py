@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
-from kinetext.generation.generate import DEFAULT_FIT, MAX_SECONDS, Generation, Generator
+from kinetext.generation.generate import DEFAULT_FIT, Generation, Generator, total_frames
 from kinetext.generation.request import ORIGIN, GenerationRequest
 from kinetext.models.masked import load_masked, sentence_encoder
 from kinetext.models.rvq import load_tokenizer
@@ -176,7 +176,7 @@ class MaskedGenerator:
 
     def _lengths(self, plan: ClausePlan, total: int | None) -> list[int]:
         """Frames per segment, shared as the paper Generator shares them, each within what one decode can make."""
-        shares = self.lengths._segment_lengths(plan, total)  # noqa: SLF001  (Generator's sharing, one definition)
+        shares = self.lengths.segment_lengths(plan, total)  # Generator's sharing: one definition
         cap = [self.max_frames] + [self.max_frames - self.overlap * self.factor] * (len(shares) - 1)
         return [int(max(1, min(n, c))) for n, c in zip(shares, cap, strict=True)]
 
@@ -239,11 +239,7 @@ class MaskedGenerator:
             raise ValueError(f"{len(seeds)} seeds for {len(sentences)} sentences")
         if starts is not None and len(starts) != len(sentences):
             raise ValueError(f"starts must have one ((x, z), heading) per sentence, got {len(starts)}")
-        if seconds is not None and frames is not None:
-            raise ValueError("give seconds or frames, not both")
-        if seconds is not None and not (np.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
-            raise ValueError(f"seconds must be in (0, {MAX_SECONDS}], got {seconds}")
-        total = frames if frames is not None else (max(1, round(seconds * self.fps)) if seconds is not None else None)
+        total = total_frames(seconds, frames, self.fps)
         requests = [
             GenerationRequest(
                 s,
