@@ -6,6 +6,7 @@ is the text's generalisation; the gap between the captured and the tokenizer's r
 
     python experiments/masked_diagnose.py --masked FILE --data STORE [--tokenizer FILE] [--split val]
         [--phrasing training] [--seed 0] [--limit N] [--rows ROW,...] [--out FILE.json]
+        [--guidance G] [--temperature T] [--iterations N]
     python experiments/masked_diagnose.py --data STORE --tokenizer FILE --rows captured,tokenizer
 
 `--tokenizer`: the generator's tokenizer (default: the one beside it or where it was trained), and the one the
@@ -59,6 +60,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--rows", default="captured,tokenizer,masked@gt,masked@plan,paper@gt,paper@plan")
+    ap.add_argument("--guidance", type=float, default=None, help="decoding override (default: the file's)")
+    ap.add_argument("--temperature", type=float, default=None)
+    ap.add_argument("--iterations", type=int, default=None)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -76,7 +80,9 @@ def main() -> None:
         if args.masked is None:
             raise SystemExit("a masked row needs --masked FILE")
         encoder = sentence_encoder(load_masked(args.masked).config.model.text)
-        masked = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper, encoder=encoder)
+        decoding = {k: v for k in ("guidance", "temperature", "iterations") if (v := getattr(args, k)) is not None}
+        masked = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, lengths=paper, encoder=encoder,
+                                      decoding=decoding or None)  # fmt: skip
     if args.tokenizer is None and masked is None:
         raise SystemExit("give --tokenizer FILE (or --masked FILE)")
     tok = masked.tokenizer if args.tokenizer is None else load_tokenizer(args.tokenizer)

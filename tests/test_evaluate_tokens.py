@@ -13,8 +13,11 @@ from model_fixtures import bundle_of, tiny_config
 
 from kinetext import cli
 from kinetext.evaluation import pipeline
-from kinetext.evaluation.evaluate import TOKEN_METHOD, load_methods
+from kinetext.evaluation.evaluate import load_methods
+from kinetext.generation.families import get_family
 from kinetext.motion.representation import initial_state
+
+TOKEN_METHOD = get_family("tokens").method
 
 
 def _paper_checkpoint(path, store):

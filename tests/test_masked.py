@@ -437,7 +437,7 @@ def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp
     since the test's generator was trained on another); its tokenizer is found beside it, else where it was."""
     import shutil
 
-    from kinetext.generation.generate import Generator
+    from kinetext.generation.generate import DEFAULT_FIT, Generator
     from kinetext.generation.masked import find_tokenizer
 
     shutil.copy(trained / BEST, tmp_path / "gen.safetensors")
@@ -449,6 +449,13 @@ def test_generator_load_plugs_the_family_in_at_one_place(trained, tokenizer, tmp
     assert find_tokenizer(tmp_path / "gen.safetensors", recorded) == tmp_path / "best.safetensors"  # beside it
     with pytest.raises(ValueError, match="trained with sentence encoder"):
         Generator.load(tmp_path / "gen.safetensors")
+    from kinetext.generation.families import family_of
+
+    family = family_of(tmp_path / "gen.safetensors")
+    assert family is not None and family.name == "tokens"
+    unfitted = family.load(tmp_path / "gen.safetensors", fit=None, encoder=HashEncoder())
+    fitted = family.load(tmp_path / "gen.safetensors", fit=DEFAULT_FIT, encoder=HashEncoder())
+    assert unfitted.fit is None and fitted.fit == DEFAULT_FIT  # fit=None: unfitted, as for the paper family
 
 
 def test_the_token_family_is_on_the_one_road(masked_gen):

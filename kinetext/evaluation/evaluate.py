@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 DEFAULT_EVALUATOR_NAME = "evaluator.safetensors"
-TOKEN_METHOD = "kinetext tokens"  # the token family's name in the tables (without --names)
 
 
 def train_and_save_evaluator(
@@ -96,28 +95,26 @@ def evaluator_words(evaluator, cache_root: str | os.PathLike | None):
     return lambda s: [np.array(x) for x in cache.get(s)]
 
 
-def load_token_method(path: str | os.PathLike, sentence_encoder=None):
-    """A token-generator file (kinetext.models.masked) as an evaluation method: its `MaskedGenerator` (tokenizer
-    beside it or where it was trained, lengths and body from the bundled paper model) with every sentence read as
-    written (`lexicon=False`) and positions as the model predicts them (`fit=None`; the fitted rows through
-    `fit_body`). `sentence_encoder`: instead of all-MiniLM-L6-v2 (tests)."""
-    from kinetext.generation.masked import MaskedGenerator
-
-    gen = MaskedGenerator.load(path, lexicon=False, encoder=sentence_encoder)
-    gen.fit = None  # `load` takes fit=None as "the length model's fit"; evaluation fits separately (fit_body)
-    return gen
+def load_family_method(path: str | os.PathLike, family, sentence_encoder=None):
+    """A checkpoint of another family than the paper's (kinetext.generation.families) as an evaluation method: its
+    generator with every sentence read as written (`lexicon=False`) and positions as the model predicts them
+    (`fit=None`; the fitted rows through `fit_body`). The token family: tokenizer beside the file or where it was
+    trained, lengths and body from the bundled paper model; `sentence_encoder` instead of the one its file names
+    (tests)."""
+    options = {"encoder": sentence_encoder} if sentence_encoder is not None else {}
+    return family.load(Path(path), fit=None, lexicon=False, **options)
 
 
 def load_methods(
     paths: Sequence[str], names: Sequence[str] | None, text_cache, trust: bool = False, sentence_encoder=None
 ) -> tuple[dict, dict]:
     """Methods by name (repeated names get " (2)", " (3)" ...) and each one's word features: a paper-family
-    checkpoint as its `ModelBundle` with its word features, a token-generator file as its `MaskedGenerator`
-    (`load_token_method`; named TOKEN_METHOD, word features None); `trust`: --trust-checkpoint
-    (docs/reliability.md)."""
+    checkpoint as its `ModelBundle` with its word features, another family's file (a token-generator file: its
+    `MaskedGenerator`) as its generator (`load_family_method`; named by its `Family.method`, word features None);
+    `trust`: --trust-checkpoint (docs/reliability.md)."""
     from kinetext.evaluation import pipeline
+    from kinetext.generation.families import family_of
     from kinetext.models.bundle import load_bundle
-    from kinetext.models.masked import is_masked_file
     from kinetext.text.cache import text_features
     from kinetext.text.encoders import checkpoint_encoder_spec
 
@@ -125,12 +122,12 @@ def load_methods(
         raise ValueError(f"--names has {len(names)} names for {len(paths)} checkpoints")
     checkpoints, words = {}, {}
     for k, path in enumerate(paths):
-        if is_masked_file(path):  # the token family: a loaded MotionGenerator, its own sentence encoder
-            name = names[k] if names else TOKEN_METHOD
+        if (family := family_of(path)) is not None:  # another family: a loaded MotionGenerator, no word features
+            name = names[k] if names else family.method
             base, n = name, 2
             while name in checkpoints:
                 name, n = f"{base} ({n})", n + 1
-            checkpoints[name], words[name] = load_token_method(path, sentence_encoder), None
+            checkpoints[name], words[name] = load_family_method(path, family, sentence_encoder), None
             continue
         ckpt = load_bundle(path, trust=trust)
         name = names[k] if names else pipeline.method_name(ckpt)

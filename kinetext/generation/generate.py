@@ -215,12 +215,10 @@ class Generator:
             torch.set_num_threads(threads)
 
         p = resolve_checkpoint(path)
-        from kinetext.models.masked import is_masked_file
+        from kinetext.generation.families import family_of
 
-        if is_masked_file(p):  # kinetext's generative family: the one place a second family plugs in
-            from kinetext.generation.masked import MaskedGenerator
-
-            return MaskedGenerator.load(p, fit=fit, lexicon=lexicon)
+        if (family := family_of(p)) is not None:  # another family's file (kinetext.generation.families)
+            return family.load(p, fit=fit, lexicon=lexicon)
         bundle = load_bundle(p, device=device, trust=trust)
         model_id = f"{p.name} ({bundle.kind}, kinetext {bundle.kinetext_version})"
         return cls(bundle, words=words, device=device, model_id=model_id, fit=fit, lexicon=lexicon)
