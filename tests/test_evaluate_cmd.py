@@ -136,6 +136,32 @@ def test_ghosh2021_code_protocol_and_seeded_items(setup):
     assert all(x.sentence in store.record(x.clip).test_sentences for x in held)
 
 
+def test_source_restricts_every_table_to_one_dataset(setup, capsys):
+    """--source: the items of one dataset of a several-source store only (KIT-ML's human sentences: cmu), named
+    in the report and the command line; a source with no clip in the split is one line."""
+    store, ckpt, cache, root = setup
+    records = [store.record(i) for i in store.split("test")]
+    saved = [r.source for r in records]
+    try:  # pretend the store joins two datasets
+        for k, r in enumerate(records):
+            r.source = "cmu" if k % 2 else "bandai"
+        cmu = pipeline.select_items(store, "test", "all", source="cmu")
+        assert {x.clip_id for x in cmu} == {r.id for r in records if r.source == "cmu"}
+        assert len(cmu) < len(pipeline.select_items(store, "test", "all"))
+    finally:
+        for r, src in zip(records, saved, strict=True):
+            r.source = src
+    own = saved[0]
+    out = root / "by-source"
+    args = ["evaluate", str(ckpt), "--data", str(store.path), "--out", str(out), "--text-cache", str(cache)]
+    args += ["--novel-split", "none", "--no-progress", "--mm-samples", "0", "--replications", "2"]
+    assert cli.main([*args, "--source", own]) == 0
+    report = (out / "report.md").read_text()
+    assert f"source: {own} clips only" in report and f"--source {own}" in report
+    assert cli.main([*args, "--source", "kit", "--out", str(root / "kit")]) == 1
+    assert "split 'test' has 0 items of source 'kit'" in capsys.readouterr().err
+
+
 def test_bad_arguments_are_clear(setup, capsys):
     store, ckpt, cache, _ = setup
     assert cli.main(["evaluate", "--data", str(store.path)]) == 1

@@ -62,6 +62,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--text-cache", help="word-feature cache root (default: $KINETEXT_TEXT_CACHE or ~/.cache/...)")
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--source",
+        default=None,
+        help="only the clips of one dataset of a several-source store (cmu: KIT-ML's human-written sentences; "
+        "bandai), for every table and --fidelity",
+    )
     f = p.add_argument_group("action fidelity (kinetext.evaluation.fidelity)")
     f.add_argument(
         "--fidelity", action="store_true", help="score action fidelity only: fidelity.md/.json/.png in --out"
@@ -72,9 +78,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="held-out",
         choices=("held-out", "training"),
         help="fidelity sentences: each item's first held-out phrasing (default) or first training phrasing",
-    )
-    f.add_argument(
-        "--source", default=None, help="fidelity of one dataset of a several-source store (e.g. bandai, cmu)"
     )
     f.add_argument("--no-fit", action="store_true", help="fidelity of the unfitted positions (default: as written)")
     f.add_argument(
@@ -102,6 +105,8 @@ def _command_line(args: argparse.Namespace) -> str:
     parts += ["--mm-samples", str(args.mm_samples)]
     if args.max_items is not None:
         parts += ["--max-items", str(args.max_items)]
+    if args.source is not None:
+        parts += ["--source", args.source]
     if args.evaluator:
         parts += ["--evaluator", args.evaluator]
     if args.names:
@@ -201,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
         mm_texts=args.mm_texts,
         mm_samples=args.mm_samples,
         code_window=args.code_window,
+        source=args.source,
     )
     evaluate_checkpoints(
         args.data,

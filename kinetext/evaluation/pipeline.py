@@ -75,15 +75,19 @@ class EvalItem:
 
 
 def select_items(
-    store, split: str, sentences: str = "one", seed: int = 0, max_items: int | None = None
+    store, split: str, sentences: str = "one", seed: int = 0, max_items: int | None = None, source: str | None = None
 ) -> list[EvalItem]:
-    """The test items of a split, the same for every model given (store, split, sentences, seed, max_items)."""
+    """The test items of a split, the same for every model given (store, split, sentences, seed, max_items,
+    source). `source`: only the clips of that dataset of a several-source store ("cmu": KIT-ML's human-written
+    sentences; "bandai")."""
     if sentences not in SENTENCE_CHOICES:
         raise ValueError(f"sentences must be one of {SENTENCE_CHOICES}, got {sentences!r}")
     rng = np.random.default_rng(seed)
     items = []
     for i in store.split(split):
         rec = store.record(i)
+        if source is not None and rec.source != source:
+            continue
         if sentences == "all":
             chosen = list(rec.sentences)
         else:
@@ -318,6 +322,7 @@ class EvaluationConfig:
     mm_samples: int = 10
     batch: int = 32
     code_window: int = protocols.CODE_WINDOW  # protocol ghosh2021-code: the official `time = 64`
+    source: str | None = None  # only the clips of one dataset of the store (select_items)
 
 
 def evaluate_split(
@@ -336,9 +341,10 @@ def evaluate_split(
         raise ValueError(f"unknown protocol {cfg.protocol!r} (known: {', '.join(protocols.PROTOCOLS)})")
     if cfg.initial_pose not in INITIAL_POSES:
         raise ValueError(f"initial_pose must be one of {INITIAL_POSES}, got {cfg.initial_pose!r}")
-    items = select_items(store, split, cfg.sentences, cfg.seed, cfg.max_items)
+    items = select_items(store, split, cfg.sentences, cfg.seed, cfg.max_items, cfg.source)
     if len(items) < 2:
-        raise ValueError(f"{store.path}: split {split!r} has {len(items)} items; need at least 2 to evaluate")
+        of = f" of source {cfg.source!r}" if cfg.source else ""
+        raise ValueError(f"{store.path}: split {split!r} has {len(items)} items{of}; need at least 2 to evaluate")
     notes = []
     own = [n for n, m in checkpoints.items() if isinstance(m, MotionGenerator) and not takes_initial_pose(m)]
     longest = {n: int(m.max_frames) for n, m in checkpoints.items() if getattr(m, "max_frames", None)}
@@ -551,6 +557,7 @@ def header_lines(
         f"- date: {now}",
         f"- machine: {machine_description()}",
         f"- store: {store_path}; protocol: {protocol}; sentences: {cfg.sentences}; initial pose: {cfg.initial_pose}; "
-        f"seed: {cfg.seed}; replications: {cfg.replications}",
+        f"seed: {cfg.seed}; replications: {cfg.replications}"
+        + (f"; source: {cfg.source} clips only" if cfg.source else ""),
         *extra,
     ]
