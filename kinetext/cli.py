@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("kinetext.commands.train_cmd", "train a model (ours, an ablation, or a baseline)"),
     "train-tokenizer": ("kinetext.commands.tokenizer_cmd", "train the motion tokenizer (residual VQ-VAE) on a store"),
     "train-masked": ("kinetext.commands.masked_cmd", "train the text-conditioned masked token generator"),
+    "sentence-bank": (
+        "kinetext.commands.bank_cmd",
+        "the bank of a store's training sentences that generation snaps onto",
+    ),
     "evaluate": ("kinetext.commands.evaluate_cmd", "the paper's metrics and tables for checkpoints"),
     "judge": ("kinetext.commands.judge_cmd", "does a motion file do what an action label says?"),
     "generate": ("kinetext.commands.generate_cmd", "sentence(s) -> animation files"),

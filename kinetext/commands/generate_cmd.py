@@ -11,6 +11,7 @@ checks the options and hands the batch its writer (render.export.write_outputs).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from kinetext.atomic import no_replace, remove_stale_temps
@@ -53,7 +54,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--literal",
         action="store_true",
-        help="read every word as written (default: verbs the model never saw are read as their WordNet relatives)",
+        help="read every word as written (default: verbs the model never saw are read as their WordNet relatives, "
+        "and each clause as its nearest training sentence when the sentence bank is built)",
+    )
+    p.add_argument(
+        "--no-snap",
+        action="store_true",
+        help="do not read clauses as their nearest training sentences (kinetext sentence-bank; docs/generation.md)",
     )
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument(
@@ -114,15 +121,16 @@ def _run(args: argparse.Namespace) -> int:
             refuse_existing(outputs)
         gen = Generator.load(
             args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
-            lexicon=not args.literal,
+            lexicon=not args.literal, snap=not (args.literal or args.no_snap),
         )  # fmt: skip
+        _snap_note(gen)
         per_take = len(outputs) // args.takes
         for k in range(args.takes):
             result = gen.generate(
                 args.text, seconds=args.seconds, frames=args.frames, seed=args.seed + k, split=not args.no_split
             )
             if result.rewrites and k == 0:
-                print(f"read {result.rewrites_text()} (words the model never saw; --literal to keep them)")
+                print(f"read {result.rewrites_text()} (wording the model never saw; --literal keeps it as written)")
             extra = result.file_metadata()
             opts = ExportOptions(
                 sentence=args.text, model_id=gen.model_id, stick=stick, extra=extra, **export_settings(args)
@@ -137,6 +145,12 @@ def _run(args: argparse.Namespace) -> int:
                 print(f"{path}  ({frames} frames, {frames / fps:.2f} s at {fps:g} fps, seed {result.seed})")
         return 0
     return _run_batch(args, stick, fit)
+
+
+def _snap_note(gen) -> None:
+    """One line when snapping was asked for and cannot be done (no bank built for this model's store)."""
+    if gen.snapping.enabled and not gen.snapping.active:
+        print(f"note: clauses are read as written: {gen.snapping.note}", file=sys.stderr)
 
 
 def _run_batch(args: argparse.Namespace, stick, fit) -> int:
@@ -157,11 +171,13 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
     sentences = batch.read_sentences(args.from_file)
     gen = Generator.load(
         args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
-        lexicon=not args.literal,
+        lexicon=not args.literal, snap=not (args.literal or args.no_snap),
     )  # fmt: skip
+    _snap_note(gen)
     options = {
         "dpi": args.dpi,
         **({"literal": True} if args.literal else {}),  # only when set: a job written before --literal still matches
+        **({"snap": True} if gen.snapping.active else {}),  # likewise: a job written without snapping refuses it
         **export_job_fields(args),  # likewise --fps, --rig, --trim, --loop
     }
     spec = batch.BatchSpec(

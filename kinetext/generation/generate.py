@@ -34,6 +34,7 @@ import torch
 
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.generation.request import ORIGIN, GenerationRequest, Start
+from kinetext.generation.snap import SnapState, snap_plans
 from kinetext.models.bundle import ModelBundle, TextEncoderSpec
 from kinetext.models.length import LengthModel, pool_words
 from kinetext.motion.fit import FitConfig, fit_motion
@@ -172,12 +173,16 @@ class Generator:
         model_id: str | None = None,
         fit: FitConfig | None = DEFAULT_FIT,
         lexicon: bool = True,
+        snap: bool = True,
     ):
         """`lexicon`: read words the model never saw through WordNet (`kinetext.text.lexicon`), where the
-        bundle holds its training vocabulary; False reads every sentence as written."""
+        bundle holds its training vocabulary; False reads every sentence as written. `snap`: read each clause of a
+        request with `lexicon` as its nearest training sentence (`kinetext.generation.snap`) when the bank of
+        the model's training store is built; False never."""
         self.ckpt = bundle  # the model bundle (`.metadata`: the header, for the batch job's record)
         vocab = bundle.vocabulary
         self.lexicon = Lexicon(vocab.counts) if lexicon and vocab is not None and vocab.counts else None
+        self.snapping = SnapState(vocab.counts if snap and vocab is not None else None, snap)
         self.fit = fit  # None: the model's positions as predicted (research); else fitted (kinetext.motion.fit)
         self._bones: np.ndarray | None = None
         self.model = bundle.model.to(device).eval()
@@ -202,6 +207,7 @@ class Generator:
         fit: FitConfig | None = DEFAULT_FIT,
         trust: bool = False,
         lexicon: bool = True,
+        snap: bool = True,
     ):
         """`fit`: the body fit (`kinetext.motion.fit`; None: the positions as the model predicts them).
         `threads`: when given, `torch.set_num_threads(threads)` for the process (1 is fastest for generation:
@@ -218,10 +224,10 @@ class Generator:
         from kinetext.generation.families import family_of
 
         if (family := family_of(p)) is not None:  # another family's file (kinetext.generation.families)
-            return family.load(p, fit=fit, lexicon=lexicon)
+            return family.load(p, fit=fit, lexicon=lexicon, snap=snap)
         bundle = load_bundle(p, device=device, trust=trust)
         model_id = f"{p.name} ({bundle.kind}, kinetext {bundle.kinetext_version})"
-        return cls(bundle, words=words, device=device, model_id=model_id, fit=fit, lexicon=lexicon)
+        return cls(bundle, words=words, device=device, model_id=model_id, fit=fit, lexicon=lexicon, snap=snap)
 
     def bone_lengths(self) -> np.ndarray:
         """The body's fixed bone lengths (20,) mm that generation fits to (the bundle's `body`)."""
@@ -459,7 +465,7 @@ class Generator:
         for r in requests:
             if not isinstance(r, GenerationRequest):
                 raise ValueError(f"run takes GenerationRequests, got {type(r).__name__}")
-            total = total_frames(None, r.frames, self.fps)
+            total_frames(None, r.frames, self.fps)  # a bad --frames before any text is read
             whole = validate_sentence(r.sentence)
             originals.append(whole)
             changes: list[tuple[str, str]] = []
@@ -470,9 +476,11 @@ class Generator:
                     warnings.warn(f"{e}; unseen words are read as written", stacklevel=2)
                     self.lexicon = None
             rewrites.append(changes)
-            plan = split_clauses(whole) if r.split else ClausePlan(whole, (Segment(whole, whole),))
-            plans.append(plan)
-            lengths.append(self.segment_lengths(plan, total))
+            plans.append(split_clauses(whole) if r.split else ClausePlan(whole, (Segment(whole, whole),)))
+        plans, snapped = snap_plans(self.snapping, plans, [r.lexicon for r in requests])
+        for i, (r, plan) in enumerate(zip(requests, plans, strict=True)):
+            rewrites[i] = rewrites[i] + snapped[i]
+            lengths.append(self.segment_lengths(plan, total_frames(None, r.frames, self.fps)))
         seeds = [int(r.seed) for r in requests]
         steps: list[list[tuple[int, list[_Job]]]] = []
         for k in range(max(len(p.segments) for p in plans)):

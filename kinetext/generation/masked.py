@@ -35,6 +35,7 @@ import torch
 from kinetext.generation.clauses import ClausePlan, Segment, split_clauses
 from kinetext.generation.generate import DEFAULT_FIT, Generation, Generator, total_frames
 from kinetext.generation.request import ORIGIN, GenerationRequest
+from kinetext.generation.snap import SnapState, snap_plans
 from kinetext.models.masked import load_masked, sentence_encoder
 from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.fit import FitConfig, fit_motion
@@ -124,8 +125,9 @@ class MaskedGenerator:
 
     def __init__(self, masked, tokenizer, encoder, lengths: Generator, fit: FitConfig | None, model_id: str,
                  decoding: dict | None = None, lexicon: Lexicon | None = None, overlap: int = DEFAULT_OVERLAP,
-                 vocabulary_source: str = "", blend: bool = True):  # fmt: skip
+                 vocabulary_source: str = "", blend: bool = True, snap: SnapState | None = None):  # fmt: skip
         self.masked, self.tokenizer, self.encoder, self.lengths = masked, tokenizer, encoder, lengths
+        self.snapping = snap if snap is not None else SnapState(None, False)
         self.ckpt = masked  # `.metadata` for the batch job's record, as `Generator.ckpt`
         self.fit, self.model_id = fit, model_id
         self.fps = float(tokenizer.fps)
@@ -147,7 +149,7 @@ class MaskedGenerator:
     @classmethod
     def load(cls, path: str | os.PathLike, tokenizer: str | os.PathLike | None = None, lengths: Generator | None = None,
              fit: FitConfig | None = None, encoder=None, decoding: dict | None = None, lexicon: bool = True,
-             overlap: int = DEFAULT_OVERLAP, blend: bool = True) -> MaskedGenerator:  # fmt: skip
+             overlap: int = DEFAULT_OVERLAP, blend: bool = True, snap: bool = True) -> MaskedGenerator:  # fmt: skip
         """`tokenizer`: its file (default: `find_tokenizer`; checked by its sha256).
         `lengths`: the paper-model Generator whose length model and body are used (default: the bundled one).
         `fit`: the body fit (default: `lengths`' own). `lexicon`: read unseen words through WordNet where the
@@ -161,12 +163,14 @@ class MaskedGenerator:
             raise ValueError(f"{p}: trained with sentence encoder {masked.text_encoder['identity']!r}, not "
                              f"{enc.identity!r}")  # fmt: skip
         gen = lengths if lengths is not None else Generator.load()
-        lex, source = None, "off"
-        if lexicon:
+        lex, source, vocab = None, "off", None
+        if lexicon or snap:
             vocab, source = training_vocabulary(masked.metadata)
-            lex = Lexicon(vocab) if vocab else None
+            lex = Lexicon(vocab) if vocab and lexicon else None
+        snapping = SnapState(vocab, snap, enc if getattr(enc, "side_scale", None) else None)
         return cls(masked, load_tokenizer(tok_path), enc, gen, gen.fit if fit is None else fit,
-                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding, lex, overlap, source, blend)  # fmt: skip
+                   f"{p.name} (masked, tokenizer {tok_path.name})", decoding, lex, overlap,
+                   source if lexicon else "off", blend, snapping)  # fmt: skip
 
     # ---- lengths ---------------------------------------------------------------------------------------------
     def planned_frames(self, sentence: str) -> int:
@@ -278,6 +282,8 @@ class MaskedGenerator:
             split_clauses(t) if r.split else ClausePlan(t, (Segment(t, t),))
             for (t, _), r in zip(read, requests, strict=True)
         ]
+        plans, snapped = snap_plans(self.snapping, plans, [r.lexicon for r in requests])
+        read = [(t, changes + more) for (t, changes), more in zip(read, snapped, strict=True)]
         lengths = [self._lengths(p, r.frames) for p, r in zip(plans, requests, strict=True)]
         texts = sorted({c for p in plans for s in p.segments for c in (s.upper, s.lower)})
         vectors = dict(zip(texts, np.asarray(self.encoder.encode(texts), np.float32), strict=True))

@@ -745,6 +745,8 @@ class SidedSentenceEncoder:
     def __init__(self, base: SentenceEncoder | None = None) -> None:
         self.base = MiniLMSentenceEncoder() if base is None else base
 
+    side_scale = SIDE_SCALE  # kinetext.generation.snap searches mirror images through it
+
     @property
     def identity(self) -> str:
         return f"{self.base.identity}:sided=mirror-diff*{SIDE_SCALE:g}"

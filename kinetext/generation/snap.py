@@ -1,0 +1,226 @@
+"""Sentence snapping (kinetext's; docs/generation.md "Sentence snapping"): each clause is read as the training
+sentence nearest to it, so that a wording the model never saw is generated as the corpus's nearest wording of it.
+
+Why: both families read a clause through text features the training sentences covered; a new wording lands off
+them and the model reads it badly. On the validation clips' held-out phrasings (644 single clips, seed 0) the
+bundled paper model passed the judge 46 % of the time as written and 60 % snapped, the cpu-v3 token generator
+36 % and 51 %; on the corpus's own phrasings 71 / 71 % and 63 / 65 % (docs/generation.md has the table).
+
+Nearest by cosine between sided MiniLM sentence vectors (`kinetext.models.masked.SidedSentenceEncoder`: the side a
+sentence names is half of its vector, so "turns left" snaps to a left turn); a bank sentence's left/right mirror
+image is searched too (its vector is a linear map of the sentence's, `mirrored`; its text
+`kinetext.text.words.mirror_sentence`). The bank is a local file built from a store by `kinetext sentence-bank`
+(it holds the training sentences verbatim, so it is built on the user's machine and never shipped), found by the
+digest of the model's training vocabulary (`bank_path`): a model finds the bank of the store it was trained on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from kinetext.models.fileformat import CheckpointError, FileFormat, read_tensors, weights_digest
+
+BANK_FILE = FileFormat(
+    "kinetext-sentence-bank", 1, noun="sentence bank", version_noun="sentence bank", regular="sentence bank",
+    required=("encoder", "texts", "vocabulary_sha256", "vectors_sha256"),
+)  # fmt: skip
+BANK_ENV = "KINETEXT_SENTENCE_BANK"
+
+
+def vocabulary_digest(vocabulary: dict[str, int]) -> str:
+    """sha256 of a training vocabulary ({word: sentences}), the key a model and its bank share."""
+    return hashlib.sha256(json.dumps(sorted(vocabulary.items())).encode()).hexdigest()
+
+
+def bank_dir() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "kinetext" / "sentence-banks"
+
+
+def bank_path(vocabulary: dict[str, int]) -> Path:
+    """Where the bank of the store whose training vocabulary is `vocabulary` lives ($KINETEXT_SENTENCE_BANK, when
+    set, names one file for every model)."""
+    if os.environ.get(BANK_ENV):
+        return Path(os.environ[BANK_ENV])
+    return bank_dir() / f"{vocabulary_digest(vocabulary)[:16]}.safetensors"
+
+
+def mirrored(vectors: np.ndarray, side_scale: float) -> np.ndarray:
+    """The sided vectors [v(m), s (v(m) - v(s))] of the mirror images m of sentences whose sided vectors are
+    [v(s), s (v(s) - v(m))]: [a - d / s, -d] (`SidedSentenceEncoder`)."""
+    h = vectors.shape[1] // 2
+    a, d = vectors[:, :h], vectors[:, h:]
+    return np.concatenate([a - d / side_scale, -d], axis=1)
+
+
+@dataclass
+class SentenceBank:
+    texts: list[str]
+    vectors: np.ndarray  # (N, D) float32, the encoder's vectors of `texts`
+    encoder: str  # the encoder's identity
+    vocabulary_sha256: str  # `vocabulary_digest` of the store's training vocabulary
+    side_scale: float | None = None  # the sided encoder's: the mirror images are searched too
+
+    def __post_init__(self) -> None:
+        from kinetext.text.words import mirror_sentence
+
+        v = np.asarray(self.vectors, np.float32)
+        if v.ndim != 2 or len(v) != len(self.texts) or not len(v):
+            raise ValueError(f"a sentence bank needs one vector per text, got {v.shape} for {len(self.texts)} texts")
+        self.vectors = v
+        rows, texts = [v], list(self.texts)
+        if self.side_scale is not None:
+            rows.append(mirrored(v, self.side_scale))
+            texts += [mirror_sentence(t) for t in self.texts]
+        self._texts = texts
+        searched = np.concatenate(rows)
+        self._unit = searched / np.maximum(np.linalg.norm(searched, axis=1, keepdims=True), 1e-12)
+
+    def nearest(self, vectors: np.ndarray) -> list[tuple[str, float]]:
+        """(B, D) sentence vectors -> the nearest bank sentence (or mirror image) of each and its cosine."""
+        v = np.asarray(vectors, np.float32)
+        unit = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+        sims = unit @ self._unit.T
+        best = sims.argmax(axis=1)
+        return [(self._texts[j], float(sims[i, j])) for i, j in enumerate(best)]
+
+
+def build_bank(store, encoder, split: str = "train") -> SentenceBank:
+    """The bank of a store's `split` sentences (the training vocabulary's sentences), encoded by `encoder` (a
+    `SidedSentenceEncoder` for the mirror search)."""
+    from kinetext.data.store import training_vocabulary
+
+    texts = sorted({s for i in store.split(split) for s in store.clips[i].sentences})
+    if not texts:
+        raise ValueError(f"{store.path}: split {split!r} has no sentences")
+    vectors = np.asarray(encoder.encode(texts), np.float32)
+    return SentenceBank(texts, vectors, encoder.identity, vocabulary_digest(training_vocabulary(store)),
+                        getattr(encoder, "side_scale", None))  # fmt: skip
+
+
+def _quantised(vectors: np.ndarray) -> dict[str, torch.Tensor]:
+    """int8 rows with one float32 scale each (max |x| / 127): the vectors are only searched, and 1/254 of a row's
+    largest component changes no nearest sentence that is not a near tie."""
+    scale = np.maximum(np.abs(vectors).max(axis=1), 1e-12) / 127.0
+    q = np.clip(np.rint(vectors / scale[:, None]), -127, 127).astype(np.int8)
+    return {"q": torch.from_numpy(q), "scale": torch.from_numpy(scale.astype(np.float32))}
+
+
+def save_bank(path: str | os.PathLike, bank: SentenceBank, store: dict | None = None) -> Path:
+    """Write a bank atomically (the vectors int8 per row; the texts in the header)."""
+    tensors = _quantised(bank.vectors)
+    meta = {**BANK_FILE.head(), "encoder": bank.encoder, "texts": bank.texts,
+            "vocabulary_sha256": bank.vocabulary_sha256, "side_scale": bank.side_scale,
+            "vectors_sha256": weights_digest(tensors), "store": store}  # fmt: skip
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return BANK_FILE.save(path, tensors, meta)
+
+
+def load_bank(path: str | os.PathLike) -> SentenceBank:
+    """A bank file; CheckpointError (one line, naming the file) when it is not one or does not check."""
+    meta = BANK_FILE.read_header(path)
+    tensors = read_tensors(path)
+    if set(tensors) != {"q", "scale"} or weights_digest(tensors) != meta["vectors_sha256"]:
+        raise CheckpointError(f"{path}: the vectors do not match the header's vectors_sha256")
+    q, scale, texts = tensors["q"], tensors["scale"], meta["texts"]
+    if q.dtype != torch.int8 or q.ndim != 2 or scale.shape != (len(q),) or not isinstance(texts, list):
+        raise CheckpointError(f"{path}: not an int8 (N, D) bank with N scales and N texts")
+    if len(texts) != len(q) or not all(isinstance(t, str) for t in texts):
+        raise CheckpointError(f"{path}: {len(texts)} texts for {len(q)} vectors")
+    side = meta.get("side_scale")
+    try:
+        return SentenceBank([str(t) for t in texts], q.numpy().astype(np.float32) * scale.numpy()[:, None],
+                            str(meta["encoder"]), str(meta["vocabulary_sha256"]),
+                            None if side is None else float(side))  # fmt: skip
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: {e}") from None
+
+
+class Snapper:
+    """Clauses -> their nearest training sentences, through a bank and its encoder (loaded on first use)."""
+
+    def __init__(self, bank: SentenceBank, encoder=None) -> None:
+        self.bank = bank
+        self._encoder = encoder
+
+    @property
+    def encoder(self):
+        if self._encoder is None:
+            from kinetext.models.masked import SidedSentenceEncoder
+
+            self._encoder = SidedSentenceEncoder()
+        if self._encoder.identity != self.bank.encoder:
+            raise ValueError(f"the sentence bank was encoded by {self.bank.encoder!r}, not {self._encoder.identity!r}")
+        return self._encoder
+
+    def snap(self, clauses: list[str]) -> dict[str, str]:
+        """{clause: the training sentence it is read as} for every distinct clause."""
+        distinct = sorted(set(clauses))
+        if not distinct:
+            return {}
+        found = self.bank.nearest(np.asarray(self.encoder.encode(distinct), np.float32))
+        return {c: t for c, (t, _) in zip(distinct, found, strict=True)}
+
+
+def find_snapper(vocabulary: dict[str, int] | None, encoder=None) -> tuple[Snapper | None, str]:
+    """The snapper of a model trained on `vocabulary` (its bank at `bank_path`), or (None, why not)."""
+    if not vocabulary:
+        return None, "the model records no training vocabulary"
+    path = bank_path(vocabulary)
+    if not path.is_file():
+        return None, f"no sentence bank at {path} (build one with `kinetext sentence-bank --data STORE`)"
+    bank = load_bank(path)
+    if bank.vocabulary_sha256 != vocabulary_digest(vocabulary):
+        return None, f"{path}: built from another store's training sentences than the model's"
+    return Snapper(bank, encoder), str(path)
+
+
+def snap_plans(state: SnapState, plans: list, active: list[bool]) -> tuple[list, list[list[tuple[str, str]]]]:
+    """Each active plan (`generation.clauses.ClausePlan`) with its clauses read as their nearest training
+    sentences (one encoder call for all), and per plan the (clause, sentence) pairs that changed. The bank is
+    looked for only when a plan is active."""
+    from dataclasses import replace
+
+    from kinetext.generation.clauses import Segment
+
+    snapper = state.snapper() if any(active) else None
+    if snapper is None:
+        return list(plans), [[] for _ in plans]
+    clauses = [t for p, on in zip(plans, active, strict=True) if on for s in p.segments for t in (s.upper, s.lower)]
+    mapping = snapper.snap(clauses)
+    out, changes = [], []
+    for p, on in zip(plans, active, strict=True):
+        if not on:
+            out.append(p)
+            changes.append([])
+            continue
+        segs = tuple(Segment(mapping[s.upper], mapping[s.lower]) if s.superimposed
+                     else Segment(mapping[s.lower], mapping[s.lower]) for s in p.segments)  # fmt: skip
+        out.append(replace(p, segments=segs))
+        changes.append([(c, mapping[c]) for c in p.texts() if mapping[c] != c])
+    return out, changes
+
+
+class SnapState:
+    """A generator's snapping: found on first use from the model's training vocabulary (`find_snapper`), once.
+    `note`: where the bank is, or why there is none (the generate command says it)."""
+
+    def __init__(self, vocabulary: dict[str, int] | None, enabled: bool = True, encoder=None) -> None:
+        self.vocabulary, self.enabled, self._encoder = vocabulary, enabled, encoder
+        self._snapper: Snapper | None = None
+        self.note = "off" if not enabled else ""
+
+    def snapper(self) -> Snapper | None:
+        if self.enabled and not self.note:
+            self._snapper, self.note = find_snapper(self.vocabulary, self._encoder)
+        return self._snapper
+
+    @property
+    def active(self) -> bool:
+        return self.snapper() is not None
