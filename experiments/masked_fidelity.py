@@ -3,7 +3,7 @@ rule (kinetext.evaluation.judge); the token family (`--masked`) or the bundled p
 
     python experiments/masked_fidelity.py --masked FILE [--tokenizer FILE] --phrasings FILE.json
         [--seeds 0,1,2,3,4] [--guidance 3] [--temperature 1] [--iterations 10] [--path user|whole]
-        [--out DIR] [--name NAME]
+        [--out DIR] [--name NAME] [--no-snap]
     python experiments/masked_fidelity.py --paper --phrasings FILE.json [--seeds ...] [--path ...] [--out DIR]
 
 A take: one `GenerationRequest` per sentence and seed through the generator's `run` (the road `generate` takes):
@@ -11,11 +11,12 @@ the length from the bundled model's length model (per clause), the sentence vect
 `model.text` names), codes from `TokenGenerator.sample`, features from the tokenizer, positions from the origin
 facing +z, fitted to the bundled model's rigid body with planted feet. `--path user` (default) is the user's road:
 clauses decoded in turn and unseen words read through the lexicon; `--path whole`: the whole sentence at once, as
-written. `--paper`: the bundled paper model's takes on the same road (the same seeds). Prints the pass rate per
-seed and per action; use the choice set (fresh-a) to choose, the blind ones once. `--out DIR` writes
-DIR/masked_fidelity.json and DIR/fidelity.json, the latter in `kinetext evaluate`'s layout (one judgement per
-sentence and seed: clip `fresh:ACTION:K`, segment = the seed), so experiments/paired_fidelity.py compares two such
-folders (`DIR:NAME:user`), resampling sentences with all their seeds together.
+written. Clauses are snapped to their nearest training sentences on the user's road when the bank is built
+(kinetext.generation.snap; `--no-snap`: as written). `--paper`: the bundled paper model's takes on the same road
+(the same seeds). Prints the pass rate per seed and per action; use the choice set (fresh-a) to choose, the blind ones
+once. `--out DIR` writes DIR/masked_fidelity.json and DIR/fidelity.json, the latter in `kinetext evaluate`'s layout
+(one judgement per sentence and seed: clip `fresh:ACTION:K`, segment = the seed), so experiments/paired_fidelity.py
+compares two such folders (`DIR:NAME:user`), resampling sentences with all their seeds together.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ def main() -> None:
     ap.add_argument("--temperature", type=float, default=1.0)
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--path", choices=("user", "whole"), default="user")
+    ap.add_argument("--no-snap", action="store_true", help="read clauses as written (no sentence snapping)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -52,14 +54,18 @@ def main() -> None:
     if args.paper == (args.masked is not None):
         raise SystemExit("give --masked FILE or --paper")
     if args.paper:
-        gen = Generator.load()
+        gen = Generator.load(snap=not args.no_snap)
     else:
         decoding = {"iterations": args.iterations, "temperature": args.temperature, "guidance": args.guidance}
-        gen = MaskedGenerator.load(args.masked, tokenizer=args.tokenizer, decoding=decoding)  # checks the tokenizer
+        gen = MaskedGenerator.load(
+            args.masked, tokenizer=args.tokenizer, decoding=decoding, snap=not args.no_snap
+        )  # checks the tokenizer
     user = args.path == "user"
     phrasings = json.loads(Path(args.phrasings).read_text())
     units = [(a, s) for a, pool in sorted(phrasings.items()) if is_judged(a) for s in pool]
     seeds = [int(x) for x in args.seeds.split(",")]
+    if user and not args.no_snap:
+        print(f"sentence snapping: {gen.snapping.note if not gen.snapping.active else 'on, ' + gen.snapping.note}")
     passed: dict[int, list[bool]] = {}
     for seed in seeds:
         requests = [GenerationRequest(s, seed=seed, split=user, lexicon=user) for _, s in units]

@@ -13,6 +13,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "experiments"))  # research scripts outside the package, imported by their tests
 
 
+# Generation snaps clauses onto a locally built sentence bank when there is one (kinetext.generation.snap): the
+# suite reads clauses as written unless a test builds a bank, whatever banks this machine's cache holds.
+os.environ["KINETEXT_SENTENCE_BANK"] = str(REPO / ".no-sentence-bank-in-tests.safetensors")
+
+
 def shared_dir() -> Path:
     return Path(os.environ.get("KINETEXT_SHARED", REPO.parent / "shared"))
 

@@ -664,3 +664,24 @@ def test_a_sided_run_trains_and_resumes_with_its_own_encoder(store, tokenizer, t
     assert ckpt.text_encoder == {"identity": enc.identity, "dim": 16}
     with pytest.raises(CheckpointError, match="text encoder"):
         train_masked(cfg, store, tokenizer, tmp_path / "r", encoder=HashEncoder(), threads=1, resume=True)
+
+
+def test_the_token_family_snaps_clauses_onto_its_training_sentences(store, trained, tokenizer, tmp_path, monkeypatch):
+    """With the bank of its training store, a clause is generated as its nearest training sentence (the sided MiniLM
+    encoder's choice), exactly as that sentence read as written; requests with lexicon=False are never snapped."""
+    from kinetext.data.store import training_vocabulary
+    from kinetext.generation import snap
+    from kinetext.generation.generate import Generator
+    from kinetext.generation.masked import MaskedGenerator
+    from kinetext.models.masked import SidedSentenceEncoder
+
+    bank = snap.build_bank(store, SidedSentenceEncoder())
+    assert bank.vocabulary_sha256 == snap.vocabulary_digest(training_vocabulary(store))
+    monkeypatch.setenv(snap.BANK_ENV, str(snap.save_bank(tmp_path / "bank.safetensors", bank)))
+    gen = MaskedGenerator.load(trained / BEST, tokenizer=tokenizer, lengths=Generator.load(), fit=None,
+                               encoder=HashEncoder())  # fmt: skip
+    g = gen.generate("a man leaps high into the air", frames=40, seed=2)
+    target = g.rewrites[-1][1]  # the clause's snap follows any word the lexicon rewrote
+    assert target in bank.texts and g.segments[0]["lower"] == target
+    np.testing.assert_array_equal(g.positions, gen.generate(target, frames=40, seed=2, lexicon=False).positions)
+    assert gen.generate("a man leaps high into the air", frames=40, seed=2, lexicon=False).rewrites == []
