@@ -6,7 +6,7 @@ is the text's generalisation; the gap between the captured and the tokenizer's r
 
     python experiments/masked_diagnose.py --masked FILE --data STORE [--tokenizer FILE] [--split val]
         [--phrasing training] [--seed 0] [--limit N] [--rows ROW,...] [--out FILE.json]
-        [--guidance G] [--temperature T] [--iterations N]
+        [--guidance G] [--temperature T] [--iterations N] [--read written|user]
     python experiments/masked_diagnose.py --data STORE --tokenizer FILE --rows captured,tokenizer
 
 `--tokenizer`: the generator's tokenizer (default: the one beside it or where it was trained), and the one the
@@ -37,14 +37,15 @@ from kinetext.models.rvq import load_tokenizer
 from kinetext.motion.representation import from_features, initial_state
 
 
-def by_length(gen, sentences: list[str], frames: list[int], seed: int) -> list[np.ndarray]:
-    """Positions of one take per sentence at its own frame count (batched by count)."""
+def by_length(gen, sentences: list[str], frames: list[int], seed: int, user: bool = False) -> list[np.ndarray]:
+    """Positions of one take per sentence at its own frame count (batched by count); `user`: read as the user's road
+    reads a clause (the lexicon, then sentence snapping when the bank is built), else as written."""
     out: list[np.ndarray | None] = [None] * len(sentences)
     groups: dict[int, list[int]] = defaultdict(list)
     for i, n in enumerate(frames):
         groups[n].append(i)
     for n, idx in groups.items():
-        gens = gen.generate_batch([sentences[i] for i in idx], frames=n, seed=seed, split=False, lexicon=False)
+        gens = gen.generate_batch([sentences[i] for i in idx], frames=n, seed=seed, split=False, lexicon=user)
         for i, g in zip(idx, gens, strict=True):
             out[i] = g.positions
     return out  # type: ignore[return-value]
@@ -63,6 +64,12 @@ def main() -> None:
     ap.add_argument("--guidance", type=float, default=None, help="decoding override (default: the file's)")
     ap.add_argument("--temperature", type=float, default=None)
     ap.add_argument("--iterations", type=int, default=None)
+    ap.add_argument(
+        "--read",
+        choices=("written", "user"),
+        default="written",
+        help="generators read each sentence as written, or as the user's road does (lexicon, snapping)",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -100,12 +107,14 @@ def main() -> None:
         else:
             name, _, length = row.partition("@")
             gen = {"masked": masked, "paper": paper}[name]
-            motions[row] = by_length(gen, sentences, gt_frames if length == "gt" else plan, args.seed)
+            motions[row] = by_length(gen, sentences, gt_frames if length == "gt" else plan, args.seed,
+                                     args.read == "user")  # fmt: skip
         print(f"{row}: done", flush=True)
     passed = {r: [F.judge(it.units[0], m, fps).passed for it, m in zip(items, ms, strict=True)]
               for r, ms in motions.items()}  # fmt: skip
     actions = sorted({it.units[0].content for it in items})
-    print(f"\n{args.split} split, {args.phrasing} phrasing, seed {args.seed}: {len(items)} single clips\n")
+    print(f"\n{args.split} split, {args.phrasing} phrasing, read {args.read}, seed {args.seed}: {len(items)} single "
+          "clips\n")  # fmt: skip
     print("| action | clips | " + " | ".join(rows) + " | plan / clip frames (median) |")
     print("| --- | ---: |" + " ---: |" * (len(rows) + 1))
     for a in [*actions, None]:

@@ -4,9 +4,9 @@ snaps each clause onto (kinetext.generation.snap).
     kinetext sentence-bank --data STORE            # into the cache, where every model trained on STORE finds it
     kinetext sentence-bank --data STORE --out FILE # elsewhere (use it with KINETEXT_SENTENCE_BANK=FILE)
 
-The sentences are encoded once by the sided all-MiniLM-L6-v2 encoder (about 4 minutes for the 23,000 sentences of
-the Bandai-Namco + CMU store on 2 cores). The file holds the sentences verbatim: it is built where the data is and
-not shipped.
+Its one-clause sentences of captured clips are encoded once by the sided all-MiniLM-L6-v2 encoder (about 3 minutes
+for the 17,900 of the Bandai-Namco + CMU store on 1-2 cores). The file holds the sentences verbatim: it is built where
+the data is and not shipped.
 """
 
 from __future__ import annotations

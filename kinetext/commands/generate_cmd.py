@@ -123,7 +123,6 @@ def _run(args: argparse.Namespace) -> int:
             args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
             lexicon=not args.literal, snap=not (args.literal or args.no_snap),
         )  # fmt: skip
-        _snap_note(gen)
         per_take = len(outputs) // args.takes
         for k in range(args.takes):
             result = gen.generate(
@@ -143,13 +142,15 @@ def _run(args: argparse.Namespace) -> int:
             frames, fps = prepared_frames(result.positions, result.fps, opts), opts.fps or result.fps  # as written
             for path in written:
                 print(f"{path}  ({frames} frames, {frames / fps:.2f} s at {fps:g} fps, seed {result.seed})")
+        _snap_note(gen)
         return 0
     return _run_batch(args, stick, fit)
 
 
 def _snap_note(gen) -> None:
-    """One line when snapping was asked for and cannot be done (no bank built for this model's store)."""
-    if gen.snapping.enabled and not gen.snapping.active:
+    """After the outputs, one line when snapping was asked for and no bank is built for this model's store (a model
+    without a training vocabulary has none to find: nothing to say)."""
+    if gen.snapping.enabled and gen.snapping.vocabulary and not gen.snapping.active:
         print(f"note: clauses are read as written: {gen.snapping.note}", file=sys.stderr)
 
 
@@ -173,7 +174,6 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
         args.checkpoint, device=args.device, threads=args.threads, fit=fit, trust=args.trust_checkpoint,
         lexicon=not args.literal, snap=not (args.literal or args.no_snap),
     )  # fmt: skip
-    _snap_note(gen)
     options = {
         "dpi": args.dpi,
         **({"literal": True} if args.literal else {}),  # only when set: a job written before --literal still matches
@@ -193,4 +193,7 @@ def _run_batch(args: argparse.Namespace, stick, fit) -> int:
         paths = write_outputs(targets, result.positions, result.fps, opts)
         return paths, prepared_frames(result.positions, result.fps, opts)  # as written (--fps, --trim, --loop)
 
-    return batch.run_batch(gen, spec, out_dir, write, overwrite=args.overwrite, progress=not args.quiet)
+    code = batch.run_batch(gen, spec, out_dir, write, overwrite=args.overwrite, progress=not args.quiet)
+    if code == 0:
+        _snap_note(gen)
+    return code

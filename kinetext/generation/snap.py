@@ -2,9 +2,10 @@
 sentence nearest to it, so that a wording the model never saw is generated as the corpus's nearest wording of it.
 
 Why: both families read a clause through text features the training sentences covered; a new wording lands off
-them and the model reads it badly. On the validation clips' held-out phrasings (644 single clips, seed 0) the
-bundled paper model passed the judge 46 % of the time as written and 60 % snapped, the cpu-v3 token generator
-36 % and 51 %; on the corpus's own phrasings 71 / 71 % and 63 / 65 % (docs/generation.md has the table).
+them and the model reads it badly. On fresh set A (240 sentences written apart from the project; the user's road,
+seeds 0-4) the bundled paper model passed the judge 37.9 % of the time with its clauses as written and 47.9 %
+snapped, the cpu-v3 token generator 31.7 % and 41.7 %; on the blind sets B and C the paper model 40.4 / 44.0 ->
+52.9 / 50.4 %; on the corpus's own phrasings (validation) 71 -> 70 % (docs/generation.md has the table).
 
 Nearest by cosine between sided MiniLM sentence vectors (`kinetext.models.masked.SidedSentenceEncoder`: the side a
 sentence names is half of its vector, so "turns left" snaps to a left turn); a bank sentence's left/right mirror
@@ -19,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -59,44 +59,74 @@ def mirrored(vectors: np.ndarray, side_scale: float) -> np.ndarray:
     return np.concatenate([a - d / side_scale, -d], axis=1)
 
 
-@dataclass
 class SentenceBank:
-    texts: list[str]
-    vectors: np.ndarray  # (N, D) float32, the encoder's vectors of `texts`
-    encoder: str  # the encoder's identity
-    vocabulary_sha256: str  # `vocabulary_digest` of the store's training vocabulary
-    side_scale: float | None = None  # the sided encoder's: the mirror images are searched too
+    """Training sentences, their encoder's vectors (held once, as (D, N) columns), the encoder's identity, the
+    digest of the training vocabulary they come from, and the sided encoder's scale (None: no mirror search)."""
 
-    def __post_init__(self) -> None:
-        from kinetext.text.words import mirror_sentence
+    def __init__(self, texts: list[str], vectors: np.ndarray, encoder: str, vocabulary_sha256: str,
+                 side_scale: float | None = None) -> None:  # fmt: skip
+        v = np.asarray(vectors, np.float32)
+        if v.ndim != 2 or len(v) != len(texts) or not len(v):
+            raise ValueError(f"a sentence bank needs one vector per text, got {v.shape} for {len(texts)} texts")
+        if side_scale is not None and v.shape[1] % 2:
+            raise ValueError(f"a sided bank needs an even vector width, got {v.shape[1]}")
+        self.texts, self.encoder, self.vocabulary_sha256, self.side_scale = (
+            texts,
+            encoder,
+            vocabulary_sha256,
+            side_scale,
+        )
+        self._columns = torch.from_numpy(v.T.copy())  # (D, N): a query row times it reads the bank once, in order
+        self._norm = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+        if side_scale is not None:
+            self._mirror_norm = np.maximum(np.linalg.norm(mirrored(v, side_scale), axis=1), 1e-12)
 
-        v = np.asarray(self.vectors, np.float32)
-        if v.ndim != 2 or len(v) != len(self.texts) or not len(v):
-            raise ValueError(f"a sentence bank needs one vector per text, got {v.shape} for {len(self.texts)} texts")
-        self.vectors = v
-        rows, texts = [v], list(self.texts)
-        if self.side_scale is not None:
-            rows.append(mirrored(v, self.side_scale))
-            texts += [mirror_sentence(t) for t in self.texts]
-        self._texts = texts
-        searched = np.concatenate(rows)
-        self._unit = searched / np.maximum(np.linalg.norm(searched, axis=1, keepdims=True), 1e-12)
+    @property
+    def vectors(self) -> np.ndarray:
+        """(N, D) float32 (a view of the columns)."""
+        return self._columns.numpy().T
+
+    def _dot(self, rows: np.ndarray) -> np.ndarray:
+        """rows (B, D) times the bank: (B, N) dot products (torch's product: 2x numpy's on a (D, N) bank)."""
+        return (torch.from_numpy(np.ascontiguousarray(rows, np.float32)) @ self._columns).numpy()
 
     def nearest(self, vectors: np.ndarray) -> list[tuple[str, float]]:
-        """(B, D) sentence vectors -> the nearest bank sentence (or mirror image) of each and its cosine."""
+        """(B, D) sentence vectors -> the nearest bank sentence (or mirror image) of each and its cosine. A mirror
+        image's cosine comes from the bank's own rows (the mirror is linear: [a, d] -> [a - d/s, -d], so its dot
+        with [u, w] is a.u - d.(u/s + w)): only the sentences' vectors are held."""
+        from kinetext.text.words import mirror_sentence
+
         v = np.asarray(vectors, np.float32)
         unit = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
-        sims = unit @ self._unit.T
-        best = sims.argmax(axis=1)
-        return [(self._texts[j], float(sims[i, j])) for i, j in enumerate(best)]
+        mirror = None
+        if self.side_scale is None:
+            sims = self._dot(unit) / self._norm
+        else:  # both queries in one product: the bank is read from memory once
+            h = v.shape[1] // 2
+            query = np.concatenate([unit[:, :h], -unit[:, :h] / self.side_scale - unit[:, h:]], axis=1)
+            both = self._dot(np.concatenate([unit, query]))
+            sims, mirror = both[: len(v)] / self._norm, both[len(v) :] / self._mirror_norm
+        out = []
+        for i in range(len(v)):
+            j = int(sims[i].argmax())
+            if mirror is not None and mirror[i].max() > sims[i, j]:
+                k = int(mirror[i].argmax())
+                out.append((mirror_sentence(self.texts[k]), float(mirror[i, k])))
+            else:
+                out.append((self.texts[j], float(sims[i, j])))
+        return out
 
 
 def build_bank(store, encoder, split: str = "train") -> SentenceBank:
-    """The bank of a store's `split` sentences (the training vocabulary's sentences), encoded by `encoder` (a
-    `SidedSentenceEncoder` for the mirror search)."""
+    """The bank of a store's `split` sentences that say one thing: of captured clips (not the compositions the
+    corpus synthesised) and one clause to the clause splitter (not "sits down, then stands up"), since what is
+    snapped is one clause; encoded by `encoder` (a `SidedSentenceEncoder` for the mirror search) and keyed by the
+    split's whole training vocabulary."""
     from kinetext.data.store import training_vocabulary
+    from kinetext.generation.clauses import split_clauses
 
-    texts = sorted({s for i in store.split(split) for s in store.clips[i].sentences})
+    captured = [i for i in store.split(split) if store.clips[i].kind == "single" and not store.clips[i].synthesised]
+    texts = sorted({s for i in captured for s in store.clips[i].sentences if split_clauses(s).is_single})
     if not texts:
         raise ValueError(f"{store.path}: split {split!r} has no sentences")
     vectors = np.asarray(encoder.encode(texts), np.float32)
@@ -107,6 +137,7 @@ def build_bank(store, encoder, split: str = "train") -> SentenceBank:
 def _quantised(vectors: np.ndarray) -> dict[str, torch.Tensor]:
     """int8 rows with one float32 scale each (max |x| / 127): the vectors are only searched, and 1/254 of a row's
     largest component changes no nearest sentence that is not a near tie."""
+    vectors = np.ascontiguousarray(vectors, np.float32)
     scale = np.maximum(np.abs(vectors).max(axis=1), 1e-12) / 127.0
     q = np.clip(np.rint(vectors / scale[:, None]), -127, 127).astype(np.int8)
     return {"q": torch.from_numpy(q), "scale": torch.from_numpy(scale.astype(np.float32))}
@@ -145,9 +176,12 @@ def load_bank(path: str | os.PathLike) -> SentenceBank:
 class Snapper:
     """Clauses -> their nearest training sentences, through a bank and its encoder (loaded on first use)."""
 
+    CACHE = 4096  # clauses remembered (a repeated sentence is not encoded again)
+
     def __init__(self, bank: SentenceBank, encoder=None) -> None:
         self.bank = bank
         self._encoder = encoder
+        self._seen: dict[str, str] = {}
 
     @property
     def encoder(self):
@@ -161,11 +195,13 @@ class Snapper:
 
     def snap(self, clauses: list[str]) -> dict[str, str]:
         """{clause: the training sentence it is read as} for every distinct clause."""
-        distinct = sorted(set(clauses))
-        if not distinct:
-            return {}
-        found = self.bank.nearest(np.asarray(self.encoder.encode(distinct), np.float32))
-        return {c: t for c, (t, _) in zip(distinct, found, strict=True)}
+        distinct = sorted(set(clauses) - set(self._seen))
+        if distinct:
+            found = self.bank.nearest(np.asarray(self.encoder.encode(distinct), np.float32))
+            if len(self._seen) + len(distinct) > self.CACHE:
+                self._seen.clear()
+            self._seen.update({c: t for c, (t, _) in zip(distinct, found, strict=True)})
+        return {c: self._seen[c] for c in clauses}
 
 
 def find_snapper(vocabulary: dict[str, int] | None, encoder=None) -> tuple[Snapper | None, str]:
