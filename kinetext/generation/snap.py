@@ -3,9 +3,9 @@ sentence nearest to it, so that a wording the model never saw is generated as th
 
 Why: both families read a clause through text features the training sentences covered; a new wording lands off
 them and the model reads it badly. On fresh set A (240 sentences written apart from the project; the user's road,
-seeds 0-4) the bundled paper model passed the judge 37.9 % of the time with its clauses as written and 47.9 %
-snapped, the cpu-v3 token generator 31.7 % and 41.7 %; on the blind sets B and C the paper model 40.4 / 44.0 ->
-52.9 / 50.4 %; on the corpus's own phrasings (validation) 71 -> 70 % (docs/generation.md has the table).
+seeds 0-4) the bundled paper model passed the judge 37.9 % of the time with its clauses as written and 50.8 %
+snapped, the cpu-v3 token generator 31.7 % and 43.7 %; on the blind sets B and C the paper model 40.4 / 44.0 ->
+52.9 / 52.0 %; on the corpus's own phrasings (validation) 71 -> 70 % (docs/generation.md has the table).
 
 Nearest by cosine between sided MiniLM sentence vectors (`kinetext.models.masked.SidedSentenceEncoder`: the side a
 sentence names is half of its vector, so "turns left" snaps to a left turn); a bank sentence's left/right mirror
