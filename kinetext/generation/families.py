@@ -1,7 +1,7 @@
 """Model families by checkpoint file: the one place a second family plugs in.
 
-A checkpoint's family is read from its header (`Family.holds`, header only); `load_generator` loads any checkpoint
-as its family's `MotionGenerator` (kinetext.generation.road). The paper's family (the paper model, its ablations
+A checkpoint's family is read from its header (`Family.holds`, header only; `family_of`), and `Family.load` loads the
+file as that family's `MotionGenerator` (kinetext.generation.road). The paper's family (the paper model, its ablations
 and the baselines: `kinetext.generation.generate.Generator`) is the default and claims every file no other family
 holds; `Generator.load`, `kinetext evaluate` and therefore every command, the demo, `render` and the experiments
 go through `family_of`. A new family registers one `Family` here (or with `register_family` from its own code).
@@ -27,7 +27,7 @@ class Family:
     """`holds(path)`: whether the file is this family's (reads its header only; False for anything else).
     `load(path, fit=, lexicon=, **options)`: the loaded generator, fitted to its body with `fit` (None: positions as
     the model predicts them), unseen words read through the lexicon when `lexicon`; `options` are the family's own
-    (the token family: `encoder`, `tokenizer`, `decoding`). `method`: its name in evaluation tables."""
+    (the token family: `encoder`, `tokenizer`, `decoding`, `snap`). `method`: its name in evaluation tables."""
 
     name: str
     description: str

@@ -461,11 +461,11 @@ class Generator:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         if not requests:
             return []
-        plans, originals, rewrites, lengths = [], [], [], []
+        plans, originals, rewrites, totals, lengths = [], [], [], [], []
         for r in requests:
             if not isinstance(r, GenerationRequest):
                 raise ValueError(f"run takes GenerationRequests, got {type(r).__name__}")
-            total_frames(None, r.frames, self.fps)  # a bad --frames before any text is read
+            totals.append(total_frames(None, r.frames, self.fps))
             whole = validate_sentence(r.sentence)
             originals.append(whole)
             changes: list[tuple[str, str]] = []
@@ -478,9 +478,9 @@ class Generator:
             rewrites.append(changes)
             plans.append(split_clauses(whole) if r.split else ClausePlan(whole, (Segment(whole, whole),)))
         plans, snapped = snap_plans(self.snapping, plans, [r.lexicon for r in requests])
-        for i, (r, plan) in enumerate(zip(requests, plans, strict=True)):
+        for i, plan in enumerate(plans):
             rewrites[i] = rewrites[i] + snapped[i]
-            lengths.append(self.segment_lengths(plan, total_frames(None, r.frames, self.fps)))
+            lengths.append(self.segment_lengths(plan, totals[i]))
         seeds = [int(r.seed) for r in requests]
         steps: list[list[tuple[int, list[_Job]]]] = []
         for k in range(max(len(p.segments) for p in plans)):

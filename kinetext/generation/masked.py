@@ -153,7 +153,10 @@ class MaskedGenerator:
         """`tokenizer`: its file (default: `find_tokenizer`; checked by its sha256).
         `lengths`: the paper-model Generator whose length model and body are used (default: the bundled one).
         `fit`: the body fit (default: `lengths`' own). `lexicon`: read unseen words through WordNet where the
-        training vocabulary is known (`training_vocabulary`); False reads every sentence as written."""
+        training vocabulary is known (`training_vocabulary`); False reads every sentence as written. `snap`: read
+        each clause of a request with `lexicon` as its nearest training sentence when the bank of that vocabulary's
+        store is built (`kinetext.generation.snap`; the file's own sentence encoder searches it when it is the
+        sided one)."""
         p = Path(path)
         masked = load_masked(p)
         tok_path = Path(tokenizer) if tokenizer is not None else find_tokenizer(p, masked.tokenizer)
