@@ -64,6 +64,11 @@ def test_a_model_finds_the_bank_of_its_own_training_store(tmp_path, monkeypatch)
     assert snapper.snap(["a person waves the left hand"]) == {
         "a person waves the left hand": "a person waves the left hand"
     }
+    one = snap.SentenceBank(["A person hops."], enc.encode(["A person hops."]), enc.identity, "0" * 64, enc.side_scale)
+    assert snap.Snapper(one, enc).snap(["a person hops", "a person runs"]) == {
+        "a person hops": "a person hops",  # only case and punctuation differ: kept as typed
+        "a person runs": "A person hops.",
+    }
     other = {**vocab, "runs": 1}  # a model trained on another store: another path, and this bank is not its
     assert snap.bank_path(other) != snap.bank_path(vocab)
     monkeypatch.setenv(snap.BANK_ENV, str(snap.bank_path(vocab)))

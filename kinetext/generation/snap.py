@@ -195,12 +195,18 @@ class Snapper:
 
     def snap(self, clauses: list[str]) -> dict[str, str]:
         """{clause: the training sentence it is read as} for every distinct clause."""
+        from kinetext.text.words import split_words
+
+        def words(s: str) -> list[str]:
+            return [w.lower() for w in split_words(s)]
+
         distinct = sorted(set(clauses) - set(self._seen))
         if distinct:
             found = self.bank.nearest(np.asarray(self.encoder.encode(distinct), np.float32))
             if len(self._seen) + len(distinct) > self.CACHE:
                 self._seen.clear()
-            self._seen.update({c: t for c, (t, _) in zip(distinct, found, strict=True)})
+            # a bank sentence that differs only in case and punctuation is the clause itself: kept as typed
+            self._seen.update({c: c if words(t) == words(c) else t for c, (t, _) in zip(distinct, found, strict=True)})
         return {c: self._seen[c] for c in clauses}
 
 
