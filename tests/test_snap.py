@@ -114,3 +114,26 @@ def test_generate_says_when_there_is_no_bank_and_no_snap_turns_it_off(bundled_ba
     assert cli.main(["generate", "someone strides ahead", "--frames", "20", "--no-snap", "-o",
                      str(tmp_path / "c.npy")]) == 0  # fmt: skip
     assert "'a person walks forward'" not in capsys.readouterr().out
+
+
+def test_a_bank_is_built_for_a_model_whose_store_it_is(tmp_path, capsys):
+    """The bank is keyed by the model's vocabulary; a store whose training words are not the model's is refused, by
+    `build_bank` and by `kinetext sentence-bank` (one line, before anything is encoded or written)."""
+    from masked_fixtures import synthetic_store
+
+    from kinetext.data.store import training_vocabulary
+
+    store = synthetic_store(tmp_path / "store")
+    enc = SidedSentenceEncoder(HashEncoder())
+    own = training_vocabulary(store)
+    close = {**own, "ambles": 1}  # the model's words: the store's and one more (a phrasing worded anew)
+    bank = snap.build_bank(store, enc, vocabulary=close)
+    assert bank.vocabulary_sha256 == snap.vocabulary_digest(close) and set(bank.texts) <= {
+        s for c in store.clips for s in c.sentences
+    }
+    with pytest.raises(ValueError, match=r"share 0% of their words with the model's \(at least 90% needed\)"):
+        snap.build_bank(store, enc, vocabulary={"pirouettes": 3, "gracefully": 2})
+    out = tmp_path / "bank.safetensors"
+    assert cli.main(["sentence-bank", "--data", str(store.path), "--out", str(out)]) == 1  # the bundled model's
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "not the store it was trained on" in err and not out.exists()

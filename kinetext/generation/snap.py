@@ -117,11 +117,22 @@ class SentenceBank:
         return out
 
 
-def build_bank(store, encoder, split: str = "train") -> SentenceBank:
+MIN_WORD_OVERLAP = 0.9  # a store whose training words are not the model's: another corpus, not its sentences
+
+
+def word_overlap(a: dict[str, int], b: dict[str, int]) -> float:
+    """Jaccard overlap of two vocabularies' word sets (0..1)."""
+    union = set(a) | set(b)
+    return len(set(a) & set(b)) / len(union) if union else 1.0
+
+
+def build_bank(store, encoder, split: str = "train", vocabulary: dict[str, int] | None = None) -> SentenceBank:
     """The bank of a store's `split` sentences that say one thing: of captured clips (not the compositions the
     corpus synthesised) and one clause to the clause splitter (not "sits down, then stands up"), since what is
-    snapped is one clause; encoded by `encoder` (a `SidedSentenceEncoder` for the mirror search) and keyed by the
-    split's whole training vocabulary."""
+    snapped is one clause; encoded by `encoder` (a `SidedSentenceEncoder` for the mirror search) and keyed by
+    `vocabulary`, the model's it is built for (default: the split's own). A store prepared by today's code from the
+    data a model was trained on may word a few sentences differently from the model's (the phrasing bank changed):
+    a vocabulary that shares less than MIN_WORD_OVERLAP of its words with the store's is refused."""
     from kinetext.data.store import training_vocabulary
     from kinetext.generation.clauses import split_clauses
 
@@ -129,8 +140,13 @@ def build_bank(store, encoder, split: str = "train") -> SentenceBank:
     texts = sorted({s for i in captured for s in store.clips[i].sentences if split_clauses(s).is_single})
     if not texts:
         raise ValueError(f"{store.path}: split {split!r} has no sentences")
+    own = training_vocabulary(store)
+    if vocabulary is not None and word_overlap(own, vocabulary) < MIN_WORD_OVERLAP:
+        raise ValueError(f"{store.path}: its training sentences share {word_overlap(own, vocabulary):.0%} of their "
+                         f"words with the model's (at least {MIN_WORD_OVERLAP:.0%} needed): not the store it was "
+                         "trained on")  # fmt: skip
     vectors = np.asarray(encoder.encode(texts), np.float32)
-    return SentenceBank(texts, vectors, encoder.identity, vocabulary_digest(training_vocabulary(store)),
+    return SentenceBank(texts, vectors, encoder.identity, vocabulary_digest(own if vocabulary is None else vocabulary),
                         getattr(encoder, "side_scale", None))  # fmt: skip
 
 
