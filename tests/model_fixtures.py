@@ -140,3 +140,24 @@ def bundle_of(
         vocabulary=None if vocabulary is None else b.Vocabulary(vocabulary),
         training=None if training is None else b.TrainingSummary(training),
     )
+
+
+def tiny_glove_checkpoint(path, store):
+    """A tiny untrained paper-family model on GloVe words, normalised by `store`, saved at `path` (its default
+    pose: the mean)."""
+    import torch
+
+    from kinetext.models.bundle import save_bundle
+    from kinetext.models.registry import build_model
+    from kinetext.text.encoders import make_encoder
+
+    enc = make_encoder("glove")
+    cfg = tiny_config()
+    cfg.model.text_dim = enc.dim
+    cfg.data.text_encoder = "glove"
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    with torch.no_grad():
+        model.default_initial_pose.copy_(torch.zeros(64))
+    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
+    return save_bundle(path, bundle_of(model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame"))

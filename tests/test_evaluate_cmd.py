@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 from eval_fixtures import ACTIONS, motion
-from model_fixtures import bundle_of, tiny_config
+from model_fixtures import tiny_glove_checkpoint
 
 from kinetext import cli
 from kinetext.data.store import ClipRecord, DatasetStore
@@ -18,8 +18,7 @@ from kinetext.evaluation import pipeline
 from kinetext.generation.generate import Generator
 from kinetext.generation.request import GenerationRequest
 from kinetext.models.base import MotionTextModel
-from kinetext.models.bundle import load_bundle, save_bundle
-from kinetext.models.registry import build_model
+from kinetext.models.bundle import load_bundle
 from kinetext.motion.representation import initial_state
 from kinetext.text.cache import text_features
 
@@ -56,24 +55,11 @@ def _store(path):
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    from kinetext.text.encoders import make_encoder
-
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("evalcmd")
     store = _store(root / "store")
-    enc = make_encoder("glove")
-    cfg = tiny_config()
-    cfg.model.text_dim = enc.dim
-    cfg.data.text_encoder = "glove"
-    torch.manual_seed(0)
-    model = build_model(cfg)
-    with torch.no_grad():
-        model.default_initial_pose.copy_(torch.zeros(64))
-    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    ckpt = save_bundle(
-        root / "toy.safetensors", bundle_of(model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame")
-    )
+    ckpt = tiny_glove_checkpoint(root / "toy.safetensors", store)
     cache = root / "cache"
     rc = cli.main(
         ["evaluate", "--train-evaluator", "--data", str(store.path), "--steps", "30", "--text-cache", str(cache)]

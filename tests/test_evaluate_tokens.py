@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 from masked_fixtures import HashEncoder, tiny_masked
-from model_fixtures import bundle_of, tiny_config
+from model_fixtures import tiny_glove_checkpoint
 
 from kinetext import cli
 from kinetext.evaluation import pipeline
@@ -20,31 +20,13 @@ from kinetext.motion.representation import initial_state
 TOKEN_METHOD = get_family("tokens").method
 
 
-def _paper_checkpoint(path, store):
-    """A tiny untrained paper-family model on GloVe words, normalised by the store (its default pose: the mean)."""
-    from kinetext.models.bundle import save_bundle
-    from kinetext.models.registry import build_model
-    from kinetext.text.encoders import make_encoder
-
-    enc = make_encoder("glove")
-    cfg = tiny_config()
-    cfg.model.text_dim = enc.dim
-    cfg.data.text_encoder = "glove"
-    torch.manual_seed(0)
-    model = build_model(cfg)
-    with torch.no_grad():
-        model.default_initial_pose.copy_(torch.zeros(64))
-    info = {"spec": "glove", "identity": enc.identity, "dim": enc.dim}
-    return save_bundle(path, bundle_of(model, cfg, store.stats.mean, store.stats.std, info, "medoid_first_frame"))
-
-
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("evaltokens")
     tokens, _, store = tiny_masked(root)
-    paper = _paper_checkpoint(root / "paper.safetensors", store)
+    paper = tiny_glove_checkpoint(root / "paper.safetensors", store)
     cache = root / "cache"
     args = ["evaluate", "--train-evaluator", "--data", str(store.path), "--steps", "30", "--text-cache", str(cache)]
     assert cli.main([*args, "--no-progress"]) == 0
