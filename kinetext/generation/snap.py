@@ -70,12 +70,8 @@ class SentenceBank:
             raise ValueError(f"a sentence bank needs one vector per text, got {v.shape} for {len(texts)} texts")
         if side_scale is not None and v.shape[1] % 2:
             raise ValueError(f"a sided bank needs an even vector width, got {v.shape[1]}")
-        self.texts, self.encoder, self.vocabulary_sha256, self.side_scale = (
-            texts,
-            encoder,
-            vocabulary_sha256,
-            side_scale,
-        )
+        self.texts, self.encoder = texts, encoder
+        self.vocabulary_sha256, self.side_scale = vocabulary_sha256, side_scale
         self._columns = torch.from_numpy(v.T.copy())  # (D, N): a query row times it reads the bank once, in order
         self._norm = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
         if side_scale is not None:
